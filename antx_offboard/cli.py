@@ -1,0 +1,65 @@
+"""``antx-offboard`` entry point.
+
+Each subcommand lives in ``antx_offboard/commands/<name>.py`` with ``register(subparsers)``
+that adds its parser and sets ``func(args) -> int``. The CLI builds config objects; the
+packages below never see argv. Every ``AntxError`` is printed as one line, exit non-zero.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import sys
+from typing import NoReturn, Sequence
+
+from . import __version__
+from .errors import AntxError
+
+__all__ = ["main", "build_parser"]
+
+#: Subcommand modules in help order; a module that does not exist yet is simply not offered.
+COMMANDS = ("fly", "emulate", "experiments", "log", "identify", "analyze")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        # argparse's own usage errors: keep them one line and exit 2.
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="antx-offboard",
+        description="NDI offboard controller, identification experiments and analysis for PX4 quadrotors.",
+    )
+    parser.add_argument("--version", action="version", version=f"antx-offboard {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMANDS:
+        modname = f"{__package__}.commands.{name}"
+        if importlib.util.find_spec(modname) is None:
+            continue
+        importlib.import_module(modname).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except AntxError as exc:
+        print(f"antx-offboard: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("antx-offboard: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""excitation (see DESIGN.md)."""

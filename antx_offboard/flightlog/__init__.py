@@ -1,0 +1,1 @@
+"""flightlog (see DESIGN.md)."""

@@ -1,0 +1,1 @@
+"""ident (see DESIGN.md)."""

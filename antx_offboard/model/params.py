@@ -1,0 +1,245 @@
+"""Model parameters and the model YAML file.
+
+File shape (``configs/models/antx.yaml``)::
+
+    longitudinal:
+      X_u: {value: -0.1015, unit: 1/s, sigma_pct: 21.448}
+      ...
+    lateral: {...}; directional: {...}; vertical: {...}
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from ..errors import ConfigError
+
+__all__ = [
+    "AXES",
+    "AXIS_PARAMS",
+    "G",
+    "AxisModel",
+    "Model",
+    "Parameter",
+    "load_model",
+    "model_from_dict",
+    "model_to_dict",
+    "save_model",
+]
+
+#: Standard gravity [m/s^2] (the thesis's g in the A matrices).
+G = 9.80665
+
+AXES = ("longitudinal", "lateral", "directional", "vertical")
+
+#: Parameter names per axis, thesis naming (``_d`` = delta, the control derivative).
+AXIS_PARAMS: dict[str, tuple[str, ...]] = {
+    "longitudinal": ("X_u", "X_q", "X_d", "M_u", "M_q", "M_d"),
+    "lateral": ("Y_v", "Y_p", "Y_d", "L_v", "L_p", "L_d"),
+    "directional": ("N_r", "N_d"),
+    "vertical": ("Z_w", "Z_d"),
+}
+
+DEFAULT_UNITS = {
+    "X_u": "1/s", "X_q": "m/(s rad)", "X_d": "m/s^2", "M_u": "rad/(s m)", "M_q": "1/s",
+    "M_d": "rad/s^2", "Y_v": "1/s", "Y_p": "m/(s rad)", "Y_d": "m/s^2", "L_v": "rad/(s m)",
+    "L_p": "1/s", "L_d": "rad/s^2", "N_r": "1/s", "N_d": "rad/s^2", "Z_w": "1/s",
+    "Z_d": "m/s^2",
+}
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One identified parameter: ``value`` in SI ``unit``, 1-sigma as percent of the value."""
+
+    value: float
+    unit: str = ""
+    sigma_pct: float = 0.0
+
+    @property
+    def sigma(self) -> float:
+        """Absolute standard deviation (same unit as ``value``)."""
+        return abs(self.value) * self.sigma_pct / 100.0
+
+
+@dataclass(frozen=True)
+class AxisModel:
+    name: str
+    params: Mapping[str, Parameter]
+
+    def __getitem__(self, key: str) -> float:
+        return self.params[key].value
+
+
+@dataclass(frozen=True)
+class Model:
+    """The complete identified model (four decoupled axes around hover)."""
+
+    longitudinal: AxisModel
+    lateral: AxisModel
+    directional: AxisModel
+    vertical: AxisModel
+    name: str = "antx"
+    source: str = ""
+    g: float = G
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+    def axis(self, name: str) -> AxisModel:
+        return getattr(self, name)
+
+    def value(self, name: str) -> float:
+        """Value of a parameter by thesis name, e.g. ``model.value("M_d")``."""
+        for axis in AXES:
+            params = self.axis(axis).params
+            if name in params:
+                return params[name].value
+        raise KeyError(name)
+
+    def values(self) -> dict[str, float]:
+        return {k: p.value for axis in AXES for k, p in self.axis(axis).params.items()}
+
+    @property
+    def hover_thrust(self) -> float:
+        """Normalized hover thrust g/|Z_d| (about 0.41 for the ANT-X)."""
+        return self.g / abs(self.vertical["Z_d"])
+
+    def with_values(self, values: Mapping[str, float]) -> "Model":
+        """A copy with some parameter values replaced (sigmas and units kept)."""
+        axes = {}
+        for axis in AXES:
+            am = self.axis(axis)
+            new = {
+                k: replace(p, value=float(values[k])) if k in values else p
+                for k, p in am.params.items()
+            }
+            axes[axis] = AxisModel(axis, new)
+        unknown = set(values) - set(self.values())
+        if unknown:
+            raise KeyError(f"unknown parameters {sorted(unknown)}")
+        return replace(self, **axes)
+
+    def perturbed(self, rng: np.random.Generator, scale: float = 1.0) -> "Model":
+        """Draw one model with each parameter ~ N(value, (scale*sigma)^2), independently.
+
+        ``rng`` is the caller's seeded generator (``numpy.random.default_rng(seed)``).
+        """
+        vals = {}
+        for axis in AXES:
+            for k, p in self.axis(axis).params.items():
+                vals[k] = p.value + scale * p.sigma * float(rng.standard_normal())
+        return self.with_values(vals)
+
+    def shifted(self, sigmas: Mapping[str, float]) -> "Model":
+        """A copy with each named parameter moved by the given number of sigmas."""
+        vals = {}
+        for k, n in sigmas.items():
+            p = self._param(k)
+            vals[k] = p.value + n * p.sigma
+        return self.with_values(vals)
+
+    def _param(self, name: str) -> Parameter:
+        for axis in AXES:
+            if name in self.axis(axis).params:
+                return self.axis(axis).params[name]
+        raise KeyError(name)
+
+
+def _number(raw: Any, file: object, path: str) -> float:
+    if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+        raise ConfigError.at(file, path, f"expected a number, got {raw!r}")
+    val = float(raw)
+    if not math.isfinite(val):
+        raise ConfigError.at(file, path, f"must be finite, got {raw!r}")
+    return val
+
+
+def model_from_dict(data: Any, file: object = "<model>") -> Model:
+    """Validate a parsed model YAML mapping. Errors name ``file`` and the dotted field."""
+    if not isinstance(data, Mapping):
+        raise ConfigError.at(file, "", "expected a mapping with longitudinal/lateral/directional/vertical")
+    axes = {}
+    for axis in AXES:
+        if axis not in data:
+            raise ConfigError.at(file, axis, "missing section")
+        section = data[axis]
+        if not isinstance(section, Mapping):
+            raise ConfigError.at(file, axis, "expected a mapping of parameters")
+        params = {}
+        for name in AXIS_PARAMS[axis]:
+            path = f"{axis}.{name}"
+            if name not in section:
+                raise ConfigError.at(file, path, "missing parameter")
+            entry = section[name]
+            if isinstance(entry, Mapping):
+                if "value" not in entry:
+                    raise ConfigError.at(file, f"{path}.value", "missing")
+                value = _number(entry["value"], file, f"{path}.value")
+                sigma = _number(entry.get("sigma_pct", 0.0), file, f"{path}.sigma_pct")
+                if sigma < 0:
+                    raise ConfigError.at(file, f"{path}.sigma_pct", f"must be >= 0, got {sigma}")
+                unit = str(entry.get("unit", DEFAULT_UNITS[name]))
+            else:
+                value, sigma, unit = _number(entry, file, path), 0.0, DEFAULT_UNITS[name]
+            params[name] = Parameter(value, unit, sigma)
+        extra = set(section) - set(AXIS_PARAMS[axis])
+        if extra:
+            raise ConfigError.at(file, f"{axis}.{sorted(extra)[0]}", "unknown parameter")
+        axes[axis] = AxisModel(axis, params)
+    for name in ("M_d", "L_d", "N_d", "Z_d"):
+        if axes[_axis_of(name)].params[name].value == 0.0:
+            raise ConfigError.at(file, f"{_axis_of(name)}.{name}.value", "control derivative must be non-zero (the inversion divides by it)")
+    meta = {k: v for k, v in data.items() if k not in AXES and k not in ("name", "source")}
+    return Model(
+        name=str(data.get("name", Path(str(file)).stem)),
+        source=str(data.get("source", "")),
+        meta=meta,
+        **axes,
+    )
+
+
+def _axis_of(name: str) -> str:
+    for axis, names in AXIS_PARAMS.items():
+        if name in names:
+            return axis
+    raise KeyError(name)
+
+
+def load_model(path: str | Path) -> Model:
+    """Read and validate a model YAML file."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: model file not found") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read model file ({exc.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{p}: not valid YAML{where}") from None
+    return model_from_dict(data, p)
+
+
+def model_to_dict(model: Model) -> dict[str, Any]:
+    out: dict[str, Any] = {"name": model.name}
+    if model.source:
+        out["source"] = model.source
+    out.update(dict(model.meta))
+    for axis in AXES:
+        out[axis] = {
+            k: {"value": float(p.value), "unit": p.unit, "sigma_pct": float(p.sigma_pct)}
+            for k, p in model.axis(axis).params.items()
+        }
+    return out
+
+
+def save_model(model: Model, path: str | Path) -> None:
+    Path(path).write_text(yaml.safe_dump(model_to_dict(model), sort_keys=False))

@@ -1,0 +1,72 @@
+# antx-offboard default configuration. Every field, its range and unit: antx_offboard/config.py.
+# SI units; degrees only in fields named *_deg / *_deg_s.
+
+controller:
+  output: rates            # rates (SET_ATTITUDE_TARGET body rates + thrust) | torque (SET_ACTUATOR_CONTROL_TARGET)
+  rate_hz: 250             # control loop rate [Hz]
+  gains:                   # thesis Table 5
+    roll:     {kp: 136.0, ki: 200.0, kd: 20.0}
+    pitch:    {kp: 136.0, ki: 200.0, kd: 20.0}
+    u:        {kp: 1.8, ki: 1.0}
+    v:        {kp: 1.8, ki: 1.0}
+    w:        {kp: 1.8, ki: 1.0}
+    yaw_rate: {kp: 45.0, ki: 625.0}
+    yaw:      {kp: 2.5}    # yaw angle -> yaw rate command [1/s] (not tabulated in the thesis)
+    position: {kp: 0.4}    # position hold -> velocity command [1/s] outside the excitation
+  filters:
+    velocity_tau_s: 0.35   # first-order filter on u, v, w commands [s]
+    attitude_wn_rad_s: 12.0
+    attitude_zeta: 1.0
+    yaw_wn_rad_s: 4.0
+    yaw_zeta: 1.0
+  limits:
+    max_tilt_deg: 25.0
+    max_rate_deg_s: 220.0
+    max_yaw_rate_deg_s: 120.0
+    thrust_min: 0.08
+    thrust_max: 0.90
+    max_velocity_m_s: 2.0
+    max_vertical_velocity_m_s: 1.5
+    max_torque: 1.0
+
+vehicle:
+  hover_thrust: auto       # auto: read MPC_THR_HOVER from the vehicle; model: g/|Z_d|; or a number
+  takeoff_altitude_m: 2.5
+
+safety:                    # soft: abort excitation, hold under the controller; hard: hand back to PX4 hold
+  tilt_soft_deg: 30.0
+  tilt_hard_deg: 45.0
+  rate_soft_deg_s: 250.0
+  rate_hard_deg_s: 400.0
+  speed_soft_m_s: 3.0
+  speed_hard_m_s: 5.0
+  geofence_xy_m: 15.0      # half-width of the box around the engage point
+  altitude_min_m: 0.7      # above the engage-point ground
+  altitude_max_m: 20.0
+  battery_warn_pct: 30.0
+  battery_land_pct: 15.0
+  telemetry_timeout_s: 0.3
+  experiment_timeout_margin_s: 10.0
+
+link:
+  connect: ""              # empty: start the bundled emulator; e.g. udpin://0.0.0.0:14540
+  sysid: 1
+  compid: 191
+  target_sysid: 1
+  target_compid: 1
+  command_timeout_s: 1.0
+  command_retries: 3
+  heartbeat_timeout_s: 10.0
+
+runtime:
+  engage_stream_s: 0.6
+  mode_confirm_timeout_s: 3.0
+  landed_timeout_s: 60.0
+  lockstep_timeout_s: 5.0
+
+log:
+  dir: logs
+  flush_interval_s: 0.5
+  chunk_size: 262144
+  raw_mavlink: true
+  queue_size: 100000
