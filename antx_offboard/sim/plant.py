@@ -1,0 +1,307 @@
+"""Identified ANT-X model wrapped in nonlinear rigid-body kinematics.
+
+Thesis section 3 models (per axis, around hover, body axes FRD, w positive down) with their
+linearised gravity terms -g*theta, +g*phi replaced by the exact projection of gravity into the
+body frame, and the Coriolis terms of body-axis translational dynamics added::
+
+    u' = X_u u_a + X_q q + X_d d_pitch - g*2(qx qz - qw qy)        + r v - q w
+    v' = Y_v v_a + Y_p p + Y_d d_roll  + g*2(qy qz + qw qx)        + p w - r u
+    w' = Z_w w_a + Z_d T               + g*(qw^2 - qx^2 - qy^2 + qz^2) + q u - p v
+    p' = L_v v_a + L_p p + L_d d_roll
+    q' = M_u u_a + M_q q + M_d d_pitch
+    r' = N_r r + N_d d_yaw
+
+(u_a, v_a, w_a: air-relative body velocity; T: absolute normalized thrust, so Z_d*T_hover = -g.)
+Gyroscopic coupling is not modelled: the thesis models are decoupled and give no inertias.
+Attitude is a unit quaternion (Hamilton, body-to-NED), position NED. Actuators are first-order
+lags (exact discretisation); the rigid body is integrated with classic RK4 over one fixed step
+with the actuator outputs held. Written in plain float arithmetic, not numpy: at this size
+(13 states) numpy's per-call overhead would dominate (the emulator runs it at >= 250 Hz).
+
+A PX4-like body-rate loop (src/lib/rate_control: P, I with anti-windup, D on the measured
+angular acceleration, output clipped to [-1, 1]) closes the loop for body-rate setpoints.
+Ground contact: the vehicle rests on z = ground_z_m while thrust does not exceed its weight.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, field, replace
+
+from ..model import Model
+from ..state import VehicleState
+
+__all__ = ["NoiseParams", "Plant", "PlantParams", "PlantState", "RateGains", "RateLoop", "measure"]
+
+
+@dataclass(frozen=True)
+class RateGains:
+    """PX4 MC_*RATE_{P,I,D} (and K = 1); defaults are PX4's multicopter defaults."""
+
+    p: float
+    i: float
+    d: float
+    int_lim: float = 0.3
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    dt_s: float = 1.0 / 250.0                 # physics step [s]
+    actuator_tau_s: float = 0.03              # torque/thrust first-order lag [s]
+    roll_rate: RateGains = field(default_factory=lambda: RateGains(0.15, 0.2, 0.003))
+    pitch_rate: RateGains = field(default_factory=lambda: RateGains(0.15, 0.2, 0.003))
+    yaw_rate: RateGains = field(default_factory=lambda: RateGains(0.2, 0.1, 0.0))
+    ground_z_m: float = 0.0                   # NED z of the ground [m]
+
+
+@dataclass(frozen=True)
+class NoiseParams:
+    """1-sigma noise on reported telemetry (white, seeded by the caller's RNG)."""
+
+    attitude_rad: float = 0.002
+    rate_rad_s: float = 0.005
+    position_m: float = 0.01
+    velocity_m_s: float = 0.01
+
+
+@dataclass
+class PlantState:
+    steps: int = 0                  # fixed steps taken; t_s = steps * dt (no float drift)
+    t_s: float = 0.0
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    u: float = 0.0
+    v: float = 0.0
+    w: float = 0.0
+    p: float = 0.0
+    q: float = 0.0
+    r: float = 0.0
+    qw: float = 1.0
+    qx: float = 0.0
+    qy: float = 0.0
+    qz: float = 0.0
+    # actuator outputs (lagged): normalized torques and absolute thrust
+    a_roll: float = 0.0
+    a_pitch: float = 0.0
+    a_yaw: float = 0.0
+    a_thrust: float = 0.0
+    landed: bool = True
+
+    def copy(self) -> "PlantState":
+        return replace(self)
+
+
+class RateLoop:
+    """PX4-like body-rate controller (src/lib/rate_control/rate_control.cpp, K = 1)."""
+
+    def __init__(self, gains: tuple[RateGains, RateGains, RateGains]) -> None:
+        self.gains = gains
+        self.integral = [0.0, 0.0, 0.0]
+        self._prev_rate: tuple[float, float, float] | None = None
+
+    def reset(self) -> None:
+        self.integral = [0.0, 0.0, 0.0]
+        self._prev_rate = None
+
+    def update(self, rate: tuple[float, float, float], sp: tuple[float, float, float],
+               dt: float, landed: bool) -> tuple[float, float, float]:
+        prev = self._prev_rate or rate
+        self._prev_rate = rate
+        out = []
+        for i in range(3):
+            g = self.gains[i]
+            err = sp[i] - rate[i]
+            accel = (rate[i] - prev[i]) / dt
+            u = g.p * err + self.integral[i] - g.d * accel
+            out.append(max(-1.0, min(1.0, u)))
+            if not landed:
+                # PX4: integrate only while not saturated in the direction of the error
+                if not ((u >= 1.0 and err > 0) or (u <= -1.0 and err < 0)):
+                    # PX4 attenuates the I gain for large errors (i_factor); kept as PX4 does
+                    i_factor = max(0.0, 1.0 - (err / math.radians(400.0)) ** 2)
+                    self.integral[i] = max(-g.int_lim, min(g.int_lim, self.integral[i] + i_factor * g.i * err * dt))
+        return out[0], out[1], out[2]
+
+
+class Plant:
+    """The identified vehicle. ``step_*`` advance one fixed step of ``params.dt_s``."""
+
+    def __init__(self, model: Model, params: PlantParams | None = None,
+                 state: PlantState | None = None) -> None:
+        self.model = model
+        self.params = params or PlantParams()
+        self.state = state.copy() if state is not None else PlantState(z=self.params.ground_z_m)
+        self.rate_loop = RateLoop((self.params.roll_rate, self.params.pitch_rate, self.params.yaw_rate))
+        v = model.values()
+        self._c = (v["X_u"], v["X_q"], v["X_d"], v["M_u"], v["M_q"], v["M_d"],
+                   v["Y_v"], v["Y_p"], v["Y_d"], v["L_v"], v["L_p"], v["L_d"],
+                   v["N_r"], v["N_d"], v["Z_w"], v["Z_d"], model.g)
+        self._lag = 1.0 - math.exp(-self.params.dt_s / self.params.actuator_tau_s)
+        self.hover_thrust = model.hover_thrust
+
+    # ------------------------------------------------------------------ inputs
+
+    def step_torque(self, roll: float, pitch: float, yaw: float, thrust: float,
+                    wind_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        """Normalized torques in [-1, 1] and thrust in [0, 1] (PX4 actuator controls)."""
+        self._step(_clip1(roll), _clip1(pitch), _clip1(yaw), min(1.0, max(0.0, thrust)), wind_ned)
+
+    def step_rates(self, p_sp: float, q_sp: float, r_sp: float, thrust: float,
+                   wind_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[float, float, float]:
+        """Body-rate setpoints [rad/s] through the PX4-like rate loop; returns its torques."""
+        s = self.state
+        tr, tp, ty = self.rate_loop.update((s.p, s.q, s.r), (p_sp, q_sp, r_sp), self.params.dt_s, s.landed)
+        self.step_torque(tr, tp, ty, thrust, wind_ned)
+        return tr, tp, ty
+
+    # ------------------------------------------------------------------ dynamics
+
+    def _deriv(self, y: list[float], act: tuple[float, float, float, float],
+               wb: tuple[float, float, float]) -> list[float]:
+        (Xu, Xq, Xd, Mu, Mq, Md, Yv, Yp, Yd, Lv, Lp, Ld, Nr, Nd, Zw, Zd, g) = self._c
+        _, _, _, u, v, w, p, q, r, qw, qx, qy, qz = y
+        dr, dp, dy, T = act
+        ua, va, wa = u - wb[0], v - wb[1], w - wb[2]
+        gx = g * 2.0 * (qx * qz - qw * qy)
+        gy = g * 2.0 * (qy * qz + qw * qx)
+        gz = g * (qw * qw - qx * qx - qy * qy + qz * qz)
+        du = Xu * ua + Xq * q + Xd * dp + gx + r * v - q * w
+        dv = Yv * va + Yp * p + Yd * dr + gy + p * w - r * u
+        dw = Zw * wa + Zd * T + gz + q * u - p * v
+        dpp = Lv * va + Lp * p + Ld * dr
+        dq = Mu * ua + Mq * q + Md * dp
+        drr = Nr * r + Nd * dy
+        # position: R(q) [u v w]
+        xx, yy, zz = qx * qx, qy * qy, qz * qz
+        xy, xz, yz = qx * qy, qx * qz, qy * qz
+        wx, wy, wz = qw * qx, qw * qy, qw * qz
+        dx = (1 - 2 * (yy + zz)) * u + 2 * (xy - wz) * v + 2 * (xz + wy) * w
+        dyy = 2 * (xy + wz) * u + (1 - 2 * (xx + zz)) * v + 2 * (yz - wx) * w
+        dz = 2 * (xz - wy) * u + 2 * (yz + wx) * v + (1 - 2 * (xx + yy)) * w
+        # quaternion kinematics: q' = 0.5 q (x) [0, p, q, r]
+        dqw = 0.5 * (-qx * p - qy * q - qz * r)
+        dqx = 0.5 * (qw * p + qy * r - qz * q)
+        dqy = 0.5 * (qw * q + qz * p - qx * r)
+        dqz = 0.5 * (qw * r + qx * q - qy * p)
+        return [dx, dyy, dz, du, dv, dw, dpp, dq, drr, dqw, dqx, dqy, dqz]
+
+    def _step(self, roll: float, pitch: float, yaw: float, thrust: float,
+              wind_ned: tuple[float, float, float]) -> None:
+        s, dt, k = self.state, self.params.dt_s, self._lag
+        s.a_roll += (roll - s.a_roll) * k
+        s.a_pitch += (pitch - s.a_pitch) * k
+        s.a_yaw += (yaw - s.a_yaw) * k
+        s.a_thrust += (thrust - s.a_thrust) * k
+        act = (s.a_roll, s.a_pitch, s.a_yaw, s.a_thrust)
+        ground = self.params.ground_z_m
+        Zd, g = self._c[15], self._c[16]
+        if s.landed:
+            if Zd * s.a_thrust + g >= 0.0:  # thrust does not lift the weight: stays put
+                s.u = s.v = s.w = s.p = s.q = s.r = 0.0
+                s.z = ground
+                s.steps += 1
+                s.t_s = s.steps * dt
+                return
+            s.landed = False
+        wb = self._wind_body(wind_ned)
+        y0 = [s.x, s.y, s.z, s.u, s.v, s.w, s.p, s.q, s.r, s.qw, s.qx, s.qy, s.qz]
+        k1 = self._deriv(y0, act, wb)
+        k2 = self._deriv([a + 0.5 * dt * b for a, b in zip(y0, k1)], act, wb)
+        k3 = self._deriv([a + 0.5 * dt * b for a, b in zip(y0, k2)], act, wb)
+        k4 = self._deriv([a + dt * b for a, b in zip(y0, k3)], act, wb)
+        y = [a + dt / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(y0, k1, k2, k3, k4)]
+        n = math.sqrt(y[9] ** 2 + y[10] ** 2 + y[11] ** 2 + y[12] ** 2)
+        (s.x, s.y, s.z, s.u, s.v, s.w, s.p, s.q, s.r) = y[:9]
+        s.qw, s.qx, s.qy, s.qz = y[9] / n, y[10] / n, y[11] / n, y[12] / n
+        s.steps += 1
+        s.t_s = s.steps * dt
+        if s.z >= ground:
+            # touchdown: stop on the ground, level, keep heading
+            s.z = ground
+            _, _, yaw_now = self.euler()
+            s.qw, s.qx, s.qy, s.qz = math.cos(yaw_now / 2), 0.0, 0.0, math.sin(yaw_now / 2)
+            s.u = s.v = s.w = s.p = s.q = s.r = 0.0
+            if Zd * s.a_thrust + g >= 0.0:
+                s.landed = True
+                self.rate_loop.reset()
+
+    def _wind_body(self, wind_ned: tuple[float, float, float]) -> tuple[float, float, float]:
+        if wind_ned == (0.0, 0.0, 0.0):
+            return (0.0, 0.0, 0.0)
+        s = self.state
+        qw, qx, qy, qz = s.qw, s.qx, s.qy, s.qz
+        n, e, d = wind_ned
+        # R^T * wind
+        return (
+            (1 - 2 * (qy * qy + qz * qz)) * n + 2 * (qx * qy + qw * qz) * e + 2 * (qx * qz - qw * qy) * d,
+            2 * (qx * qy - qw * qz) * n + (1 - 2 * (qx * qx + qz * qz)) * e + 2 * (qy * qz + qw * qx) * d,
+            2 * (qx * qz + qw * qy) * n + 2 * (qy * qz - qw * qx) * e + (1 - 2 * (qx * qx + qy * qy)) * d,
+        )
+
+    # ------------------------------------------------------------------ outputs
+
+    def euler(self) -> tuple[float, float, float]:
+        """(roll, pitch, yaw) [rad], ZYX."""
+        s = self.state
+        qw, qx, qy, qz = s.qw, s.qx, s.qy, s.qz
+        roll = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (qw * qy - qz * qx))))
+        yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+        return roll, pitch, yaw
+
+    def ned_velocity(self) -> tuple[float, float, float]:
+        s = self.state
+        qw, qx, qy, qz, u, v, w = s.qw, s.qx, s.qy, s.qz, s.u, s.v, s.w
+        return (
+            (1 - 2 * (qy * qy + qz * qz)) * u + 2 * (qx * qy - qw * qz) * v + 2 * (qx * qz + qw * qy) * w,
+            2 * (qx * qy + qw * qz) * u + (1 - 2 * (qx * qx + qz * qz)) * v + 2 * (qy * qz - qw * qx) * w,
+            2 * (qx * qz - qw * qy) * u + 2 * (qy * qz + qw * qx) * v + (1 - 2 * (qx * qx + qy * qy)) * w,
+        )
+
+    def set_attitude(self, roll: float, pitch: float, yaw: float) -> None:
+        cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+        cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+        cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+        s = self.state
+        s.qw = cr * cp * cy + sr * sp * sy
+        s.qx = sr * cp * cy - cr * sp * sy
+        s.qy = cr * sp * cy + sr * cp * sy
+        s.qz = cr * cp * sy - sr * sp * cy
+
+    def set_hover(self, altitude_m: float, yaw: float = 0.0) -> None:
+        """Put the vehicle in trimmed hover ``altitude_m`` above the ground (for tests)."""
+        s = self.state
+        s.z = self.params.ground_z_m - altitude_m
+        s.u = s.v = s.w = s.p = s.q = s.r = 0.0
+        s.a_roll = s.a_pitch = s.a_yaw = 0.0
+        s.a_thrust = self.hover_thrust
+        s.landed = False
+        self.set_attitude(0.0, 0.0, yaw)
+        self.rate_loop.reset()
+
+    def vehicle_state(self) -> VehicleState:
+        s = self.state
+        roll, pitch, yaw = self.euler()
+        vn, ve, vd = self.ned_velocity()
+        return VehicleState(s.t_s, roll, pitch, yaw, s.p, s.q, s.r, s.x, s.y, s.z, vn, ve, vd)
+
+
+def measure(truth: VehicleState, rng: random.Random, noise: NoiseParams) -> VehicleState:
+    """Telemetry as a sensor/estimator would report it: truth plus seeded white noise."""
+    ga, gr, gp, gv = noise.attitude_rad, noise.rate_rad_s, noise.position_m, noise.velocity_m_s
+    n = rng.gauss
+    yaw = truth.yaw_rad + n(0.0, ga)
+    yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+    return VehicleState(
+        truth.t_s,
+        truth.roll_rad + n(0.0, ga), truth.pitch_rad + n(0.0, ga), yaw,
+        truth.p_rad_s + n(0.0, gr), truth.q_rad_s + n(0.0, gr), truth.r_rad_s + n(0.0, gr),
+        truth.x_m + n(0.0, gp), truth.y_m + n(0.0, gp), truth.z_m + n(0.0, gp),
+        truth.vx_m_s + n(0.0, gv), truth.vy_m_s + n(0.0, gv), truth.vz_m_s + n(0.0, gv),
+    )
+
+
+def _clip1(x: float) -> float:
+    return -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
