@@ -1,0 +1,79 @@
+"""Tracking and timing metrics (pure): doublet response figures and percentile statistics."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+__all__ = ["TrackingMetrics", "percentile", "tracking_metrics"]
+
+
+def percentile(values: Sequence[float], pct: float) -> float:
+    """Linear-interpolated percentile (numpy's default method), NaN when empty."""
+    if not values:
+        return math.nan
+    xs = sorted(values)
+    k = (len(xs) - 1) * pct / 100.0
+    lo, hi = math.floor(k), math.ceil(k)
+    return xs[lo] + (xs[hi] - xs[lo]) * (k - lo)
+
+
+@dataclass(frozen=True)
+class TrackingMetrics:
+    rms_error: float        # RMS of (filtered command - measured) over the excitation and recovery
+    overshoot_pct: float    # largest excursion past a commanded level, % of the doublet amplitude
+    rise_time_s: float      # 10 % -> 90 % of the first step
+
+    def as_dict(self) -> dict[str, float]:
+        return {"rms_error": self.rms_error, "overshoot_pct": self.overshoot_pct, "rise_time_s": self.rise_time_s}
+
+
+def tracking_metrics(t: Sequence[float], command: Sequence[float], filtered: Sequence[float],
+                     measured: Sequence[float]) -> TrackingMetrics:
+    """Figures of a reference doublet (or any piecewise-constant reference) response.
+
+    ``command`` is the raw piecewise-constant reference, ``filtered`` the command filter's
+    output the loop is asked to follow, ``measured`` the response, all sampled at ``t``.
+    Overshoot: for each constant segment with a non-zero level after a step, how far the
+    response goes past that level (in the step's direction) before the next step, relative to
+    the amplitude (largest |command|); the first step's 10-90 % rise time.
+    """
+    n = len(t)
+    if n == 0 or not (len(command) == len(filtered) == len(measured) == n):
+        return TrackingMetrics(math.nan, math.nan, math.nan)
+    err2 = [(f - m) ** 2 for f, m in zip(filtered, measured)]
+    rms = math.sqrt(sum(err2) / n)
+    amp = max(abs(c) for c in command)
+    if amp == 0.0:
+        return TrackingMetrics(rms, 0.0, math.nan)
+    # segments of constant command
+    seg_starts = [0] + [i for i in range(1, n) if command[i] != command[i - 1]] + [n]
+    overshoot = 0.0
+    for a, b in zip(seg_starts[:-1], seg_starts[1:]):
+        level = command[a]
+        prev = command[a - 1] if a > 0 else 0.0
+        step = level - prev
+        if step == 0.0:
+            continue
+        sign = 1.0 if step > 0 else -1.0
+        past = max(sign * (measured[i] - level) for i in range(a, b))
+        overshoot = max(overshoot, past / amp)
+    rise = math.nan
+    first = next((i for i in range(1, n) if command[i] != command[i - 1]), None)
+    if first is not None:
+        y0, y1 = measured[first - 1] if first > 0 else 0.0, command[first]
+        span = y1 - y0
+        t10 = t90 = None
+        for i in range(first, n):
+            frac = (measured[i] - y0) / span if span else 0.0
+            if t10 is None and frac >= 0.1:
+                t10 = t[i]
+            if frac >= 0.9:
+                t90 = t[i]
+                break
+            if i + 1 < n and command[i + 1] != command[first]:
+                break
+        if t10 is not None and t90 is not None:
+            rise = t90 - t10
+    return TrackingMetrics(rms, 100.0 * overshoot, rise)

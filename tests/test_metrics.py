@@ -1,0 +1,38 @@
+import math
+
+import numpy as np
+import pytest
+
+from antx_offboard.metrics import percentile, tracking_metrics
+
+
+def test_percentile_matches_numpy():
+    xs = list(np.random.default_rng(1).exponential(size=1001))
+    for p in (0, 50, 90, 99, 100):
+        assert percentile(xs, p) == pytest.approx(np.percentile(xs, p))
+    assert math.isnan(percentile([], 50))
+
+
+def test_first_order_step_has_no_overshoot_and_known_rise_time():
+    # y = A (1 - exp(-t/tau)): 10-90 % rise time = tau ln 9 (hand calculation)
+    tau, A = 0.5, 0.5
+    t = np.arange(0, 5, 0.001)
+    cmd = np.full_like(t, A)
+    cmd[0] = 0.0
+    y = A * (1 - np.exp(-t / tau))
+    m = tracking_metrics(t, cmd, y, y)
+    assert m.overshoot_pct == pytest.approx(0.0, abs=1e-9)
+    assert m.rise_time_s == pytest.approx(tau * math.log(9), abs=0.002)
+    assert m.rms_error == 0.0
+
+
+def test_second_order_overshoot_matches_formula():
+    # underdamped step: overshoot = exp(-zeta pi / sqrt(1 - zeta^2))
+    zeta, wn, A = 0.5, 4.0, 0.5
+    t = np.arange(0, 6, 0.0005)
+    wd = wn * math.sqrt(1 - zeta**2)
+    y = A * (1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t)))
+    cmd = np.full_like(t, A)
+    cmd[0] = 0.0
+    m = tracking_metrics(t, cmd, cmd, y)
+    assert m.overshoot_pct == pytest.approx(100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2)), rel=1e-3)
