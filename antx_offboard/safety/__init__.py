@@ -1,1 +1,34 @@
-"""safety (see DESIGN.md)."""
+"""Safety interlocks (pure): ``evaluate(SafetyInput, SafetyLimits) -> Verdict``, never raises.
+
+Shaped like PX4's failsafe framework: an :class:`Action` enum where the stronger action wins
+(NONE < WARN < HOLD < HANDBACK < LAND < STOP), one evaluation per tick with time as an input,
+and a :class:`Latch` the daemon carries so that an abort or hand-back never de-escalates.
+See :mod:`antx_offboard.safety.interlocks` for every kind, its quantity, unit, limit, action
+and the at-limit rule (strictly beyond the limit trips; equal does not).
+"""
+
+from .interlocks import (
+    ACTION_OF_KIND,
+    NOMINAL,
+    Action,
+    Event,
+    SafetyInput,
+    Verdict,
+    evaluate,
+    px4_mode_name,
+)
+from .latch import Latch, latch, new_events
+
+__all__ = [
+    "ACTION_OF_KIND",
+    "NOMINAL",
+    "Action",
+    "Event",
+    "Latch",
+    "SafetyInput",
+    "Verdict",
+    "evaluate",
+    "latch",
+    "new_events",
+    "px4_mode_name",
+]
