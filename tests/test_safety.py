@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from antx_offboard.config import SafetyLimits
+from antx_offboard.config import SafetyLimits, config_from_dict
+from antx_offboard.errors import ConfigError
 from antx_offboard.safety import (
     ACTION_OF_KIND,
     NOMINAL,
@@ -24,6 +25,7 @@ from antx_offboard.safety import (
     Latch,
     SafetyInput,
     Verdict,
+    apply_overrides,
     evaluate,
     latch,
     new_events,
@@ -486,6 +488,61 @@ def test_scenario_latch_reports_each_kind_once_and_holds_the_strongest_action():
 def test_latch_update_on_a_quiet_tick_returns_the_same_object():
     s = Latch()
     assert s.update(NOMINAL) is s
+
+
+# --------------------------------------------------------------------------- overrides
+
+
+def test_overrides_replace_the_named_limits_only():
+    got = apply_overrides(LIMITS, {"tilt_soft_deg": 20, "rate_hard_deg_s": 500.0})
+    assert got == dataclasses.replace(LIMITS, tilt_soft_deg=20.0, rate_hard_deg_s=500.0)
+    assert isinstance(got.tilt_soft_deg, float)
+    # and evaluate() uses them: 25 deg now trips the soft tilt
+    v = evaluate(inp(hover(roll_rad=math.radians(25.0))), got)
+    assert event(v, "tilt_soft").limit == math.radians(20.0)
+
+
+def test_no_overrides_return_the_limits_unchanged():
+    assert apply_overrides(LIMITS, {}) is LIMITS and apply_overrides(LIMITS, None) is LIMITS
+
+
+@pytest.mark.parametrize("overrides, field, problem", [
+    ({"tilt_sofft_deg": 20.0}, "tilt_sofft_deg", "unknown safety limit"),
+    ({"tilt_soft_deg": "steep"}, "tilt_soft_deg", "expected a number"),
+    ({"tilt_soft_deg": True}, "tilt_soft_deg", "expected a number"),
+    ({"geofence_xy_m": math.nan}, "geofence_xy_m", "must be finite"),
+    ({"tilt_hard_deg": 95.0}, "tilt_hard_deg", "above the maximum 90.0 deg"),
+    ({"telemetry_timeout_s": 0.0}, "telemetry_timeout_s", "below the minimum"),
+    ({"tilt_soft_deg": 50.0}, "tilt_soft_deg", "must be less than tilt_hard_deg"),
+    ({"tilt_hard_deg": 30.0}, "tilt_hard_deg", "must be greater than tilt_soft_deg"),
+    ({"rate_soft_deg_s": 400.0}, "rate_soft_deg_s", "must be less than rate_hard_deg_s"),
+    ({"speed_hard_m_s": 2.0}, "speed_hard_m_s", "must be greater than speed_soft_m_s"),
+    ({"altitude_min_m": 25.0}, "altitude_min_m", "must be less than altitude_max_m"),
+    ({"battery_land_pct": 40.0}, "battery_land_pct", "must be less than battery_warn_pct"),
+    ({"tilt_soft_deg": 50.0, "tilt_hard_deg": 40.0}, "tilt_hard_deg", "must be greater"),
+])
+def test_bad_overrides_error_in_one_line_naming_the_field(overrides, field, problem):
+    with pytest.raises(ConfigError) as exc:
+        apply_overrides(LIMITS, overrides, source="configs/experiments/long_sweep.yaml")
+    msg = str(exc.value)
+    assert msg.startswith(f"configs/experiments/long_sweep.yaml: limits.{field}: "), msg
+    assert problem in msg and "\n" not in msg
+
+
+def test_overrides_apply_the_same_consistency_rules_as_the_config_loader():
+    for name, f in ((f.name, f) for f in dataclasses.fields(SafetyLimits)):
+        for value in (f.metadata["lo"], f.metadata["hi"]):
+            try:
+                config_from_dict({"safety": {**dataclasses.asdict(LIMITS), name: value}})
+                ok_config = True
+            except ConfigError:
+                ok_config = False
+            try:
+                apply_overrides(LIMITS, {name: value})
+                ok_override = True
+            except ConfigError:
+                ok_override = False
+            assert ok_config == ok_override, (name, value)
 
 
 # --------------------------------------------------------------------------- boundaries, cost

@@ -18,15 +18,18 @@ from .interlocks import (
     px4_mode_name,
 )
 from .latch import Latch, latch, new_events
+from .overrides import SOFT_HARD_PAIRS, apply_overrides
 
 __all__ = [
     "ACTION_OF_KIND",
     "NOMINAL",
+    "SOFT_HARD_PAIRS",
     "Action",
     "Event",
     "Latch",
     "SafetyInput",
     "Verdict",
+    "apply_overrides",
     "evaluate",
     "latch",
     "new_events",
