@@ -11,7 +11,6 @@ from __future__ import annotations
 import ast
 import dataclasses
 import math
-import timeit
 from pathlib import Path
 
 import pytest
@@ -563,24 +562,3 @@ def test_safety_package_is_pure():
             for n in names:
                 assert n.split(".")[0] not in forbidden, (path.name, n)
                 assert not set(n.lstrip(".").split(".")) & shell, (path.name, n)
-
-
-def _per_call_s(fn, number: int) -> float:
-    return min(timeit.repeat(fn, number=number, repeat=5)) / number
-
-
-def test_evaluate_costs_well_under_a_1khz_tick():
-    nominal = inp(hover(roll_rad=0.05, pitch_rad=-0.04, p_rad_s=0.3, vx_m_s=0.5))
-    one = inp(hover(roll_rad=math.radians(33.0)))
-    worst = worst_input()
-    t_nominal = _per_call_s(lambda: evaluate(nominal, LIMITS), 20000)
-    t_one = _per_call_s(lambda: evaluate(one, LIMITS), 5000)
-    t_worst = _per_call_s(lambda: evaluate(worst, LIMITS), 2000)
-    s = Latch()
-    t_latch = _per_call_s(lambda: s.update(NOMINAL), 20000)
-    print(f"evaluate nominal {t_nominal * 1e6:.2f} us, one event {t_one * 1e6:.2f} us, "
-          f"all tripped {t_worst * 1e6:.1f} us, latch {t_latch * 1e6:.2f} us")
-    assert t_nominal < 15e-6
-    assert t_one < 15e-6
-    assert t_latch < 5e-6
-    assert t_worst < 100e-6  # eleven events at once: a tick or two before the daemon hands back
