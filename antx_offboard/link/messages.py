@@ -1,0 +1,499 @@
+"""Typed MAVLink messages: frozen dataclasses with SI units in the field names.
+
+Every message carries the envelope fields of :class:`Message`:
+
+- ``sysid``, ``compid``, ``seq``: the sender and its MAVLink sequence number;
+- ``rx_time_ns``: monotonic receive time [ns], stamped by the shell when the bytes arrived
+  (the codec never reads a clock: the caller passes it in);
+- ``raw``: the exact MAVLink frame as received (for the flight log's raw channel). Not part of
+  ``repr`` or equality.
+
+Fields are keyword-only. Values the sender marks as unknown (``-1``, ``UINT16_MAX``, ``INT16_MAX``
+in the MAVLink definitions) are ``None``, never a sentinel number, so a check like
+``battery_pct < limit`` cannot be fooled by ``-1``.
+
+Vehicle times: ``time_boot_s`` [s] from ``time_boot_ms``, ``time_usec`` kept as an integer [us]
+where the message has it (ODOMETRY, HOME_POSITION, ...), both as sent by the vehicle.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from . import px4_mode
+
+__all__ = [
+    "Message",
+    "RawMessage",
+    "Heartbeat",
+    "Attitude",
+    "AttitudeQuaternion",
+    "LocalPosition",
+    "Odometry",
+    "AttitudeTarget",
+    "SysStatus",
+    "BatteryStatus",
+    "ExtendedSysState",
+    "CommandAck",
+    "StatusText",
+    "ParamValue",
+    "HomePosition",
+    "AutopilotVersion",
+    "Timesync",
+    "Ping",
+    "MavResult",
+    "MavSeverity",
+    "LandedState",
+    "MavType",
+    "MavAutopilot",
+    "MavState",
+]
+
+
+class MavResult(enum.IntEnum):
+    """``MAV_RESULT`` (COMMAND_ACK.result)."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+    IN_PROGRESS = 5
+    CANCELLED = 6
+    COMMAND_LONG_ONLY = 7
+    COMMAND_INT_ONLY = 8
+    COMMAND_UNSUPPORTED_MAV_FRAME = 9
+
+
+class MavSeverity(enum.IntEnum):
+    """``MAV_SEVERITY`` (STATUSTEXT.severity), RFC-5424 order: lower is more severe."""
+
+    EMERGENCY = 0
+    ALERT = 1
+    CRITICAL = 2
+    ERROR = 3
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+    DEBUG = 7
+
+
+class LandedState(enum.IntEnum):
+    """``MAV_LANDED_STATE`` (EXTENDED_SYS_STATE.landed_state)."""
+
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class MavType(enum.IntEnum):
+    """The ``MAV_TYPE`` values this project meets (HEARTBEAT.type)."""
+
+    GENERIC = 0
+    QUADROTOR = 2
+    GCS = 6
+    HEXAROTOR = 13
+    OCTOROTOR = 14
+    ONBOARD_CONTROLLER = 18
+
+
+class MavAutopilot(enum.IntEnum):
+    """The ``MAV_AUTOPILOT`` values this project meets (HEARTBEAT.autopilot)."""
+
+    GENERIC = 0
+    ARDUPILOTMEGA = 3
+    INVALID = 8
+    PX4 = 12
+
+
+class MavState(enum.IntEnum):
+    """``MAV_STATE`` (HEARTBEAT.system_status)."""
+
+    UNINIT = 0
+    BOOT = 1
+    CALIBRATING = 2
+    STANDBY = 3
+    ACTIVE = 4
+    CRITICAL = 5
+    EMERGENCY = 6
+    POWEROFF = 7
+    FLIGHT_TERMINATION = 8
+
+
+def _enum_name(enum_cls: type[enum.IntEnum], value: int) -> str:
+    try:
+        return enum_cls(value).name
+    except ValueError:
+        return str(value)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Message:
+    """Envelope shared by every received message."""
+
+    msg_id: ClassVar[int] = -1
+    sysid: int = 0
+    compid: int = 0
+    seq: int = 0
+    rx_time_ns: int = 0
+    raw: bytes = field(default=b"", repr=False, compare=False)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RawMessage(Message):
+    """A message without a typed decoder here (or unknown to the dialect): id, name and bytes.
+
+    ``known`` is False for ids the ``common`` dialect does not define (its CRC could not be
+    checked). ``antx_offboard.link.codec.fields_of`` decodes a known one to a dict on demand.
+    """
+
+    id: int = -1
+    name: str = ""
+    known: bool = True
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Heartbeat(Message):
+    """HEARTBEAT (0). ``custom_mode`` is PX4's ``main << 16 | sub << 24``."""
+
+    msg_id: ClassVar[int] = 0
+    type: int = 0
+    autopilot: int = 0
+    base_mode: int = 0
+    custom_mode: int = 0
+    system_status: int = 0
+    mavlink_version: int = 3
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & px4_mode.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def custom_mode_enabled(self) -> bool:
+        return bool(self.base_mode & px4_mode.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+
+    @property
+    def main_mode(self) -> int:
+        return (self.custom_mode >> 16) & 0xFF
+
+    @property
+    def sub_mode(self) -> int:
+        return (self.custom_mode >> 24) & 0xFF
+
+    @property
+    def mode_name(self) -> str:
+        """``"OFFBOARD"``, ``"AUTO.LOITER"``, ... (PX4 naming)."""
+        return px4_mode.mode_name(self.custom_mode)
+
+    @property
+    def is_offboard(self) -> bool:
+        return self.main_mode == px4_mode.MainMode.OFFBOARD
+
+    @property
+    def is_gcs(self) -> bool:
+        return self.type == MavType.GCS
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Attitude(Message):
+    """ATTITUDE (30): ZYX Euler angles [rad] and FRD body rates [rad/s]."""
+
+    msg_id: ClassVar[int] = 30
+    time_boot_s: float = 0.0
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    yaw_rad: float = 0.0
+    p_rad_s: float = 0.0
+    q_rad_s: float = 0.0
+    r_rad_s: float = 0.0
+
+
+def _quat_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """Hamilton quaternion (body->NED) -> ZYX (roll, pitch, yaw) [rad]."""
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    s = 2.0 * (w * y - z * x)
+    pitch = math.asin(max(-1.0, min(1.0, s)))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class AttitudeQuaternion(Message):
+    """ATTITUDE_QUATERNION (31): body->NED quaternion (w, x, y, z) and body rates [rad/s]."""
+
+    msg_id: ClassVar[int] = 31
+    time_boot_s: float = 0.0
+    qw: float = 1.0
+    qx: float = 0.0
+    qy: float = 0.0
+    qz: float = 0.0
+    p_rad_s: float = 0.0
+    q_rad_s: float = 0.0
+    r_rad_s: float = 0.0
+
+    @property
+    def euler_rad(self) -> tuple[float, float, float]:
+        """(roll, pitch, yaw) [rad], ZYX."""
+        return _quat_to_euler(self.qw, self.qx, self.qy, self.qz)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LocalPosition(Message):
+    """LOCAL_POSITION_NED (32): NED position [m] and velocity [m/s]."""
+
+    msg_id: ClassVar[int] = 32
+    time_boot_s: float = 0.0
+    x_m: float = 0.0
+    y_m: float = 0.0
+    z_m: float = 0.0
+    vx_m_s: float = 0.0
+    vy_m_s: float = 0.0
+    vz_m_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Odometry(Message):
+    """ODOMETRY (331). Position in ``frame_id``, velocity in ``child_frame_id`` (MAV_FRAME)."""
+
+    msg_id: ClassVar[int] = 331
+    time_usec: int = 0
+    frame_id: int = 0
+    child_frame_id: int = 0
+    x_m: float = 0.0
+    y_m: float = 0.0
+    z_m: float = 0.0
+    qw: float = 1.0
+    qx: float = 0.0
+    qy: float = 0.0
+    qz: float = 0.0
+    vx_m_s: float = 0.0
+    vy_m_s: float = 0.0
+    vz_m_s: float = 0.0
+    p_rad_s: float = 0.0
+    q_rad_s: float = 0.0
+    r_rad_s: float = 0.0
+    reset_counter: int = 0
+    estimator_type: int = 0
+    quality_pct: int = 0
+
+    @property
+    def time_s(self) -> float:
+        return self.time_usec * 1e-6
+
+    @property
+    def euler_rad(self) -> tuple[float, float, float]:
+        return _quat_to_euler(self.qw, self.qx, self.qy, self.qz)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class AttitudeTarget(Message):
+    """ATTITUDE_TARGET (83): the setpoint the vehicle is tracking (its echo of ours)."""
+
+    msg_id: ClassVar[int] = 83
+    time_boot_s: float = 0.0
+    type_mask: int = 0
+    qw: float = 1.0
+    qx: float = 0.0
+    qy: float = 0.0
+    qz: float = 0.0
+    roll_rate_rad_s: float = 0.0
+    pitch_rate_rad_s: float = 0.0
+    yaw_rate_rad_s: float = 0.0
+    thrust: float = 0.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SysStatus(Message):
+    """SYS_STATUS (1). ``None`` where the autopilot reports "not sent"."""
+
+    msg_id: ClassVar[int] = 1
+    battery_pct: float | None = None
+    voltage_v: float | None = None
+    current_a: float | None = None
+    sensors_present: int = 0
+    sensors_enabled: int = 0
+    sensors_health: int = 0
+    load_pct: float = 0.0
+    drop_rate_comm_pct: float = 0.0
+    errors_comm: int = 0
+
+    def sensor_healthy(self, bit: int) -> bool | None:
+        """Health of ``MAV_SYS_STATUS_SENSOR`` bit(s): None if not present or not enabled."""
+        if not (self.sensors_present & bit) or not (self.sensors_enabled & bit):
+            return None
+        return (self.sensors_health & bit) == bit
+
+    @property
+    def unhealthy_sensors(self) -> int:
+        """Bits that are present and enabled but not healthy."""
+        return self.sensors_present & self.sensors_enabled & ~self.sensors_health
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BatteryStatus(Message):
+    """BATTERY_STATUS (147). ``None`` where the autopilot reports "unknown"."""
+
+    msg_id: ClassVar[int] = 147
+    battery_id: int = 0
+    battery_function: int = 0
+    battery_type: int = 0
+    temperature_c: float | None = None
+    cell_voltages_v: tuple[float, ...] = ()
+    voltage_v: float | None = None
+    current_a: float | None = None
+    consumed_mah: float | None = None
+    energy_consumed_j: float | None = None
+    remaining_pct: float | None = None
+    time_remaining_s: float | None = None
+    charge_state: int = 0
+    fault_bitmask: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ExtendedSysState(Message):
+    """EXTENDED_SYS_STATE (245)."""
+
+    msg_id: ClassVar[int] = 245
+    vtol_state: int = 0
+    landed_state: int = 0
+
+    @property
+    def landed_state_name(self) -> str:
+        return _enum_name(LandedState, self.landed_state)
+
+    @property
+    def on_ground(self) -> bool:
+        return self.landed_state == LandedState.ON_GROUND
+
+    @property
+    def in_air(self) -> bool:
+        return self.landed_state in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class CommandAck(Message):
+    """COMMAND_ACK (77). ``target_*`` are 0 when the sender leaves the extension fields out."""
+
+    msg_id: ClassVar[int] = 77
+    command: int = 0
+    result: int = 0
+    progress: int = 0
+    result_param2: int = 0
+    target_system: int = 0
+    target_component: int = 0
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == MavResult.ACCEPTED
+
+    @property
+    def in_progress(self) -> bool:
+        return self.result == MavResult.IN_PROGRESS
+
+    @property
+    def result_name(self) -> str:
+        return _enum_name(MavResult, self.result)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class StatusText(Message):
+    """STATUSTEXT (253). Long texts come in 50-character chunks sharing a non-zero ``id``.
+
+    The link reassembles them: chunks are delivered with ``complete=False`` and their own text,
+    and the last chunk is delivered with ``complete=True`` and the whole reassembled ``text``.
+    A single-chunk message (``id == 0``) is ``complete`` at once.
+    """
+
+    msg_id: ClassVar[int] = 253
+    severity: int = MavSeverity.INFO
+    text: str = ""
+    id: int = 0
+    chunk_seq: int = 0
+    complete: bool = True
+
+    @property
+    def severity_name(self) -> str:
+        return _enum_name(MavSeverity, self.severity)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ParamValue(Message):
+    """PARAM_VALUE (22). ``value`` is decoded per ``param_type``.
+
+    PX4 packs integer parameters *bytewise* into the float field (MAVLink parameter protocol,
+    MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), so an INT32 value is the float's bit pattern;
+    ``value`` is then that ``int``. ``wire_value`` is the float exactly as sent.
+    """
+
+    msg_id: ClassVar[int] = 22
+    name: str = ""
+    value: float | int = 0.0
+    wire_value: float = 0.0
+    param_type: int = 0
+    count: int = 0
+    index: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class HomePosition(Message):
+    """HOME_POSITION (242): geodetic home and its position in the local NED frame."""
+
+    msg_id: ClassVar[int] = 242
+    latitude_deg: float = 0.0
+    longitude_deg: float = 0.0
+    altitude_m: float = 0.0
+    x_m: float = 0.0
+    y_m: float = 0.0
+    z_m: float = 0.0
+    time_usec: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class AutopilotVersion(Message):
+    """AUTOPILOT_VERSION (148)."""
+
+    msg_id: ClassVar[int] = 148
+    capabilities: int = 0
+    flight_sw_version: int = 0
+    middleware_sw_version: int = 0
+    os_sw_version: int = 0
+    board_version: int = 0
+    vendor_id: int = 0
+    product_id: int = 0
+    uid: int = 0
+    flight_custom_version: bytes = b""
+
+    @property
+    def flight_sw_version_str(self) -> str:
+        """``"1.14.3"`` (+ ``"-dev"``-style type suffix if not a release)."""
+        v = self.flight_sw_version
+        major, minor, patch, kind = (v >> 24) & 0xFF, (v >> 16) & 0xFF, (v >> 8) & 0xFF, v & 0xFF
+        suffix = {255: "", 0: "-dev", 64: "-alpha", 128: "-beta", 192: "-rc"}.get(kind, f"-{kind}")
+        return f"{major}.{minor}.{patch}{suffix}"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Timesync(Message):
+    """TIMESYNC (111). ``tc1 == 0``: a request; otherwise the reply to our ``ts1`` [ns]."""
+
+    msg_id: ClassVar[int] = 111
+    tc1_ns: int = 0
+    ts1_ns: int = 0
+    target_system: int = 0
+    target_component: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Ping(Message):
+    """PING (4). ``target_system == 0``: a request; otherwise a reply."""
+
+    msg_id: ClassVar[int] = 4
+    time_usec: int = 0
+    ping_seq: int = 0
+    target_system: int = 0
+    target_component: int = 0
