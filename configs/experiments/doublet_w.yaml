@@ -1,0 +1,16 @@
+# Tracking test (thesis section 4.3): a 0.5 m/s doublet on the vertical velocity w reference,
+# as flown on the ANT-X; the NDI loops track the first-order filtered command.
+name: doublet_w
+description: 0.5 m/s doublet on the vertical velocity w reference (3 s each way)
+axis: vertical
+channel: w
+injection: reference
+trim: hover_hold
+signal:
+  type: doublet
+  pulse_s: 3.0              # A for 3 s, then -A for 3 s: up 0.5 m/s, then down
+amplitude: -0.5            # m/s on the body w reference; w is down, so climb first
+settle_s: 3.0
+recover_s: 6.0
+limits:
+  speed_soft_m_s: 1.5
