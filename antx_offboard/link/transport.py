@@ -1,0 +1,469 @@
+"""asyncio byte transports for MAVLink: UDP in, UDP out, TCP client, serial tty.
+
+Every transport has the same small surface (:class:`Transport`): ``send(bytes)`` (non-blocking),
+an ``on_bytes(data, rx_time_ns)`` callback fed from the event loop with the monotonic time the
+bytes arrived, ``close()``, and :class:`TransportStats`. Socket errors are never swallowed: each
+one is counted, kept as ``last_error``, handed to the optional ``on_error`` callback and logged
+(first occurrence of each kind at WARNING). A TCP or serial link that dies calls ``on_lost``.
+
+- **udpin** binds ``host:port`` and replies to the address that sent to it last, like mavutil's
+  ``udpin`` (PX4 SITL sends its offboard stream to 14540 from its own port). Before anyone has
+  sent, ``send`` has no peer: the frame is dropped and counted in ``tx_no_peer``.
+- **udpout** sends to a fixed ``host:port`` from an ephemeral local port and accepts replies.
+- **tcp** is a client; a connection failure raises :class:`LinkError`; no reconnect.
+- **serial** opens the tty with ``os.open`` in termios raw mode (8N1, no flow control) and reads
+  it with ``loop.add_reader``; no extra dependency. Writes that would block are queued (bounded)
+  and flushed with ``loop.add_writer``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import errno
+import logging
+import os
+import socket
+import termios
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from ..errors import LinkError
+from .connection import Endpoint, EndpointKind, parse_endpoint
+
+__all__ = [
+    "Transport",
+    "TransportStats",
+    "open_transport",
+    "OnBytes",
+    "OnError",
+    "OnLost",
+]
+
+log = logging.getLogger(__name__)
+
+OnBytes = Callable[[bytes, int], None]
+"""``on_bytes(data, rx_time_ns)``: called in the event loop for every datagram / read."""
+OnError = Callable[[BaseException], None]
+OnLost = Callable[["BaseException | None"], None]
+
+_SERIAL_TX_LIMIT = 1 << 16  # bytes queued for a slow tty before frames are dropped
+
+
+@dataclass(frozen=True, slots=True)
+class TransportStats:
+    """Byte-level counters of one transport."""
+
+    bytes_rx: int = 0
+    bytes_tx: int = 0
+    reads: int = 0
+    """Datagrams (UDP) or read() calls (TCP, serial) that delivered bytes."""
+    writes: int = 0
+    errors: int = 0
+    """Socket/tty errors (send or receive side) reported by the OS."""
+    tx_no_peer: int = 0
+    """udpin: frames dropped because nobody has sent to us yet."""
+    tx_dropped: int = 0
+    """Frames dropped because the transport was closed or its write queue was full."""
+    last_error: str = ""
+
+
+class Transport:
+    """Base class: counters, callbacks, lifecycle. Use :func:`open_transport` to make one."""
+
+    is_datagram: bool = False
+
+    def __init__(self, endpoint: Endpoint, on_bytes: OnBytes, *, on_error: OnError | None,
+                 on_lost: OnLost | None, clock_ns: Callable[[], int]) -> None:
+        self.endpoint = endpoint
+        self._on_bytes = on_bytes
+        self._on_error = on_error
+        self._on_lost = on_lost
+        self._clock_ns = clock_ns
+        self._closed = False
+        self._closed_event = asyncio.Event()
+        self._lost_exc: BaseException | None = None
+        self._seen_errors: set[tuple[str, int | None]] = set()
+        self.bytes_rx = 0
+        self.bytes_tx = 0
+        self.reads = 0
+        self.writes = 0
+        self.errors = 0
+        self.tx_no_peer = 0
+        self.tx_dropped = 0
+        self.last_error = ""
+
+    # --- public surface ------------------------------------------------------------------------
+
+    def send(self, data: bytes) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Close the transport (idempotent). ``on_lost`` is not called for a requested close."""
+        if self._closed:
+            return
+        self._closed = True
+        self._on_lost = None
+        self._do_close()
+        self._closed_event.set()
+
+    async def wait_closed(self) -> BaseException | None:
+        """Wait until closed (by us or by the peer); returns the error that ended it, if any."""
+        await self._closed_event.wait()
+        return self._lost_exc
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def local_address(self) -> Any:  # pragma: no cover - overridden
+        return None
+
+    @property
+    def peer(self) -> Any:
+        return None
+
+    @property
+    def stats(self) -> TransportStats:
+        return TransportStats(bytes_rx=self.bytes_rx, bytes_tx=self.bytes_tx, reads=self.reads,
+                              writes=self.writes, errors=self.errors, tx_no_peer=self.tx_no_peer,
+                              tx_dropped=self.tx_dropped, last_error=self.last_error)
+
+    def __repr__(self) -> str:
+        state = "closed" if self._closed else "open"
+        return f"<{type(self).__name__} {self.endpoint} local={self.local_address} {state}>"
+
+    # --- for subclasses ------------------------------------------------------------------------
+
+    def _do_close(self) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _deliver(self, data: bytes) -> None:
+        t = self._clock_ns()
+        self.bytes_rx += len(data)
+        self.reads += 1
+        self._on_bytes(data, t)
+
+    def _error(self, exc: BaseException, where: str) -> None:
+        self.errors += 1
+        self.last_error = f"{where}: {exc}"
+        key = (type(exc).__name__, getattr(exc, "errno", None))
+        if key not in self._seen_errors:
+            self._seen_errors.add(key)
+            log.warning("%s: %s error: %s (counted; further ones of this kind are not logged)",
+                        self.endpoint, where, exc)
+        if self._on_error is not None:
+            self._on_error(exc)
+
+    def _lost(self, exc: BaseException | None) -> None:
+        """The peer or the OS ended the link."""
+        if self._closed:
+            return
+        if exc is not None:
+            self._error(exc, "link")
+        self._lost_exc = exc if exc is not None else LinkError(f"{self.endpoint}: link closed by peer")
+        cb = self._on_lost
+        self._closed = True
+        self._on_lost = None
+        self._do_close()
+        self._closed_event.set()
+        if cb is not None:
+            cb(self._lost_exc)
+
+
+# --- UDP ----------------------------------------------------------------------------------------
+
+class _DatagramProtocol(asyncio.DatagramProtocol):
+    def __init__(self, owner: "_UdpTransport") -> None:
+        self.owner = owner
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        self.owner._datagram(data, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        # asyncio routes both failed sendto() and ICMP errors (e.g. ECONNREFUSED) here.
+        self.owner._error(exc, "socket")
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if exc is not None:
+            self.owner._lost(exc)
+
+
+class _UdpTransport(Transport):
+    is_datagram = True
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._tr: asyncio.DatagramTransport | None = None
+        self._peer: Any = None
+        self._fixed_peer = False
+
+    async def _open(self) -> None:
+        ep = self.endpoint
+        loop = asyncio.get_running_loop()
+        try:
+            if ep.kind is EndpointKind.UDPIN:
+                family = socket.AF_INET6 if ":" in ep.host else socket.AF_INET
+                tr, _ = await loop.create_datagram_endpoint(
+                    lambda: _DatagramProtocol(self), local_addr=(ep.host, ep.port), family=family)
+            else:
+                infos = await loop.getaddrinfo(ep.host, ep.port, type=socket.SOCK_DGRAM)
+                if not infos:
+                    raise OSError(f"cannot resolve {ep.host!r}")
+                family, _, _, _, addr = infos[0]
+                local = ("::", 0) if family == socket.AF_INET6 else ("0.0.0.0", 0)
+                tr, _ = await loop.create_datagram_endpoint(
+                    lambda: _DatagramProtocol(self), local_addr=local, family=family)
+                self._peer = addr
+                self._fixed_peer = True
+        except OSError as exc:
+            what = "cannot bind" if ep.kind is EndpointKind.UDPIN else "cannot open"
+            raise LinkError(f"{ep}: {what}: {exc}") from exc
+        self._tr = tr  # type: ignore[assignment]
+
+    def _datagram(self, data: bytes, addr: Any) -> None:
+        if not self._fixed_peer:
+            self._peer = addr  # reply to whoever talked to us last (mavutil udpin)
+        self._deliver(data)
+
+    def send(self, data: bytes) -> None:
+        if self._closed or self._tr is None:
+            self.tx_dropped += 1
+            return
+        if self._peer is None:
+            self.tx_no_peer += 1
+            return
+        self._tr.sendto(data, self._peer)  # OSErrors come back through error_received
+        self.bytes_tx += len(data)
+        self.writes += 1
+
+    def _do_close(self) -> None:
+        if self._tr is not None:
+            self._tr.close()
+
+    @property
+    def local_address(self) -> Any:
+        return None if self._tr is None else self._tr.get_extra_info("sockname")
+
+    @property
+    def peer(self) -> Any:
+        return self._peer
+
+
+# --- TCP ----------------------------------------------------------------------------------------
+
+class _StreamProtocol(asyncio.Protocol):
+    def __init__(self, owner: "_TcpTransport") -> None:
+        self.owner = owner
+
+    def data_received(self, data: bytes) -> None:
+        self.owner._deliver(data)
+
+    def eof_received(self) -> bool | None:
+        return False  # close; connection_lost follows
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.owner._lost(exc)
+
+
+class _TcpTransport(Transport):
+    is_datagram = False
+
+    def __init__(self, *args: Any, connect_timeout_s: float = 5.0, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._tr: asyncio.Transport | None = None
+        self._connect_timeout_s = connect_timeout_s
+
+    async def _open(self) -> None:
+        ep = self.endpoint
+        loop = asyncio.get_running_loop()
+        try:
+            tr, _ = await asyncio.wait_for(
+                loop.create_connection(lambda: _StreamProtocol(self), ep.host, ep.port),
+                self._connect_timeout_s)
+        except asyncio.TimeoutError as exc:
+            raise LinkError(f"{ep}: cannot connect: no answer within "
+                            f"{self._connect_timeout_s:g} s") from exc
+        except OSError as exc:
+            raise LinkError(f"{ep}: cannot connect: {exc}") from exc
+        sock = tr.get_extra_info("socket")
+        if sock is not None:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._tr = tr
+
+    def send(self, data: bytes) -> None:
+        if self._closed or self._tr is None or self._tr.is_closing():
+            self.tx_dropped += 1
+            return
+        self._tr.write(data)
+        self.bytes_tx += len(data)
+        self.writes += 1
+
+    def _do_close(self) -> None:
+        if self._tr is not None:
+            self._tr.close()
+
+    @property
+    def local_address(self) -> Any:
+        return None if self._tr is None else self._tr.get_extra_info("sockname")
+
+    @property
+    def peer(self) -> Any:
+        return None if self._tr is None else self._tr.get_extra_info("peername")
+
+
+# --- serial -------------------------------------------------------------------------------------
+
+def _set_raw(fd: int, baud: int, device: str) -> None:
+    """termios raw mode, 8N1, no flow control, non-blocking reads (VMIN = VTIME = 0)."""
+    speed = getattr(termios, f"B{baud}", None)
+    if speed is None:
+        raise LinkError(f"serial://{device}:{baud}: baud rate {baud} not supported by termios")
+    iflag, oflag, cflag, lflag, _ispeed, _ospeed, cc = termios.tcgetattr(fd)
+    iflag &= ~(termios.IGNBRK | termios.BRKINT | termios.PARMRK | termios.ISTRIP | termios.INLCR
+               | termios.IGNCR | termios.ICRNL | termios.IXON | termios.IXOFF | termios.IXANY)
+    oflag &= ~termios.OPOST
+    lflag &= ~(termios.ECHO | termios.ECHONL | termios.ICANON | termios.ISIG | termios.IEXTEN)
+    cflag &= ~(termios.CSIZE | termios.PARENB | termios.CSTOPB | getattr(termios, "CRTSCTS", 0))
+    cflag |= termios.CS8 | termios.CREAD | termios.CLOCAL
+    cc = list(cc)
+    cc[termios.VMIN] = 0
+    cc[termios.VTIME] = 0
+    termios.tcsetattr(fd, termios.TCSANOW, [iflag, oflag, cflag, lflag, speed, speed, cc])
+
+
+class _SerialTransport(Transport):
+    is_datagram = False
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._fd: int | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._pending = bytearray()
+
+    async def _open(self) -> None:
+        ep = self.endpoint
+        try:
+            fd = os.open(ep.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        except OSError as exc:
+            raise LinkError(f"{ep}: cannot open: {exc.strerror or exc}") from exc
+        try:
+            _set_raw(fd, ep.baud, ep.device)
+            termios.tcflush(fd, termios.TCIFLUSH)  # stale bytes from before we opened
+        except termios.error as exc:
+            os.close(fd)
+            raise LinkError(f"{ep}: not a tty or cannot configure it: {exc}") from exc
+        except LinkError:
+            os.close(fd)
+            raise
+        self._fd = fd
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(fd, self._readable)
+
+    def _readable(self) -> None:
+        fd = self._fd
+        if fd is None:
+            return
+        while True:
+            try:
+                data = os.read(fd, 4096)
+            except BlockingIOError:
+                return
+            except InterruptedError:
+                continue
+            except OSError as exc:
+                # EIO: the other side of a pty (or the USB device) went away
+                self._lost(exc)
+                return
+            if not data:
+                self._lost(None)
+                return
+            self._deliver(data)
+            if len(data) < 4096:
+                return
+
+    def send(self, data: bytes) -> None:
+        fd = self._fd
+        if self._closed or fd is None:
+            self.tx_dropped += 1
+            return
+        if self._pending:
+            if len(self._pending) + len(data) > _SERIAL_TX_LIMIT:
+                self.tx_dropped += 1
+                return
+            self._pending += data
+            return
+        try:
+            n = os.write(fd, data)
+        except BlockingIOError:
+            n = 0
+        except OSError as exc:
+            self._error(exc, "write")
+            if exc.errno in (errno.EIO, errno.ENXIO, errno.EBADF):
+                self._lost(exc)
+            return
+        self.bytes_tx += n
+        self.writes += 1
+        if n < len(data):
+            self._pending += data[n:]
+            assert self._loop is not None
+            self._loop.add_writer(fd, self._writable)
+
+    def _writable(self) -> None:
+        fd = self._fd
+        if fd is None or not self._pending:
+            return
+        try:
+            n = os.write(fd, self._pending)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            self._error(exc, "write")
+            self._lost(exc)
+            return
+        self.bytes_tx += n
+        del self._pending[:n]
+        if not self._pending and self._loop is not None:
+            self._loop.remove_writer(fd)
+
+    def _do_close(self) -> None:
+        fd, self._fd = self._fd, None
+        if fd is None:
+            return
+        if self._loop is not None:
+            self._loop.remove_reader(fd)
+            self._loop.remove_writer(fd)
+        self._pending.clear()
+        try:
+            os.close(fd)
+        except OSError as exc:  # pragma: no cover - closing a dead tty
+            self._error(exc, "close")
+
+    @property
+    def local_address(self) -> Any:
+        return self.endpoint.device
+
+
+# --- factory ------------------------------------------------------------------------------------
+
+async def open_transport(endpoint: Endpoint | str, on_bytes: OnBytes, *,
+                         on_error: OnError | None = None, on_lost: OnLost | None = None,
+                         clock_ns: Callable[[], int] = time.monotonic_ns,
+                         connect_timeout_s: float = 5.0) -> Transport:
+    """Open the transport for ``endpoint`` (or a connection string). Raises :class:`LinkError`.
+
+    ``on_bytes(data, rx_time_ns)`` runs in the event loop for every datagram/read; keep it cheap.
+    ``clock_ns`` stamps the receive time (monotonic by default).
+    """
+    ep = parse_endpoint(endpoint)
+    kw: dict[str, Any] = {"on_error": on_error, "on_lost": on_lost, "clock_ns": clock_ns}
+    tr: _UdpTransport | _TcpTransport | _SerialTransport
+    if ep.kind in (EndpointKind.UDPIN, EndpointKind.UDPOUT):
+        tr = _UdpTransport(ep, on_bytes, **kw)
+    elif ep.kind is EndpointKind.TCP:
+        tr = _TcpTransport(ep, on_bytes, connect_timeout_s=connect_timeout_s, **kw)
+    else:
+        tr = _SerialTransport(ep, on_bytes, **kw)
+    await tr._open()
+    return tr
