@@ -14,7 +14,6 @@ about ``0.371 / T``. The band scales as ``1 / T``; it is computed once per pulse
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Any, ClassVar
