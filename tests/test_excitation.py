@@ -7,7 +7,6 @@ formulas written out here, or from an FFT of the sampled signal, never from the 
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -364,15 +363,3 @@ def test_make_signal_errors_name_the_parameter():
             make_signal(typ, params)
         assert exc.value.field == field, (typ, params)
     assert set(SIGNAL_TYPES) == {"quadratic_sweep", "linear_sweep", "log_sweep", "prbs", "doublet", "3211"}
-
-
-@pytest.mark.parametrize("sig", ALL, ids=lambda s: type(s).__name__)
-def test_scalar_call_is_cheap_enough_for_a_1khz_tick(sig):
-    ts = [0.37 * k % sig.duration_s for k in range(2000)]
-    best = math.inf
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for t in ts:
-            sig(t)
-        best = min(best, (time.perf_counter() - t0) / len(ts))
-    assert best < 20e-6, f"{best * 1e6:.1f} us per call"

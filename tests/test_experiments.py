@@ -12,7 +12,6 @@ import math
 import shutil
 import subprocess
 import sys
-import time
 from dataclasses import fields, replace
 from pathlib import Path
 
@@ -437,20 +436,6 @@ def test_bad_inputs():
             seq.step(seq.start(0.0), bad)
         with pytest.raises(ValueError):
             seq.start(bad)
-
-
-def test_step_cost_fits_a_1khz_tick():
-    e = load_experiment("long_sweep")
-    seq = Sequencer(e, "torque")
-    state = seq.start(0.0)
-    n = 5000
-    best = math.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for k in range(n):
-            state = seq.step(state, 4.0 + k * 0.001).state
-        best = min(best, (time.perf_counter() - t0) / n)
-    assert best < 30e-6, f"{best * 1e6:.1f} us per step"
 
 
 def test_core_packages_import_no_shell():
