@@ -1,1 +1,99 @@
-"""link (see DESIGN.md)."""
+"""MAVLink link to the vehicle (see DESIGN.md, "MAVLink conventions").
+
+The only package of the project (besides the emulator's own server) that imports pymavlink, and
+only its generated codec ``pymavlink.dialects.v20.common``.
+
+- :mod:`.connection`: connection strings (MAVSDK and pymavlink styles) -> :class:`Endpoint`
+- :mod:`.transport`: asyncio UDP in/out, TCP client and serial transports
+- :mod:`.messages`: typed, frozen telemetry dataclasses with SI units in the field names
+- :mod:`.codec`: pure bytes <-> messages codec with link-quality counters, setpoint encoders
+- :mod:`.px4_mode`: PX4 ``custom_mode`` numbers and names
+- :mod:`.vehicle_link`: :class:`MavLink`, the asyncio connection object the runtime uses
+
+Typical use::
+
+    link = await MavLink.open("udpin://0.0.0.0:14540", sysid=1, compid=191)
+    hb = await link.wait_heartbeat(timeout_s=10)
+    await link.set_message_interval("ATTITUDE", 250)
+    link.send_rates(0.0, 0.0, 0.0, 0.41)
+    ack = await link.set_mode(px4_mode.OFFBOARD)
+"""
+
+from . import px4_mode
+from .codec import Codec, CodecStats, fields_of, message_id
+from .connection import Endpoint, EndpointKind, parse_endpoint
+from .messages import (
+    Attitude,
+    AttitudeQuaternion,
+    AttitudeTarget,
+    AutopilotVersion,
+    BatteryStatus,
+    CommandAck,
+    ExtendedSysState,
+    Heartbeat,
+    HomePosition,
+    LandedState,
+    LocalPosition,
+    MavResult,
+    MavSeverity,
+    Message,
+    Odometry,
+    ParamValue,
+    Ping,
+    RawMessage,
+    StatusText,
+    SysStatus,
+    Timesync,
+)
+from .transport import Transport, TransportStats, open_transport
+from .vehicle_link import (
+    CommandRejected,
+    LinkStats,
+    LinkTimeout,
+    MavLink,
+    MessageStream,
+    Subscription,
+    open_link,
+)
+
+__all__ = [
+    "px4_mode",
+    "Codec",
+    "CodecStats",
+    "fields_of",
+    "message_id",
+    "Endpoint",
+    "EndpointKind",
+    "parse_endpoint",
+    "Transport",
+    "TransportStats",
+    "open_transport",
+    "MavLink",
+    "LinkStats",
+    "LinkTimeout",
+    "CommandRejected",
+    "MessageStream",
+    "Subscription",
+    "open_link",
+    "Message",
+    "RawMessage",
+    "Heartbeat",
+    "Attitude",
+    "AttitudeQuaternion",
+    "AttitudeTarget",
+    "LocalPosition",
+    "Odometry",
+    "SysStatus",
+    "BatteryStatus",
+    "ExtendedSysState",
+    "CommandAck",
+    "StatusText",
+    "ParamValue",
+    "HomePosition",
+    "AutopilotVersion",
+    "Timesync",
+    "Ping",
+    "MavResult",
+    "MavSeverity",
+    "LandedState",
+]
