@@ -1,0 +1,961 @@
+"""The benchmark harness: ``python -m bench`` (or ``python bench/run.py``). Not part of the tests.
+
+Runs every row of issue 6 on this machine in a few minutes, writes ``bench/results.json`` and
+prints a Markdown table. Rows:
+
+1. control core: one controller step with safety and sequencer (``bench/bench_control.py``)
+   and one safety evaluation (``bench/bench_safety.py``);
+2. closed loop over UDP against the emulator in real time at 100/250/500/1000 Hz: our daemon as
+   users run it (``antx-offboard fly --connect udpin://0.0.0.0:PORT --takeoff --json``);
+3. the same attitude-rate + thrust stream from MAVSDK-Python: the native binding (``mavsdk`` >= 4,
+   ``bench/mavsdk_client.py``) and the classic gRPC API (``mavsdk-grpc`` + ``mavsdk_server``,
+   ``bench/mavsdk_grpc_client.py``, in ``bench/.venv-grpc``, created on first use);
+4. emulator real-time factor in lockstep (``bench/bench_emulator.py``) and a full ``long_sweep``
+   flown in lockstep (wall time);
+5. flight log writer (``bench/bench_flightlog.py``);
+6. post-flight ``identify`` / ``analyze`` times when those commands exist;
+7. loop CPU vs control rate, and memory of the daemon over a long real-time flight.
+
+How rows 2-3 are measured (the same way for every client): one fresh emulator per run, in real
+time at physics rate max(250, target) Hz, streaming to the client's UDP port like PX4 SITL; a
+passive raw-socket tap on loopback (class ``Tap`` below) records the kernel receive time of every
+ATTITUDE sample the emulator's offboard link sends and every setpoint it receives, and the
+vehicle's HEARTBEAT mode. The window is the OFFBOARD span (from the heartbeats) minus the first
+3 s (climb) and capped at ``--duration``. See :func:`analyse` for the figure definitions. CPU %
+of one core: utime+stime deltas from /proc of the client's process tree (the gRPC client
+includes its mavsdk_server child) over the same window.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import os
+import platform
+import shutil
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+BENCH = Path(__file__).resolve().parent
+ROOT = BENCH.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+RATES = (100.0, 250.0, 500.0, 1000.0)
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+ROW_KEYS = ("target_hz", "achieved_hz", "deadline_miss_pct", "latency_ms_p50", "latency_ms_p99", "cpu_pct")
+
+# ---------------------------------------------------------------------------------------------
+# wire tap (rows 2-3)
+
+ETH_P_IP = 0x0800
+SOL_PACKET = 263
+PACKET_IGNORE_OUTGOING = 23
+SO_TIMESTAMPNS = 35
+SO_RCVBUFFORCE = 33
+MSG_HEARTBEAT = 0
+MSG_ATTITUDE = 30
+MSG_SET_ATTITUDE_TARGET = 82
+MSG_SET_ACTUATOR_CONTROL_TARGET = 140
+OFFBOARD = 6 << 16
+
+
+def tap_available() -> str | None:
+    """None when a raw packet socket can be opened here, else the reason."""
+    try:
+        socket.socket(socket.AF_PACKET, socket.SOCK_DGRAM, socket.htons(ETH_P_IP)).close()
+        return None
+    except (OSError, AttributeError) as e:
+        return f"raw packet socket unavailable ({e}): run as root or with CAP_NET_RAW"
+
+
+def _frames(payload: bytes):
+    """(compid, msgid, payload) of each MAVLink 1/2 frame in a datagram."""
+    i, n = 0, len(payload)
+    while i < n:
+        b = payload[i]
+        if b == 0xFD and i + 10 <= n:
+            ln, incompat = payload[i + 1], payload[i + 2]
+            msgid = payload[i + 7] | (payload[i + 8] << 8) | (payload[i + 9] << 16)
+            yield payload[i + 6], msgid, payload[i + 10:i + 10 + ln]
+            i += 12 + ln + (13 if incompat & 1 else 0)
+        elif b == 0xFE and i + 6 <= n:
+            ln = payload[i + 1]
+            yield payload[i + 4], payload[i + 5], payload[i + 6:i + 6 + ln]
+            i += 8 + ln
+        else:
+            i += 1
+
+
+@dataclass
+class Capture:
+    """Kernel timestamps [ns, CLOCK_REALTIME] of what crossed the emulator's offboard port."""
+
+    attitude: list[int] = field(default_factory=list)
+    setpoints: list[int] = field(default_factory=list)
+    heartbeats: list[tuple[int, int]] = field(default_factory=list)   # (t_ns, custom_mode)
+    datagrams: int = 0
+
+    def offboard_span(self) -> tuple[int, int] | None:
+        on = [t for t, m in self.heartbeats if (m & 0xFF0000) == OFFBOARD]
+        return (on[0], on[-1]) if on else None
+
+
+class Tap:
+    """Passive recorder of one UDP port's MAVLink traffic on loopback (AF_PACKET, no hop added).
+
+    Datagrams *from* ``port`` are the vehicle's (ATTITUDE, HEARTBEAT), datagrams *to* it are the
+    client's (SET_ATTITUDE_TARGET / SET_ACTUATOR_CONTROL_TARGET). Needs root or CAP_NET_RAW.
+    """
+
+    def __init__(self, port: int) -> None:
+        self.port = port
+        self.cap = Capture()
+        self.cpu_s = 0.0
+        self._stop = threading.Event()
+        s = socket.socket(socket.AF_PACKET, socket.SOCK_DGRAM, socket.htons(ETH_P_IP))
+        s.bind(("lo", 0))
+        try:
+            s.setsockopt(SOL_PACKET, PACKET_IGNORE_OUTGOING, 1)   # each lo packet once
+            self._dedupe = False
+        except OSError:
+            self._dedupe = True
+        try:
+            s.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, 16 << 20)
+        except OSError:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 16 << 20)
+        s.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+        s.settimeout(0.2)
+        self._sock = s
+        self._thread = threading.Thread(target=self._run, name="wire-tap", daemon=True)
+
+    def start(self) -> "Tap":
+        self._thread.start()
+        return self
+
+    def stop(self) -> Capture:
+        self._stop.set()
+        self._thread.join(5.0)
+        self._sock.close()
+        return self.cap
+
+    def _run(self) -> None:
+        t_cpu = time.thread_time()
+        port, cap = self.port, self.cap
+        att, sp, hb = cap.attitude.append, cap.setpoints.append, cap.heartbeats.append
+        recvmsg = self._sock.recvmsg
+        unpack_ts = struct.Struct("@qq").unpack_from
+        while not self._stop.is_set():
+            try:
+                data, anc, _flags, addr = recvmsg(65535, 64)
+            except socket.timeout:
+                continue
+            except OSError:
+                break
+            if self._dedupe and addr[2] == socket.PACKET_OUTGOING:
+                continue
+            if len(data) < 28 or data[9] != 17:
+                continue
+            ihl = (data[0] & 0x0F) * 4
+            sport = (data[ihl] << 8) | data[ihl + 1]
+            dport = (data[ihl + 2] << 8) | data[ihl + 3]
+            if sport != port and dport != port:
+                continue
+            t_ns = 0
+            for level, typ, cdata in anc:
+                if level == socket.SOL_SOCKET and typ == SO_TIMESTAMPNS:
+                    sec, nsec = unpack_ts(cdata)
+                    t_ns = sec * 1_000_000_000 + nsec
+            t_ns = t_ns or time.time_ns()
+            cap.datagrams += 1
+            payload = data[ihl + 8:]
+            if sport == port:
+                for compid, msgid, pl in _frames(payload):
+                    if msgid == MSG_ATTITUDE:
+                        att(t_ns)
+                    elif msgid == MSG_HEARTBEAT and compid == 1:
+                        pl = pl + bytes(4 - len(pl)) if len(pl) < 4 else pl
+                        hb((t_ns, struct.unpack_from("<I", pl)[0]))
+            else:
+                for _compid, msgid, _pl in _frames(payload):
+                    if msgid in (MSG_SET_ATTITUDE_TARGET, MSG_SET_ACTUATOR_CONTROL_TARGET):
+                        sp(t_ns)
+        self.cpu_s = time.thread_time() - t_cpu
+
+
+def _pct(sorted_vals: list[float], p: float) -> float:
+    if not sorted_vals:
+        return math.nan
+    k = min(len(sorted_vals) - 1, max(0, math.ceil(len(sorted_vals) * p / 100.0) - 1))
+    return sorted_vals[k]
+
+
+def analyse(cap: Capture, target_hz: float, t0_ns: int, t1_ns: int) -> dict:
+    """Row figures over the wire-time window [t0, t1], all measured at the emulator's port.
+
+    - achieved_hz: setpoints received per second.
+    - deadline_miss_pct: missed control periods / expected periods (window x target); a gap g
+      between consecutive setpoints (window edges included) misses round(g/T) - 1 periods, so a
+      loop at half the target misses 50 % and jitter under half a period misses nothing.
+    - latency_ms_p50/p99: for each ATTITUDE sample, the time to the first setpoint after it,
+      when that setpoint arrives before the next sample (the answer to it); samples with no
+      setpoint before the next one are counted in unanswered_pct. Exact for a loop answering each
+      sample within one telemetry period; a later answer shows up as "unanswered".
+    - period_jitter_ms_p99: p99 of |setpoint interval - T|.
+    - telemetry_hz: ATTITUDE samples per second the emulator sent (the sample rate on offer).
+    """
+    T = 1.0 / target_hz
+    span_s = (t1_ns - t0_ns) * 1e-9
+    sp = [t for t in cap.setpoints if t0_ns <= t <= t1_ns]
+    att = [t for t in cap.attitude if t0_ns <= t <= t1_ns]
+    out: dict[str, Any] = {"window_s": round(span_s, 3), "setpoints": len(sp),
+                           "telemetry_hz": len(att) / span_s if span_s > 0 else math.nan}
+    if len(sp) < 2 or span_s <= 0:
+        out.update(achieved_hz=len(sp) / span_s if span_s > 0 else 0.0, deadline_miss_pct=100.0,
+                   latency_ms_p50=math.nan, latency_ms_p99=math.nan, period_jitter_ms_p99=math.nan,
+                   unanswered_pct=100.0)
+        return out
+    missed = 0
+    edges = [t0_ns] + sp + [t1_ns]
+    for a, b in zip(edges, edges[1:]):
+        missed += max(0, round((b - a) * 1e-9 / T) - 1)
+    jit = sorted(abs((b - a) * 1e-9 - T) for a, b in zip(sp, sp[1:]))
+    lat: list[float] = []
+    unanswered = 0
+    j = 0
+    allsp = cap.setpoints
+    for i, ta in enumerate(att):
+        nxt = att[i + 1] if i + 1 < len(att) else t1_ns
+        while j < len(allsp) and allsp[j] <= ta:
+            j += 1
+        if j < len(allsp) and allsp[j] <= nxt:
+            lat.append((allsp[j] - ta) * 1e-6)
+        else:
+            unanswered += 1
+    lat.sort()
+    out.update(
+        achieved_hz=len(sp) / span_s,
+        deadline_miss_pct=min(100.0, 100.0 * missed / (span_s * target_hz)),
+        latency_ms_p50=_pct(lat, 50), latency_ms_p99=_pct(lat, 99),
+        period_jitter_ms_p99=1e3 * _pct(jit, 99),
+        unanswered_pct=100.0 * unanswered / len(att) if att else 100.0,
+    )
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# processes: CPU and memory from /proc
+
+
+def _tree(pid: int) -> list[int]:
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        try:
+            for tid in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{tid}/children") as f:
+                    todo.extend(int(c) for c in f.read().split())
+        except OSError:
+            pass
+    return out
+
+
+def cpu_s(pid: int, tree: bool = True) -> float:
+    """utime + stime [s] of a process (and its descendants)."""
+    total = 0
+    for p in (_tree(pid) if tree else [pid]):
+        try:
+            with open(f"/proc/{p}/stat") as f:
+                fields_ = f.read().rsplit(")", 1)[1].split()
+            total += int(fields_[11]) + int(fields_[12])
+        except (OSError, IndexError, ValueError):
+            pass
+    return total / CLK_TCK
+
+
+def rss_mb(pid: int, tree: bool = True) -> float:
+    total = 0
+    for p in (_tree(pid) if tree else [pid]):
+        try:
+            with open(f"/proc/{p}/status") as f:
+                for line in f:
+                    if line.startswith("VmRSS:"):
+                        total += int(line.split()[1])
+        except OSError:
+            pass
+    return total / 1024.0
+
+
+class Sampler:
+    """Polls (wall ns, cpu s, rss MB) of a process tree every ``every_s`` on a thread."""
+
+    def __init__(self, pid: int, every_s: float = 0.25) -> None:
+        self.pid, self.every_s = pid, every_s
+        self.samples: list[tuple[int, float, float]] = []
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.samples.append((time.time_ns(), cpu_s(self.pid), rss_mb(self.pid)))
+            self._stop.wait(self.every_s)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._t.join(2.0)
+
+    def cpu_pct(self, t0_ns: int, t1_ns: int) -> float:
+        s = [x for x in self.samples if t0_ns <= x[0] <= t1_ns]
+        if len(s) < 2 or s[-1][0] == s[0][0]:
+            return math.nan
+        return 100.0 * (s[-1][1] - s[0][1]) / ((s[-1][0] - s[0][0]) * 1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# helpers
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _clean(obj: Any) -> Any:
+    """JSON-safe: NaN/inf -> None, rounded floats."""
+    if isinstance(obj, float):
+        return None if not math.isfinite(obj) else round(obj, 4)
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def log(msg: str) -> None:
+    sys.stderr.write(f"[bench {time.strftime('%H:%M:%S')}] {msg}\n")
+    sys.stderr.flush()
+
+
+def _stop_proc(p: subprocess.Popen, timeout_s: float = 5.0) -> None:
+    if p.poll() is not None:
+        return
+    try:
+        p.send_signal(signal.SIGINT)
+        p.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait(5.0)
+    except ProcessLookupError:
+        pass
+
+
+def machine() -> dict:
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    mem_gb = math.nan
+    try:
+        with open("/proc/meminfo") as f:
+            mem_gb = int(f.readline().split()[1]) / 1024 / 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "memory_gb": round(mem_gb, 1),
+            "os": f"{platform.system()} {platform.release()}", "python": platform.python_version(),
+            "hostname": platform.node()}
+
+
+# ---------------------------------------------------------------------------------------------
+# the emulator and the clients
+
+
+class Emulator:
+    """``python -m antx_offboard emulate`` on fresh ports, ready when it prints its ready line."""
+
+    def __init__(self, rate_hz: float, lockstep: bool = False, extra: tuple[str, ...] = ()) -> None:
+        self.client_port = free_port()
+        self.gcs_port = free_port()
+        cmd = [sys.executable, "-m", "antx_offboard", "emulate", "--rate", f"{rate_hz:g}", "--seed", "1",
+               "--offboard-port", str(self.client_port), "--bind-offboard-port", "0",
+               "--gcs-port", str(self.gcs_port), "--bind-gcs-port", "0", *extra]
+        if lockstep:
+            cmd.append("--lockstep")
+        self.cmd = cmd
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                                     cwd=ROOT, text=True, start_new_session=True)
+        self.ready = self._wait_ready(30.0)
+        self.port = int(self.ready.get("offboard_bind_port") or 0)
+
+    def _wait_ready(self, timeout_s: float) -> dict:
+        box: dict = {}
+
+        def reader() -> None:
+            assert self.proc.stdout is not None
+            for line in self.proc.stdout:
+                try:
+                    msg = json.loads(line)
+                except ValueError:
+                    continue
+                if isinstance(msg, dict) and msg.get("event") == "ready" and "ready" not in box:
+                    box["ready"] = msg
+                box.setdefault("lines", []).append(msg)
+            box["eof"] = True
+
+        threading.Thread(target=reader, daemon=True).start()
+        self._box = box
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            if "ready" in box:
+                return box["ready"]
+            if self.proc.poll() is not None:
+                err = (self.proc.stderr.read() if self.proc.stderr else "").strip().splitlines()
+                raise RuntimeError(f"emulator exited ({self.proc.returncode}): {err[-1] if err else 'no output'}")
+            time.sleep(0.02)
+        self.stop()
+        raise RuntimeError(f"emulator not ready within {timeout_s:g} s")
+
+    def lines(self) -> list:
+        return list(self._box.get("lines", []))
+
+    def stop(self) -> None:
+        _stop_proc(self.proc)
+
+
+@dataclass
+class Run:
+    """One real-time closed-loop run of one client against a fresh emulator."""
+
+    client: str                # "antx" | "mavsdk" | "mavsdk_grpc"
+    target_hz: float
+    duration_s: float
+    row: dict = field(default_factory=dict)
+
+
+def client_command(client: str, target_hz: float, duration_s: float, url: str, workdir: Path,
+                   grpc_python: str | None) -> list[str]:
+    climb = 3.0
+    if client == "antx":
+        exp = hover_experiment(workdir, settle_s=climb + duration_s + 1.0)
+        return [sys.executable, "-m", "antx_offboard", "fly", "--connect", url, "--takeoff", "--no-land",
+                "--rate", f"{target_hz:g}", "--experiment", str(exp), "--json", "--log-dir", str(workdir / "logs")]
+    common = ["--connect", url, "--rate", f"{target_hz:g}", "--duration", f"{duration_s + 1.0:g}",
+              "--climb", f"{climb:g}"]
+    if client == "mavsdk":
+        return [sys.executable, str(BENCH / "mavsdk_client.py"), *common]
+    if client == "mavsdk_grpc":
+        assert grpc_python is not None
+        return [grpc_python, str(BENCH / "mavsdk_grpc_client.py"), *common]
+    raise ValueError(client)
+
+
+def hover_experiment(workdir: Path, settle_s: float) -> Path:
+    """A hover-hold experiment of the wanted length (a tiny w doublet at the end)."""
+    path = workdir / "bench_hover.yaml"
+    path.write_text(
+        "name: bench_hover\n"
+        "description: benchmark hover hold (tiny w doublet at the end)\n"
+        "axis: vertical\nchannel: w\ninjection: reference\ntrim: hover_hold\n"
+        "signal:\n  type: doublet\n  pulse_s: 0.5\n"
+        "amplitude: -0.05\n"
+        f"settle_s: {settle_s:.1f}\nrecover_s: 1.0\n")
+    return path
+
+
+def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_python: str | None) -> dict:
+    """Fly one client at one target rate; the row at the emulator's port (module doc)."""
+    phys = max(250.0, target_hz)
+    with tempfile.TemporaryDirectory(prefix="antx-bench-") as td:
+        work = Path(td)
+        emu = Emulator(phys)
+        tap = Tap(emu.port).start() if emu.port else None
+        url = f"udpin://0.0.0.0:{emu.client_port}"
+        cmd = client_command(client, target_hz, duration_s, url, work, grpc_python)
+        t_start = time.time_ns()
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                                cwd=ROOT, text=True, start_new_session=True)
+        sampler = Sampler(proc.pid)
+        try:
+            out, err = proc.communicate(timeout=duration_s + 90.0)
+        except subprocess.TimeoutExpired:
+            _stop_proc(proc)
+            out, err = proc.communicate()
+        sampler.stop()
+        t_end = time.time_ns()
+        cap = tap.stop() if tap else Capture()
+        emu_lines = emu.lines()
+        emu.stop()
+    row: dict[str, Any] = {"target_hz": target_hz, "physics_hz": phys, "exit_code": proc.returncode}
+    client_json = [json.loads(ln) for ln in out.splitlines() if ln.strip().startswith("{")]
+    if client == "antx":
+        summary = client_json[-1] if client_json else {}
+        row["daemon"] = {"outcome": summary.get("outcome"), "loop": summary.get("loop")}
+    else:
+        res = [m for m in client_json if m.get("event") in ("result", "error")]
+        row["client"] = res[-1] if res else None
+    emu_stats = [m for m in emu_lines if isinstance(m, dict) and m.get("event") not in ("ready",)]
+    if emu_stats:
+        row["emulator"] = emu_stats[-1]
+    span = cap.offboard_span()
+    if span is None:
+        row.update(achieved_hz=0.0, deadline_miss_pct=100.0, latency_ms_p50=None, latency_ms_p99=None,
+                   cpu_pct=None, error="never reached OFFBOARD: " + (err.strip().splitlines()[-1] if err.strip() else
+                                                                    f"exit {proc.returncode}"))
+        return row
+    t0 = span[0] + int(3.0e9)
+    t1 = min(span[1], t0 + int(duration_s * 1e9))
+    row.update(analyse(cap, target_hz, t0, t1))
+    row["cpu_pct"] = sampler.cpu_pct(t0, t1)
+    row["rss_mb"] = max((s[2] for s in sampler.samples), default=math.nan)
+    row["tap_cpu_pct"] = 100.0 * tap.cpu_s / ((t_end - t_start) * 1e-9) if tap else math.nan
+    if row["window_s"] < 0.8 * duration_s:
+        row["note"] = f"OFFBOARD window only {row['window_s']:.1f} s"
+    return row
+
+
+def grpc_python(log_failure: list) -> str | None:
+    """bench/.venv-grpc/bin/python with mavsdk-grpc installed (created on first use), or None."""
+    venv = BENCH / ".venv-grpc"
+    py = venv / "bin" / "python"
+    check = [str(py), "-c", "import mavsdk_grpc, mavsdk_grpc.bin, os; "
+             "d=os.path.dirname(mavsdk_grpc.bin.__file__); assert os.path.exists(os.path.join(d,'mavsdk_server'))"]
+    if py.exists() and subprocess.run(check, capture_output=True).returncode == 0:
+        return str(py)
+    log("creating bench/.venv-grpc (python -m venv + pip install mavsdk-grpc) ...")
+    try:
+        base = getattr(sys, "_base_executable", sys.executable)
+        subprocess.run([base, "-m", "venv", str(venv)], check=True, capture_output=True, text=True, timeout=300)
+        (venv / ".gitignore").write_text("*\n")
+        r = subprocess.run([str(py), "-m", "pip", "install", "-q", "--disable-pip-version-check", "mavsdk-grpc"],
+                           capture_output=True, text=True, timeout=900)
+        if r.returncode != 0:
+            raise RuntimeError("pip install mavsdk-grpc failed: " + (r.stderr.strip().splitlines() or ["?"])[-1])
+        if subprocess.run(check, capture_output=True).returncode != 0:
+            raise RuntimeError("mavsdk-grpc installed but mavsdk_grpc / its mavsdk_server is missing")
+    except Exception as e:  # recorded in the JSON and the table, never a crash
+        log_failure.append(f"{type(e).__name__}: {e}")
+        return None
+    return str(py)
+
+
+# ---------------------------------------------------------------------------------------------
+# other rows
+
+
+def _bench_module(name: str):
+    try:
+        return importlib.import_module(f"bench.{name}")
+    except ModuleNotFoundError as e:
+        if e.name in (f"bench.{name}",):
+            return None
+        raise
+
+
+def controller_step() -> dict:
+    mod = _bench_module("bench_control")
+    if mod is None:
+        return {"p50": None, "p99": None, "note": "bench/bench_control.py not present yet"}
+    res = mod.run()
+    return res
+
+
+def lockstep_long_sweep() -> dict:
+    with tempfile.TemporaryDirectory(prefix="antx-bench-") as td:
+        t0 = time.monotonic()
+        cmd = [sys.executable, "-m", "antx_offboard", "fly", "--experiment", "long_sweep", "--lockstep", "--json",
+               "--log-dir", td]
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        sampler = Sampler(p.pid)
+        out, err = p.communicate(timeout=900)
+        sampler.stop()
+        wall = time.monotonic() - t0
+        summary: dict = {}
+        for ln in out.splitlines()[::-1]:
+            if ln.strip().startswith("{"):
+                summary = json.loads(ln)
+                break
+        logs = sorted(Path(td).glob("*.mcap"))
+        size = logs[-1].stat().st_size if logs else 0
+        res = {"wall_s": wall, "exit_code": p.returncode, "outcome": summary.get("outcome"),
+               "flight_s": summary.get("duration_s"), "log_mb": size / 1e6,
+               "cpu_s_fly_and_emulator": (sampler.samples[-1][1] if sampler.samples else math.nan)}
+        if summary.get("duration_s"):
+            res["realtime_factor"] = summary["duration_s"] / wall
+        if p.returncode != 0 and not summary:
+            res["error"] = (err.strip().splitlines() or [f"exit {p.returncode}"])[-1]
+        if logs:
+            res["_log"] = str(logs[-1])
+            res.update(export_times(logs[-1]))
+        return res
+
+
+def export_times(log_path: Path) -> dict:
+    out = {}
+    for fmt in ("csv", "mat"):
+        with tempfile.TemporaryDirectory(prefix="antx-bench-export-") as td:
+            t0 = time.monotonic()
+            r = subprocess.run([sys.executable, "-m", "antx_offboard", "log", "export", str(log_path),
+                                "--format", fmt, "--out", td], capture_output=True, text=True, cwd=ROOT)
+            if r.returncode == 0:
+                out[f"export_{fmt}_s"] = time.monotonic() - t0
+            else:
+                out[f"export_{fmt}_error"] = (r.stderr.strip().splitlines() or [f"exit {r.returncode}"])[-1]
+    return out
+
+
+def long_flight(duration_s: float, rate_hz: float = 250.0) -> dict:
+    """Our daemon in real time for ``duration_s`` of hover: RSS over the flight (no growth)."""
+    with tempfile.TemporaryDirectory(prefix="antx-bench-") as td:
+        work = Path(td)
+        emu = Emulator(max(250.0, rate_hz))
+        url = f"udpin://0.0.0.0:{emu.client_port}"
+        exp = hover_experiment(work, settle_s=duration_s)
+        cmd = [sys.executable, "-m", "antx_offboard", "fly", "--connect", url, "--takeoff", "--no-land",
+               "--rate", f"{rate_hz:g}", "--experiment", str(exp), "--json", "--log-dir", str(work / "logs")]
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        sampler = Sampler(p.pid, every_s=1.0)
+        try:
+            out, err = p.communicate(timeout=duration_s + 120)
+        except subprocess.TimeoutExpired:
+            _stop_proc(p)
+            out, err = p.communicate()
+        sampler.stop()
+        emu.stop()
+        logs = sorted((work / "logs").glob("*.mcap"))
+        size = logs[-1].stat().st_size if logs else 0
+    s = sampler.samples
+    summary = {}
+    for ln in out.splitlines()[::-1]:
+        if ln.strip().startswith("{"):
+            summary = json.loads(ln)
+            break
+    res: dict[str, Any] = {"duration_s": duration_s, "rate_hz": rate_hz, "exit_code": p.returncode,
+                           "outcome": summary.get("outcome"), "loop": summary.get("loop"),
+                           "log_mb": size / 1e6}
+    if len(s) >= 4:
+        rss = [x[2] for x in s]
+        k = max(1, len(rss) // 10)
+        res["rss_mb_start"] = sum(rss[k:2 * k]) / k          # after start-up, ~10 % into the run
+        res["rss_mb_end"] = sum(rss[-k - 1:-1]) / k if len(rss) > k + 1 else rss[-1]
+        res["rss_mb_max"] = max(rss)
+        res["rss_growth_mb"] = res["rss_mb_end"] - res["rss_mb_start"]
+        cpu = s[-2][1] - s[k][1]
+        res["cpu_pct"] = 100.0 * cpu / ((s[-2][0] - s[k][0]) * 1e-9) if len(s) > k + 2 else math.nan
+        if size and summary.get("duration_s"):
+            res["log_mb_per_min"] = size / 1e6 / (summary["duration_s"] / 60.0)
+    if p.returncode not in (0,) and not summary:
+        res["error"] = (err.strip().splitlines() or [f"exit {p.returncode}"])[-1]
+    return res
+
+
+def post_flight(log_path: str | None) -> dict:
+    cmds = ROOT / "antx_offboard" / "commands"
+    out: dict[str, Any] = {}
+    if not (cmds / "identify.py").exists():
+        out["identify"] = {"note": "skipped: `antx-offboard identify` not present yet"}
+    elif log_path:
+        with tempfile.TemporaryDirectory() as td:
+            t0 = time.monotonic()
+            r = subprocess.run([sys.executable, "-m", "antx_offboard", "identify", log_path, "--out",
+                                str(Path(td) / "m.yaml")], capture_output=True, text=True, cwd=ROOT)
+            out["identify"] = {"wall_s": time.monotonic() - t0, "exit_code": r.returncode, "log": Path(log_path).name}
+            if r.returncode:
+                out["identify"]["error"] = (r.stderr.strip().splitlines() or ["?"])[-1]
+    if not (cmds / "analyze.py").exists():
+        out["analyze"] = {"note": "skipped: `antx-offboard analyze` not present yet"}
+    else:
+        t0 = time.monotonic()
+        r = subprocess.run([sys.executable, "-m", "antx_offboard", "analyze"], capture_output=True, text=True, cwd=ROOT)
+        out["analyze"] = {"wall_s": time.monotonic() - t0, "exit_code": r.returncode}
+        if r.returncode:
+            out["analyze"]["error"] = (r.stderr.strip().splitlines() or ["?"])[-1]
+    return out
+
+
+def _module_row(name: str) -> dict:
+    mod = _bench_module(name)
+    if mod is None:
+        return {"note": f"bench/{name}.py not present yet"}
+    return mod.run()
+
+
+# ---------------------------------------------------------------------------------------------
+# ratios and the table
+
+
+def sustained(rows: list[dict]) -> float:
+    """Highest target rate met: achieved >= 99 % of the target with < 1 % deadline misses."""
+    best = 0.0
+    for r in rows:
+        a, m = r.get("achieved_hz"), r.get("deadline_miss_pct")
+        if a is not None and m is not None and a >= 0.99 * r["target_hz"] and m < 1.0:
+            best = max(best, r["target_hz"])
+    return best
+
+
+def ratios(ours: list[dict], other: list[dict]) -> dict:
+    per_rate = []
+    by = {r["target_hz"]: r for r in other}
+    for r in ours:
+        o = by.get(r["target_hz"])
+        if o is None:
+            continue
+        a1, a2 = r.get("achieved_hz"), o.get("achieved_hz")
+        l1, l2 = r.get("latency_ms_p99"), o.get("latency_ms_p99")
+        per_rate.append({"target_hz": r["target_hz"],
+                         "achieved_hz": a1 / a2 if a1 and a2 else None,
+                         "latency_p99": l1 / l2 if l1 and l2 else None})
+    s1, s2 = sustained(ours), sustained(other)
+    return {"per_rate": per_rate, "sustained_hz": {"ours": s1, "theirs": s2},
+            "sustained_rate": (s1 / s2) if s2 else None}
+
+
+def _f(v: Any, nd: int = 1, unit: str = "") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}{unit}"
+    return f"{v}{unit}"
+
+
+def verdicts(res: dict) -> list[tuple[str, str, str]]:
+    """(target, measured, PASS/MISS) for issue 6's targets."""
+    out = []
+    cl = {r["target_hz"]: r for r in res.get("closed_loop", [])}
+    r250 = cl.get(250.0)
+    if r250:
+        p99 = r250.get("latency_ms_p99")
+        out.append(("p99 latency < 2 ms at 250 Hz", f"{_f(p99, 3)} ms",
+                    "PASS" if p99 is not None and p99 < 2.0 else "MISS"))
+    s = sustained(res.get("closed_loop", []))
+    if res.get("closed_loop"):
+        out.append((">= 500 Hz sustained with < 1 % misses", f"{s:g} Hz", "PASS" if s >= 500 else "MISS"))
+    for key, label in (("mavsdk", "MAVSDK native"), ("mavsdk_grpc", "MAVSDK gRPC")):
+        rt = res.get("ratios", {}).get(key)
+        if not rt or not res.get(key):
+            continue
+        s_them = rt["sustained_hz"]["theirs"]
+        ratio = rt.get("sustained_rate")
+        ok_rate = ratio is not None and ratio >= 5.0
+        lat_ok = all((x.get("latency_p99") or math.inf) < 1.0 for x in rt["per_rate"]
+                     if x["target_hz"] <= s_them) if s_them else False
+        txt = f"sustained {rt['sustained_hz']['ours']:g} vs {s_them:g} Hz"
+        if ratio:
+            txt += f" ({ratio:.1f}x)"
+        if s_them:
+            worst = max((x.get("latency_p99") or math.inf) for x in rt["per_rate"] if x["target_hz"] <= s_them)
+            txt += f"; p99 latency ratio <= {worst:.2f} where {label} keeps up"
+        out.append((f">= 5x {label} sustained rate, or lower p99 latency", txt,
+                    "PASS" if ok_rate or lat_ok else "MISS"))
+    cs = res.get("controller_step_us", {})
+    p99s = [v.get("p99") for v in (cs.get("per_stage") or {}).values()] if cs.get("per_stage") else [cs.get("p99")]
+    p99s = [x for x in p99s if x is not None]
+    if p99s:
+        out.append(("controller step p99 < 100 us", f"{max(p99s):.1f} us", "PASS" if max(p99s) < 100 else "MISS"))
+    return out
+
+
+def table(res: dict) -> str:
+    m = res["machine"]
+    L = [f"Machine: {m['cpu']}, {m['cores']} cores, {m['memory_gb']} GB, {m['os']}, Python {m['python']}. "
+         f"Date: {res['date']}. Command: `{res['command']}`.", ""]
+    L += ["| target | measured | verdict |", "|---|---|---|"]
+    for t, v, ok in verdicts(res):
+        L.append(f"| {t} | {v} | **{ok}** |")
+    L += ["", "Closed loop, real time over UDP, measured at the emulator's port (same for every client):", "",
+          "| client | target Hz | achieved Hz | misses % | latency p50 ms | latency p99 ms | unanswered % "
+          "| jitter p99 ms | telemetry Hz | CPU % |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for key, name in (("closed_loop", "antx (ours)"), ("mavsdk", "MAVSDK native 4.x"), ("mavsdk_grpc", "MAVSDK gRPC")):
+        rows = res.get(key)
+        if isinstance(rows, dict) and rows.get("error"):
+            L.append(f"| {name} | - | {rows['error']} | | | | | | | |")
+            continue
+        for r in rows or []:
+            if r.get("error"):
+                L.append(f"| {name} | {r['target_hz']:g} | failed: {r['error'][:80]} | | | | | | | |")
+                continue
+            L.append(f"| {name} | {r['target_hz']:g} | {_f(r.get('achieved_hz'))} | {_f(r.get('deadline_miss_pct'), 2)} "
+                     f"| {_f(r.get('latency_ms_p50'), 3)} | {_f(r.get('latency_ms_p99'), 3)} | {_f(r.get('unanswered_pct'), 1)} "
+                     f"| {_f(r.get('period_jitter_ms_p99'), 3)} | {_f(r.get('telemetry_hz'))} | {_f(r.get('cpu_pct'))} |")
+    rt = res.get("ratios", {})
+    if rt:
+        L += ["", "| ratio ours / MAVSDK | " + " | ".join(f"{x['target_hz']:g} Hz" for x in
+                                                          (rt.get('mavsdk') or rt.get('mavsdk_grpc') or {}).get('per_rate', [])) + " | sustained |"]
+        n = len((rt.get('mavsdk') or rt.get('mavsdk_grpc') or {}).get('per_rate', []))
+        L.append("|---" * (n + 2) + "|")
+        for key, name in (("mavsdk", "native"), ("mavsdk_grpc", "gRPC")):
+            r = rt.get(key)
+            if not r:
+                continue
+            L.append(f"| achieved rate vs {name} | " + " | ".join(_f(x['achieved_hz'], 2) for x in r['per_rate'])
+                     + f" | {r['sustained_hz']['ours']:g} / {r['sustained_hz']['theirs']:g} Hz |")
+            L.append(f"| p99 latency vs {name} | " + " | ".join(_f(x['latency_p99'], 2) for x in r['per_rate']) + " | |")
+    L += ["", "| other rows | value |", "|---|---|"]
+    cs = res.get("controller_step_us", {})
+    if isinstance(cs.get("per_stage"), dict):
+        for st, v in cs["per_stage"].items():
+            L.append(f"| controller+safety+sequencer step, {st} stage | p50 {_f(v.get('p50'))} us, p99 {_f(v.get('p99'))} us |")
+    elif cs.get("p50") is not None:
+        L.append(f"| controller step | p50 {_f(cs.get('p50'))} us, p99 {_f(cs.get('p99'))} us |")
+    else:
+        L.append(f"| controller step | {cs.get('note') or cs.get('error', '-')} |")
+    for k, v in (res.get("safety") or {}).items():
+        if isinstance(v, float):
+            L.append(f"| safety {k} | {v:.2f} |")
+    em = res.get("emulator") or {}
+    for k, v in em.items():
+        if isinstance(v, (int, float)):
+            L.append(f"| emulator {k} | {_f(float(v), 2)} |")
+        elif k in ("note", "error"):
+            L.append(f"| emulator | {v} |")
+    ls = res.get("long_sweep_lockstep") or {}
+    if ls:
+        if ls.get("note"):
+            L.append(f"| long_sweep in lockstep | {ls['note']} |")
+        elif ls.get("error"):
+            L.append(f"| long_sweep in lockstep | failed: {ls['error']} |")
+        else:
+            L.append(f"| long_sweep in lockstep: wall time | {_f(ls.get('wall_s'))} s for {_f(ls.get('flight_s'))} s "
+                     f"flown (x{_f(ls.get('realtime_factor'))}), outcome {ls.get('outcome')}, log {_f(ls.get('log_mb'), 2)} MB |")
+            for fmt in ("csv", "mat"):
+                if ls.get(f"export_{fmt}_s") is not None:
+                    L.append(f"| `log export --format {fmt}` of that log | {_f(ls[f'export_{fmt}_s'], 2)} s |")
+                elif ls.get(f"export_{fmt}_error"):
+                    L.append(f"| `log export --format {fmt}` | failed: {ls[f'export_{fmt}_error']} |")
+    for k, v in (res.get("flightlog") or {}).items():
+        if isinstance(v, (int, float)):
+            L.append(f"| flight log {k} | {_f(float(v), 2)} |")
+        elif k in ("note", "error"):
+            L.append(f"| flight log | {v} |")
+    for k, v in (res.get("post_flight") or {}).items():
+        if not isinstance(v, dict):
+            L.append(f"| post-flight | {v} |")
+            continue
+        L.append(f"| {k} | " + (f"{_f(v.get('wall_s'), 2)} s" if v.get("wall_s") is not None else v.get("note", v.get("error", "-"))) + " |")
+    sc = res.get("scaling") or {}
+    if sc.get("loop_cpu"):
+        L.append("| loop CPU vs rate (ours, % of one core; us per tick) | " + ", ".join(
+            f"{x['target_hz']:g} Hz: {_f(x['cpu_pct'])} % ({_f(x['cpu_us_per_tick'], 0)} us)" for x in sc["loop_cpu"]) + " |")
+    lf = sc.get("long_flight") or {}
+    if lf:
+        if lf.get("note"):
+            L.append(f"| memory over a long real-time flight | {lf['note']} |")
+        elif lf.get("error"):
+            L.append(f"| memory, {lf['duration_s']:g} s real-time flight | failed: {lf['error']} |")
+        else:
+            L.append(f"| memory, {lf['duration_s']:g} s real-time flight at {lf['rate_hz']:g} Hz | RSS {_f(lf.get('rss_mb_start'))} MB"
+                     f" -> {_f(lf.get('rss_mb_end'))} MB (growth {_f(lf.get('rss_growth_mb'), 1)} MB), CPU {_f(lf.get('cpu_pct'))} %,"
+                     f" log {_f(lf.get('log_mb_per_min'), 2)} MB/min, outcome {lf.get('outcome')} |")
+    for note in res.get("notes", []):
+        L.append(f"\n{note}")
+    return "\n".join(L)
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench", description="antx-offboard benchmark harness (issue 6)")
+    p.add_argument("--rates", default=",".join(f"{r:g}" for r in RATES), help="closed-loop target rates [Hz]")
+    p.add_argument("--duration", type=float, default=8.0, help="measured seconds per closed-loop run (default 8)")
+    p.add_argument("--long-flight", type=float, default=60.0, metavar="S",
+                   help="real-time flight for the memory row [s] (default 60; --full: 600)")
+    p.add_argument("--full", action="store_true", help="the issue's full runs: 10-minute memory flight")
+    p.add_argument("--skip", default="", help="comma list of sections to skip: control,closed_loop,mavsdk,"
+                                              "mavsdk_grpc,emulator,long_sweep,flightlog,post_flight,long_flight")
+    p.add_argument("--out", type=Path, default=BENCH / "results.json")
+    args = p.parse_args(argv)
+    if args.full:
+        args.long_flight = 600.0
+    rates = [float(x) for x in args.rates.split(",") if x]
+    skip = {s.strip() for s in args.skip.split(",") if s.strip()}
+    t_all = time.monotonic()
+    res: dict[str, Any] = {
+        "machine": machine(), "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "command": "python -m bench " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "controller_step_us": {}, "closed_loop": [], "mavsdk": [], "mavsdk_grpc": [], "ratios": {},
+        "notes": [],
+    }
+
+    def section(name: str, fn, *a):
+        if name in skip:
+            return {"note": "skipped (--skip)"}
+        log(f"{name} ...")
+        t0 = time.monotonic()
+        try:
+            return fn(*a)
+        except Exception as e:  # one failing row never loses the others
+            log(f"{name} failed: {type(e).__name__}: {e}")
+            return {"error": f"{type(e).__name__}: {e}"}
+        finally:
+            log(f"{name} done in {time.monotonic() - t0:.1f} s")
+
+    res["controller_step_us"] = section("control", controller_step)
+    res["safety"] = section("control", lambda: _module_row("bench_safety"))
+    why_no_tap = tap_available()
+    if why_no_tap:
+        res["notes"].append(f"Closed-loop rows skipped: {why_no_tap}.")
+    else:
+        gp_fail: list[str] = []
+        gpy = None
+        if "mavsdk_grpc" not in skip:
+            gpy = grpc_python(gp_fail)
+        for client, key in (("antx", "closed_loop"), ("mavsdk", "mavsdk"), ("mavsdk_grpc", "mavsdk_grpc")):
+            if key in skip:
+                continue
+            if client == "mavsdk_grpc" and gpy is None:
+                res[key] = {"error": "mavsdk-grpc unavailable: " + "; ".join(gp_fail)}
+                continue
+            rows = []
+            for hz in rates:
+                row = section(f"{key} {hz:g} Hz", closed_loop_run, client, hz, args.duration, gpy)
+                row.setdefault("target_hz", hz)
+                rows.append(row)
+                log(f"  -> achieved {_f(row.get('achieved_hz'))} Hz, misses {_f(row.get('deadline_miss_pct'), 2)} %, "
+                    f"p99 {_f(row.get('latency_ms_p99'), 3)} ms, cpu {_f(row.get('cpu_pct'))} % {row.get('error', '')}")
+            res[key] = rows
+        for key in ("mavsdk", "mavsdk_grpc"):
+            if isinstance(res.get(key), list) and res[key] and res["closed_loop"]:
+                res["ratios"][key] = ratios(res["closed_loop"], res[key])
+    res["emulator"] = section("emulator", lambda: _module_row("bench_emulator"))
+    ls = section("long_sweep", lockstep_long_sweep)
+    res["long_sweep_lockstep"] = {k: v for k, v in ls.items() if not k.startswith("_")}
+    res["flightlog"] = section("flightlog", lambda: _module_row("bench_flightlog"))
+    res["post_flight"] = section("post_flight", post_flight, ls.get("_log"))
+    res["scaling"] = {
+        "loop_cpu": [{"target_hz": r["target_hz"], "cpu_pct": r.get("cpu_pct"),
+                      "cpu_us_per_tick": (r["cpu_pct"] / 100.0 / r["achieved_hz"] * 1e6)
+                      if r.get("cpu_pct") and r.get("achieved_hz") else None}
+                     for r in res["closed_loop"] if isinstance(r, dict)] if isinstance(res["closed_loop"], list) else [],
+        "long_flight": section("long_flight", long_flight, args.long_flight),
+    }
+    res["total_s"] = time.monotonic() - t_all
+    clean = _clean(res)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(clean, indent=2) + "\n")
+    print(table(clean))
+    log(f"wrote {args.out} in {res['total_s']:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
