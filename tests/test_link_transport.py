@@ -10,7 +10,8 @@ import functools
 import os
 import socket
 import time
-from typing import Any, Awaitable, Callable
+from collections.abc import Awaitable, Callable
+from typing import Any
 
 import pytest
 
@@ -66,7 +67,7 @@ class Peer(asyncio.DatagramProtocol):
         self.tr: asyncio.DatagramTransport | None = None
 
     @classmethod
-    async def start(cls) -> "Peer":
+    async def start(cls) -> Peer:
         loop = asyncio.get_running_loop()
         p = cls()
         p.tr, _ = await loop.create_datagram_endpoint(lambda: p, local_addr=("127.0.0.1", 0))

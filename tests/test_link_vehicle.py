@@ -12,8 +12,9 @@ import functools
 import math
 import os
 import time
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
-from typing import Any, Awaitable, Callable
+from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
@@ -62,7 +63,7 @@ class FakeVehicle(asyncio.DatagramProtocol):
         self.ignore_param_requests = 0
 
     @classmethod
-    async def start(cls, **kw: Any) -> "FakeVehicle":
+    async def start(cls, **kw: Any) -> FakeVehicle:
         v = cls(**kw)
         loop = asyncio.get_running_loop()
         v.tr, _ = await loop.create_datagram_endpoint(lambda: v, local_addr=("127.0.0.1", 0))

@@ -25,23 +25,24 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 from pymavlink.dialects.v20 import common as _mav
 
 from . import messages as M
 
 __all__ = [
+    "ATTITUDE_TYPE_MASK",
+    "MAV_CMD",
+    "RATES_TYPE_MASK",
+    "STATUSTEXT_CHUNK",
+    "VELOCITY_TYPE_MASK",
     "Codec",
     "CodecStats",
     "fields_of",
     "message_id",
-    "RATES_TYPE_MASK",
-    "ATTITUDE_TYPE_MASK",
-    "VELOCITY_TYPE_MASK",
-    "STATUSTEXT_CHUNK",
-    "MAV_CMD",
 ]
 
 #: SET_ATTITUDE_TARGET: body rates + thrust, attitude ignored.
@@ -67,7 +68,7 @@ STATUSTEXT_CHUNK = 50
 _STATUSTEXT_MAX_CHUNKS = 256
 
 
-class MAV_CMD:  # noqa: N801 - mirrors the MAVLink enum name
+class MAV_CMD:
     """The ``MAV_CMD`` numbers this project sends."""
 
     NAV_LAND = _mav.MAV_CMD_NAV_LAND  # 21
@@ -90,8 +91,7 @@ def message_id(name_or_id: str | int) -> int:
     if isinstance(name_or_id, int):
         return name_or_id
     key = name_or_id.strip().upper()
-    if key.startswith("MAVLINK_MSG_ID_"):
-        key = key[len("MAVLINK_MSG_ID_"):]
+    key = key.removeprefix("MAVLINK_MSG_ID_")
     try:
         return _MSG_IDS[key]
     except KeyError:

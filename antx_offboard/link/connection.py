@@ -29,11 +29,11 @@ from dataclasses import dataclass
 from ..errors import LinkError
 
 __all__ = [
+    "DEFAULT_BAUD_MAVSDK",
+    "DEFAULT_BAUD_PYMAVLINK",
     "Endpoint",
     "EndpointKind",
     "parse_endpoint",
-    "DEFAULT_BAUD_MAVSDK",
-    "DEFAULT_BAUD_PYMAVLINK",
 ]
 
 DEFAULT_BAUD_MAVSDK = 57600
@@ -41,7 +41,8 @@ DEFAULT_BAUD_PYMAVLINK = 115200
 
 _SCHEMES_HELP = (
     "expected udpin://host:port, udpout://host:port, udp://host:port, tcp://host:port, "
-    "serial:///dev/tty...:baud, or pymavlink udpin:/udpout:/udp:/tcp:host:port or /dev/tty...[,baud]"
+    "serial:///dev/tty...:baud, or pymavlink udpin:/udpout:/udp:/tcp:host:port or "
+    "/dev/tty...[,baud]"
 )
 
 

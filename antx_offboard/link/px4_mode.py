@@ -18,27 +18,27 @@ from __future__ import annotations
 import enum
 
 __all__ = [
-    "MainMode",
-    "AutoSubMode",
-    "custom_mode",
-    "split_custom_mode",
-    "mode_name",
-    "parse_mode",
-    "do_set_mode_params",
-    "MANUAL",
-    "ALTCTL",
-    "POSCTL",
     "ACRO",
-    "OFFBOARD",
-    "STABILIZED",
-    "AUTO_READY",
-    "AUTO_TAKEOFF",
+    "ALTCTL",
+    "AUTO_LAND",
     "AUTO_LOITER",
     "AUTO_MISSION",
+    "AUTO_READY",
     "AUTO_RTL",
-    "AUTO_LAND",
+    "AUTO_TAKEOFF",
+    "MANUAL",
     "MAV_MODE_FLAG_CUSTOM_MODE_ENABLED",
     "MAV_MODE_FLAG_SAFETY_ARMED",
+    "OFFBOARD",
+    "POSCTL",
+    "STABILIZED",
+    "AutoSubMode",
+    "MainMode",
+    "custom_mode",
+    "do_set_mode_params",
+    "mode_name",
+    "parse_mode",
+    "split_custom_mode",
 ]
 
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
@@ -121,7 +121,7 @@ _ALIASES = {"HOLD": "AUTO.LOITER", "LOITER": "AUTO.LOITER", "LAND": "AUTO.LAND",
 
 
 def parse_mode(name: str) -> int:
-    """``"AUTO.LOITER"`` (case-insensitive; also HOLD/LOITER/LAND/RTL/POSITION) -> ``custom_mode``."""
+    """``"AUTO.LOITER"`` -> ``custom_mode``. Case-insensitive; HOLD/LOITER/LAND/RTL/POSITION too."""
     key = name.strip().upper()
     key = _ALIASES.get(key, key)
     main_name, _, sub_name = key.partition(".")

@@ -25,19 +25,20 @@ import os
 import socket
 import termios
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from ..errors import LinkError
 from .connection import Endpoint, EndpointKind, parse_endpoint
 
 __all__ = [
-    "Transport",
-    "TransportStats",
-    "open_transport",
     "OnBytes",
     "OnError",
     "OnLost",
+    "Transport",
+    "TransportStats",
+    "open_transport",
 ]
 
 log = logging.getLogger(__name__)
@@ -162,7 +163,8 @@ class Transport:
             return
         if exc is not None:
             self._error(exc, "link")
-        self._lost_exc = exc if exc is not None else LinkError(f"{self.endpoint}: link closed by peer")
+        self._lost_exc = (exc if exc is not None
+                          else LinkError(f"{self.endpoint}: link closed by peer"))
         cb = self._on_lost
         self._closed = True
         self._on_lost = None
@@ -175,7 +177,7 @@ class Transport:
 # --- UDP ----------------------------------------------------------------------------------------
 
 class _DatagramProtocol(asyncio.DatagramProtocol):
-    def __init__(self, owner: "_UdpTransport") -> None:
+    def __init__(self, owner: _UdpTransport) -> None:
         self.owner = owner
 
     def datagram_received(self, data: bytes, addr: Any) -> None:
@@ -254,7 +256,7 @@ class _UdpTransport(Transport):
 # --- TCP ----------------------------------------------------------------------------------------
 
 class _StreamProtocol(asyncio.Protocol):
-    def __init__(self, owner: "_TcpTransport") -> None:
+    def __init__(self, owner: _TcpTransport) -> None:
         self.owner = owner
 
     def data_received(self, data: bytes) -> None:
@@ -282,7 +284,7 @@ class _TcpTransport(Transport):
             tr, _ = await asyncio.wait_for(
                 loop.create_connection(lambda: _StreamProtocol(self), ep.host, ep.port),
                 self._connect_timeout_s)
-        except asyncio.TimeoutError as exc:
+        except TimeoutError as exc:
             raise LinkError(f"{ep}: cannot connect: no answer within "
                             f"{self._connect_timeout_s:g} s") from exc
         except OSError as exc:

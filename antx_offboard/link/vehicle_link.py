@@ -28,8 +28,9 @@ import collections
 import logging
 import math
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any, Callable, Generic, Iterable, TypeVar
+from typing import Any, Generic, Self, TypeVar
 
 from ..errors import LinkError
 from . import messages as M
@@ -39,12 +40,12 @@ from .connection import Endpoint, parse_endpoint
 from .transport import Transport, open_transport
 
 __all__ = [
-    "MavLink",
+    "CommandRejected",
     "LinkStats",
+    "LinkTimeout",
+    "MavLink",
     "MessageStream",
     "Subscription",
-    "LinkTimeout",
-    "CommandRejected",
     "open_link",
 ]
 
@@ -102,9 +103,9 @@ class LinkStats:
 class Subscription:
     """Handle returned by :meth:`MavLink.on_message`; ``cancel()`` stops the callbacks."""
 
-    __slots__ = ("_link", "_key", "_callback", "_active")
+    __slots__ = ("_active", "_callback", "_key", "_link")
 
-    def __init__(self, link: "MavLink", key: type | None, callback: Callable[[Any], None]) -> None:
+    def __init__(self, link: MavLink, key: type | None, callback: Callable[[Any], None]) -> None:
         self._link = link
         self._key = key
         self._callback = callback
@@ -115,7 +116,7 @@ class Subscription:
             self._active = False
             self._link._remove(self._link._callbacks, self._key, self._callback)
 
-    def __enter__(self) -> "Subscription":
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -130,10 +131,18 @@ class MessageStream(Generic[T]):
     :class:`LinkError`.
     """
 
-    __slots__ = ("_link", "_keys", "_predicate", "_buf", "_maxsize", "_waiter", "_closed",
-                 "overflows")
+    __slots__ = (
+        "_buf",
+        "_closed",
+        "_keys",
+        "_link",
+        "_maxsize",
+        "_predicate",
+        "_waiter",
+        "overflows",
+    )
 
-    def __init__(self, link: "MavLink", keys: tuple[type | None, ...], predicate: Predicate | None,
+    def __init__(self, link: MavLink, keys: tuple[type | None, ...], predicate: Predicate | None,
                  maxsize: int) -> None:
         if maxsize < 1:
             raise ValueError("maxsize must be >= 1")
@@ -188,7 +197,7 @@ class MessageStream(Generic[T]):
                     await self._waiter
                 else:
                     await asyncio.wait_for(self._waiter, max(0.0, timeout_s))
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 raise LinkTimeout(f"{self._link.endpoint}: no message within {timeout_s:g} s") \
                     from None
             finally:
@@ -203,7 +212,7 @@ class MessageStream(Generic[T]):
             self._link._remove(self._link._streams, key, self)
         self._wake()
 
-    def __aiter__(self) -> "MessageStream[T]":
+    def __aiter__(self) -> MessageStream[T]:
         return self
 
     async def __anext__(self) -> T:
@@ -214,7 +223,7 @@ class MessageStream(Generic[T]):
         except LinkError:
             raise StopAsyncIteration from None
 
-    def __enter__(self) -> "MessageStream[T]":
+    def __enter__(self) -> MessageStream[T]:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -259,7 +268,7 @@ class MavLink:
                    target_sysid: int = 1, target_compid: int = 1, *,
                    rx_hook: Hook | None = None, tx_hook: Hook | None = None,
                    clock_ns: Callable[[], int] = time.monotonic_ns, param_bytewise: bool = True,
-                   connect_timeout_s: float = 5.0) -> "MavLink":
+                   connect_timeout_s: float = 5.0) -> MavLink:
         """Open the transport for ``endpoint`` (a connection string or :class:`Endpoint`).
 
         ``sysid``/``compid`` are ours (default 1/191, onboard computer); ``target_sysid``/
@@ -305,7 +314,7 @@ class MavLink:
     async def aclose(self) -> None:
         self.close()
 
-    async def __aenter__(self) -> "MavLink":
+    async def __aenter__(self) -> Self:
         return self
 
     async def __aexit__(self, *exc: object) -> None:
@@ -723,14 +732,14 @@ class MavLink:
 
     async def get_param(self, name: str, timeout_s: float = 1.0, retries: int = 3
                         ) -> M.ParamValue:
-        """PARAM_REQUEST_READ ``name`` and wait for its PARAM_VALUE (retried); :class:`LinkTimeout`."""
+        """PARAM_REQUEST_READ ``name``, wait for its PARAM_VALUE (retried); :class:`LinkTimeout`."""
         is_target = self._is_target
 
         def match(p: M.ParamValue) -> bool:
             return p.name == name and is_target(p)
 
         with self.messages(M.ParamValue, predicate=match, maxsize=4) as values:
-            for attempt in range(retries + 1):
+            for _ in range(retries + 1):
                 self.send_param_request_read(name)
                 try:
                     return await values.get(timeout_s)
