@@ -670,3 +670,23 @@ async def test_tcp_link_loss_fails_pending_request() -> None:
 async def test_open_rejects_bad_connection_string() -> None:
     with pytest.raises(LinkError, match="bad connection string 'udpin://0.0.0.0'"):
         await MavLink.open("udpin://0.0.0.0")
+
+
+@arun
+async def test_from_config_uses_ids_and_command_defaults() -> None:
+    from antx_offboard.config import LinkConfig
+
+    v = await FakeVehicle.start()
+    cfg = LinkConfig(connect=f"udpout://127.0.0.1:{v.port}", sysid=1, compid=192,
+                     target_sysid=1, target_compid=1, command_timeout_s=0.1, command_retries=1)
+    link = await MavLink.from_config(cfg)
+    try:
+        assert (link.compid, link.command_timeout_s, link.command_retries) == (192, 0.1, 1)
+        with pytest.raises(LinkTimeout, match="after 2 tries"):
+            await link.command_long(400, (1,))  # config defaults: 2 tries of 0.1 s
+        assert [m.get_srcComponent() for m in v.received("COMMAND_LONG")] == [192, 192]
+    finally:
+        link.close()
+        v.close()
+    with pytest.raises(LinkError, match="link.connect is empty"):
+        await MavLink.from_config(LinkConfig(connect=""))

@@ -238,8 +238,12 @@ class MavLink:
 
     def __init__(self, transport: Transport, codec: Codec, *, rx_hook: Hook | None = None,
                  tx_hook: Hook | None = None,
-                 clock_ns: Callable[[], int] = time.monotonic_ns) -> None:
+                 clock_ns: Callable[[], int] = time.monotonic_ns,
+                 command_timeout_s: float = 1.0, command_retries: int = 3) -> None:
         self._transport = transport
+        #: Defaults of :meth:`command_long` / :meth:`get_param` (``link.command_timeout_s`` etc.).
+        self.command_timeout_s = float(command_timeout_s)
+        self.command_retries = int(command_retries)
         self._codec = codec
         self._datagram = transport.is_datagram
         self.rx_hook = rx_hook
@@ -268,17 +272,20 @@ class MavLink:
                    target_sysid: int = 1, target_compid: int = 1, *,
                    rx_hook: Hook | None = None, tx_hook: Hook | None = None,
                    clock_ns: Callable[[], int] = time.monotonic_ns, param_bytewise: bool = True,
-                   connect_timeout_s: float = 5.0) -> MavLink:
+                   connect_timeout_s: float = 5.0, command_timeout_s: float = 1.0,
+                   command_retries: int = 3) -> MavLink:
         """Open the transport for ``endpoint`` (a connection string or :class:`Endpoint`).
 
         ``sysid``/``compid`` are ours (default 1/191, onboard computer); ``target_sysid``/
         ``target_compid`` the vehicle's (``target_compid = 0``: any component of that system).
+        ``command_timeout_s``/``command_retries`` are the defaults of :meth:`command_long`.
         Raises :class:`LinkError` if the string is bad or the transport cannot be opened.
         """
         ep = parse_endpoint(endpoint)
         codec = Codec(sysid, compid, target_sysid, target_compid, param_bytewise=param_bytewise)
         holder: list[MavLink] = []
         early: list[tuple[bytes, int]] = []  # e.g. TCP bytes sent on accept, before we exist
+        early_lost: list[BaseException | None] = []
 
         def on_bytes(data: bytes, t_ns: int) -> None:
             if holder:
@@ -293,14 +300,32 @@ class MavLink:
         def on_lost(exc: BaseException | None) -> None:
             if holder:
                 holder[0]._on_lost(exc)
+            else:
+                early_lost.append(exc)
 
         transport = await open_transport(ep, on_bytes, on_error=on_error, on_lost=on_lost,
                                          clock_ns=clock_ns, connect_timeout_s=connect_timeout_s)
-        link = cls(transport, codec, rx_hook=rx_hook, tx_hook=tx_hook, clock_ns=clock_ns)
+        link = cls(transport, codec, rx_hook=rx_hook, tx_hook=tx_hook, clock_ns=clock_ns,
+                   command_timeout_s=command_timeout_s, command_retries=command_retries)
         holder.append(link)
         for data, t_ns in early:
             link._on_bytes(data, t_ns)
+        if early_lost:
+            link._on_lost(early_lost[0])
         return link
+
+    @classmethod
+    async def from_config(cls, cfg: Any, endpoint: Endpoint | str | None = None,
+                          **kw: Any) -> MavLink:
+        """Open from a :class:`antx_offboard.config.LinkConfig` (``connect``, ids, command
+        time-out/retries); ``endpoint`` overrides ``cfg.connect`` (e.g. the bundled emulator's
+        free port). An empty connection string is a :class:`LinkError`."""
+        target = endpoint if endpoint is not None else cfg.connect
+        if isinstance(target, str) and not target.strip():
+            raise LinkError("no connection string: link.connect is empty and none was given")
+        return await cls.open(target, cfg.sysid, cfg.compid, cfg.target_sysid,
+                              cfg.target_compid, command_timeout_s=cfg.command_timeout_s,
+                              command_retries=cfg.command_retries, **kw)
 
     def close(self) -> None:
         """Close the transport and end every stream and pending request (idempotent)."""
@@ -626,13 +651,15 @@ class MavLink:
         return match
 
     async def command_long(self, command: int, params: Iterable[float] = (), *,
-                           timeout_s: float = 1.0, retries: int = 3, check: bool = False,
+                           timeout_s: float | None = None, retries: int | None = None,
+                           check: bool = False,
                            in_progress_timeout_s: float = 5.0,
                            on_progress: Callable[[M.CommandAck], None] | None = None,
                            ) -> M.CommandAck:
         """Send COMMAND_LONG and wait for its COMMAND_ACK.
 
         Tries ``1 + retries`` times, ``timeout_s`` each, with ``confirmation`` 0, 1, 2, ...
+        (defaults: ``self.command_timeout_s``, ``self.command_retries``).
         An IN_PROGRESS ack stops the resending; each one (passed to ``on_progress``) restarts a
         ``in_progress_timeout_s`` wait for the final ack. Returns the final ack whatever its
         result unless ``check`` (then anything but ACCEPTED raises :class:`CommandRejected`).
@@ -640,6 +667,8 @@ class MavLink:
         time (further calls with the same id wait), since ACKs carry no request id.
         """
         p = list(params)
+        timeout_s = self.command_timeout_s if timeout_s is None else float(timeout_s)
+        retries = self.command_retries if retries is None else int(retries)
         name = f"{command_name(command)} ({command})"
         lock = self._cmd_locks.setdefault(command, asyncio.Lock())
         async with lock:
@@ -730,9 +759,11 @@ class MavLink:
         return await self.command_long(MAV_CMD.REQUEST_MESSAGE,
                                        (float(message_id(msg)), *params), **kw)
 
-    async def get_param(self, name: str, timeout_s: float = 1.0, retries: int = 3
-                        ) -> M.ParamValue:
+    async def get_param(self, name: str, timeout_s: float | None = None,
+                        retries: int | None = None) -> M.ParamValue:
         """PARAM_REQUEST_READ ``name``, wait for its PARAM_VALUE (retried); :class:`LinkTimeout`."""
+        timeout_s = self.command_timeout_s if timeout_s is None else float(timeout_s)
+        retries = self.command_retries if retries is None else int(retries)
         is_target = self._is_target
 
         def match(p: M.ParamValue) -> bool:
