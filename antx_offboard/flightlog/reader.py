@@ -1,0 +1,500 @@
+"""Read flight logs (any MCAP with JSON channels), robust to files cut short by a kill.
+
+``open_log(path)`` walks the file's top-level records once, sequentially, checking that every
+record fits in the file: a missing, empty or non-MCAP file is a one-line ``LogError``; a file that
+ends early (no footer: the writer was killed, or it was cut at an arbitrary byte) is opened as
+*truncated* and everything before the cut is readable. The summary section is not needed: chunks
+are decompressed and walked in file order (that is also the order the daemon wrote them).
+
+    with open_log("logs/20261213T121500Z_long_sweep.mcap") as log:
+        log.truncated, log.metadata["version"], log.topics
+        for m in log.iter_messages(["/vehicle/attitude"]):
+            m.topic, m.log_time_ns, m.publish_time_ns, m.data["roll_rad"]
+
+Times are integer nanoseconds as stored (``log_time`` = receive time, ``publish_time`` = vehicle
+time).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import mmap
+import os
+import struct
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Iterator, NamedTuple
+
+from mcap.data_stream import ReadDataStream
+from mcap.records import Channel, Header, Metadata, Schema, Statistics
+
+from ..errors import LogError
+
+__all__ = ["ChannelInfo", "FlightLogReader", "LogMessage", "MessageBatch", "open_log"]
+
+MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
+
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 1, 2, 3, 4, 5, 6
+_OP_STATISTICS, _OP_METADATA, _OP_DATA_END = 0x0B, 0x0C, 0x0F
+_MSG_HDR = struct.Struct("<QHIQQ")  # record length, channel id, sequence, log time, publish time
+_U64 = struct.Struct("<Q")
+
+
+class LogMessage(NamedTuple):
+    """One message: ``data`` is the decoded JSON (a dict) or the raw bytes (``decode=False``)."""
+
+    topic: str
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    data: Any
+
+
+class MessageBatch(NamedTuple):
+    """Consecutive messages of one channel from one chunk, undecoded (fast path for tables)."""
+
+    topic: str
+    log_time_ns: list[int]
+    publish_time_ns: list[int]
+    sequence: list[int]
+    payloads: list[bytes]
+
+
+@dataclass(frozen=True)
+class ChannelInfo:
+    """A channel found in the log, with its message count and log-time range [ns]."""
+
+    id: int
+    topic: str
+    message_encoding: str
+    schema_name: str
+    schema_encoding: str
+    schema: dict[str, Any] | None
+    message_count: int
+    first_log_time_ns: int | None
+    last_log_time_ns: int | None
+
+
+@dataclass
+class _Chunk:
+    offset: int
+    start_ns: int
+    end_ns: int
+    uncompressed_size: int
+    crc: int
+    compression: str
+    data_off: int
+    data_len: int
+
+
+class _ChunkError(Exception):
+    pass
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if compression == "":
+        return data
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(data)
+    raise _ChunkError(f"unsupported chunk compression {compression!r}")
+
+
+def _parse(cls: Any, buf: Any, start: int, end: int) -> Any:
+    return cls.read(ReadDataStream(io.BytesIO(bytes(buf[start:end]))))
+
+
+class FlightLogReader:
+    """An opened flight log. Use ``open_log``; a context manager (closes the file).
+
+    Attributes set at open (cheap: no decompression):
+
+    - ``path``, ``size_bytes``
+    - ``complete``: footer and closing magic present (the writer finished);
+      ``truncated`` = not complete
+    - ``valid_bytes``: bytes of complete records from the start (== size when complete)
+    - ``header_library``, ``header_profile``
+    - ``metadata``: ``name -> dict[str, str]`` (a later record of the same name wins)
+    - ``start_time_ns`` / ``end_time_ns``: log-time range of the readable messages, from the
+      chunk headers (None when there are none)
+    - ``corrupt``: a description when the walk stopped at a malformed record rather than at the
+      end of the file
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        p = self.path
+        try:
+            self._fh = open(p, "rb")
+        except FileNotFoundError:
+            raise LogError(f"{p}: no such flight log") from None
+        except IsADirectoryError:
+            raise LogError(f"{p}: is a directory, expected an .mcap flight log") from None
+        except OSError as exc:
+            raise LogError(f"{p}: cannot read flight log ({exc.strerror})") from None
+        try:
+            self.size_bytes = os.fstat(self._fh.fileno()).st_size
+            if self.size_bytes == 0:
+                raise LogError(f"{p}: empty file, not an MCAP flight log")
+            self._buf: Any = mmap.mmap(self._fh.fileno(), 0, access=mmap.ACCESS_READ)
+        except LogError:
+            self._fh.close()
+            raise
+        except (OSError, ValueError) as exc:
+            self._fh.close()
+            raise LogError(f"{p}: cannot read flight log ({exc})") from None
+
+        self.complete = False
+        self.valid_bytes = 0
+        self.corrupt: str | None = None
+        self.header_library = ""
+        self.header_profile = ""
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.statistics: Statistics | None = None
+        self.data_end = False
+        self.start_time_ns: int | None = None
+        self.end_time_ns: int | None = None
+        self.corrupt_chunks = 0
+        self.bad_messages = 0
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        self._items: list[_Chunk | tuple[int, int]] = []  # chunks and top-level message records
+        self._scan: dict[int, list[Any]] | None = None
+        try:
+            self._walk()
+        except Exception:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ opening
+
+    @property
+    def truncated(self) -> bool:
+        return not self.complete
+
+    def _walk(self) -> None:
+        buf, size, p = self._buf, self.size_bytes, self.path
+        head = bytes(buf[:8])
+        if head != MAGIC:
+            if size < 8 and MAGIC.startswith(head):
+                self.valid_bytes = 0
+                return  # cut inside the magic: an MCAP with nothing in it yet
+            raise LogError(f"{p}: not an MCAP file (bad magic)")
+        pos = 8
+        self.valid_bytes = 8
+        first = True
+        while pos + 9 <= size:
+            op = buf[pos]
+            (length,) = _U64.unpack_from(buf, pos + 1)
+            start, end = pos + 9, pos + 9 + length
+            if end > size:
+                break  # record cut by the end of the file
+            if op == 0 or (first and op != _OP_HEADER):
+                if first:
+                    raise LogError(f"{p}: not an MCAP file (no header record)")
+                self.corrupt = f"invalid record opcode 0x{op:02x} at byte {pos}"
+                break
+            try:
+                if self._record(op, start, end, pos):
+                    self.complete = bytes(buf[end:end + 8]) == MAGIC
+                    self.valid_bytes = end + (8 if self.complete else 0)
+                    if not self.complete and end + 8 <= size:
+                        self.corrupt = f"bad closing magic at byte {end}"
+                    break
+            except LogError:
+                raise
+            except Exception as exc:  # malformed record: stop here, keep what came before
+                if first:
+                    raise LogError(f"{p}: not an MCAP file ({exc})") from None
+                self.corrupt = f"malformed record (opcode 0x{op:02x}) at byte {pos}: {exc}"
+                break
+            first = False
+            pos = end
+            self.valid_bytes = end
+        starts = [c.start_ns for c in self._items if isinstance(c, _Chunk)]
+        ends = [c.end_ns for c in self._items if isinstance(c, _Chunk)]
+        for it in self._items:
+            if isinstance(it, tuple):
+                _, _, _, lt, _ = _MSG_HDR.unpack_from(buf, it[0] + 1)
+                starts.append(lt)
+                ends.append(lt)
+        if starts:
+            self.start_time_ns, self.end_time_ns = min(starts), max(ends)
+
+    def _record(self, op: int, start: int, end: int, pos: int) -> bool:
+        """Handle one top-level record; True at the footer."""
+        buf = self._buf
+        if op == _OP_CHUNK:
+            t0, t1, usize, crc = struct.unpack_from("<QQQI", buf, start)
+            (clen,) = struct.unpack_from("<I", buf, start + 28)
+            comp = bytes(buf[start + 32:start + 32 + clen]).decode()
+            (rlen,) = _U64.unpack_from(buf, start + 32 + clen)
+            doff = start + 40 + clen
+            if doff + rlen > end:
+                raise ValueError("chunk records overrun the chunk")
+            self._items.append(_Chunk(pos, t0, t1, usize, crc, comp, doff, rlen))
+        elif op == _OP_MESSAGE:
+            if end - start < 22:
+                raise ValueError("short message record")
+            if not self.data_end:
+                self._items.append((pos, end))
+        elif op == _OP_SCHEMA:
+            s = _parse(Schema, buf, start, end)
+            self._schemas.setdefault(s.id, s)
+        elif op == _OP_CHANNEL:
+            c = _parse(Channel, buf, start, end)
+            self._channels.setdefault(c.id, c)
+        elif op == _OP_METADATA:
+            m = _parse(Metadata, buf, start, end)
+            self.metadata[m.name] = dict(m.metadata)
+        elif op == _OP_HEADER:
+            h = _parse(Header, buf, start, end)
+            self.header_profile, self.header_library = h.profile, h.library
+        elif op == _OP_STATISTICS:
+            self.statistics = _parse(Statistics, buf, start, end)
+        elif op == _OP_DATA_END:
+            self.data_end = True
+        elif op == _OP_FOOTER:
+            return True
+        return False
+
+    # ------------------------------------------------------------------ chunk walking
+
+    def _chunk_data(self, c: _Chunk) -> bytes:
+        raw = bytes(self._buf[c.data_off:c.data_off + c.data_len])
+        data = _decompress(c.compression, raw, c.uncompressed_size)
+        if len(data) != c.uncompressed_size:
+            raise _ChunkError("chunk size mismatch")
+        if c.crc and zlib.crc32(data) != c.crc:
+            raise _ChunkError("chunk CRC mismatch")
+        return data
+
+    def _records(self, want: set[str] | None, reverse: bool = False
+                 ) -> Iterator[tuple[str, int, int, int, Any, int, int]]:
+        """Yield (topic, log, publish, seq, buffer, payload start, payload end) in file order.
+
+        ``buffer`` is the decompressed chunk (a new object per chunk) or the file map for
+        top-level (unchunked) messages."""
+        channels, schemas = self._channels, self._schemas
+        hdr = _MSG_HDR.unpack_from
+        items = reversed(self._items) if reverse else self._items
+        for it in items:
+            if isinstance(it, tuple):  # top-level message (unchunked writer)
+                pos, end = it
+                _, cid, seq, lt, pt = hdr(self._buf, pos + 1)
+                ch = channels.get(cid)
+                if ch is None:
+                    self.bad_messages += 1
+                    continue
+                if want is None or ch.topic in want:
+                    yield ch.topic, lt, pt, seq, self._buf, pos + 31, end
+                continue
+            try:
+                data = self._chunk_data(it)
+            except Exception:
+                self.corrupt_chunks += 1
+                continue
+            n = len(data)
+            i = 0
+            while i + 9 <= n:
+                op = data[i]
+                if op == _OP_MESSAGE:
+                    if i + 31 > n:
+                        self.corrupt_chunks += 1
+                        break
+                    length, cid, seq, lt, pt = hdr(data, i + 1)
+                    end = i + 9 + length
+                    if end > n or length < 22:
+                        self.corrupt_chunks += 1
+                        break
+                    ch = channels.get(cid)
+                    if ch is None:
+                        if not reverse:  # walking backwards, its channel may come earlier
+                            self.bad_messages += 1
+                    elif want is None or ch.topic in want:
+                        yield ch.topic, lt, pt, seq, data, i + 31, end
+                    i = end
+                    continue
+                (length,) = _U64.unpack_from(data, i + 1)
+                end = i + 9 + length
+                if end > n:
+                    self.corrupt_chunks += 1
+                    break
+                try:
+                    if op == _OP_SCHEMA:
+                        s = _parse(Schema, data, i + 9, end)
+                        schemas.setdefault(s.id, s)
+                    elif op == _OP_CHANNEL:
+                        c = _parse(Channel, data, i + 9, end)
+                        channels.setdefault(c.id, c)
+                except Exception:
+                    self.corrupt_chunks += 1
+                    break
+                i = end
+
+    def _want(self, topics: Iterable[str] | str | None) -> set[str] | None:
+        if topics is None:
+            return None
+        return {topics} if isinstance(topics, str) else set(topics)
+
+    def iter_batches(self, topics: Iterable[str] | str | None = None) -> Iterator[MessageBatch]:
+        """Undecoded messages grouped per chunk and channel (fast path for tables).
+
+        Batches of one topic come in file order; messages keep their order within a batch.
+        """
+        groups: dict[str, MessageBatch] = {}
+        cur_buf: Any = None
+        count = 0
+        for topic, lt, pt, seq, buf, a, b in self._records(self._want(topics)):
+            if buf is not cur_buf or count >= 65536:
+                yield from groups.values()
+                groups = {}
+                cur_buf, count = buf, 0
+            g = groups.get(topic)
+            if g is None:
+                g = groups[topic] = MessageBatch(topic, [], [], [], [])
+            g.log_time_ns.append(lt)
+            g.publish_time_ns.append(pt)
+            g.sequence.append(seq)
+            g.payloads.append(bytes(buf[a:b]))
+            count += 1
+        yield from groups.values()
+
+    def iter_messages(self, topics: Iterable[str] | str | None = None, *,
+                      decode: bool = True) -> Iterator[LogMessage]:
+        """Messages in file order, optionally only ``topics``; JSON channels decoded to dicts.
+
+        Stops quietly at the truncation point. A message that is not valid JSON is skipped and
+        counted in ``bad_messages``.
+        """
+        enc = {c.topic: c.message_encoding for c in self._channels.values()}
+        for topic, lt, pt, seq, buf, a, b in self._records(self._want(topics)):
+            payload = bytes(buf[a:b])
+            if decode:
+                e = enc.get(topic)
+                if e is None:
+                    enc = {c.topic: c.message_encoding for c in self._channels.values()}
+                    e = enc.get(topic)
+                if e == "json":
+                    try:
+                        payload = json.loads(payload)
+                    except ValueError:
+                        self.bad_messages += 1
+                        continue
+            yield LogMessage(topic, lt, pt, seq, payload)
+
+    def messages(self, topic: str) -> list[LogMessage]:
+        """All messages of one topic, decoded."""
+        return list(self.iter_messages([topic]))
+
+    def last_message(self, topic: str) -> LogMessage | None:
+        """The last message of ``topic`` (searching chunks from the end), decoded."""
+        found: LogMessage | None = None
+        last_item: Any = None
+        for t, lt, pt, seq, buf, a, b in self._records({topic}, reverse=True):
+            # within one chunk records come forward: keep the last one of the first chunk hit
+            if found is not None and (buf is not last_item or buf is self._buf):
+                break
+            try:
+                found = LogMessage(t, lt, pt, seq, json.loads(bytes(buf[a:b])))
+            except ValueError:
+                continue
+            last_item = buf
+        return found
+
+    # ------------------------------------------------------------------ channels / counts
+
+    def _ensure_scan(self) -> dict[int, list[Any]]:
+        if self._scan is None:
+            counts: dict[int, list[Any]] = {}
+            ids = {c.topic: c.id for c in self._channels.values()}
+            for topic, lt, *_ in self._records(None):
+                cid = ids.get(topic)
+                if cid is None:
+                    ids = {c.topic: c.id for c in self._channels.values()}
+                    cid = ids[topic]
+                e = counts.get(cid)
+                if e is None:
+                    counts[cid] = [1, lt, lt]
+                else:
+                    e[0] += 1
+                    if lt < e[1]:
+                        e[1] = lt
+                    if lt > e[2]:
+                        e[2] = lt
+            self._scan = counts
+        return self._scan
+
+    @property
+    def channels(self) -> dict[str, ChannelInfo]:
+        """``topic -> ChannelInfo`` of every channel with its message count (one full pass over
+        the chunks the first time; message headers only, no JSON)."""
+        scan = self._ensure_scan()
+        out: dict[str, ChannelInfo] = {}
+        for cid, ch in sorted(self._channels.items()):
+            s = self._schemas.get(ch.schema_id)
+            schema = None
+            if s is not None and s.encoding == "jsonschema":
+                try:
+                    schema = json.loads(s.data)
+                except ValueError:
+                    schema = None
+            n, first, last = scan.get(cid, [0, None, None])
+            out[ch.topic] = ChannelInfo(cid, ch.topic, ch.message_encoding,
+                                        s.name if s else "", s.encoding if s else "", schema,
+                                        n, first, last)
+        return out
+
+    def schema_for(self, topic: str) -> dict[str, Any] | None:
+        """The JSON schema of ``topic`` as stored in the file (channels seen so far), or None."""
+        for ch in self._channels.values():
+            if ch.topic == topic:
+                s = self._schemas.get(ch.schema_id)
+                if s is not None and s.encoding == "jsonschema":
+                    try:
+                        return json.loads(s.data)
+                    except ValueError:
+                        return None
+        return None
+
+    @property
+    def topics(self) -> list[str]:
+        """Topics with at least one message, in channel order."""
+        return [t for t, c in self.channels.items() if c.message_count > 0]
+
+    def message_count(self, topic: str | None = None) -> int:
+        ch = self.channels
+        if topic is None:
+            return sum(c.message_count for c in ch.values())
+        c = ch.get(topic)
+        return c.message_count if c else 0
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def close(self) -> None:
+        buf = getattr(self, "_buf", None)
+        if buf is not None:
+            try:
+                buf.close()
+            except BufferError:  # a memoryview is still alive; the GC will close it
+                pass
+            self._buf = None
+        self._fh.close()
+
+    def __enter__(self) -> "FlightLogReader":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_log(path: str | os.PathLike[str]) -> FlightLogReader:
+    """Open a flight log; missing / empty / non-MCAP file -> ``LogError`` (one line)."""
+    return FlightLogReader(path)
