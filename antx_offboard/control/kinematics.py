@@ -43,15 +43,12 @@ def body_rates_to_euler_rates(phi: float, theta: float, p: float, q: float,
 
 
 def euler_rates_to_body(phi: float, theta: float, phi_dot: float, theta_dot: float,
-                        r: float) -> tuple[float, float, float]:
-    """Body rates (p, q, r) that give Euler rates (phi', theta') with body yaw rate ``r``.
-
-    Solves the yaw row for psi' = (r + sin(phi) theta') / (cos(phi) cos(theta)).
-    """
+                        psi_dot: float) -> tuple[float, float, float]:
+    """Body rates (p, q, r) [rad/s] of Euler rates (phi', theta', psi') at (phi, theta)."""
     sphi, cphi = math.sin(phi), math.cos(phi)
     sth, cth = math.sin(theta), math.cos(theta)
-    psi_dot = (r + sphi * theta_dot) / _cos_floor(cphi * cth)
-    return phi_dot - sth * psi_dot, cphi * theta_dot + sphi * cth * psi_dot, r
+    return (phi_dot - sth * psi_dot, cphi * theta_dot + sphi * cth * psi_dot,
+            -sphi * theta_dot + cphi * cth * psi_dot)
 
 
 def euler_accel_to_body(phi: float, theta: float, phi_dot: float, theta_dot: float,

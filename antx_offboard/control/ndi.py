@@ -27,7 +27,8 @@ Vertical (body w, down positive): w' = Z_w w + Z_d T + g cos(phi) cos(theta), Z_
 Attitude (relative degree 2): nu_phi = phi_f'' + kd (phi_f' - phi') + kp e + ki int(e), error
 polynomial s^3 + kd s^2 + kp s + ki = (s + 2)(s^2 + 18 s + 100) with Table 5. Yaw: r_cmd =
 psi_f' + k_psi wrap(psi_f - psi); nu_r = r_cmd' + kp (r_cmd - r) + ki int(r_cmd - r)
-(s^2 + 45 s + 625).
+(s^2 + 45 s + 625); the torque stage takes r_cmd (a psi' command) as the body yaw-rate command,
+exact at level attitude.
 
 Output stages:
   ``torque`` (thesis-exact): Euler accelerations -> body accelerations (exact kinematics), then
@@ -36,8 +37,10 @@ Output stages:
   ``rates`` (PX4 >= 1.14 offboard): the attitude PID integrated once to an Euler-rate command
   phi_cmd' = phi_f' + kd e + int(kp e + ki int e), so the error polynomial is the same
   s^3 + kd s^2 + kp s + ki when the vehicle's rate loop is fast; mapped to body rates by the
-  inverse kinematics. Yaw: r_sp = r_cmd (the vehicle's rate loop is the yaw-rate controller;
-  stacking the 45/625 PI on it leaves ~13 deg phase margin, see the report in tests).
+  inverse kinematics (p, q, r from phi', theta', psi'). Yaw: the yaw-angle loop's rate command
+  r_cmd is the psi' command, no yaw-rate PI: the vehicle's rate loop is the yaw-rate controller
+  there, and the 45/625 PI integrated once on top of PX4's yaw-rate loop (P 0.2, I 0.1, 30 ms
+  actuator lag) is unstable (phase margin about -24 deg), while the angle P alone has ~84 deg.
   Saturated at ``max_rate_deg_s`` / ``max_yaw_rate_deg_s``.
 
 Anti-windup: conditional integration. An integrator holds while the limit downstream of it
@@ -390,12 +393,10 @@ class Controller:
             nu_ph = phfd + groll.kd * e_ph + z_roll
             nu_th = thfd + gpitch.kd * e_th + z_pitch
             nu_r = r_cd
-            cc = cphi * cth
-            cc = cc if (cc > COS_MIN or cc < -COS_MIN) else math.copysign(COS_MIN, cc)
-            psi_dc = (r_c + sphi * nu_th) / cc
-            o1 = nu_ph - sth * psi_dc + inj.roll
-            o2 = cphi * nu_th + sphi * cth * psi_dc + inj.pitch
-            o3 = r_c + inj.yaw
+            # exact inverse kinematics of the Euler-rate commands (phi', theta', psi' = r_cmd)
+            o1 = nu_ph - sth * r_c + inj.roll
+            o2 = cphi * nu_th + sphi * cth * r_c + inj.pitch
+            o3 = -sphi * nu_th + cphi * cth * r_c + inj.yaw
             lim1 = lim2 = self._rate_max
             lim3 = rmax
             s1, s2, s3 = slope_r, slope_p * cphi, 0.0
