@@ -1,1 +1,28 @@
-"""emulator (see DESIGN.md)."""
+"""The bundled PX4-like vehicle: ``antx-offboard emulate``.
+
+Layers: ``vehicle`` (PX4 commander/navigator behaviour around ``sim.Plant``, stepped with
+simulated time), ``core`` (MAVLink links, streams, routing, faults, counters; no sockets),
+``server`` (asyncio UDP endpoints, real-time or lockstep clock, ready/stats lines).
+Shares ``model`` and ``sim`` with the rest of the package, nothing of the controller side.
+"""
+
+from .core import EmulatorCore
+from .faults import Fault, parse_fault, parse_wind
+from .modes import Mode, parse_mode
+from .server import Emulator, EmulatorConfig, EmulatorThread, build_core
+from .vehicle import Vehicle, VehicleConfig
+
+__all__ = [
+    "Emulator",
+    "EmulatorConfig",
+    "EmulatorCore",
+    "EmulatorThread",
+    "Fault",
+    "Mode",
+    "Vehicle",
+    "VehicleConfig",
+    "build_core",
+    "parse_fault",
+    "parse_mode",
+    "parse_wind",
+]

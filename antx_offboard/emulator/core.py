@@ -1,0 +1,602 @@
+"""The emulator's MAVLink core: links, parsing, routing, streams, faults, counters. No sockets.
+
+``EmulatorCore`` is transport-agnostic and stepped explicitly: the server feeds it datagrams
+(``receive``) and advances it (``step``), then sends what ``drain()`` returns. Everything it does
+is a function of the bytes it was given and the simulated time (plus the wall-clock time stamps
+the server passes in, used only for latency statistics), so a lockstep run is reproducible.
+
+Per link (PX4 SITL: "offboard" = the onboard-mode instance bound to 14580 sending to 14540,
+"gcs" = the normal-mode instance bound to 18570 sending to 14550):
+
+- MAVLink 2 out, sysid 1 compid 1, its own sequence numbers; its own parser in.
+- The peer is learned from the last valid packet (PX4 udp: answer whoever talks to it); until
+  then packets go to the link's default remote address.
+- Streams at PX4's default rates for the link's mode; SET_MESSAGE_INTERVAL per link, up to the
+  physics rate; REQUEST_MESSAGE one-shots.
+- Forwarding like PX4 with ``-f`` (Mavlink::forward_message): a message received on one link is
+  re-sent verbatim on the other unless it is addressed to this autopilot exactly.
+- Faults: loss, delay (simulated time), drop window, byte corruption, both directions.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from .faults import Fault, LinkFaults, gust_of
+from .modes import CUSTOM_MODE_ENABLED, Mode, mode_from_custom
+from .streams import BUILDERS, DEFAULT_RATES, MSG_IDS, GeoRef, statustext
+from .vehicle import Result, Setpoint, Severity, Vehicle
+
+__all__ = ["EmulatorCore", "Link", "LinkStats"]
+
+M = mavlink2
+SYSID, COMPID = 1, 1
+_STATE_STREAMS = frozenset({"ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "LOCAL_POSITION_NED",
+                            "ODOMETRY", "GLOBAL_POSITION_INT"})
+_SETPOINT_IDS = (M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+                 M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET)
+_LAT_KEEP = 20000
+
+
+@dataclass
+class LinkStats:
+    rx_datagrams: int = 0
+    rx_bytes: int = 0
+    rx_messages: int = 0
+    rx_bad: int = 0                  # CRC failures, garbage, truncated packets
+    rx_fault_dropped: int = 0
+    tx_messages: int = 0
+    tx_bytes: int = 0
+    tx_fault_dropped: int = 0
+    tx_errors: int = 0
+    forwarded: int = 0
+    commands: int = 0
+    setpoints: int = 0               # setpoints received and accepted (target matches)
+    setpoints_rejected: int = 0      # wrong target, invalid values, unsupported type
+    setpoint_kinds: Counter = field(default_factory=Counter)
+    rx_by_type: Counter = field(default_factory=Counter)
+    lat_sim_s: deque = field(default_factory=lambda: deque(maxlen=_LAT_KEEP))
+    lat_wall_s: deque = field(default_factory=lambda: deque(maxlen=_LAT_KEEP))
+
+    def as_dict(self, wall_s: float, sim_s: float) -> dict[str, Any]:
+        d: dict[str, Any] = {k: getattr(self, k) for k in (
+            "rx_datagrams", "rx_bytes", "rx_messages", "rx_bad", "rx_fault_dropped", "tx_messages", "tx_bytes",
+            "tx_fault_dropped", "tx_errors", "forwarded", "commands", "setpoints", "setpoints_rejected")}
+        d["setpoint_kinds"] = dict(self.setpoint_kinds)
+        d["rx_by_type"] = dict(self.rx_by_type.most_common(20))
+        d["setpoints_per_wall_s"] = self.setpoints / wall_s if wall_s > 0 else 0.0
+        d["setpoints_per_sim_s"] = self.setpoints / sim_s if sim_s > 0 else 0.0
+        d["latency_sim_s"] = _summary(self.lat_sim_s)
+        d["latency_wall_s"] = _summary(self.lat_wall_s)
+        return d
+
+
+def _summary(values: deque) -> dict[str, float] | None:
+    if not values:
+        return None
+    v = sorted(values)
+    n = len(v)
+    return {"n": n, "mean": sum(v) / n, "p50": v[n // 2], "p99": v[min(n - 1, int(0.99 * n))], "max": v[-1]}
+
+
+class Link:
+    """One MAVLink instance (a UDP port pair in the server)."""
+
+    def __init__(self, name: str, mode: str, default_remote: tuple[str, int], dt: float) -> None:
+        self.name = name
+        self.mode = mode
+        self.default_remote = default_remote
+        self.peer: tuple[str, int] | None = None
+        self.dt = dt
+        self.tx = M.MAVLink(None, SYSID, COMPID)
+        self.rx = M.MAVLink(None, 0, 0)
+        self.rx.robust_parsing = True
+        self.faults = LinkFaults()
+        self.stats = LinkStats()
+        self.streams: dict[str, list[float]] = {}
+        self.sent_wall: dict[int, int] = {}
+        self._sent_keys: deque = deque()
+        self.out_delayed: list[tuple[float, bytes]] = []
+        self.in_delayed: list[tuple[float, bytes, tuple[str, int], int]] = []
+        self.reset_streams()
+
+    def reset_streams(self) -> None:
+        self.streams = {name: [1.0 / hz, 0.0] for name, hz in DEFAULT_RATES[self.mode].items()}
+
+    @property
+    def remote(self) -> tuple[str, int]:
+        return self.peer or self.default_remote
+
+    def default_interval(self, name: str) -> float:
+        hz = DEFAULT_RATES[self.mode].get(name)
+        return 1.0 / hz if hz else -1.0
+
+    def set_interval(self, name: str, interval_s: float, t_s: float) -> None:
+        if interval_s < 0:
+            self.streams.pop(name, None)
+            return
+        interval_s = max(self.dt, interval_s)
+        entry = self.streams.get(name)
+        if entry is None:
+            self.streams[name] = [interval_s, t_s]
+        else:
+            entry[0] = interval_s
+            entry[1] = min(entry[1], t_s + interval_s)
+
+    def record_sample(self, time_ms: int, wall_ns: int) -> None:
+        if time_ms in self.sent_wall:
+            return
+        self.sent_wall[time_ms] = wall_ns
+        self._sent_keys.append(time_ms)
+        if len(self._sent_keys) > 4096:
+            self.sent_wall.pop(self._sent_keys.popleft(), None)
+
+
+class EmulatorCore:
+    """Vehicle + links. Call ``start()`` once, then ``receive``/``step``/``drain``."""
+
+    def __init__(self, vehicle: Vehicle, geo: GeoRef, offboard_remote: tuple[str, int],
+                 gcs_remote: tuple[str, int], seed: int = 0, forwarding: bool = True) -> None:
+        self.vehicle = vehicle
+        self.geo = geo
+        dt = vehicle.dt
+        self.links = {"offboard": Link("offboard", "onboard", offboard_remote, dt),
+                      "gcs": Link("gcs", "normal", gcs_remote, dt)}
+        self.forwarding = forwarding
+        self.fault_rng = random.Random(seed * 7919 + 17)
+        self.outbox: list[tuple[str, bytes, tuple[str, int]]] = []
+        self.events: list[tuple[float, int, Fault]] = []
+        self._event_seq = 0
+        self.faults: list[Fault] = []
+        self.offboard_setpoints = 0          # lockstep: valid setpoints from the offboard link
+        self.frame_boundary = False          # lockstep: offboard ATTITUDE went out this step
+        self.wall_ns = 0
+        self.started = False
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def start(self, wall_ns: int = 0) -> None:
+        """Emit the t = 0 telemetry (boot HEARTBEAT etc.)."""
+        self.wall_ns = wall_ns
+        self.started = True
+        self._emit_streams()
+
+    def step(self, wall_ns: int = 0) -> None:
+        """One physics step, then scheduled events, delayed packets and due streams."""
+        self.wall_ns = wall_ns
+        v = self.vehicle
+        v.step()
+        t = v.t_s
+        while self.events and self.events[0][0] <= t + 1e-9:
+            _, _, f = self.events.pop(0)
+            self._fire(f)
+        for link in self.links.values():
+            if link.in_delayed:
+                due = [p for p in link.in_delayed if p[0] <= t + 1e-9]
+                if due:
+                    link.in_delayed = [p for p in link.in_delayed if p[0] > t + 1e-9]
+                    for _, data, addr, wns in due:
+                        self._process(link, data, addr, wns)
+            if link.out_delayed:
+                due_out = [p for p in link.out_delayed if p[0] <= t + 1e-9]
+                if due_out:
+                    link.out_delayed = [p for p in link.out_delayed if p[0] > t + 1e-9]
+                    for _, data in due_out:
+                        self.outbox.append((link.name, data, link.remote))
+        self._flush_texts()
+        self._emit_streams()
+
+    def drain(self) -> list[tuple[str, bytes, tuple[str, int]]]:
+        out, self.outbox = self.outbox, []
+        return out
+
+    # ------------------------------------------------------------------ faults
+
+    def add_fault(self, fault: Fault) -> None:
+        """Activate a fault now (link faults) or schedule it (timed ones)."""
+        self.faults.append(fault)
+        if fault.kind in ("loss", "delay", "corrupt", "drop"):
+            for name, link in self.links.items():
+                if fault.applies_to(name):
+                    link.faults.add(fault)
+        elif fault.kind == "gust":
+            self.vehicle.wind.add_gust(gust_of(fault))
+        else:  # battery_sag, mode_switch: at their time
+            self._event_seq += 1
+            self.events.append((fault.t_s, self._event_seq, fault))
+            self.events.sort(key=lambda e: (e[0], e[1]))
+
+    def clear_faults(self) -> None:
+        """Remove every link fault, pending timed fault and gust (wind spec stays)."""
+        for link in self.links.values():
+            link.faults = LinkFaults()
+        self.events.clear()
+        self.vehicle.wind.gusts = list(self.vehicle.wind.params.gusts)
+        self.faults = []
+
+    def _fire(self, f: Fault) -> None:
+        v = self.vehicle
+        if f.kind == "battery_sag":
+            v.battery_sag(f.value)
+        elif f.kind == "mode_switch" and f.mode is not None:
+            v.set_mode(f.mode)
+
+    # ------------------------------------------------------------------ receive
+
+    def receive(self, link_name: str, data: bytes, addr: tuple[str, int], wall_ns: int = 0) -> None:
+        """A datagram arrived on ``link_name`` from ``addr``."""
+        link = self.links[link_name]
+        st = link.stats
+        st.rx_datagrams += 1
+        st.rx_bytes += len(data)
+        lf = link.faults
+        t = self.vehicle.t_s
+        if lf.active:
+            if lf.silent(t) or (lf.loss_pct and self.fault_rng.random() * 100.0 < lf.loss_pct):
+                st.rx_fault_dropped += 1
+                return
+            if lf.corrupt_pct and self.fault_rng.random() * 100.0 < lf.corrupt_pct:
+                data = self._corrupt(data)
+            if lf.delay_s > 0:
+                link.in_delayed.append((t + lf.delay_s, data, addr, wall_ns))
+                if link_name == "offboard":
+                    self._count_lockstep(data)
+                return
+        self._process(link, data, addr, wall_ns)
+
+    def _count_lockstep(self, data: bytes) -> None:
+        # a delayed setpoint still answers the frame (its effect comes later)
+        if len(data) > 9 and data[0] == 0xFD and (data[7] | data[8] << 8 | data[9] << 16) in _SETPOINT_IDS:
+            self.offboard_setpoints += 1
+
+    def _process(self, link: Link, data: bytes, addr: tuple[str, int], wall_ns: int) -> None:
+        st = link.stats
+        try:
+            msgs = link.rx.parse_buffer(data) or []
+        except Exception:      # noqa: BLE001 - garbage must never crash the vehicle
+            msgs = []
+            st.rx_bad += 1
+        if link.rx.buf_len() > 0:          # truncated packet: drop the partial frame
+            st.rx_bad += 1
+            link.rx.buf = bytearray()
+            link.rx.buf_index = 0
+            link.rx.expected_length = M.HEADER_LEN_V1 + 2
+            link.rx.have_prefix_error = False
+        for msg in msgs:
+            if msg.get_msgId() == M.MAVLINK_MSG_ID_BAD_DATA:
+                st.rx_bad += 1
+                continue
+            if msg.get_srcSystem() == SYSID and msg.get_srcComponent() == COMPID:
+                continue       # our own packets echoed back
+            st.rx_messages += 1
+            st.rx_by_type[msg.get_type()] += 1
+            link.peer = addr
+            try:
+                self._dispatch(link, msg, wall_ns)
+            except Exception:   # noqa: BLE001 - a malformed field must not crash the vehicle
+                st.rx_bad += 1
+            if self.forwarding:
+                self._forward(link, msg)
+        self._flush_texts()
+
+    def _forward(self, src: Link, msg: Any) -> None:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        if ts == SYSID and tc == COMPID:
+            return              # addressed to this autopilot only
+        raw = bytes(msg.get_msgbuf())
+        for link in self.links.values():
+            if link is not src:
+                link.stats.forwarded += 1
+                self._send_raw(link, raw)
+
+    # ------------------------------------------------------------------ dispatch
+
+    def _dispatch(self, link: Link, msg: Any, wall_ns: int) -> None:
+        mid = msg.get_msgId()
+        if mid in _SETPOINT_IDS:
+            self._setpoint(link, msg, wall_ns)
+        elif mid == M.MAVLINK_MSG_ID_COMMAND_LONG or mid == M.MAVLINK_MSG_ID_COMMAND_INT:
+            if not _for_us(msg):
+                return
+            link.stats.commands += 1
+            if mid == M.MAVLINK_MSG_ID_COMMAND_LONG:
+                params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+            else:
+                params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, msg.z)
+            result = self._command(link, msg.command, params)
+            self._send(link, M.MAVLink_command_ack_message(msg.command, result, 0, 0, msg.get_srcSystem(),
+                                                           msg.get_srcComponent()))
+        elif mid == M.MAVLINK_MSG_ID_SET_MODE:
+            if msg.target_system == SYSID and msg.base_mode & CUSTOM_MODE_ENABLED:
+                mode = mode_from_custom((msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF)
+                if mode is not None:
+                    self.vehicle.set_mode(mode)
+        elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+            if _for_us(msg):
+                for i, p in self.vehicle.params.items():
+                    self._send(link, self._param_value(i, p))
+        elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+            if _for_us(msg):
+                ps = self.vehicle.params
+                p = ps.by_index(msg.param_index) if msg.param_index >= 0 else ps.get(_str(msg.param_id))
+                if p is not None:
+                    self._send(link, self._param_value(ps.index_of(p.name), p))
+        elif mid == M.MAVLINK_MSG_ID_PARAM_SET:
+            if _for_us(msg):
+                ps = self.vehicle.params
+                p = ps.set_from_wire(_str(msg.param_id), msg.param_value, msg.param_type)
+                if p is not None:
+                    pv = self._param_value(ps.index_of(p.name), p)
+                    for lk in self.links.values():       # PX4 broadcasts the new value
+                        self._send(lk, pv)
+        elif mid == M.MAVLINK_MSG_ID_PING:
+            if msg.target_system == 0 and msg.target_component == 0:
+                self._send(link, M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                                        msg.get_srcComponent()))
+        elif mid == M.MAVLINK_MSG_ID_TIMESYNC:
+            if msg.tc1 == 0:
+                self._send(link, M.MAVLink_timesync_message(self.vehicle.t_us * 1000, msg.ts1))
+
+    def _param_value(self, index: int, p: Any) -> Any:
+        return M.MAVLink_param_value_message(p.name.encode(), p.wire_value(), p.type, len(self.vehicle.params), index)
+
+    # ------------------------------------------------------------------ commands
+
+    def _command(self, link: Link, cmd: int, p: tuple[float, ...]) -> int:
+        v = self.vehicle
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if not math.isfinite(p[0]) or round(p[0]) not in (0, 1):
+                v._text(Severity.CRITICAL, f"Unsupported ARM_DISARM param: {p[0]:.3f}")
+                return Result.UNSUPPORTED
+            forced = math.isfinite(p[1]) and round(p[1]) == 21196
+            return v.arm(forced) if round(p[0]) == 1 else v.disarm(forced)
+        if cmd == M.MAV_CMD_DO_SET_MODE:
+            base = int(p[0]) if math.isfinite(p[0]) else 0
+            if base & CUSTOM_MODE_ENABLED:
+                mode = mode_from_custom(int(p[1]) if math.isfinite(p[1]) else 0, int(p[2]) if math.isfinite(p[2]) else 0)
+                if mode is None:
+                    v._text(Severity.CRITICAL, "Unsupported auto mode")
+                    return Result.TEMPORARILY_REJECTED
+            elif base & 4:          # AUTO_ENABLED
+                mode = Mode.AUTO_MISSION
+            elif base & 64:         # MANUAL_INPUT_ENABLED
+                mode = Mode.POSCTL if base & 8 else (Mode.STABILIZED if base & 16 else Mode.MANUAL)
+            else:
+                return Result.ACCEPTED
+            return v.set_mode(mode)
+        if cmd == M.MAV_CMD_NAV_TAKEOFF:
+            return v.takeoff(p[6], self.geo.alt0 - v.home[2])
+        if cmd == M.MAV_CMD_NAV_LAND:
+            return v.land()
+        if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return v.rtl()
+        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            name = MSG_IDS.get(int(p[0])) if math.isfinite(p[0]) else None
+            if name is None or name == "AUTOPILOT_VERSION":
+                return Result.DENIED
+            us = p[1]
+            if not math.isfinite(us):
+                return Result.DENIED
+            interval = link.default_interval(name) if us == 0 else (-1.0 if us < 0 else us * 1e-6)
+            link.set_interval(name, interval, v.t_s)
+            return Result.ACCEPTED
+        if cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            name = MSG_IDS.get(int(p[0])) if math.isfinite(p[0]) else None
+            if name is None:
+                return Result.DENIED
+            entry = link.streams.get(name)
+            us = int(round(entry[0] * 1e6)) if entry else -1
+            self._send(link, M.MAVLink_message_interval_message(int(p[0]), us))
+            return Result.ACCEPTED
+        if cmd == M.MAV_CMD_REQUEST_MESSAGE:
+            name = MSG_IDS.get(int(p[0])) if math.isfinite(p[0]) else None
+            if name is None:
+                return Result.DENIED
+            msg = BUILDERS[name](v, self.geo)
+            if msg is not None:
+                self._send(link, msg)
+            return Result.ACCEPTED
+        if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._send(link, BUILDERS["AUTOPILOT_VERSION"](v, self.geo))
+            return Result.ACCEPTED
+        return Result.UNSUPPORTED
+
+    # ------------------------------------------------------------------ setpoints
+
+    def _setpoint(self, link: Link, msg: Any, wall_ns: int) -> None:
+        st = link.stats
+        if not _for_us(msg):
+            st.setpoints_rejected += 1
+            return
+        v = self.vehicle
+        t = v.t_s
+        mid = msg.get_msgId()
+        sp: Setpoint | None
+        if mid == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+            sp = _attitude_setpoint(msg, t, v.sp)
+            sample_ms = msg.time_boot_ms
+        elif mid == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            sp = _position_setpoint(msg, t, v)
+            sample_ms = msg.time_boot_ms
+        else:
+            sp = None
+            if msg.group_mlx == 0:
+                c = msg.controls
+                vals = (c[0], c[1], c[2], c[3])
+                if all(math.isfinite(x) for x in vals):
+                    sp = Setpoint("torque", t, torque=(vals[0], vals[1], vals[2]), thrust=min(1.0, max(0.0, vals[3])))
+            sample_ms = msg.time_usec // 1000
+        if sp is None:
+            st.setpoints_rejected += 1
+            return
+        st.setpoints += 1
+        st.setpoint_kinds[sp.kind] += 1
+        if link.name == "offboard":
+            if not link.faults.delay_s:
+                self.offboard_setpoints += 1
+        # latency from the telemetry sample it answers (time_boot_ms of that sample)
+        now_ms = v.t_us // 1000
+        if 0 < sample_ms <= now_ms:
+            st.lat_sim_s.append((now_ms - sample_ms) / 1000.0)
+            sent = link.sent_wall.get(sample_ms)
+            if sent is not None and wall_ns >= sent:
+                st.lat_wall_s.append((wall_ns - sent) / 1e9)
+        v.set_setpoint(sp)
+
+    # ------------------------------------------------------------------ send
+
+    def _emit_streams(self) -> None:
+        v = self.vehicle
+        t = v.t_s
+        self.frame_boundary = False
+        for link in self.links.values():
+            for name, entry in link.streams.items():
+                interval, due = entry
+                if t + 1e-9 < due:
+                    continue
+                nxt = due + interval
+                entry[1] = nxt if nxt > t else t + interval
+                msg = BUILDERS[name](v, self.geo)
+                if msg is None:
+                    continue
+                if name in _STATE_STREAMS:
+                    link.record_sample(v.t_us // 1000, self.wall_ns)
+                    if name == "ATTITUDE" and link.name == "offboard":
+                        self.frame_boundary = True
+                self._send(link, msg)
+        if "ATTITUDE" not in self.links["offboard"].streams:
+            self.frame_boundary = True
+
+    def _flush_texts(self) -> None:
+        v = self.vehicle
+        if not v.statustexts:
+            return
+        texts, v.statustexts = v.statustexts, []
+        for sev, text in texts:
+            msg = statustext(sev, text)
+            for link in self.links.values():
+                self._send(link, msg)
+
+    def _send(self, link: Link, msg: Any) -> None:
+        tx = link.tx
+        try:
+            buf = msg.pack(tx)
+        except Exception:     # noqa: BLE001 - a builder bug must not stop the vehicle
+            link.stats.tx_errors += 1
+            return
+        tx.seq = (tx.seq + 1) % 256
+        self._send_raw(link, buf)
+
+    def _send_raw(self, link: Link, buf: bytes) -> None:
+        lf = link.faults
+        st = link.stats
+        if lf.active:
+            t = self.vehicle.t_s
+            if lf.silent(t) or (lf.loss_pct and self.fault_rng.random() * 100.0 < lf.loss_pct):
+                st.tx_fault_dropped += 1
+                return
+            if lf.corrupt_pct and self.fault_rng.random() * 100.0 < lf.corrupt_pct:
+                buf = self._corrupt(buf)
+            if lf.delay_s > 0:
+                link.out_delayed.append((t + lf.delay_s, buf))
+                st.tx_messages += 1
+                st.tx_bytes += len(buf)
+                return
+        st.tx_messages += 1
+        st.tx_bytes += len(buf)
+        self.outbox.append((link.name, buf, link.remote))
+
+    def _corrupt(self, data: bytes) -> bytes:
+        if not data:
+            return data
+        b = bytearray(data)
+        i = self.fault_rng.randrange(len(b))
+        b[i] ^= 1 << self.fault_rng.randrange(8)
+        return bytes(b)
+
+    # ------------------------------------------------------------------ stats
+
+    def stats(self, wall_s: float) -> dict[str, Any]:
+        v = self.vehicle
+        return {
+            "t_sim_s": v.t_s, "steps": v.steps, "wall_s": wall_s,
+            "rtf": v.t_s / wall_s if wall_s > 0 else 0.0,
+            "vehicle": v.snapshot(),
+            "links": {n: {"peer": list(lk.peer) if lk.peer else None, **lk.stats.as_dict(wall_s, v.t_s)}
+                      for n, lk in self.links.items()},
+            "faults": [f.spec for f in self.faults],
+        }
+
+
+def _for_us(msg: Any) -> bool:
+    ts = getattr(msg, "target_system", 0)
+    tc = getattr(msg, "target_component", 0)
+    return ts in (0, SYSID) and tc in (0, COMPID)
+
+
+def _str(v: Any) -> str:
+    if isinstance(v, (bytes, bytearray)):
+        v = v.decode(errors="replace")
+    return str(v).rstrip("\x00")
+
+
+def _attitude_setpoint(msg: Any, t: float, prev: Setpoint | None) -> Setpoint | None:
+    """SET_ATTITUDE_TARGET as PX4 mavlink_receiver reads it (multicopter: thrust_body z = -thrust)."""
+    tm = msg.type_mask
+    thrust = msg.thrust
+    if tm & 64:                      # THROTTLE_IGNORE: keep the last thrust
+        thrust = prev.thrust if prev is not None else 0.0
+    if not math.isfinite(thrust):
+        return None
+    thrust = min(1.0, max(0.0, thrust))
+    rates = tuple(0.0 if (tm & bit) else float(r)
+                  for bit, r in ((1, msg.body_roll_rate), (2, msg.body_pitch_rate), (4, msg.body_yaw_rate)))
+    if not all(math.isfinite(r) for r in rates):
+        return None
+    if not tm & 128:                 # attitude setpoint
+        q = tuple(float(x) for x in msg.q)
+        n = math.sqrt(sum(x * x for x in q))
+        if not math.isfinite(n) or n < 1e-6:
+            return None
+        return Setpoint("attitude", t, rates=rates, thrust=thrust, q=(q[0] / n, q[1] / n, q[2] / n, q[3] / n))
+    if (tm & 7) == 7:
+        return None                  # neither attitude nor rates: nothing to fly
+    return Setpoint("rates", t, rates=rates, thrust=thrust)
+
+
+def _position_setpoint(msg: Any, t: float, v: Vehicle) -> Setpoint | None:
+    """SET_POSITION_TARGET_LOCAL_NED: LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED."""
+    frame = msg.coordinate_frame
+    if frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
+                     M.MAV_FRAME_BODY_OFFSET_NED):
+        return None
+    tm = msg.type_mask
+    pos = [None if tm & b else float(x) for b, x in ((1, msg.x), (2, msg.y), (4, msg.z))]
+    vel = [None if tm & b else float(x) for b, x in ((8, msg.vx), (16, msg.vy), (32, msg.vz))]
+    if all(p is None for p in pos) and all(x is None for x in vel):
+        return None                  # acceleration-only setpoints are not emulated
+    if any(x is not None and not math.isfinite(x) for x in pos + vel):
+        return None
+    s = v.truth
+    if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+        c, sn = math.cos(s.yaw_rad), math.sin(s.yaw_rad)
+        if vel[0] is not None or vel[1] is not None:
+            vx, vy = vel[0] or 0.0, vel[1] or 0.0
+            vel[0], vel[1] = c * vx - sn * vy, sn * vx + c * vy
+        if pos[0] is not None or pos[1] is not None:
+            px, py = pos[0] or 0.0, pos[1] or 0.0
+            pos[0], pos[1] = c * px - sn * py, sn * px + c * py
+    if frame != M.MAV_FRAME_LOCAL_NED:
+        cur = (s.x_m, s.y_m, s.z_m)
+        pos = [None if p is None else p + cur[i] for i, p in enumerate(pos)]
+    yaw = None if tm & 1024 or not math.isfinite(msg.yaw) else float(msg.yaw)
+    yaw_rate = None if tm & 2048 or not math.isfinite(msg.yaw_rate) else float(msg.yaw_rate)
+    kind = "position" if any(p is not None for p in pos) else "velocity"
+    return Setpoint(kind, t, pos=(pos[0], pos[1], pos[2]), vel=(vel[0], vel[1], vel[2]), yaw=yaw, yaw_rate=yaw_rate)

@@ -1,0 +1,486 @@
+"""The emulator's asyncio shell: two UDP endpoints, the physics clock, signals, the ready line.
+
+Time (``EmulatorConfig.lockstep``):
+
+- Real time (default): physics steps on monotonic-clock deadlines (fixed step 1/rate_hz); when
+  the process falls behind by more than 0.25 s it skips ahead and counts an overrun.
+- Lockstep: the offboard link's ATTITUDE stream is the frame clock. The emulator runs physics up
+  to and including the next step at which ATTITUDE goes out on the offboard link (every step if
+  its interval equals the physics step; default 100 Hz), then waits until a setpoint
+  (SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED or SET_ACTUATOR_CONTROL_TARGET) has
+  arrived on the offboard link since that frame went out. If none arrives within
+  ``lockstep_timeout_s`` of wall time (default 1 s) it free-runs in real time until the next
+  setpoint arrives, then locks again. The t = 0 frame (boot HEARTBEAT, streams) is sent at start
+  and the HEARTBEAT is repeated each wall second while waiting, so a controller that streams
+  from its first frame on gets a fully deterministic run from t = 0 (same seed, same bytes);
+  a session with no controller (ground station only, or a controller that has not started
+  streaming) runs in real time after one second.
+
+Ready line (stdout, one JSON object, flushed) once both sockets are bound::
+
+    {"event": "ready", "pid": 123, "offboard": {"bind": ["127.0.0.1", 14580],
+     "remote": ["127.0.0.1", 14540]}, "gcs": {...}, "lockstep": false, "rate_hz": 250.0}
+
+On exit (SIGINT/SIGTERM, ``stop()``) one ``{"event": "stats", ...}`` line with the counters.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from ..errors import ConfigError, LinkError, UsageError
+from ..model import Model, load_model
+from ..paths import default_model_path
+from ..sim.wind import Wind, WindParams
+from .core import EmulatorCore
+from .faults import Fault, parse_fault, parse_wind
+from .params import ParamServer, default_params
+from .streams import GeoRef
+from .vehicle import Vehicle, VehicleConfig
+
+__all__ = ["Emulator", "EmulatorConfig", "EmulatorThread", "build_core"]
+
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)      # PX4 SITL's default home
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    model_path: str | None = None
+    lockstep: bool = False
+    rate_hz: float = 250.0
+    seed: int = 0
+    mismatch_sigmas: float = 0.0
+    wind: str | None = None
+    faults: tuple[str, ...] = ()
+    host: str = "127.0.0.1"
+    offboard_port: int = 14540          # remote port the offboard link sends to
+    gcs_port: int = 14550               # remote port the GCS link sends to
+    bind_offboard_port: int = 14580     # 0 = pick a free port
+    bind_gcs_port: int = 18570
+    home: tuple[float, float, float] = DEFAULT_HOME
+    lockstep_timeout_s: float = 1.0
+    ekf_init_s: float = 1.0
+    stats_interval_s: float = 0.0       # > 0: print a stats line every so many wall seconds
+    control_stdin: bool = False         # read "fault SPEC" / "clear" / "stats" / "stop" lines
+    forwarding: bool = True
+    print_lines: bool = True            # ready/stats lines on stdout
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _load(cfg: EmulatorConfig) -> tuple[Model, WindParams, list[Fault]]:
+    if cfg.rate_hz < 50 or cfg.rate_hz > 4000:
+        raise UsageError(f"--rate must be in [50, 4000] Hz, got {cfg.rate_hz:g}")
+    if cfg.mismatch_sigmas < 0 or cfg.mismatch_sigmas > 10:
+        raise UsageError(f"--mismatch must be in [0, 10] sigmas, got {cfg.mismatch_sigmas:g}")
+    lat, lon, alt = cfg.home
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        raise UsageError(f"--home {lat},{lon},{alt}: latitude/longitude out of range")
+    path = Path(cfg.model_path) if cfg.model_path else default_model_path()
+    model = load_model(path)
+    if cfg.mismatch_sigmas > 0:
+        import numpy as np
+
+        model = model.perturbed(np.random.default_rng(cfg.seed), cfg.mismatch_sigmas)
+    try:
+        wind = parse_wind(cfg.wind) if cfg.wind else WindParams()
+        faults = [parse_fault(s) for s in cfg.faults]
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    return model, wind, faults
+
+
+def build_core(cfg: EmulatorConfig, offboard_remote: tuple[str, int] | None = None,
+               gcs_remote: tuple[str, int] | None = None, epoch_us: int = 0) -> EmulatorCore:
+    """The transport-free core for ``cfg`` (tests can drive it without sockets)."""
+    import random
+
+    model, wind_params, faults = _load(cfg)
+    wind = Wind(wind_params, random.Random(cfg.seed * 31 + 7))
+    params = ParamServer(default_params(model.hover_thrust))
+    vehicle = Vehicle(model, VehicleConfig(rate_hz=cfg.rate_hz, seed=cfg.seed, ekf_init_s=cfg.ekf_init_s),
+                      wind, params)
+    core = EmulatorCore(vehicle, GeoRef(*cfg.home, epoch_us=epoch_us),
+                        offboard_remote or (cfg.host, cfg.offboard_port),
+                        gcs_remote or (cfg.host, cfg.gcs_port), seed=cfg.seed, forwarding=cfg.forwarding)
+    for f in faults:
+        core.add_fault(f)
+    return core
+
+
+class _Endpoint(asyncio.DatagramProtocol):
+    def __init__(self, emu: "Emulator", link: str) -> None:
+        self.emu = emu
+        self.link = link
+        self.transport: asyncio.DatagramTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.emu._on_datagram(self.link, data, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        self.emu.core.links[self.link].stats.tx_errors += 1
+
+
+class Emulator:
+    """One emulator instance in an asyncio loop: ``await run()`` until ``stop()``."""
+
+    def __init__(self, cfg: EmulatorConfig, out: Callable[[str], None] | None = None) -> None:
+        self.cfg = cfg
+        self.core = build_core(cfg, epoch_us=int(time.time() * 1e6))
+        self._out = out or _print_line
+        self._stop = asyncio.Event()
+        self._sp_event = asyncio.Event()
+        self._endpoints: dict[str, _Endpoint] = {}
+        self.ports: dict[str, int] = {}
+        self.ready = threading.Event()
+        self._t0 = time.monotonic()
+        self.lockstep_stats = {"frames": 0, "timeouts": 0, "wait_s": 0.0, "free_running": False}
+        self.overruns = 0
+        self.loop: asyncio.AbstractEventLoop | None = None
+
+    # ------------------------------------------------------------------ phases
+
+    async def startup(self) -> None:
+        self.loop = asyncio.get_running_loop()
+        cfg = self.cfg
+        for link, port in (("offboard", cfg.bind_offboard_port), ("gcs", cfg.bind_gcs_port)):
+            try:
+                transport, proto = await self.loop.create_datagram_endpoint(
+                    lambda link=link: _Endpoint(self, link), local_addr=(cfg.host, port))
+            except OSError as exc:
+                for ep in self._endpoints.values():
+                    if ep.transport:
+                        ep.transport.close()
+                raise LinkError(f"cannot bind {link} link to {cfg.host}:{port}: {exc.strerror}") from None
+            self._endpoints[link] = proto
+            self.ports[link] = transport.get_extra_info("sockname")[1]
+        self._t0 = time.monotonic()
+        self.core.start(time.monotonic_ns())
+        self._flush()
+        if cfg.print_lines:
+            self._out(json.dumps({
+                "event": "ready", "pid": os.getpid(),
+                "offboard": {"bind": [cfg.host, self.ports["offboard"]], "remote": list(self.core.links["offboard"].default_remote)},
+                "gcs": {"bind": [cfg.host, self.ports["gcs"]], "remote": list(self.core.links["gcs"].default_remote)},
+                "lockstep": cfg.lockstep, "rate_hz": cfg.rate_hz, "seed": cfg.seed,
+            }))
+        self.ready.set()
+
+    async def main_loop(self) -> None:
+        tasks = [asyncio.create_task(self._lockstep() if self.cfg.lockstep else self._realtime())]
+        if self.cfg.stats_interval_s > 0:
+            tasks.append(asyncio.create_task(self._stats_printer()))
+        stop = asyncio.create_task(self._stop.wait())
+        done, _ = await asyncio.wait([stop, *tasks], return_when=asyncio.FIRST_COMPLETED)
+        for t in tasks:
+            t.cancel()
+        for t in tasks:
+            try:
+                await t
+            except asyncio.CancelledError:
+                pass
+        for t in done:
+            if t is not stop and t.exception() is not None:
+                raise t.exception()  # type: ignore[misc]
+
+    async def shutdown(self) -> None:
+        if self.cfg.print_lines:
+            self._out(json.dumps({"event": "stats", **self.stats()}))
+        for ep in self._endpoints.values():
+            if ep.transport is not None:
+                ep.transport.close()
+
+    async def run(self) -> None:
+        await self.startup()
+        try:
+            await self.main_loop()
+        finally:
+            await self.shutdown()
+
+    def stop(self) -> None:
+        """Thread-safe request to stop."""
+        if self.loop is not None and self.loop.is_running():
+            self.loop.call_soon_threadsafe(self._stop.set)
+        else:
+            self._stop.set()
+
+    # ------------------------------------------------------------------ API used by tests / daemon
+
+    def add_fault(self, spec: str | Fault) -> None:
+        """Activate a fault now (``parse_fault`` syntax). Call from the loop thread."""
+        try:
+            f = spec if isinstance(spec, Fault) else parse_fault(spec)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        self.core.add_fault(f)
+
+    def clear_faults(self) -> None:
+        self.core.clear_faults()
+
+    def stats(self) -> dict[str, Any]:
+        d = self.core.stats(time.monotonic() - self._t0)
+        d["lockstep"] = dict(self.lockstep_stats) if self.cfg.lockstep else None
+        d["overruns"] = self.overruns
+        d["ports"] = dict(self.ports)
+        return d
+
+    # ------------------------------------------------------------------ I/O
+
+    def _on_datagram(self, link: str, data: bytes, addr: tuple[str, int]) -> None:
+        before = self.core.offboard_setpoints
+        self.core.receive(link, data, addr, time.monotonic_ns())
+        if self.core.offboard_setpoints != before:
+            self._sp_event.set()
+        self._flush()
+
+    def _flush(self) -> None:
+        for link, data, addr in self.core.drain():
+            ep = self._endpoints.get(link)
+            if ep is None or ep.transport is None:
+                continue
+            try:
+                ep.transport.sendto(data, addr)
+            except OSError:
+                self.core.links[link].stats.tx_errors += 1
+
+    # ------------------------------------------------------------------ clocks
+
+    async def _realtime(self) -> None:
+        dt = self.core.vehicle.dt
+        t0 = time.monotonic()
+        k = 0
+        core = self.core
+        while True:
+            now = time.monotonic()
+            due = int((now - t0) / dt) - k
+            if due * dt > 0.25:
+                self.overruns += 1
+                skip = due - 1
+                t0 += skip * dt
+                due = 1
+            for _ in range(due):
+                core.step(time.monotonic_ns())
+                k += 1
+            if due:
+                self._flush()
+            delay = t0 + (k + 1) * dt - time.monotonic()
+            await asyncio.sleep(delay if delay > 0 else 0)
+
+    async def _lockstep(self) -> None:
+        core = self.core
+        dt = core.vehicle.dt
+        timeout = self.cfg.lockstep_timeout_s
+        ls = self.lockstep_stats
+        free = False
+        last_hb = time.monotonic()
+        mark = core.offboard_setpoints
+        while True:
+            # one frame: up to and including the next offboard ATTITUDE
+            frame_start = time.monotonic()
+            while True:
+                core.step(time.monotonic_ns())
+                if core.frame_boundary:
+                    break
+            self._flush()
+            ls["frames"] += 1
+            if free:
+                # real-time pacing of this frame, then relock as soon as a setpoint came in
+                n = max(1, int(round((core.vehicle.t_s - self._free_t_sim) / dt)))
+                target = self._free_wall + n * dt
+                delay = target - time.monotonic()
+                await asyncio.sleep(delay if delay > 0 else 0)
+                if core.offboard_setpoints != mark:
+                    free = False
+                    ls["free_running"] = False
+                    mark = core.offboard_setpoints
+                continue
+            await asyncio.sleep(0)             # let already-queued datagrams in
+            t_wait = time.monotonic()
+            while core.offboard_setpoints == mark:
+                self._sp_event.clear()
+                remaining = timeout - (time.monotonic() - t_wait)
+                if remaining <= 0:
+                    break
+                try:
+                    await asyncio.wait_for(self._sp_event.wait(), timeout=min(remaining, 1.0))
+                except asyncio.TimeoutError:
+                    pass
+                if time.monotonic() - last_hb >= 1.0 and core.offboard_setpoints == mark:
+                    last_hb = time.monotonic()
+                    core._send(core.links["offboard"], _heartbeat(core))
+                    core._send(core.links["gcs"], _heartbeat(core))
+                    self._flush()
+            ls["wait_s"] += time.monotonic() - t_wait
+            if core.offboard_setpoints == mark:
+                ls["timeouts"] += 1
+                free = True
+                ls["free_running"] = True
+                self._free_wall = time.monotonic()
+                self._free_t_sim = core.vehicle.t_s
+            mark = core.offboard_setpoints
+            del frame_start
+
+    async def _stats_printer(self) -> None:
+        while True:
+            await asyncio.sleep(self.cfg.stats_interval_s)
+            self._out(json.dumps({"event": "stats", **self.stats()}))
+
+
+def _heartbeat(core: EmulatorCore) -> Any:
+    from .streams import heartbeat
+
+    return heartbeat(core.vehicle, core.geo)
+
+
+def _print_line(line: str) -> None:
+    try:
+        sys.stdout.write(line + "\n")
+        sys.stdout.flush()
+    except (BrokenPipeError, ValueError):
+        pass
+
+
+class EmulatorThread:
+    """An emulator in a background thread with its own event loop (tests, benchmarks).
+
+    ``with EmulatorThread(cfg) as emu: emu.ports["offboard"] ...`` (use bind ports 0 in ``cfg``
+    to get free ports; ``ports`` tells which were bound). ``call(fn)`` runs
+    ``fn(emulator)`` in the loop thread and returns its result (thread-safe access to the core).
+    """
+
+    def __init__(self, cfg: EmulatorConfig, ready_timeout_s: float = 10.0) -> None:
+        self.cfg = cfg
+        self.emulator: Emulator | None = None
+        self._thread = threading.Thread(target=self._run, name="antx-emulator", daemon=True)
+        self._ready_timeout = ready_timeout_s
+        self._error: BaseException | None = None
+        self._started = threading.Event()
+        self.lines: list[str] = []
+
+    def _run(self) -> None:
+        try:
+            asyncio.run(self._main())
+        except BaseException as exc:  # noqa: BLE001 - surfaced by start()/stop()
+            self._error = exc
+            self._started.set()
+
+    async def _main(self) -> None:
+        self.emulator = Emulator(self.cfg, out=self.lines.append)
+        self._started.set()
+        await self.emulator.run()
+
+    def start(self) -> "EmulatorThread":
+        self._thread.start()
+        if not self._started.wait(self._ready_timeout):
+            raise RuntimeError("emulator thread did not start")
+        if self._error is not None:
+            raise self._error
+        assert self.emulator is not None
+        if not self.emulator.ready.wait(self._ready_timeout):
+            if self._error is not None:
+                raise self._error
+            raise RuntimeError("emulator not ready in time")
+        return self
+
+    @property
+    def ports(self) -> dict[str, int]:
+        assert self.emulator is not None
+        return self.emulator.ports
+
+    def call(self, fn: Callable[[Emulator], Any], timeout_s: float = 5.0) -> Any:
+        assert self.emulator is not None and self.emulator.loop is not None
+        fut: "asyncio.Future[Any]"
+
+        async def _do() -> Any:
+            return fn(self.emulator)  # type: ignore[arg-type]
+
+        fut = asyncio.run_coroutine_threadsafe(_do(), self.emulator.loop)  # type: ignore[assignment]
+        return fut.result(timeout_s)  # type: ignore[union-attr]
+
+    def add_fault(self, spec: str) -> None:
+        self.call(lambda e: e.add_fault(spec))
+
+    def clear_faults(self) -> None:
+        self.call(lambda e: e.clear_faults())
+
+    def stats(self) -> dict[str, Any]:
+        return self.call(lambda e: e.stats())
+
+    def vehicle(self) -> dict[str, Any]:
+        return self.call(lambda e: e.core.vehicle.snapshot())
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        if self.emulator is not None:
+            self.emulator.stop()
+        self._thread.join(timeout_s)
+        if self._error is not None and not isinstance(self._error, (KeyboardInterrupt, SystemExit)):
+            raise self._error
+
+    def __enter__(self) -> "EmulatorThread":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def run_blocking(cfg: EmulatorConfig) -> int:
+    """CLI entry: run until SIGINT/SIGTERM; a second SIGINT forces exit. Returns exit code."""
+
+    async def _main() -> None:
+        emu = Emulator(cfg)
+        loop = asyncio.get_running_loop()
+        hits = {"n": 0}
+
+        def _on_signal() -> None:
+            hits["n"] += 1
+            if hits["n"] > 1:
+                os._exit(130)
+            emu.stop()
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                loop.add_signal_handler(sig, _on_signal)
+            except (NotImplementedError, RuntimeError):
+                pass
+        if cfg.control_stdin:
+            threading.Thread(target=_stdin_control, args=(emu, loop), daemon=True).start()
+        await emu.run()
+
+    asyncio.run(_main())
+    return 0
+
+
+def _stdin_control(emu: Emulator, loop: asyncio.AbstractEventLoop) -> None:
+    """Control channel: one command per stdin line; replies are JSON lines on stdout."""
+    for line in sys.stdin:
+        cmd, _, arg = line.strip().partition(" ")
+
+        def _do(cmd: str = cmd, arg: str = arg) -> None:
+            try:
+                if cmd == "fault":
+                    emu.add_fault(arg.strip())
+                    _print_line(json.dumps({"event": "ack", "cmd": "fault", "spec": arg.strip()}))
+                elif cmd == "clear":
+                    emu.clear_faults()
+                    _print_line(json.dumps({"event": "ack", "cmd": "clear"}))
+                elif cmd == "stats":
+                    _print_line(json.dumps({"event": "stats", **emu.stats()}))
+                elif cmd == "stop":
+                    emu.stop()
+                elif cmd:
+                    _print_line(json.dumps({"event": "error", "message": f"unknown control command {cmd!r}"}))
+            except (UsageError, ConfigError) as exc:
+                _print_line(json.dumps({"event": "error", "message": str(exc)}))
+
+        loop.call_soon_threadsafe(_do)

@@ -1,0 +1,266 @@
+"""Telemetry messages built from the vehicle, and PX4's default stream rates per link mode.
+
+Rates: PX4 src/modules/mavlink/mavlink_main.cpp, Mavlink::configure_streams_to_default():
+the offboard link (14580, ``-m onboard``) uses MAVLINK_MODE_ONBOARD, the ground-station link
+(18570) MAVLINK_MODE_NORMAL. "unlimited" GPS_RAW_INT is sent at the emulated GPS rate (10 Hz).
+SYS_STATUS health bits are filled the way MAVSDK reads them (telemetry_impl.cpp
+process_sys_status: gyro/accel/mag health, GPS present+healthy = global and local position ok,
+MAV_SYS_STATUS_PREARM_CHECK = armable).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from ..sim.px4 import euler_to_quat
+from .modes import base_mode_flags
+from .vehicle import Vehicle
+
+__all__ = ["BUILDERS", "DEFAULT_RATES", "MSG_IDS", "GeoRef", "autopilot_version", "statustext"]
+
+M = mavlink2
+EARTH_RADIUS_M = 6371000.0
+MAG_NED = (0.21, 0.01, 0.42)     # Earth field [gauss], roughly central Europe
+
+# MAV_SYS_STATUS_SENSOR bits
+GYRO, ACCEL, MAG, BARO, GPS = 1, 2, 4, 8, 32
+RATE_CTRL, ATT_STAB, YAW_POS, Z_CTRL, XY_CTRL, MOTORS, RC = 1024, 2048, 4096, 8192, 16384, 32768, 65536
+AHRS, LOGGING, BATTERY, PREARM = 0x200000, 0x1000000, 0x2000000, 0x10000000
+SENSORS_PRESENT = (GYRO | ACCEL | MAG | BARO | GPS | RATE_CTRL | ATT_STAB | YAW_POS | Z_CTRL | XY_CTRL
+                   | MOTORS | RC | AHRS | LOGGING | BATTERY | PREARM)
+
+# PX4 capability bits (mavlink_main.cpp send_autopilot_capabilities), without FTP: the emulator
+# has no MAVLink FTP server, and advertising one makes clients try it and time out.
+CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | 1024 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2   # 1024: SET_ACTUATOR_TARGET (now RESERVED3)
+                | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+PX4_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255     # v1.14.0, FIRMWARE_VERSION_TYPE_OFFICIAL
+
+DEFAULT_RATES: dict[str, dict[str, float]] = {
+    "onboard": {
+        "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "ATTITUDE": 100.0,
+        "ATTITUDE_QUATERNION": 50.0, "HIGHRES_IMU": 50.0, "GLOBAL_POSITION_INT": 50.0,
+        "LOCAL_POSITION_NED": 30.0, "ODOMETRY": 30.0, "ALTITUDE": 10.0, "ATTITUDE_TARGET": 10.0,
+        "BATTERY_STATUS": 0.5, "HOME_POSITION": 0.5, "GPS_RAW_INT": 10.0, "SERVO_OUTPUT_RAW": 10.0,
+        "VFR_HUD": 10.0, "SYSTEM_TIME": 1.0,
+    },
+    "normal": {
+        "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITUDE": 15.0,
+        "GLOBAL_POSITION_INT": 5.0, "LOCAL_POSITION_NED": 1.0, "ALTITUDE": 1.0, "ATTITUDE_TARGET": 2.0,
+        "BATTERY_STATUS": 0.5, "HOME_POSITION": 0.5, "GPS_RAW_INT": 1.0, "SERVO_OUTPUT_RAW": 1.0,
+        "VFR_HUD": 4.0,
+    },
+}
+
+
+class GeoRef:
+    """Flat-earth projection around the EKF origin (--home LAT,LON,ALT)."""
+
+    def __init__(self, lat_deg: float, lon_deg: float, alt_m: float, epoch_us: int = 0) -> None:
+        self.lat0, self.lon0, self.alt0 = lat_deg, lon_deg, alt_m
+        self._coslat = math.cos(math.radians(lat_deg))
+        self.epoch_us = epoch_us
+
+    def latlon_e7(self, x: float, y: float) -> tuple[int, int]:
+        lat = self.lat0 + math.degrees(x / EARTH_RADIUS_M)
+        lon = self.lon0 + math.degrees(y / (EARTH_RADIUS_M * self._coslat))
+        return int(round(lat * 1e7)), int(round(lon * 1e7))
+
+    def amsl(self, z: float) -> float:
+        return self.alt0 - z
+
+
+def _ms(v: Vehicle) -> int:
+    return int(v.t_us // 1000)
+
+
+def _quat(v: Vehicle) -> tuple[float, float, float, float]:
+    s = v.measured
+    return euler_to_quat(s.roll_rad, s.pitch_rad, s.yaw_rad)
+
+
+def heartbeat(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    if not v.armed:
+        status = M.MAV_STATE_STANDBY
+    else:
+        status = M.MAV_STATE_CRITICAL if v.failsafe else M.MAV_STATE_ACTIVE
+    return M.MAVLink_heartbeat_message(
+        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4,
+        base_mode_flags(v.nav, v.armed, v.offboard_attitude_controlled), v.nav.custom_mode, status, 3)
+
+
+def sys_status(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    health = SENSORS_PRESENT
+    if not v.position_valid:
+        health &= ~(GPS | XY_CTRL)
+    if not v.prearm_ok():
+        health &= ~PREARM
+    if v.battery_warning >= 2:
+        health &= ~BATTERY
+    volt = int(v.cell_voltage * v.cfg.cells * 1000)
+    return M.MAVLink_sys_status_message(SENSORS_PRESENT, SENSORS_PRESENT, health, 250, volt,
+                                        int(v.current_a * 100), int(round(v.battery_pct)),
+                                        0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def extended_sys_state(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, v.landed_state)
+
+
+def attitude(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    s = v.measured
+    return M.MAVLink_attitude_message(_ms(v), s.roll_rad, s.pitch_rad, s.yaw_rad, s.p_rad_s, s.q_rad_s, s.r_rad_s)
+
+
+def attitude_quaternion(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    s = v.measured
+    q = _quat(v)
+    return M.MAVLink_attitude_quaternion_message(_ms(v), q[0], q[1], q[2], q[3], s.p_rad_s, s.q_rad_s, s.r_rad_s,
+                                                 [0.0, 0.0, 0.0, 0.0])
+
+
+def _ned_to_body(v: Vehicle, n: float, e: float, d: float) -> tuple[float, float, float]:
+    ps = v.plant.state
+    qw, qx, qy, qz = ps.qw, ps.qx, ps.qy, ps.qz
+    return ((1 - 2 * (qy * qy + qz * qz)) * n + 2 * (qx * qy + qw * qz) * e + 2 * (qx * qz - qw * qy) * d,
+            2 * (qx * qy - qw * qz) * n + (1 - 2 * (qx * qx + qz * qz)) * e + 2 * (qy * qz + qw * qx) * d,
+            2 * (qx * qz + qw * qy) * n + 2 * (qy * qz - qw * qx) * e + (1 - 2 * (qx * qx + qy * qy)) * d)
+
+
+def highres_imu(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    s = v.measured
+    a = v.accel_ned
+    g = v.model.g
+    fx, fy, fz = _ned_to_body(v, a[0], a[1], a[2] - g)
+    mx, my, mz = _ned_to_body(v, *MAG_NED)
+    alt = geo.amsl(v.truth.z_m)
+    press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+    return M.MAVLink_highres_imu_message(v.t_us, fx, fy, fz, s.p_rad_s, s.q_rad_s, s.r_rad_s, mx, my, mz,
+                                         press, 0.0, alt, 25.0, 0x1FFF, 0)
+
+
+def global_position_int(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    s = v.measured
+    lat, lon = geo.latlon_e7(s.x_m, s.y_m)
+    hdg = int(round(math.degrees(s.yaw_rad) * 100)) % 36000
+    return M.MAVLink_global_position_int_message(
+        _ms(v), lat, lon, int(round(geo.amsl(s.z_m) * 1000)), int(round((v.home[2] - s.z_m) * 1000)),
+        int(round(s.vx_m_s * 100)), int(round(s.vy_m_s * 100)), int(round(s.vz_m_s * 100)), hdg)
+
+
+def local_position_ned(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    s = v.measured
+    return M.MAVLink_local_position_ned_message(_ms(v), s.x_m, s.y_m, s.z_m, s.vx_m_s, s.vy_m_s, s.vz_m_s)
+
+
+def odometry(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    s = v.measured
+    q = _quat(v)
+    u, w_, ww = _ned_to_body(v, s.vx_m_s, s.vy_m_s, s.vz_m_s)
+    nan = float("nan")
+    cov = [nan] + [0.0] * 20
+    return M.MAVLink_odometry_message(v.t_us, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, s.x_m, s.y_m, s.z_m,
+                                      list(q), u, w_, ww, s.p_rad_s, s.q_rad_s, s.r_rad_s, cov, cov, 0,
+                                      M.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
+
+
+def altitude(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    z = v.measured.z_m
+    amsl = geo.amsl(z)
+    return M.MAVLink_altitude_message(v.t_us, amsl, amsl, -z, v.home[2] - z, float("nan"),
+                                      v.plant.params.ground_z_m - z)
+
+
+def attitude_target(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    q = v.att_sp
+    r = v.rate_sp
+    return M.MAVLink_attitude_target_message(_ms(v), 0, list(q), r[0], r[1], r[2], v.thrust_sp)
+
+
+def battery_status(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    cell = int(v.cell_voltage * 1000)
+    volts = [cell] * v.cfg.cells + [65535] * (10 - v.cfg.cells)
+    charge = {0: M.MAV_BATTERY_CHARGE_STATE_OK, 1: M.MAV_BATTERY_CHARGE_STATE_LOW,
+              2: M.MAV_BATTERY_CHARGE_STATE_CRITICAL, 3: M.MAV_BATTERY_CHARGE_STATE_EMERGENCY}[v.battery_warning]
+    return M.MAVLink_battery_status_message(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, volts,
+                                            int(v.current_a * 100), int(v.consumed_mah), -1,
+                                            int(round(v.battery_pct)), 0, charge, [0, 0, 0, 0], 0, 0)
+
+
+def home_position(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message | None:
+    if not v.position_valid:
+        return None
+    hx, hy, hz = v.home
+    lat, lon = geo.latlon_e7(hx, hy)
+    return M.MAVLink_home_position_message(lat, lon, int(round(geo.amsl(hz) * 1000)), hx, hy, hz,
+                                           [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, v.t_us)
+
+
+def gps_raw_int(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    s = v.measured
+    lat, lon = geo.latlon_e7(s.x_m, s.y_m)
+    vel = math.hypot(s.vx_m_s, s.vy_m_s)
+    cog = int(round(math.degrees(math.atan2(s.vy_m_s, s.vx_m_s)) * 100)) % 36000 if vel > 0.1 else 65535
+    alt_mm = int(round(geo.amsl(s.z_m) * 1000))
+    return M.MAVLink_gps_raw_int_message(v.t_us, M.GPS_FIX_TYPE_3D_FIX, lat, lon, alt_mm, 70, 100,
+                                         int(round(vel * 100)), cog, 12, alt_mm, 500, 800, 200, 0, 0)
+
+
+_MIX = ((-1.0, 1.0, 1.0), (1.0, -1.0, 1.0), (1.0, 1.0, -1.0), (-1.0, -1.0, -1.0))   # PX4 quad x
+
+
+def servo_output_raw(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    ps = v.plant.state
+    out = []
+    for r, p, y in _MIX:
+        if not v.armed:
+            out.append(900)
+            continue
+        m = ps.a_thrust + 0.25 * (r * ps.a_roll + p * ps.a_pitch + y * ps.a_yaw)
+        out.append(int(1000 + 1000 * min(1.0, max(0.0, m))))
+    t32 = v.t_us & 0xFFFFFFFF
+    return M.MAVLink_servo_output_raw_message(t32, 0, out[0], out[1], out[2], out[3], 0, 0, 0, 0,
+                                              0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def vfr_hud(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    s = v.measured
+    gs = math.hypot(s.vx_m_s, s.vy_m_s)
+    air = math.sqrt(s.vx_m_s ** 2 + s.vy_m_s ** 2 + s.vz_m_s ** 2)
+    hdg = int(round(math.degrees(s.yaw_rad))) % 360
+    thr = int(round(100 * v.plant.state.a_thrust)) if v.armed else 0
+    return M.MAVLink_vfr_hud_message(air, gs, hdg, thr, geo.amsl(s.z_m), -s.vz_m_s)
+
+
+def system_time(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    return M.MAVLink_system_time_message(geo.epoch_us + v.t_us, _ms(v))
+
+
+def autopilot_version(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    return M.MAVLink_autopilot_version_message(CAPABILITIES, PX4_VERSION, PX4_VERSION, 0, 0,
+                                               [0] * 8, [0] * 8, [0] * 8, 0, 0, 1, [0] * 18)
+
+
+def statustext(severity: int, text: str) -> mavlink2.MAVLink_message:
+    return M.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)
+
+
+Builder = Callable[[Vehicle, GeoRef], "mavlink2.MAVLink_message | None"]
+
+BUILDERS: dict[str, Builder] = {
+    "HEARTBEAT": heartbeat, "SYS_STATUS": sys_status, "EXTENDED_SYS_STATE": extended_sys_state,
+    "ATTITUDE": attitude, "ATTITUDE_QUATERNION": attitude_quaternion, "HIGHRES_IMU": highres_imu,
+    "GLOBAL_POSITION_INT": global_position_int, "LOCAL_POSITION_NED": local_position_ned,
+    "ODOMETRY": odometry, "ALTITUDE": altitude, "ATTITUDE_TARGET": attitude_target,
+    "BATTERY_STATUS": battery_status, "HOME_POSITION": home_position, "GPS_RAW_INT": gps_raw_int,
+    "SERVO_OUTPUT_RAW": servo_output_raw, "VFR_HUD": vfr_hud, "SYSTEM_TIME": system_time,
+    "AUTOPILOT_VERSION": autopilot_version,
+}
+
+MSG_IDS: dict[int, str] = {getattr(M, f"MAVLINK_MSG_ID_{name}"): name for name in BUILDERS}
