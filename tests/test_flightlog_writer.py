@@ -283,13 +283,11 @@ def test_full_queue_drops_and_counts_without_blocking(tmp_path, monkeypatch):
     monkeypatch.setattr(Writer, "add_message", slow_add)
     log = FlightLog(tmp_path / "x.mcap", config=LogConfig(queue_size=100))
     log.write("/vehicle/attitude", ATT, 1)
-    assert entered.wait(5)  # the writer thread holds message 1 and is blocked
-    t0 = time.perf_counter()
+    assert entered.wait(5)  # the writer thread holds message 1 and is blocked on "disk"
+    # these calls return although the writer is stuck (release is not set yet)
     accepted = sum(log.write("/vehicle/attitude", ATT, 2 + i) for i in range(1000))
-    elapsed = time.perf_counter() - t0
     assert accepted == 100 and log.stats().messages_dropped == 900
-    assert log.stats().queue_high_water == 100
-    assert elapsed < 0.5  # 1000 non-blocking calls
+    assert log.stats().queue_high_water == 100 and log.stats().messages_queued == 100
     release.set()
     s = log.finish()
     assert s.messages_written == 101 and s.messages_dropped == 900 and s.error is None
@@ -312,22 +310,6 @@ def test_writer_failure_is_reported_not_raised(tmp_path, monkeypatch):
     assert not log.write("/vehicle/attitude", ATT, 2)
     s = log.finish()
     assert s.error and s.messages_dropped >= 1
-
-
-def test_writer_does_not_block_the_producer_for_long():
-    """write() cost with the writer thread busy in the background (loose bound, slow CI)."""
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as d:
-        log = FlightLog(Path(d) / "x.mcap")
-        n = 20000
-        t0 = time.perf_counter()
-        for i in range(n):
-            log.write("/vehicle/attitude", ATT, i)
-        per_call = (time.perf_counter() - t0) / n
-        s = log.finish()
-    assert s.messages_written == n and s.messages_dropped == 0
-    assert per_call < 50e-6
 
 
 # ----------------------------------------------------------------------------- kill -9

@@ -1,0 +1,94 @@
+"""Experiment axes of the identified models (thesis section 3) mapped onto log fields.
+
+Each axis has one actuator channel (the model input delta, on ``/command``) and the model states
+as outputs, in the order of ``antx_offboard.model.statespace``:
+
+- longitudinal: input pitch,  outputs u, q, theta
+- lateral:      input roll,   outputs v, p, phi
+- directional:  input yaw,    outputs r, psi
+- vertical:     input thrust, outputs w
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from .schemas import ATTITUDE, COMMAND, EXCITATION, LOCAL_POSITION
+
+__all__ = ["AXES", "AxisSpec", "CHANNEL_AXIS", "Output", "excited_axes"]
+
+
+@dataclass(frozen=True)
+class Output:
+    name: str  #: name in the identification arrays (model state + unit)
+    state: str  #: model state name (``antx_offboard.model`` StateSpace.states)
+    topic: str
+    field: str
+    angle: bool = False  #: unwrap (yaw) / plot in degrees
+
+
+@dataclass(frozen=True)
+class AxisSpec:
+    name: str
+    input: str  #: /command field of the actuator channel (roll|pitch|yaw|thrust)
+    model_input: str  #: StateSpace.inputs name
+    outputs: tuple[Output, ...]
+    channels: frozenset[str]  #: excitation channels that excite this axis
+
+
+AXES: dict[str, AxisSpec] = {
+    "longitudinal": AxisSpec(
+        "longitudinal", "pitch", "delta_long",
+        (Output("u_m_s", "u", LOCAL_POSITION, "u_m_s"),
+         Output("q_rad_s", "q", ATTITUDE, "q_rad_s"),
+         Output("theta_rad", "theta", ATTITUDE, "pitch_rad", angle=True)),
+        frozenset({"pitch", "u"}),
+    ),
+    "lateral": AxisSpec(
+        "lateral", "roll", "delta_lat",
+        (Output("v_m_s", "v", LOCAL_POSITION, "v_m_s"),
+         Output("p_rad_s", "p", ATTITUDE, "p_rad_s"),
+         Output("phi_rad", "phi", ATTITUDE, "roll_rad", angle=True)),
+        frozenset({"roll", "v"}),
+    ),
+    "directional": AxisSpec(
+        "directional", "yaw", "delta_dir",
+        (Output("r_rad_s", "r", ATTITUDE, "r_rad_s"),
+         Output("psi_rad", "psi", ATTITUDE, "yaw_rad", angle=True)),
+        frozenset({"yaw", "yaw_angle", "r"}),
+    ),
+    "vertical": AxisSpec(
+        "vertical", "thrust", "delta_vert",
+        (Output("w_m_s", "w", LOCAL_POSITION, "w_m_s"),),
+        frozenset({"thrust", "w"}),
+    ),
+}
+
+#: excitation channel -> axis
+CHANNEL_AXIS: dict[str, str] = {ch: ax.name for ax in AXES.values() for ch in ax.channels}
+
+
+def excited_axes(tables: Any, metadata: Mapping[str, Mapping[str, str]] | None = None
+                 ) -> list[str]:
+    """Axes excited in this flight: from the ``/excitation`` channels, else the ``experiment``
+    metadata record (``axis`` or ``channel``), else every axis with ``/command`` data."""
+    found: list[str] = []
+    exc = tables.get(EXCITATION) if tables is not None else None
+    if exc is not None and len(exc):
+        ch = exc.get("channel")
+        if ch is not None:
+            for c in dict.fromkeys(str(v) for v in ch):
+                ax = CHANNEL_AXIS.get(c)
+                if ax and ax not in found:
+                    found.append(ax)
+    if not found and metadata:
+        rec = metadata.get("experiment") or {}
+        ax = rec.get("axis")
+        if ax in AXES:
+            found.append(ax)
+        elif rec.get("channel") in CHANNEL_AXIS:
+            found.append(CHANNEL_AXIS[rec["channel"]])
+    if not found and tables is not None and tables.get(COMMAND) is not None:
+        found = list(AXES)
+    return [a for a in AXES if a in found]
