@@ -49,9 +49,7 @@ def ctl(model, stage, cfg=None):
 
 
 def hover_state(**kw):
-    base = dict(t_s=0.0, z_m=-10.0)
-    base.update(kw)
-    return VehicleState(**base)
+    return VehicleState(**{"t_s": 0.0, "z_m": -10.0, **kw})
 
 
 HOLD = HoldPoint(0.0, 0.0, -10.0, 0.0)
@@ -59,11 +57,13 @@ HOLD = HoldPoint(0.0, 0.0, -10.0, 0.0)
 
 def W(phi, theta):
     """Body rates = W(phi, theta) @ Euler rates (ZYX), written out here for the tests."""
-    return np.array([
-        [1.0, 0.0, -math.sin(theta)],
-        [0.0, math.cos(phi), math.sin(phi) * math.cos(theta)],
-        [0.0, -math.sin(phi), math.cos(phi) * math.cos(theta)],
-    ])
+    return np.array(
+        [
+            [1.0, 0.0, -math.sin(theta)],
+            [0.0, math.cos(phi), math.sin(phi) * math.cos(theta)],
+            [0.0, -math.sin(phi), math.cos(phi) * math.cos(theta)],
+        ]
+    )
 
 
 # --------------------------------------------------------------------------- zero case
@@ -85,7 +85,11 @@ def test_zero_case_trim_hover_gives_zero_and_hover_thrust_exactly(model, stage):
             assert (cmd.roll, cmd.pitch, cmd.yaw) == (0.0, 0.0, 0.0)
         else:
             assert isinstance(cmd, RatesCommand)
-            assert (cmd.roll_rate_rad_s, cmd.pitch_rate_rad_s, cmd.yaw_rate_rad_s) == (0.0, 0.0, 0.0)
+            assert (cmd.roll_rate_rad_s, cmd.pitch_rate_rad_s, cmd.yaw_rate_rad_s) == (
+                0.0,
+                0.0,
+                0.0,
+            )
         assert cmd.thrust == HOVER
     assert st.ticks == 100 and st.i_u == st.i_w == st.i_roll == st.z_roll == 0.0
 
@@ -103,8 +107,9 @@ def test_rates_dynamics_inversion_equals_cb_inverse_on_thesis_matrices(model):
     nu = np.array([2.0, -3.0, 1.5, 0.4])
     delta = np.linalg.solve(C @ ss.B, nu - C @ ss.A @ x)  # long, lat, dir, vert
     c = tuple(model.value(k) for k in ("L_v", "L_p", "L_d", "M_u", "M_q", "M_d", "N_r", "N_d"))
-    d_roll, d_pitch, d_yaw = invert_rates_dynamics(c, nu[0], nu[1], nu[2], u=x[0], v=x[3],
-                                                   p=x[4], q=x[1], r=x[6])
+    d_roll, d_pitch, d_yaw = invert_rates_dynamics(
+        c, nu[0], nu[1], nu[2], u=x[0], v=x[3], p=x[4], q=x[1], r=x[6]
+    )
     assert_allclose([d_pitch, d_roll, d_yaw], delta[:3], rtol=1e-12)
 
 
@@ -116,10 +121,25 @@ def test_step_applies_table5_law_and_inversion(model, stage):
     u, v, w = 0.2, -0.1, 0.05
     vs = hover_state(p_rad_s=p, q_rad_s=q, r_rad_s=r, vx_m_s=u, vy_m_s=v, vz_m_s=w)
     st = ControllerState(
-        u_f_m_s=u, v_f_m_s=v, w_f_m_s=0.1, u_ref_m_s=u, v_ref_m_s=v, i_u=0.004, i_v=-0.003, i_w=0.05,
-        roll_f_rad=0.02, roll_f_dot_rad_s=0.1, pitch_f_rad=-0.01, pitch_f_dot_rad_s=0.03,
-        yaw_f_rad=0.05, yaw_f_dot_rad_s=0.1, i_roll=0.001, i_pitch=-0.002, i_yaw_rate=0.003,
-        z_roll=0.01, z_pitch=-0.02,
+        u_f_m_s=u,
+        v_f_m_s=v,
+        w_f_m_s=0.1,
+        u_ref_m_s=u,
+        v_ref_m_s=v,
+        i_u=0.004,
+        i_v=-0.003,
+        i_w=0.05,
+        roll_f_rad=0.02,
+        roll_f_dot_rad_s=0.1,
+        pitch_f_rad=-0.01,
+        pitch_f_dot_rad_s=0.03,
+        yaw_f_rad=0.05,
+        yaw_f_dot_rad_s=0.1,
+        i_roll=0.001,
+        i_pitch=-0.002,
+        i_yaw_rate=0.003,
+        z_roll=0.01,
+        z_pitch=-0.02,
     )
     ref = Reference(u_m_s=u, v_m_s=v, w_m_s=0.0)  # hold point = position: commands = ref
     c = ctl(model, stage)
@@ -149,7 +169,9 @@ def test_step_applies_table5_law_and_inversion(model, stage):
         nu_roll = phi_fdd + 20 * (0.1 - p) + 136 * 0.02 + 200 * 0.001
         nu_pitch = th_fdd + 20 * (0.03 - q) + 136 * -0.01 + 200 * -0.002
         nu_yaw = r_cmd_dot + 45 * (r_cmd - r) + 625 * 0.003
-        assert (s.nu_roll, s.nu_pitch, s.nu_yaw) == pytest.approx((nu_roll, nu_pitch, nu_yaw), rel=1e-12)
+        assert (s.nu_roll, s.nu_pitch, s.nu_yaw) == pytest.approx(
+            (nu_roll, nu_pitch, nu_yaw), rel=1e-12
+        )
         ssm = complete(model)
         idx = [ssm.states.index(k) for k in ("q", "p", "r")]
         C = np.eye(9)[idx]
@@ -159,11 +181,13 @@ def test_step_applies_table5_law_and_inversion(model, stage):
         # Euler -> body accelerations at phi = theta = 0 (derivative of p = phi' - sin(theta) psi',
         # q = cos(phi) theta' + sin(phi) cos(theta) psi' with theta' = q, psi' = r there)
         q_dot, p_dot = nu_pitch + p * r, nu_roll - q * r
-        delta = np.linalg.solve((C @ ssm.B)[:, :3], np.array([q_dot, p_dot, nu_yaw]) - C @ ssm.A @ x)
+        delta = np.linalg.solve(
+            (C @ ssm.B)[:, :3], np.array([q_dot, p_dot, nu_yaw]) - C @ ssm.A @ x
+        )
         cmd = out.command
         assert_allclose([cmd.pitch, cmd.roll, cmd.yaw], delta, rtol=1e-12)
     else:
-        # the same PID integrated once: phi_dot_cmd = phi_f' + kd e + z; at level p = phi', r = r_cmd
+        # the same PID integrated once: phi_dot_cmd = phi_f' + kd e + z; level: p = phi', r = r_cmd
         cmd = out.command
         assert cmd.roll_rate_rad_s == pytest.approx(0.1 + 20 * 0.02 + 0.01, rel=1e-12)
         assert cmd.pitch_rate_rad_s == pytest.approx(0.03 + 20 * -0.01 - 0.02, rel=1e-12)
@@ -187,7 +211,11 @@ def test_euler_rates_to_body_is_W():
 
 def test_euler_accel_to_body_matches_finite_difference():
     # eta(t) = eta0 + eta_d t + eta_dd t^2 / 2 ; omega(t) = W(eta(t)) eta'(t); d omega/dt at t=0
-    eta0, eta_d, eta_dd = np.array([0.3, -0.2, 1.0]), np.array([0.5, -0.4, 0.8]), np.array([2.0, -1.5, 0.7])
+    eta0, eta_d, eta_dd = (
+        np.array([0.3, -0.2, 1.0]),
+        np.array([0.5, -0.4, 0.8]),
+        np.array([2.0, -1.5, 0.7]),
+    )
 
     def omega(t):
         eta = eta0 + eta_d * t + 0.5 * eta_dd * t * t
@@ -195,7 +223,9 @@ def test_euler_accel_to_body_matches_finite_difference():
 
     h = 1e-6
     om_dot = (omega(h) - omega(-h)) / (2 * h)
-    got = euler_accel_to_body(eta0[0], eta0[1], eta_d[0], eta_d[1], eta_d[2], eta_dd[0], eta_dd[1], om_dot[2])
+    got = euler_accel_to_body(
+        eta0[0], eta0[1], eta_d[0], eta_d[1], eta_d[2], eta_dd[0], eta_dd[1], om_dot[2]
+    )
     assert_allclose(got, om_dot, rtol=1e-7, atol=1e-8)
 
 
@@ -214,7 +244,9 @@ def test_position_hold_rotates_error_into_heading_frame(model):
     assert s.v_cmd_m_s == pytest.approx(0.4 * 1.0)
     assert s.w_cmd_m_s == pytest.approx(-0.4 * 0.5)
     # WHEN in the excitation phase THEN the position feedback is off: commands = reference
-    _, out = c.step(c.initial_state(vs), vs, Reference(0.3, 0.0, 0.1), Injection(), DT, hold, excite=True)
+    _, out = c.step(
+        c.initial_state(vs), vs, Reference(0.3, 0.0, 0.1), Injection(), DT, hold, excite=True
+    )
     assert (out.status.u_cmd_m_s, out.status.v_cmd_m_s, out.status.w_cmd_m_s) == (0.3, 0.0, 0.1)
 
 
@@ -237,7 +269,9 @@ def test_yaw_reference_is_trim_plus_offset_and_takes_the_short_way(model):
     st, out = c.step(st, vs, Reference(yaw_offset_rad=math.radians(10.0)), Injection(), DT, hold)
     assert out.status.yaw_ref_rad == pytest.approx(math.radians(-171.0))
     for _ in range(50):
-        st, out = c.step(st, vs, Reference(yaw_offset_rad=math.radians(10.0)), Injection(), DT, hold)
+        st, out = c.step(
+            st, vs, Reference(yaw_offset_rad=math.radians(10.0)), Injection(), DT, hold
+        )
     assert out.command.yaw_rate_rad_s > 0.05
 
 
@@ -247,7 +281,9 @@ def test_yaw_reference_is_trim_plus_offset_and_takes_the_short_way(model):
 @pytest.mark.parametrize("stage", STAGES)
 def test_initial_state_is_bumpless(model, stage):
     # GIVEN a vehicle hovering tilted (trim against wind), turning slowly, at thrust 0.45
-    vs = hover_state(roll_rad=0.05, pitch_rad=-0.08, yaw_rad=0.7, p_rad_s=0.02, q_rad_s=-0.01, r_rad_s=0.03)
+    vs = hover_state(
+        roll_rad=0.05, pitch_rad=-0.08, yaw_rad=0.7, p_rad_s=0.02, q_rad_s=-0.01, r_rad_s=0.03
+    )
     hold = HoldPoint.at(vs)
     c = ctl(model, stage)
     st = c.initial_state(vs, hold, thrust=0.45)
@@ -267,8 +303,10 @@ def test_initial_state_is_bumpless(model, stage):
 def test_step_is_pure_and_replayable(model, stage):
     c = ctl(model, stage)
     rng = np.random.default_rng(3)
-    vs_list = [hover_state(roll_rad=a, pitch_rad=b, p_rad_s=cc, vx_m_s=d, z_m=-10 + e)
-               for a, b, cc, d, e in rng.normal(0, 0.05, (50, 5))]
+    vs_list = [
+        hover_state(roll_rad=a, pitch_rad=b, p_rad_s=cc, vx_m_s=d, z_m=-10 + e)
+        for a, b, cc, d, e in rng.normal(0, 0.05, (50, 5))
+    ]
     st0 = c.initial_state(vs_list[0])
     ref, inj = Reference(0.2, -0.1, 0.05, 0.1), Injection(0.01, -0.02, 0.0, 0.01)
 
@@ -287,7 +325,9 @@ def test_step_is_pure_and_replayable(model, stage):
 
 
 def test_reset_integrators_keeps_filters(model):
-    st = ControllerState(u_f_m_s=0.3, i_u=1.0, i_w=-2.0, roll_f_rad=0.1, i_roll=0.5, z_roll=0.2, ticks=7)
+    st = ControllerState(
+        u_f_m_s=0.3, i_u=1.0, i_w=-2.0, roll_f_rad=0.1, i_roll=0.5, z_roll=0.2, ticks=7
+    )
     st2 = Controller.reset_integrators(st)
     assert (st2.u_f_m_s, st2.roll_f_rad, st2.ticks) == (0.3, 0.1, 7)
     assert st2.i_u == st2.i_w == st2.i_roll == st2.z_roll == 0.0
@@ -304,7 +344,9 @@ def test_injection_is_added_at_the_output_stage(model, stage):
     _, base = c.step(st, vs, Reference(), Injection(), DT, HOLD)
     _, exc = c.step(st, vs, Reference(), Injection(0.05, -0.1, 0.02, 0.03), DT, HOLD)
     b, e = base.command, exc.command
-    diff = np.subtract([e.__getattribute__(f) for f in b.__slots__], [b.__getattribute__(f) for f in b.__slots__])
+    diff = np.subtract(
+        [e.__getattribute__(f) for f in b.__slots__], [b.__getattribute__(f) for f in b.__slots__]
+    )
     assert_allclose(diff, [0.05, -0.1, 0.02, 0.03], atol=1e-12)
 
 
@@ -409,12 +451,33 @@ def test_status_records_have_the_flight_log_fields(model):
     c = ctl(model, "rates")
     vs = hover_state()
     _, out = c.step(c.initial_state(vs), vs, Reference(), Injection(), DT, HOLD)
-    ref_keys = {"u_m_s", "v_m_s", "w_m_s", "yaw_rad", "roll_rad", "pitch_rad", "u_f_m_s", "v_f_m_s",
-                "w_f_m_s", "roll_f_rad", "pitch_f_rad", "yaw_f_rad"}
+    ref_keys = {
+        "u_m_s",
+        "v_m_s",
+        "w_m_s",
+        "yaw_rad",
+        "roll_rad",
+        "pitch_rad",
+        "u_f_m_s",
+        "v_f_m_s",
+        "w_f_m_s",
+        "roll_f_rad",
+        "pitch_f_rad",
+        "yaw_f_rad",
+    }
     assert ref_keys <= set(out.status.reference)
     internals = out.status.internals
-    assert {"nu_roll", "nu_pitch", "nu_yaw", "nu_w", "integrators", "saturated", "roll_cmd_rad",
-            "pitch_cmd_rad", "yaw_rate_cmd_rad_s"} <= set(internals)
+    assert {
+        "nu_roll",
+        "nu_pitch",
+        "nu_yaw",
+        "nu_w",
+        "integrators",
+        "saturated",
+        "roll_cmd_rad",
+        "pitch_cmd_rad",
+        "yaw_rate_cmd_rad_s",
+    } <= set(internals)
     assert {"roll", "pitch", "yaw", "w", "u", "v"} <= set(internals["integrators"])
     assert {"roll", "pitch", "yaw", "thrust", "tilt", "rates"} <= set(internals["saturated"])
     assert all(isinstance(v, bool) for v in internals["saturated"].values())
@@ -431,4 +494,6 @@ def test_control_package_imports_only_the_core():
                 assert not (node.module or "").startswith("antx_offboard."), path.name
             elif isinstance(node, ast.Import):
                 for a in node.names:
-                    assert a.name.split(".")[0] in {"math", "dataclasses", "typing"}, f"{path.name}: {a.name}"
+                    assert a.name.split(".")[0] in {"math", "dataclasses", "typing"}, (
+                        f"{path.name}: {a.name}"
+                    )

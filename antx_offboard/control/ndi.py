@@ -17,8 +17,8 @@ e' = -F[kp e + ki int e]: the reference no longer drives the error (no integrato
 the inner-loop lag; the thesis's e = u_f - u gave 6-7 % overshoot and a slow tail), and the
 PI acts on disturbances and model mismatch only::
 
-    u' = X_u u + X_q q - g sin(theta)           -> sin(theta_cmd) = -(nu_u - X_u u - X_q q) / g
-    v' = Y_v v + Y_p p + g sin(phi) cos(theta)  -> sin(phi_cmd) = (nu_v - Y_v v - Y_p p) / (g cos(theta))
+    u' = X_u u + X_q q - g sin(theta)          -> sin(theta_cmd) = -(nu_u - X_u u - X_q q) / g
+    v' = Y_v v + Y_p p + g sin(phi) cos(theta) -> sin(phi_cmd) = (nu_v - Y_v v - Y_p p)/(g cos th)
 
 Vertical (body w, down positive): w' = Z_w w + Z_d T + g cos(phi) cos(theta), Z_d T_hover = -g::
 
@@ -60,6 +60,10 @@ steps (sub-stepped when wn*dt > 0.25), integrators forward Euler; the output use
 values from before this tick's update (PX4 RateControl order).
 """
 
+# Clamps are written as chained conditionals, not max()/min(): a builtin call per clamp costs
+# more than the comparison in this per-tick path.
+# ruff: noqa: FURB136
+
 from __future__ import annotations
 
 import math
@@ -90,8 +94,9 @@ _TWO_PI = 2.0 * math.pi
 _PI = math.pi
 
 
-def _filter2(x: float, xd: float, cmd: float, wn2: float, c1: float, dt: float,
-             n: int) -> tuple[float, float]:
+def _filter2(
+    x: float, xd: float, cmd: float, wn2: float, c1: float, dt: float, n: int
+) -> tuple[float, float]:
     """Advance x'' = wn^2 (cmd - x) - 2 zeta wn x' by dt in n constant-acceleration steps."""
     h = dt / n
     for _ in range(n):
@@ -109,8 +114,9 @@ class Controller:
     ``hover_thrust``: normalized hover trim (PX4 MPC_THR_HOVER or ``model.hover_thrust``).
     """
 
-    def __init__(self, config: ControllerConfig, model: Model, hover_thrust: float,
-                 output: str | None = None) -> None:
+    def __init__(
+        self, config: ControllerConfig, model: Model, hover_thrust: float, output: str | None = None
+    ) -> None:
         stage = output if output is not None else config.output
         if stage not in ("rates", "torque"):
             raise ValueError(f"output stage must be 'rates' or 'torque', got {stage!r}")
@@ -135,10 +141,10 @@ class Controller:
         self._k_yaw = gn.yaw.kp
         self._k_pos = gn.position.kp
         self._tau = fl.velocity_tau_s
-        self._att_wn2 = fl.attitude_wn_rad_s ** 2
+        self._att_wn2 = fl.attitude_wn_rad_s**2
         self._att_c1 = 2.0 * fl.attitude_zeta * fl.attitude_wn_rad_s
         self._att_wn = fl.attitude_wn_rad_s
-        self._yaw_wn2 = fl.yaw_wn_rad_s ** 2
+        self._yaw_wn2 = fl.yaw_wn_rad_s**2
         self._yaw_c1 = 2.0 * fl.yaw_zeta * fl.yaw_wn_rad_s
         self._yaw_wn = fl.yaw_wn_rad_s
         self._tilt_max = lim.max_tilt_rad
@@ -148,12 +154,14 @@ class Controller:
         self._vxy_max = lim.max_velocity_m_s
         self._vz_max = lim.max_vertical_velocity_m_s
         self._torque_max = lim.max_torque
-        self._exp_cache = (float("nan"), 0.0, 1)   # dt -> (exp(-dt/tau), filter sub-steps)
+        # dt -> (dt, exp(-dt/tau), attitude filter sub-steps, yaw filter sub-steps)
+        self._exp_cache: tuple[float, float, int, int] = (math.nan, 0.0, 1, 1)
 
     # ------------------------------------------------------------------ lifecycle
 
-    def initial_state(self, vehicle: VehicleState, hold: HoldPoint | None = None,
-                      thrust: float | None = None) -> ControllerState:
+    def initial_state(
+        self, vehicle: VehicleState, hold: HoldPoint | None = None, thrust: float | None = None
+    ) -> ControllerState:
         """A state that starts bumpless from ``vehicle``.
 
         Velocity filters at the current body velocity; the u/v integrators set so that the first
@@ -176,15 +184,30 @@ class Controller:
         psi_d = a / cth_s
         g = self.g
         i_u = (self._X_u * u + self._X_q * q - g * sth) / self._gu.ki if self._gu.ki > 0 else 0.0
-        i_v = (self._Y_v * v + self._Y_p * p + g * sphi * cth) / self._gv.ki if self._gv.ki > 0 else 0.0
+        i_v = (
+            (self._Y_v * v + self._Y_p * p + g * sphi * cth) / self._gv.ki
+            if self._gv.ki > 0
+            else 0.0
+        )
         i_w = 0.0
         if thrust is not None and self._gw.ki > 0:
             nu_w = (thrust - self.hover_thrust * cphi * cth) * self._Z_d + self._Z_w * w
             i_w = nu_w / self._gw.ki
         return ControllerState(
-            u_f_m_s=u, v_f_m_s=v, w_f_m_s=w, u_ref_m_s=u, v_ref_m_s=v, i_u=i_u, i_v=i_v, i_w=i_w,
-            roll_f_rad=phi, roll_f_dot_rad_s=phi_d, pitch_f_rad=th, pitch_f_dot_rad_s=th_d,
-            yaw_f_rad=wrap_pi(psi), yaw_f_dot_rad_s=psi_d,
+            u_f_m_s=u,
+            v_f_m_s=v,
+            w_f_m_s=w,
+            u_ref_m_s=u,
+            v_ref_m_s=v,
+            i_u=i_u,
+            i_v=i_v,
+            i_w=i_w,
+            roll_f_rad=phi,
+            roll_f_dot_rad_s=phi_d,
+            pitch_f_rad=th,
+            pitch_f_dot_rad_s=th_d,
+            yaw_f_rad=wrap_pi(psi),
+            yaw_f_dot_rad_s=psi_d,
             last_thrust=thrust if thrust is not None else self.hover_thrust,
         )
 
@@ -195,18 +218,43 @@ class Controller:
     def reset_integrators(state: ControllerState) -> ControllerState:
         """All integrators to zero, filters kept (PX4 ``resetIntegral``)."""
         return ControllerState(
-            state.u_f_m_s, state.v_f_m_s, state.w_f_m_s, state.u_ref_m_s, state.u_ref_dot_m_s2,
-            state.v_ref_m_s, state.v_ref_dot_m_s2, 0.0, 0.0, 0.0,
-            state.roll_f_rad, state.roll_f_dot_rad_s, state.pitch_f_rad, state.pitch_f_dot_rad_s,
-            state.yaw_f_rad, state.yaw_f_dot_rad_s, 0.0, 0.0, 0.0, 0.0, 0.0,
-            state.last_thrust, state.ticks,
+            state.u_f_m_s,
+            state.v_f_m_s,
+            state.w_f_m_s,
+            state.u_ref_m_s,
+            state.u_ref_dot_m_s2,
+            state.v_ref_m_s,
+            state.v_ref_dot_m_s2,
+            0.0,
+            0.0,
+            0.0,
+            state.roll_f_rad,
+            state.roll_f_dot_rad_s,
+            state.pitch_f_rad,
+            state.pitch_f_dot_rad_s,
+            state.yaw_f_rad,
+            state.yaw_f_dot_rad_s,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            state.last_thrust,
+            state.ticks,
         )
 
     # ------------------------------------------------------------------ the tick
 
-    def step(self, state: ControllerState, vehicle: VehicleState, ref: Reference,
-             inj: Injection, dt: float, hold: HoldPoint,
-             excite: bool = False) -> tuple[ControllerState, ControlOutput]:
+    def step(
+        self,
+        state: ControllerState,
+        vehicle: VehicleState,
+        ref: Reference,
+        inj: Injection,
+        dt: float,
+        hold: HoldPoint,
+        excite: bool = False,
+    ) -> tuple[ControllerState, ControlOutput]:
         """One control tick of ``dt`` seconds. Never raises.
 
         ``excite``: True during the experiment's excitation phase (position feedback off).
@@ -226,24 +274,64 @@ class Controller:
         cmd = TorqueCommand(0.0, 0.0, 0.0, t) if self._torque else RatesCommand(0.0, 0.0, 0.0, t)
         return ControlOutput(cmd, None, False, why)
 
-    def _bad_input(self, state: ControllerState, vehicle: VehicleState, ref: Reference,
-                   inj: Injection, dt: float, hold: HoldPoint) -> ControlOutput:
+    def _bad_input(
+        self,
+        state: ControllerState,
+        vehicle: VehicleState,
+        ref: Reference,
+        inj: Injection,
+        dt: float,
+        hold: HoldPoint,
+    ) -> ControlOutput:
         bad = []
         for name, obj in (("vehicle", vehicle), ("ref", ref), ("inj", inj), ("hold", hold)):
-            bad += [f"{name}.{f.name}" for f in fields(obj) if not math.isfinite(getattr(obj, f.name))]
+            bad += [
+                f"{name}.{f.name}" for f in fields(obj) if not math.isfinite(getattr(obj, f.name))
+            ]
         if not math.isfinite(dt) or dt < 0.0:
             bad.append(f"dt={dt!r}")
         return self._fault(state, "non-finite input: " + ", ".join(bad or ["overflow"]))
 
-    def _step(self, st: ControllerState, veh: VehicleState, ref: Reference, inj: Injection,
-              dt: float, hold: HoldPoint, excite: bool) -> tuple[ControllerState, ControlOutput]:
+    def _step(
+        self,
+        st: ControllerState,
+        veh: VehicleState,
+        ref: Reference,
+        inj: Injection,
+        dt: float,
+        hold: HoldPoint,
+        excite: bool,
+    ) -> tuple[ControllerState, ControlOutput]:
         phi, th, psi = veh.roll_rad, veh.pitch_rad, veh.yaw_rad
         p, q, r = veh.p_rad_s, veh.q_rad_s, veh.r_rad_s
         vn, ve, vd = veh.vx_m_s, veh.vy_m_s, veh.vz_m_s
-        chk = (phi + th + psi + p + q + r + vn + ve + vd + veh.x_m + veh.y_m + veh.z_m
-               + ref.u_m_s + ref.v_m_s + ref.w_m_s + ref.yaw_offset_rad
-               + inj.roll + inj.pitch + inj.yaw + inj.thrust
-               + hold.x_m + hold.y_m + hold.z_m + hold.yaw_rad + dt)
+        chk = (
+            phi
+            + th
+            + psi
+            + p
+            + q
+            + r
+            + vn
+            + ve
+            + vd
+            + veh.x_m
+            + veh.y_m
+            + veh.z_m
+            + ref.u_m_s
+            + ref.v_m_s
+            + ref.w_m_s
+            + ref.yaw_offset_rad
+            + inj.roll
+            + inj.pitch
+            + inj.yaw
+            + inj.thrust
+            + hold.x_m
+            + hold.y_m
+            + hold.z_m
+            + hold.yaw_rad
+            + dt
+        )
         if not math.isfinite(chk) or dt < 0.0:
             return st, self._bad_input(st, veh, ref, inj, dt, hold)
         dt_clamped = False
@@ -253,8 +341,12 @@ class Controller:
             dt, dt_clamped = DT_MAX_S, True
         cache = self._exp_cache
         if cache[0] != dt:
-            cache = (dt, math.exp(-dt / self._tau),
-                     1 + int(self._att_wn * dt / 0.25), 1 + int(self._yaw_wn * dt / 0.25))
+            cache = (
+                dt,
+                math.exp(-dt / self._tau),
+                1 + int(self._att_wn * dt / 0.25),
+                1 + int(self._yaw_wn * dt / 0.25),
+            )
             self._exp_cache = cache
         _, ev, n_att, n_yaw = cache
         g = self.g
@@ -264,7 +356,7 @@ class Controller:
         sth, cth = math.sin(th), math.cos(th)
         spsi, cpsi = math.sin(psi), math.cos(psi)
         cth_s = cth if (cth > COS_MIN or cth < -COS_MIN) else math.copysign(COS_MIN, cth)
-        h_fwd = cpsi * vn + spsi * ve          # heading-frame horizontal velocity
+        h_fwd = cpsi * vn + spsi * ve  # heading-frame horizontal velocity
         h_rgt = -spsi * vn + cpsi * ve
         u = cth * h_fwd - sth * vd
         v_ = sphi * sth * h_fwd + cphi * h_rgt + sphi * cth * vd
@@ -318,7 +410,7 @@ class Controller:
         th_c = tmax if th_raw > tmax else (-tmax if th_raw < -tmax else th_raw)
         ph_c = tmax if ph_raw > tmax else (-tmax if ph_raw < -tmax else ph_raw)
         n2 = th_c * th_c + ph_c * ph_c
-        if n2 > tmax * tmax:                  # total tilt limit (small-angle norm)
+        if n2 > tmax * tmax:  # total tilt limit (small-angle norm)
             k = tmax / math.sqrt(n2)
             th_c *= k
             ph_c *= k
@@ -332,10 +424,14 @@ class Controller:
         Z_d = self._Z_d
         t_ctrl = self.hover_thrust * cphi * cth + (nu_w - self._Z_w * w) / Z_d
         t_raw = t_ctrl + inj.thrust
-        thrust = self._t_max if t_raw > self._t_max else (self._t_min if t_raw < self._t_min else t_raw)
+        thrust = (
+            self._t_max if t_raw > self._t_max else (self._t_min if t_raw < self._t_min else t_raw)
+        )
         sat_thr = thrust != t_raw
-        push_w = e_w / Z_d                    # sign of the thrust change the w integrator asks
-        hold_w = sat_thr and ((t_raw > thrust and push_w > 0.0) or (t_raw < thrust and push_w < 0.0))
+        push_w = e_w / Z_d  # sign of the thrust change the w integrator asks
+        hold_w = sat_thr and (
+            (t_raw > thrust and push_w > 0.0) or (t_raw < thrust and push_w < 0.0)
+        )
 
         # ---- attitude filters (2nd order) and errors
         wn2, c1 = self._att_wn2, self._att_c1
@@ -375,11 +471,21 @@ class Controller:
             nu_r = r_cd + gr.kp * e_r + gr.ki * i_r
             cc = cphi * cth
             cc = cc if (cc > COS_MIN or cc < -COS_MIN) else math.copysign(COS_MIN, cc)
-            psi_dd = (nu_r + cphi * phi_d * th_d + sphi * nu_th + sphi * cth * phi_d * psi_d
-                      + cphi * sth * th_d * psi_d) / cc
+            psi_dd = (
+                nu_r
+                + cphi * phi_d * th_d
+                + sphi * nu_th
+                + sphi * cth * phi_d * psi_d
+                + cphi * sth * th_d * psi_d
+            ) / cc
             pd = nu_ph - cth * th_d * psi_d - sth * psi_dd
-            qd = (-sphi * phi_d * th_d + cphi * nu_th + cphi * cth * phi_d * psi_d
-                  - sphi * sth * th_d * psi_d + sphi * cth * psi_dd)
+            qd = (
+                -sphi * phi_d * th_d
+                + cphi * nu_th
+                + cphi * cth * phi_d * psi_d
+                - sphi * sth * th_d * psi_d
+                + sphi * cth * psi_dd
+            )
             L_d, M_d, N_d = self._L_d, self._M_d, self._N_d
             o1 = (pd - self._L_v * v_ - self._L_p * p) / L_d + inj.roll
             o2 = (qd - self._M_u * u - self._M_q * q) / M_d + inj.pitch
@@ -424,8 +530,9 @@ class Controller:
                 z_pitch += slope_p * dt
                 i_pitch += e_th * dt
 
-        if not math.isfinite(y1 + y2 + y3 + thrust + nu_u + nu_v + nu_w + i_roll + i_pitch
-                             + i_r + z_roll + z_pitch):
+        if not math.isfinite(
+            y1 + y2 + y3 + thrust + nu_u + nu_v + nu_w + i_roll + i_pitch + i_r + z_roll + z_pitch
+        ):
             return st, self._fault(st, "non-finite controller output")
 
         # ---- state update: integrators (conditional), filters
@@ -453,14 +560,76 @@ class Controller:
         psf_n = (psf_n + _PI) % _TWO_PI - _PI
 
         new = ControllerState(
-            u_c + (u_f - u_c) * ev, v_c + (v_f - v_c) * ev, w_c + (w_f - w_c) * ev,
-            u_rf_n, u_rfd_n, v_rf_n, v_rfd_n, i_u, i_v, i_w, phf_n, phfd_n, thf_n, thfd_n, psf_n, psfd_n,
-            i_roll, i_pitch, i_r, z_roll, z_pitch, thrust, st.ticks + 1,
+            u_c + (u_f - u_c) * ev,
+            v_c + (v_f - v_c) * ev,
+            w_c + (w_f - w_c) * ev,
+            u_rf_n,
+            u_rfd_n,
+            v_rf_n,
+            v_rfd_n,
+            i_u,
+            i_v,
+            i_w,
+            phf_n,
+            phfd_n,
+            thf_n,
+            thfd_n,
+            psf_n,
+            psfd_n,
+            i_roll,
+            i_pitch,
+            i_r,
+            z_roll,
+            z_pitch,
+            thrust,
+            st.ticks + 1,
         )
         status = ControllerStatus(
-            u_c, v_c, w_c, u_f, v_f, w_f, u_rf, v_rf, u_fd, v_fd, w_fd, u, v_, w, nu_u, nu_v, nu_w,
-            ph_c, th_c, phf, thf, yaw_ref, psf, r_c, nu_ph, nu_th, nu_r, t_ctrl,
-            i_u, i_v, i_w, i_roll, i_pitch, i_r, z_roll, z_pitch,
-            sat_vel, sat_tilt_r, sat_tilt_p, sat_rc, sat1, sat2, sat3, sat_thr, dt, dt_clamped,
+            u_c,
+            v_c,
+            w_c,
+            u_f,
+            v_f,
+            w_f,
+            u_rf,
+            v_rf,
+            u_fd,
+            v_fd,
+            w_fd,
+            u,
+            v_,
+            w,
+            nu_u,
+            nu_v,
+            nu_w,
+            ph_c,
+            th_c,
+            phf,
+            thf,
+            yaw_ref,
+            psf,
+            r_c,
+            nu_ph,
+            nu_th,
+            nu_r,
+            t_ctrl,
+            i_u,
+            i_v,
+            i_w,
+            i_roll,
+            i_pitch,
+            i_r,
+            z_roll,
+            z_pitch,
+            sat_vel,
+            sat_tilt_r,
+            sat_tilt_p,
+            sat_rc,
+            sat1,
+            sat2,
+            sat3,
+            sat_thr,
+            dt,
+            dt_clamped,
         )
         return new, ControlOutput(cmd, status)

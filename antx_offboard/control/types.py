@@ -77,7 +77,7 @@ class HoldPoint:
     yaw_rad: float = 0.0
 
     @classmethod
-    def at(cls, vehicle: VehicleState) -> "HoldPoint":
+    def at(cls, vehicle: VehicleState) -> HoldPoint:
         """Hold where the vehicle is now, at its current heading."""
         return cls(vehicle.x_m, vehicle.y_m, vehicle.z_m, vehicle.yaw_rad)
 
@@ -232,36 +232,65 @@ class ControllerStatus:
     def reference(self) -> dict[str, float]:
         """The ``/reference`` log record (flightlog/schemas.py): raw and filtered commands."""
         return {
-            "u_m_s": self.u_cmd_m_s, "v_m_s": self.v_cmd_m_s, "w_m_s": self.w_cmd_m_s,
-            "yaw_rad": self.yaw_ref_rad, "roll_rad": self.roll_cmd_rad, "pitch_rad": self.pitch_cmd_rad,
-            "u_f_m_s": self.u_f_m_s, "v_f_m_s": self.v_f_m_s, "w_f_m_s": self.w_f_m_s,
-            "roll_f_rad": self.roll_f_rad, "pitch_f_rad": self.pitch_f_rad, "yaw_f_rad": self.yaw_f_rad,
-            "u_ref_m_s": self.u_ref_m_s, "v_ref_m_s": self.v_ref_m_s,
+            "u_m_s": self.u_cmd_m_s,
+            "v_m_s": self.v_cmd_m_s,
+            "w_m_s": self.w_cmd_m_s,
+            "yaw_rad": self.yaw_ref_rad,
+            "roll_rad": self.roll_cmd_rad,
+            "pitch_rad": self.pitch_cmd_rad,
+            "u_f_m_s": self.u_f_m_s,
+            "v_f_m_s": self.v_f_m_s,
+            "w_f_m_s": self.w_f_m_s,
+            "roll_f_rad": self.roll_f_rad,
+            "pitch_f_rad": self.pitch_f_rad,
+            "yaw_f_rad": self.yaw_f_rad,
+            "u_ref_m_s": self.u_ref_m_s,
+            "v_ref_m_s": self.v_ref_m_s,
         }
 
     @property
     def internals(self) -> dict[str, Any]:
         """The ``/controller`` log record (flightlog/schemas.py), plus the outer-loop terms."""
         return {
-            "nu_roll": self.nu_roll, "nu_pitch": self.nu_pitch, "nu_yaw": self.nu_yaw,
-            "nu_w": self.nu_w, "nu_u": self.nu_u, "nu_v": self.nu_v,
+            "nu_roll": self.nu_roll,
+            "nu_pitch": self.nu_pitch,
+            "nu_yaw": self.nu_yaw,
+            "nu_w": self.nu_w,
+            "nu_u": self.nu_u,
+            "nu_v": self.nu_v,
             "integrators": {
-                "roll": self.i_roll, "pitch": self.i_pitch, "yaw": self.i_yaw_rate,
-                "w": self.i_w, "u": self.i_u, "v": self.i_v,
-                "roll_rate": self.z_roll, "pitch_rate": self.z_pitch,
+                "roll": self.i_roll,
+                "pitch": self.i_pitch,
+                "yaw": self.i_yaw_rate,
+                "w": self.i_w,
+                "u": self.i_u,
+                "v": self.i_v,
+                "roll_rate": self.z_roll,
+                "pitch_rate": self.z_pitch,
             },
             "saturated": {
-                "roll": self.sat_roll, "pitch": self.sat_pitch, "yaw": self.sat_yaw,
-                "thrust": self.sat_thrust, "tilt": self.sat_tilt_roll or self.sat_tilt_pitch,
-                "rates": self.sat_yaw_rate_cmd, "velocity": self.sat_velocity,
-                "tilt_roll": self.sat_tilt_roll, "tilt_pitch": self.sat_tilt_pitch,
+                "roll": self.sat_roll,
+                "pitch": self.sat_pitch,
+                "yaw": self.sat_yaw,
+                "thrust": self.sat_thrust,
+                "tilt": self.sat_tilt_roll or self.sat_tilt_pitch,
+                "rates": self.sat_yaw_rate_cmd,
+                "velocity": self.sat_velocity,
+                "tilt_roll": self.sat_tilt_roll,
+                "tilt_pitch": self.sat_tilt_pitch,
                 "dt": self.dt_clamped,
             },
-            "roll_cmd_rad": self.roll_cmd_rad, "pitch_cmd_rad": self.pitch_cmd_rad,
+            "roll_cmd_rad": self.roll_cmd_rad,
+            "pitch_cmd_rad": self.pitch_cmd_rad,
             "yaw_rate_cmd_rad_s": self.yaw_rate_cmd_rad_s,
-            "u_f_dot_m_s2": self.u_f_dot_m_s2, "v_f_dot_m_s2": self.v_f_dot_m_s2,
-            "w_f_dot_m_s2": self.w_f_dot_m_s2, "u_m_s": self.u_m_s, "v_m_s": self.v_m_s,
-            "w_m_s": self.w_m_s, "thrust_ctrl": self.thrust_ctrl, "dt_s": self.dt_s,
+            "u_f_dot_m_s2": self.u_f_dot_m_s2,
+            "v_f_dot_m_s2": self.v_f_dot_m_s2,
+            "w_f_dot_m_s2": self.w_f_dot_m_s2,
+            "u_m_s": self.u_m_s,
+            "v_m_s": self.v_m_s,
+            "w_m_s": self.w_m_s,
+            "thrust_ctrl": self.thrust_ctrl,
+            "dt_s": self.dt_s,
         }
 
     def as_dict(self) -> dict[str, Any]:
