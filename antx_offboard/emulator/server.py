@@ -50,6 +50,7 @@ from .vehicle import Vehicle, VehicleConfig
 __all__ = ["Emulator", "EmulatorConfig", "EmulatorThread", "build_core"]
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)      # PX4 SITL's default home
+_MTU = 1400                                       # bytes per datagram when batching
 
 
 @dataclass(frozen=True)
@@ -140,11 +141,12 @@ class Emulator:
         self.core = build_core(cfg, epoch_us=int(time.time() * 1e6))
         self._out = out or _print_line
         self._stop = asyncio.Event()
-        self._sp_event = asyncio.Event()
+        self._sp_future: asyncio.Future[bool] | None = None
         self._endpoints: dict[str, _Endpoint] = {}
         self.ports: dict[str, int] = {}
         self.ready = threading.Event()
         self._t0 = time.monotonic()
+        self._cpu0 = time.process_time()
         self.lockstep_stats = {"frames": 0, "timeouts": 0, "wait_s": 0.0, "free_running": False}
         self.overruns = 0
         self.loop: asyncio.AbstractEventLoop | None = None
@@ -166,6 +168,7 @@ class Emulator:
             self._endpoints[link] = proto
             self.ports[link] = transport.get_extra_info("sockname")[1]
         self._t0 = time.monotonic()
+        self._cpu0 = time.process_time()
         self.core.start(time.monotonic_ns())
         self._flush()
         if cfg.print_lines:
@@ -232,6 +235,9 @@ class Emulator:
         d = self.core.stats(time.monotonic() - self._t0)
         d["lockstep"] = dict(self.lockstep_stats) if self.cfg.lockstep else None
         d["overruns"] = self.overruns
+        cpu = time.process_time() - self._cpu0
+        d["cpu_s"] = cpu
+        d["rtf_cpu"] = self.core.vehicle.t_s / cpu if cpu > 0 else 0.0
         d["ports"] = dict(self.ports)
         return d
 
@@ -241,18 +247,40 @@ class Emulator:
         before = self.core.offboard_setpoints
         self.core.receive(link, data, addr, time.monotonic_ns())
         if self.core.offboard_setpoints != before:
-            self._sp_event.set()
+            fut = self._sp_future
+            if fut is not None and not fut.done():
+                fut.set_result(True)
         self._flush()
 
     def _flush(self) -> None:
-        for link, data, addr in self.core.drain():
-            ep = self._endpoints.get(link)
-            if ep is None or ep.transport is None:
+        """Send what the core produced, several messages per datagram like PX4's UDP transport
+        (Mavlink::send_bytes fills a network buffer, send_finish sends it once per loop)."""
+        out = self.core.drain()
+        if not out:
+            return
+        bufs: dict[tuple[str, tuple[str, int]], bytearray] = {}
+        for link, data, addr in out:
+            key = (link, addr)
+            buf = bufs.get(key)
+            if buf is None:
+                bufs[key] = bytearray(data)
                 continue
-            try:
-                ep.transport.sendto(data, addr)
-            except OSError:
-                self.core.links[link].stats.tx_errors += 1
+            if len(buf) + len(data) > _MTU:
+                self._sendto(link, bytes(buf), addr)
+                buf.clear()
+            buf += data
+        for (link, addr), buf in bufs.items():
+            if buf:
+                self._sendto(link, bytes(buf), addr)
+
+    def _sendto(self, link: str, data: bytes, addr: tuple[str, int]) -> None:
+        ep = self._endpoints.get(link)
+        if ep is None or ep.transport is None:
+            return
+        try:
+            ep.transport.sendto(data, addr)
+        except OSError:
+            self.core.links[link].stats.tx_errors += 1
 
     # ------------------------------------------------------------------ clocks
 
@@ -287,7 +315,6 @@ class Emulator:
         mark = core.offboard_setpoints
         while True:
             # one frame: up to and including the next offboard ATTITUDE
-            frame_start = time.monotonic()
             while True:
                 core.step(time.monotonic_ns())
                 if core.frame_boundary:
@@ -305,17 +332,18 @@ class Emulator:
                     ls["free_running"] = False
                     mark = core.offboard_setpoints
                 continue
-            await asyncio.sleep(0)             # let already-queued datagrams in
             t_wait = time.monotonic()
+            loop = asyncio.get_running_loop()
             while core.offboard_setpoints == mark:
-                self._sp_event.clear()
                 remaining = timeout - (time.monotonic() - t_wait)
                 if remaining <= 0:
                     break
-                try:
-                    await asyncio.wait_for(self._sp_event.wait(), timeout=min(remaining, 1.0))
-                except asyncio.TimeoutError:
-                    pass
+                fut = loop.create_future()
+                self._sp_future = fut
+                handle = loop.call_later(min(remaining, 1.0), _resolve, fut)
+                await fut
+                handle.cancel()
+                self._sp_future = None
                 if time.monotonic() - last_hb >= 1.0 and core.offboard_setpoints == mark:
                     last_hb = time.monotonic()
                     core._send(core.links["offboard"], _heartbeat(core))
@@ -329,12 +357,16 @@ class Emulator:
                 self._free_wall = time.monotonic()
                 self._free_t_sim = core.vehicle.t_s
             mark = core.offboard_setpoints
-            del frame_start
 
     async def _stats_printer(self) -> None:
         while True:
             await asyncio.sleep(self.cfg.stats_interval_s)
             self._out(json.dumps({"event": "stats", **self.stats()}))
+
+
+def _resolve(fut: "asyncio.Future[bool]") -> None:
+    if not fut.done():
+        fut.set_result(False)
 
 
 def _heartbeat(core: EmulatorCore) -> Any:

@@ -119,6 +119,7 @@ class Vehicle:
         self.user_mode = Mode.AUTO_LOITER       # PX4 boots in Hold
         self.nav = Mode.AUTO_LOITER
         self.failsafe = False
+        self.mode_log: list[tuple[float, str]] = []     # (sim time, mode) of every mode change
         self.taken_off = False
         self._landed_time = 0.0
         self.home = (0.0, 0.0, 0.0)            # local NED of home (= EKF origin at boot)
@@ -144,7 +145,8 @@ class Vehicle:
         # messages for the ground (severity, text)
         self.statustexts: list[tuple[int, str]] = []
         self.truth = self.plant.vehicle_state()
-        self.measured = self.truth
+        self._measured = self.truth
+        self._measured_step = -1
         self._prev_vel = (0.0, 0.0, 0.0)
         self.accel_ned = (0.0, 0.0, 0.0)
 
@@ -163,6 +165,18 @@ class Vehicle:
         return int(round(self.plant.state.steps * 1e6 / self.cfg.rate_hz))
 
     @property
+    def measured(self) -> VehicleState:
+        """Telemetry as reported: truth plus seeded noise, drawn once per step on first use.
+
+        Drawn lazily so that the noise sequence depends only on the (simulated-time) stream
+        schedule, and steps nobody reports cost no random draws.
+        """
+        if self._measured_step != self.plant.state.steps:
+            self._measured_step = self.plant.state.steps
+            self._measured = measure(self.truth, self.rng, self.cfg.noise)
+        return self._measured
+
+    @property
     def landed(self) -> bool:
         return self.plant.state.landed
 
@@ -173,6 +187,11 @@ class Vehicle:
     def offboard_available(self) -> bool:
         sp = self.sp
         return sp is not None and self.t_s < sp.t_s + self.params["COM_OF_LOSS_T"]
+
+    def _log_mode(self) -> None:
+        self.mode_log.append((self.t_s, self.nav.label))
+        if len(self.mode_log) > 256:
+            del self.mode_log[:128]
 
     def _text(self, severity: int, text: str) -> None:
         self.statustexts.append((severity, text))
@@ -325,6 +344,7 @@ class Vehicle:
         self.failsafe = failsafe
         if target != self.nav or force_enter:
             self.nav = target
+            self._log_mode()
             self._enter(target)
 
     def _enter(self, mode: Mode) -> None:
@@ -364,7 +384,6 @@ class Vehicle:
         self.accel_ned = ((truth.vx_m_s - pv[0]) / dt, (truth.vy_m_s - pv[1]) / dt, (truth.vz_m_s - pv[2]) / dt)
         self._prev_vel = (truth.vx_m_s, truth.vy_m_s, truth.vz_m_s)
         self.truth = truth
-        self.measured = measure(truth, self.rng, self.cfg.noise)
         self._commander(dt)
         self._battery(dt)
 
@@ -461,6 +480,7 @@ class Vehicle:
                 if self.user_mode == Mode.AUTO_TAKEOFF:
                     self.user_mode = Mode.AUTO_LOITER
                 self.nav = Mode.AUTO_LOITER
+                self._log_mode()
                 self._hold = (hx, hy, self._takeoff_z)
                 pos_sp = self._hold
         elif nav == Mode.AUTO_LAND:

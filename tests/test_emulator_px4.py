@@ -1,0 +1,273 @@
+"""PX4 behaviour of the emulator over real UDP: arming, offboard rules, hover, take-off, landing.
+
+Lockstep runs with a pymavlink controller that answers every ATTITUDE (see
+antx_offboard.emulator.testing.Controller); expected numbers come from PX4's documented
+behaviour and parameter defaults, and from the thesis model by hand (hover thrust g/|Z_d|).
+"""
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+from antx_offboard.emulator import EmulatorConfig, EmulatorThread
+from antx_offboard.emulator.testing import Controller, MavClient, command_long
+
+G = 9.80665
+Z_D = -23.748                       # configs/models/antx.yaml, Table 4
+HOVER = G / abs(Z_D)                # 0.41295...
+
+OFFBOARD = 6 << 16
+POSCTL = 3 << 16
+LOITER = (4 << 16) | (3 << 24)
+TAKEOFF = (4 << 16) | (2 << 24)
+LAND = (4 << 16) | (6 << 24)
+ACCEPTED, TEMP_REJECTED = 0, 1
+
+
+@pytest.fixture
+def rig():
+    """(controller on the offboard link, GCS client, emulator) in lockstep on free ports."""
+    off = MavClient(name="offboard")
+    gcs = MavClient(sysid=255, compid=190, name="gcs")
+    cfg = EmulatorConfig(lockstep=True, lockstep_timeout_s=0.3, offboard_port=off.port, gcs_port=gcs.port,
+                         bind_offboard_port=0, bind_gcs_port=0, seed=3)
+    emu = EmulatorThread(cfg).start()
+    off.connect(emu.ports["offboard"])
+    gcs.connect(emu.ports["gcs"])
+    ctl = Controller(off, thrust=0.0)
+    try:
+        yield ctl, gcs, emu
+    finally:
+        emu.stop()
+        off.close()
+        gcs.close()
+
+
+def _statustext(client, since, needle, timeout=3.0):
+    return client.wait_type("STATUSTEXT", lambda m: needle.lower() in m.text.lower(), timeout, since)
+
+
+def test_boot_state_heartbeat_encoding(rig):
+    ctl, gcs, emu = rig
+    hb = ctl.client.wait_type("HEARTBEAT", timeout=5)
+    assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
+    assert hb.autopilot == M.MAV_AUTOPILOT_PX4 and hb.type == M.MAV_TYPE_QUADROTOR
+    assert hb.custom_mode == LOITER                      # PX4 boots in AUTO.LOITER
+    assert hb.base_mode == 1 | 4 | 8 | 16                # 29: custom + auto + guided + stabilize
+    assert hb.system_status == M.MAV_STATE_STANDBY
+    ctl.wait_until(lambda c: c.landed_state == M.MAV_LANDED_STATE_ON_GROUND, 5)
+
+
+def test_arming_refused_until_ready_then_accepted(rig):
+    ctl, gcs, emu = rig
+    ctl.wait_sim(0.05)
+    since = gcs.mark()
+    ack = gcs.arm()
+    assert ack.result == TEMP_REJECTED                    # estimator still initialising
+    assert (ack.target_system, ack.target_component) == (255, 190)     # back to the sender
+    _statustext(gcs, since, "Arming denied")
+    ctl.wait_sim(1.2)
+    ack = gcs.arm()
+    assert ack.result == ACCEPTED
+    ctl.wait_until(lambda c: c.armed and c.base_mode == 128 | 29 and c.status == M.MAV_STATE_ACTIVE, 5)
+
+
+def test_arming_refused_in_land_mode(rig):
+    ctl, gcs, emu = rig
+    ctl.wait_sim(1.2)
+    assert gcs.command(M.MAV_CMD_NAV_LAND).result == ACCEPTED
+    since = gcs.mark()
+    assert gcs.arm().result == TEMP_REJECTED
+    _statustext(gcs, since, "not suitable")
+    # the 21196 magic forces it, as PX4
+    assert gcs.arm(force=True).result == ACCEPTED
+
+
+def test_offboard_refused_without_stream_and_accepted_with_it(rig):
+    ctl, gcs, emu = rig
+    ctl.streaming = False                                 # no setpoints at all (free-running)
+    ctl.wait_sim(1.2, timeout=10)
+    since = gcs.mark()
+    assert gcs.set_mode(6).result == TEMP_REJECTED
+    _statustext(gcs, since, "offboard")
+    ctl.streaming = True
+    ctl.wait_until(lambda c: c.last_sp_t > 1.3, 10)
+    assert ctl.client.set_mode(6).result == ACCEPTED
+    ctl.wait_until(lambda c: c.mode == OFFBOARD, 5)
+    # armed in OFFBOARD with body-rate setpoints: base_mode = custom | armed only (no stabilize)
+    assert ctl.client.arm().result == ACCEPTED
+    ctl.wait_until(lambda c: c.armed and c.base_mode == 129, 5)
+
+
+def test_arming_refused_in_offboard_when_stream_stopped(rig):
+    ctl, gcs, emu = rig
+    ctl.wait_sim(1.2)
+    assert ctl.client.set_mode(6).result == ACCEPTED
+    ctl.streaming = False
+    t_stop = ctl.last_sp_t
+    ctl.wait_sim(t_stop + 1.2, timeout=10)               # older than COM_OF_LOSS_T = 1 s
+    since = gcs.mark()
+    assert gcs.arm().result == TEMP_REJECTED
+    _statustext(gcs, since, "offboard")
+
+
+def _take_off_offboard(ctl, alt=2.0):
+    """Arm in OFFBOARD with rate setpoints and climb to ``alt`` with a P loop on vz."""
+    ctl.wait_sim(1.2)
+    ctl.thrust = 0.0
+    assert ctl.client.set_mode(6).result == ACCEPTED
+    assert ctl.client.arm().result == ACCEPTED
+
+    def climb(c):
+        c.thrust = min(0.7, max(0.0, HOVER + 0.1 * (c.z + alt) + 0.15 * c.vz))
+        return c.setpoint()
+
+    ctl.policy = climb
+    ctl.wait_until(lambda c: c.z < -alt + 0.05 and abs(c.vz) < 0.03, 30, "climb")
+
+
+def test_stream_loss_fails_over_after_com_of_loss_t_and_resumes(rig):
+    ctl, gcs, emu = rig
+    _take_off_offboard(ctl)
+    ctl.wait_until(lambda c: c.mode == OFFBOARD and c.status == M.MAV_STATE_ACTIVE, 5)
+    since = gcs.mark()
+    ctl.streaming = False
+    t_stop = ctl.last_sp_t
+    # GIVEN the stream stopped WHEN COM_OF_LOSS_T (1 s) passes THEN Position mode, CRITICAL
+    ctl.wait_until(lambda c: c.mode == POSCTL, 15, "failover")
+    first = gcs.wait_type("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and m.custom_mode == POSCTL, 5, since)
+    assert first.system_status == M.MAV_STATE_CRITICAL
+    snap = emu.vehicle()
+    assert snap["failsafe"] and snap["user_mode"] == "OFFBOARD"
+    lost_at = emu.call(lambda e: e.core.vehicle.t_s)
+    assert lost_at >= t_stop + 1.0
+    _statustext(gcs, since, "Failsafe activated")
+    # POSCTL holds altitude while failed over
+    ctl.wait_sim(ctl.t + 1.0, timeout=15)
+    assert abs(ctl.z + 2.0) < 0.5
+    # WHEN the stream resumes THEN back to OFFBOARD by itself within a few hundred ms
+    ctl.streaming = True
+    t_resume = ctl.t
+    ctl.wait_until(lambda c: c.mode == OFFBOARD and c.status == M.MAV_STATE_ACTIVE, 5, "return to offboard")
+    assert ctl.t - t_resume < 1.2               # next HEARTBEAT (1 Hz) already shows it
+    assert emu.vehicle()["mode"] == "OFFBOARD"
+
+
+def test_exact_failover_time(rig):
+    ctl, gcs, emu = rig
+    _take_off_offboard(ctl)
+    ctl.streaming = False
+    t_stop = ctl.last_sp_t
+    ctl.wait_until(lambda c: emu.vehicle()["mode"] == "POSCTL", 15)
+    log = emu.call(lambda e: list(e.core.vehicle.mode_log))
+    t_fail = [t for t, m in log if m == "POSCTL"][-1]
+    # the last setpoint arrived in the frame after t_stop's ATTITUDE (stamped on arrival)
+    assert t_stop + 1.0 <= t_fail <= t_stop + 1.0 + 0.02
+
+
+def test_operator_mode_change_ends_offboard_for_good(rig):
+    ctl, gcs, emu = rig
+    _take_off_offboard(ctl)
+    ctl.streaming = False
+    ctl.wait_until(lambda c: c.mode == POSCTL, 15)
+    assert gcs.set_mode(4, 3).result == ACCEPTED          # operator: Hold
+    ctl.wait_until(lambda c: c.mode == LOITER, 5)
+    ctl.streaming = True
+    ctl.wait_sim(ctl.t + 2.0, timeout=15)
+    assert ctl.mode == LOITER and emu.vehicle()["user_mode"] == "AUTO.LOITER"
+
+
+def test_hover_thrust_holds_altitude_and_rates_are_tracked(rig):
+    ctl, gcs, emu = rig
+    _take_off_offboard(ctl)
+    # GIVEN settled hover WHEN the thrust is g/|Z_d| with zero rates for 10 s THEN |dz| < 0.1 m
+    ctl.policy = None
+    ctl.rates = (0.0, 0.0, 0.0)
+    ctl.thrust = HOVER
+    t0, z0 = ctl.t, ctl.z
+    ctl.wait_sim(t0 + 10.0, timeout=30)
+    assert abs(ctl.z - z0) < 0.1
+    # the hover thrust parameter is the model's, rounded like a tuned PX4 parameter
+    gcs_since = gcs.mark()
+    gcs.send(M.MAVLink_param_request_read_message(1, 1, b"MPC_THR_HOVER", -1))
+    pv = gcs.wait_type("PARAM_VALUE", lambda m: m.param_id == "MPC_THR_HOVER", 5, gcs_since)
+    assert pv.param_value == pytest.approx(round(HOVER, 2))
+    # WHEN a roll-rate setpoint of 0.3 rad/s THEN the PX4-like rate loop tracks it
+    ctl.rates = (0.3, 0.0, 0.0)
+    t1 = ctl.t
+    ctl.wait_sim(t1 + 0.4)
+    assert ctl.p == pytest.approx(0.3, abs=0.05)
+    ctl.rates = (0.0, 0.0, 0.0)
+
+
+def test_takeoff_reaches_mis_takeoff_alt_and_holds(rig):
+    ctl, gcs, emu = rig
+    ctl.wait_sim(1.2)
+    assert gcs.arm().result == ACCEPTED
+    assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan).result == ACCEPTED
+    ctl.wait_until(lambda c: c.mode == TAKEOFF or c.mode == LOITER, 5)
+    ctl.wait_until(lambda c: c.mode == LOITER, 20, "takeoff complete")
+    ctl.wait_sim(ctl.t + 4.0, timeout=20)
+    assert ctl.z == pytest.approx(-2.5, abs=0.1)            # MIS_TAKEOFF_ALT
+    gp = ctl.client.wait_type("GLOBAL_POSITION_INT", timeout=5)
+    assert gp.relative_alt / 1000 == pytest.approx(2.5, abs=0.1)
+
+
+def test_land_lands_and_disarms(rig):
+    ctl, gcs, emu = rig
+    ctl.wait_sim(1.2)
+    assert gcs.arm().result == ACCEPTED
+    assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan).result == ACCEPTED
+    ctl.wait_until(lambda c: c.mode == LOITER and c.z < -2.3, 20)
+    since = gcs.mark()
+    assert gcs.command(M.MAV_CMD_NAV_LAND).result == ACCEPTED
+    ctl.wait_until(lambda c: c.mode == LAND, 5)
+    ctl.wait_until(lambda c: c.landed_state == M.MAV_LANDED_STATE_LANDING, 5)
+    t_land = ctl.t
+    ctl.wait_until(lambda c: not c.armed, 30, "auto-disarm after landing")
+    # 2.5 m at MPC_LAND_SPEED 0.7 m/s, then COM_DISARM_LAND 2 s
+    assert 2.5 / 0.7 + 2.0 - 0.5 < ctl.t - t_land < 2.5 / 0.7 + 2.0 + 2.5
+    assert abs(ctl.z) < 0.05 and ctl.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+    _statustext(gcs, since, "Disarmed by landing", timeout=5)
+
+
+def test_auto_disarm_after_arming_without_takeoff(rig):
+    ctl, gcs, emu = rig
+    ctl.wait_sim(1.2)
+    assert gcs.arm().result == ACCEPTED
+    t_arm = ctl.t
+    since = gcs.mark()
+    ctl.wait_until(lambda c: c.armed, 5)
+    ctl.wait_until(lambda c: not c.armed, 30, "preflight auto-disarm")
+    assert 10.0 - 0.1 <= ctl.t - t_arm <= 10.0 + 1.5        # COM_DISARM_PRFLT
+    _statustext(gcs, since, "auto preflight", timeout=5)
+
+
+def test_disarm_in_air_needs_force(rig):
+    ctl, gcs, emu = rig
+    _take_off_offboard(ctl)
+    assert gcs.arm(False).result == TEMP_REJECTED           # not landed
+    assert gcs.arm(False, force=True).result == ACCEPTED    # 21196: kill in the air
+    ctl.wait_until(lambda c: not c.armed, 5)
+    ctl.policy = None
+    ctl.wait_until(lambda c: c.z > -0.01, 20, "fall")       # motors off: it drops to the ground
+
+
+def test_velocity_setpoints_in_offboard(rig):
+    ctl, gcs, emu = rig
+    ctl.wait_sim(1.2)
+
+    def climb_velocity(c):
+        # SET_POSITION_TARGET_LOCAL_NED, velocity only (type_mask ignores position, accel, yaw)
+        return M.MAVLink_set_position_target_local_ned_message(
+            c.t_ms, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b0000_1101_1100_0111, 0, 0, 0, 0.0, 0.0, -1.0,
+            0, 0, 0, 0, 0)
+
+    ctl.policy = climb_velocity
+    ctl.wait_sim(1.4)
+    assert ctl.client.set_mode(6).result == ACCEPTED
+    assert ctl.client.arm().result == ACCEPTED
+    ctl.wait_until(lambda c: c.base_mode == 128 | 1 | 16, 5)  # offboard velocity: attitude controlled
+    ctl.wait_sim(ctl.t + 4.0, timeout=20)
+    assert ctl.vz == pytest.approx(-1.0, abs=0.1)
