@@ -24,6 +24,10 @@ Vertical (body w, down positive): w' = Z_w w + Z_d T + g cos(phi) cos(theta), Z_
 
     T = T_hover cos(phi) cos(theta) + (nu_w - Z_w w) / Z_d
 
+(exact for the body-frame w that the thesis model and the Reference use; T_hover / (cos phi
+cos theta) is the inversion for the NED vertical velocity and, on body w, would leave a
+-g tilt^2 disturbance for the integrator to carry, about -0.2 m/s^2 at 8 deg of tilt.)
+
 Attitude (relative degree 2): nu_phi = phi_f'' + kd (phi_f' - phi') + kp e + ki int(e), error
 polynomial s^3 + kd s^2 + kp s + ki = (s + 2)(s^2 + 18 s + 100) with Table 5. Yaw: r_cmd =
 psi_f' + k_psi wrap(psi_f - psi); nu_r = r_cmd' + kp (r_cmd - r) + ki int(r_cmd - r)
@@ -54,6 +58,11 @@ excitation the position feedback is off and the velocity references come from th
 alone. The hold point is the caller's (the engage point): after the excitation the vehicle
 returns to it; to hold where the excitation ended instead, pass ``HoldPoint.at(vehicle)`` (with the
 trim yaw) from then on.
+
+Margins (linear, 30 ms actuator lag + 6 ms delay; python-control): torque stage attitude PID
+PM 34 deg at 18 rad/s, GM 17 dB; torque stage yaw-rate PI 45/625 only PM 10 deg, GM 6 dB (the
+yaw sensitivity the thesis found in SITL: keep actuator lag and link delay small in that stage);
+rates stage attitude PID over PX4's roll-rate loop PM 59 deg at 22 rad/s, GM 10 dB.
 
 Discretisation: first-order filters exact (exp), second-order filters by constant-acceleration
 steps (sub-stepped when wn*dt > 0.25), integrators forward Euler; the output uses the integrator
