@@ -19,10 +19,11 @@ import math
 import shutil
 import sys
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 from scipy.signal import chirp
@@ -31,7 +32,7 @@ from antx_offboard.config import LogConfig
 from antx_offboard.flightlog.writer import FlightLog
 
 T0_NS = 1_765_627_000_000_000_000  # 2025-12-13T11:56:40Z: log (receive) time of tick 0
-START = datetime.fromtimestamp(T0_NS / 1e9, tz=timezone.utc)
+START = datetime.fromtimestamp(T0_NS / 1e9, tz=UTC)
 BOOT_NS = 5_000_000_000  # vehicle time at tick 0
 RATE_HZ = 250.0
 SETTLE_S, EXCITE_S, RECOVER_S = 3.0, 12.0, 4.0
@@ -63,9 +64,9 @@ def flight_events(seconds: float = SETTLE_S + EXCITE_S + RECOVER_S + 1.0, rate_h
                   seed: int = 7, raw: bool = True) -> Iterator[Event]:
     """The write stream of a synthetic flight, in write order."""
     rng = np.random.default_rng(seed)
-    n = int(round(seconds * rate_hz))
+    n = round(seconds * rate_hz)
     dt = 1.0 / rate_hz
-    dt_ns = int(round(1e9 / rate_hz))
+    dt_ns = round(1e9 / rate_hz)
     jitter = rng.integers(0, 200_000, size=n)
     noise = rng.normal(0.0, 1.0, size=(n, 6))
     te = np.arange(n) * dt - SETTLE_S

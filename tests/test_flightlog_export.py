@@ -4,14 +4,15 @@ resampling, plots, Foxglove layout."""
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 from pathlib import Path
 
+import flightlog_fixtures as fx
 import numpy as np
 import pytest
 from scipy.io import loadmat
 
-import flightlog_fixtures as fx
 from antx_offboard.errors import LogError
 from antx_offboard.flightlog.export import (
     export_log,
@@ -125,7 +126,7 @@ def test_tables_equal_logged_values(flight, tables):
         assert len(t) == len(exp)
         assert t.log_time_ns.tolist() == [lt for lt, _, _ in exp]
         assert t.publish_time_ns.tolist() == [pt for _, pt, _ in exp]
-        for k, v in _flat(exp[0][2]).items():
+        for k in _flat(exp[0][2]):
             assert t.columns[k].tolist() == [_flat(m)[k] for _, _, m in exp], (topic, k)
     assert tables["/vehicle/status"].columns["armed"].dtype == bool
     assert tables["/vehicle/status"].columns["custom_mode"].dtype == np.int64
@@ -148,7 +149,7 @@ def test_csv_round_trip_columns_and_monotonic_times(flight, tmp_path):
             f"{name}.{k}" for k in fields]
         assert len(body) == len(exp)
         t = [float(r[0]) for r in body]
-        assert all(b >= a for a, b in zip(t, t[1:])) and t[0] >= 0.0
+        assert all(b >= a for a, b in itertools.pairwise(t)) and t[0] >= 0.0
         for r, (lt, pt, msg) in zip(body, exp):
             assert (int(r[1]), int(r[2])) == (lt, pt)
             for k, cell in zip(fields, r[4:]):
@@ -359,3 +360,20 @@ def test_foxglove_layout_panels_reference_logged_fields():
     for word in ("u tracking", "v tracking", "w tracking", "yaw tracking", "control inputs"):
         assert word in titles
     assert n_paths >= 30
+
+
+def test_csv_quotes_strings_that_need_it(tmp_path):
+    import csv
+
+    from antx_offboard.flightlog.writer import FlightLog
+
+    p = tmp_path / "x.mcap"
+    msg = 'tilt 31.5 deg, "soft"\nlimit'
+    with FlightLog(p) as log:
+        log.write("/safety/event", {"t_s": 1.0, "kind": "tilt_soft", "action": "HOLD",
+                                    "value": float("nan"), "limit": 0.52, "message": msg}, 5)
+    export_log(p, "csv", tmp_path / "csv")
+    with open(tmp_path / "csv" / "event.csv", newline="") as f:
+        (row,) = list(csv.DictReader(f))
+    assert row["event.message"] == msg and row["event.action"] == "HOLD"
+    assert row["event.value"] == "nan" and float(row["event.limit"]) == 0.52

@@ -13,10 +13,10 @@ import time
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
+import flightlog_fixtures as fx
 import numpy as np
 import pytest
 
-import flightlog_fixtures as fx
 from antx_offboard.config import LogConfig
 from antx_offboard.errors import LogError
 from antx_offboard.flightlog import schemas
@@ -382,10 +382,10 @@ def test_kill_9_after_periodic_flush_leaves_every_message_readable(tmp_path):
     assert len(got) == n
     _assert_prefix(got, events)
     seen = 0
-    with open(p, "rb") as fh:
-        with pytest.raises(EndOfFile):  # the library stops exactly at the end of the data
-            for rec in StreamReader(fh).records:
-                seen += isinstance(rec, Message)
+    # the library stops exactly at the end of the data
+    with open(p, "rb") as fh, pytest.raises(EndOfFile):
+        for rec in StreamReader(fh).records:
+            seen += isinstance(rec, Message)
     assert seen == n
 
 

@@ -6,10 +6,10 @@ import json
 import shutil
 from pathlib import Path
 
+import flightlog_fixtures as fx
 import pytest
 from scipy.io import loadmat
 
-import flightlog_fixtures as fx
 from antx_offboard.cli import main
 from antx_offboard.errors import LogError
 
@@ -65,7 +65,7 @@ def test_export_csv_and_mat_next_to_the_log(capsys, logdir):
 
 def test_plot_writes_pngs(capsys, logdir):
     log = logdir / "20251213T115640Z_long_sweep.mcap"
-    rc, out, err = _run(capsys, "log", "plot", str(log), "--out", str(logdir / "png"))
+    rc, out, _ = _run(capsys, "log", "plot", str(log), "--out", str(logdir / "png"))
     assert rc == 0
     names = sorted(Path(p).name for p in out.split())
     assert names == ["longitudinal.png", "longitudinal_frequency.png", "overview.png"]
@@ -75,7 +75,7 @@ def test_plot_writes_pngs(capsys, logdir):
 
 def test_list(capsys, logdir):
     (logdir / "20251213T120100Z_junk.mcap").write_text("junk")
-    rc, out, err = _run(capsys, "log", "list", str(logdir))
+    rc, out, _ = _run(capsys, "log", "list", str(logdir))
     lines = out.splitlines()
     assert rc == 0 and len(lines) == 3
     assert "long_sweep" in lines[0] and "completed" in lines[0] and "20.0 s" in lines[0]

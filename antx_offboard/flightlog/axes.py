@@ -11,12 +11,13 @@ as outputs, in the order of ``antx_offboard.model.statespace``:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 from .schemas import ATTITUDE, COMMAND, EXCITATION, LOCAL_POSITION
 
-__all__ = ["AXES", "AxisSpec", "CHANNEL_AXIS", "Output", "excited_axes"]
+__all__ = ["AXES", "CHANNEL_AXIS", "AxisSpec", "Output", "excited_axes"]
 
 
 @dataclass(frozen=True)

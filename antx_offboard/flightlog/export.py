@@ -26,14 +26,13 @@ channels (phase, safety events, summary) are kept as they are.
 
 from __future__ import annotations
 
-import csv
-import keyword
 import math
 import os
 import re
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -294,10 +293,26 @@ def identification_arrays(tables: Tables, axes: Iterable[str] | None = None,
 # --------------------------------------------------------------------------- CSV
 
 
-def _csv_values(a: np.ndarray) -> list[Any]:
-    if a.dtype == object:
-        return ["" if v is None else v for v in a]
-    return a.tolist()
+_NEEDS_QUOTES = re.compile(r'[",\r\n]')
+
+
+def _csv_cell(v: Any) -> str:
+    if v is None:
+        return ""
+    t = v if isinstance(v, str) else str(v)
+    if _NEEDS_QUOTES.search(t):
+        return '"' + t.replace('"', '""') + '"'
+    return t
+
+
+def _csv_strings(a: np.ndarray) -> list[str]:
+    """One column as CSV cells. Floats by ``repr`` (shortest round-trip form; ~3x faster than
+    letting the csv module format them), strings quoted only when needed (RFC 4180)."""
+    if a.dtype.kind == "f":
+        return list(map(repr, a.tolist()))
+    if a.dtype.kind in "biu":
+        return list(map(str, a.tolist()))
+    return [_csv_cell(v) for v in a]
 
 
 def export_csv(tables: Tables, out_dir: str | os.PathLike[str]) -> list[Path]:
@@ -308,15 +323,17 @@ def export_csv(tables: Tables, out_dir: str | os.PathLike[str]) -> list[Path]:
     for t in tables:
         p = d / f"{t.name}.csv"
         header = ["time_s", "log_time_ns", "publish_time_ns", "sequence"] + [
-            f"{t.name}.{k}" for k in t.columns]
-        cols = [t.time_s(tables.t0_ns).tolist(), t.log_time_ns.tolist(),
-                t.publish_time_ns.tolist(), t.sequence.tolist()]
-        cols += [_csv_values(v) for v in t.columns.values()]
+            _csv_cell(f"{t.name}.{k}") for k in t.columns]
+        cols = [_csv_strings(t.time_s(tables.t0_ns)), _csv_strings(t.log_time_ns),
+                _csv_strings(t.publish_time_ns), _csv_strings(t.sequence)]
+        cols += [_csv_strings(v) for v in t.columns.values()]
         try:
             with open(p, "w", newline="") as f:
-                w = csv.writer(f)
-                w.writerow(header)
-                w.writerows(zip(*cols))
+                f.write(",".join(header) + "\n")
+                for start in range(0, len(t), 65536):  # bounded memory per write
+                    rows = zip(*(c[start:start + 65536] for c in cols))
+                    f.write("\n".join(map(",".join, rows)))
+                    f.write("\n")
         except OSError as exc:
             raise LogError(f"{p}: cannot write ({exc.strerror})") from None
         paths.append(p)

@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 import os
 import re
-from datetime import datetime, timezone
+from collections.abc import Mapping
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from ..errors import AntxError, LogError
 from .reader import FlightLogReader, open_log
@@ -21,7 +22,7 @@ _EPOCH_2001_NS = 978_307_200 * 10**9
 def _utc(ns: int | None) -> str | None:
     if ns is None or ns < _EPOCH_2001_NS:  # not a wall-clock time (monotonic / boot time)
         return None
-    return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+    return datetime.fromtimestamp(ns / 1e9, tz=UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
 
 def _rel(ns: int | None, t0: int | None) -> float | None:

@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -160,8 +161,12 @@ def _events(tables: Tables) -> list[tuple[float, str]]:
     kinds = ev.get("kind")
     acts = ev.get("action")
     ts = ev.time_s(tables.t0_ns)
-    return [(float(ts[i]), f"{kinds[i] if kinds is not None else ''} -> "
-                           f"{acts[i] if acts is not None else ''}") for i in range(len(ev))]
+    out = []
+    for i in range(len(ev)):
+        kind = kinds[i] if kinds is not None else ""
+        act = acts[i] if acts is not None else ""
+        out.append((float(ts[i]), f"{kind} -> {act}"))
+    return out
 
 
 def _decorate(axs: list[Any], phases: list[tuple[str, float, float]],

@@ -23,9 +23,10 @@ import mmap
 import os
 import struct
 import zlib
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Iterator, NamedTuple
+from typing import Any, NamedTuple, Self
 
 from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Header, Metadata, Schema, Statistics
@@ -132,7 +133,7 @@ class FlightLogReader:
         self.path = Path(path)
         p = self.path
         try:
-            self._fh = open(p, "rb")
+            self._fh = open(p, "rb")  # noqa: SIM115 - kept open (mmap) until close()
         except FileNotFoundError:
             raise LogError(f"{p}: no such flight log") from None
         except IsADirectoryError:
@@ -179,6 +180,12 @@ class FlightLogReader:
     def truncated(self) -> bool:
         return not self.complete
 
+    @property
+    def last_log_time_ns(self) -> int | None:
+        """Log time of the last readable message (for a truncated file: up to when it holds
+        data)."""
+        return self.end_time_ns
+
     def _walk(self) -> None:
         buf, size, p = self._buf, self.size_bytes, self.path
         head = bytes(buf[:8])
@@ -210,7 +217,7 @@ class FlightLogReader:
                     break
             except LogError:
                 raise
-            except Exception as exc:  # malformed record: stop here, keep what came before
+            except Exception as exc:  # noqa: BLE001 - malformed record: stop, keep what came before
                 if first:
                     raise LogError(f"{p}: not an MCAP file ({exc})") from None
                 self.corrupt = f"malformed record (opcode 0x{op:02x}) at byte {pos}: {exc}"
@@ -298,11 +305,12 @@ class FlightLogReader:
                 continue
             try:
                 data = self._chunk_data(it)
-            except Exception:
+            except Exception:  # noqa: BLE001 - corrupt chunk (bad zstd, CRC): count, skip
                 self.corrupt_chunks += 1
                 continue
             n = len(data)
             i = 0
+            ids = None if want is None else {c for c, ch in channels.items() if ch.topic in want}
             while i + 9 <= n:
                 op = data[i]
                 if op == _OP_MESSAGE:
@@ -314,12 +322,15 @@ class FlightLogReader:
                     if end > n or length < 22:
                         self.corrupt_chunks += 1
                         break
-                    ch = channels.get(cid)
-                    if ch is None:
-                        if not reverse:  # walking backwards, its channel may come earlier
-                            self.bad_messages += 1
-                    elif want is None or ch.topic in want:
-                        yield ch.topic, lt, pt, seq, data, i + 31, end
+                    if ids is not None and cid in ids:
+                        yield channels[cid].topic, lt, pt, seq, data, i + 31, end
+                    elif ids is None or cid not in channels:
+                        ch = channels.get(cid)
+                        if ch is None:
+                            if not reverse:  # walking backwards, its channel may come earlier
+                                self.bad_messages += 1
+                        elif want is None:
+                            yield ch.topic, lt, pt, seq, data, i + 31, end
                     i = end
                     continue
                 (length,) = _U64.unpack_from(data, i + 1)
@@ -334,7 +345,9 @@ class FlightLogReader:
                     elif op == _OP_CHANNEL:
                         c = _parse(Channel, data, i + 9, end)
                         channels.setdefault(c.id, c)
-                except Exception:
+                        if ids is not None and c.topic in want:  # type: ignore[operator]
+                            ids.add(c.id)
+                except Exception:  # noqa: BLE001 - malformed record inside a chunk
                     self.corrupt_chunks += 1
                     break
                 i = end
@@ -425,10 +438,8 @@ class FlightLogReader:
                     counts[cid] = [1, lt, lt]
                 else:
                     e[0] += 1
-                    if lt < e[1]:
-                        e[1] = lt
-                    if lt > e[2]:
-                        e[2] = lt
+                    e[1] = min(e[1], lt)
+                    e[2] = max(e[2], lt)
             self._scan = counts
         return self._scan
 
@@ -466,7 +477,12 @@ class FlightLogReader:
 
     @property
     def topics(self) -> list[str]:
-        """Topics with at least one message, in channel order."""
+        """Topics with at least one message, in channel order (complete files: from the
+        summary statistics, no decompression)."""
+        st = self.statistics
+        if self.complete and st is not None and self._scan is None:
+            counts = st.channel_message_counts
+            return [c.topic for cid, c in sorted(self._channels.items()) if counts.get(cid, 0) > 0]
         return [t for t, c in self.channels.items() if c.message_count > 0]
 
     def message_count(self, topic: str | None = None) -> int:
@@ -488,7 +504,7 @@ class FlightLogReader:
             self._buf = None
         self._fh.close()
 
-    def __enter__(self) -> "FlightLogReader":
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -33,9 +33,10 @@ Topics and who writes them (the daemon, one dict per message):
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any, Mapping
+from typing import Any
 
 __all__ = [
     "ALL_TOPICS",
@@ -464,9 +465,9 @@ def _check(node: Mapping[str, Any], value: Any, path: str, out: list[str]) -> No
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             out.append(f"{path}: expected number, got {type(value).__name__}")
     elif t == "integer":
-        if isinstance(value, bool) or not isinstance(value, int):
-            if not (isinstance(value, float) and value.is_integer()):
-                out.append(f"{path}: expected integer, got {type(value).__name__}")
+        integral = isinstance(value, int) or (isinstance(value, float) and value.is_integer())
+        if isinstance(value, bool) or not integral:
+            out.append(f"{path}: expected integer, got {type(value).__name__}")
     elif t == "string":
         if not isinstance(value, str):
             out.append(f"{path}: expected string, got {type(value).__name__}")

@@ -21,6 +21,7 @@ interval.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import operator
@@ -29,11 +30,12 @@ import re
 import threading
 import time
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from enum import Enum
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Self
 
 from mcap.writer import CompressionType, Writer
 
@@ -50,7 +52,7 @@ from .schemas import (
     raw_message,
 )
 
-__all__ = ["Compression", "FlightLog", "FlightLogStats", "METADATA_FORMAT", "flight_log_path"]
+__all__ = ["METADATA_FORMAT", "Compression", "FlightLog", "FlightLogStats", "flight_log_path"]
 
 #: Value of ``metadata["flightlog"]["format"]``: identifies our files.
 METADATA_FORMAT = "antx-offboard flight log"
@@ -104,9 +106,9 @@ def flight_log_path(log_dir: str | os.PathLike[str], experiment: str | None,
     now. The experiment name is made file-name safe (empty -> ``flight``). If the file exists
     already (two flights in one second), ``-2``, ``-3``... is appended.
     """
-    dt = utc_datetime or datetime.now(timezone.utc)
+    dt = utc_datetime or datetime.now(UTC)
     if dt.tzinfo is not None:
-        dt = dt.astimezone(timezone.utc)
+        dt = dt.astimezone(UTC)
     stem = f"{dt.strftime('%Y%m%dT%H%M%SZ')}_{_sanitize_name(experiment)}"
     d = Path(log_dir)
     p = d / f"{stem}.mcap"
@@ -234,9 +236,9 @@ class FlightLog:
         self._schema_ids: dict[tuple[str, bytes], int] = {}
 
         md = {k: _metadata_record(v) for k, v in (metadata or {}).items()}
-        started = start_time or datetime.now(timezone.utc)
+        started = start_time or datetime.now(UTC)
         if started.tzinfo is not None:
-            started = started.astimezone(timezone.utc).replace(tzinfo=None)
+            started = started.astimezone(UTC).replace(tzinfo=None)
         import mcap
 
         md["flightlog"] = {
@@ -252,7 +254,7 @@ class FlightLog:
 
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "xb")
+            self._file = open(self.path, "xb")  # noqa: SIM115 - owned by the writer thread
         except FileExistsError:
             raise LogError(f"{self.path}: flight log exists already, not overwriting") from None
         except OSError as exc:
@@ -265,7 +267,7 @@ class FlightLog:
                 self._writer.add_metadata(name, record)
             self._file.flush()
             self._bytes = self._file.tell()
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - any failure here is a one-line LogError
             self._file.close()
             raise LogError(f"{self.path}: cannot start flight log ({exc})") from None
         self._thread = threading.Thread(target=self._run, name=f"flightlog:{self.path.name}",
@@ -364,7 +366,7 @@ class FlightLog:
 
     close = finish
 
-    def __enter__(self) -> "FlightLog":
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -473,7 +475,7 @@ class FlightLog:
             self._file.flush()
             self._bytes = self._file.tell()
             self._file.close()
-        except BaseException as exc:  # disk full, I/O error: stop logging, keep flying
+        except BaseException as exc:  # noqa: BLE001 - disk full, I/O error: stop logging, keep flying
             self._error = f"{type(exc).__name__}: {exc}"
             self._failed = True
             self._dropped += len(q)
@@ -481,10 +483,8 @@ class FlightLog:
                 if item[0] is None and item[1] == "flush":
                     item[2].done.set()
             q.clear()
-            try:
+            with contextlib.suppress(OSError):
                 self._file.close()
-            except Exception:
-                pass
 
 
 def _mcap_version() -> str:
@@ -492,5 +492,5 @@ def _mcap_version() -> str:
         from importlib.metadata import version
 
         return version("mcap")
-    except Exception:  # pragma: no cover
+    except Exception:  # noqa: BLE001  # pragma: no cover
         return ""
