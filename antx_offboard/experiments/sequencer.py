@@ -28,6 +28,7 @@ from typing import Callable
 from ..errors import ConfigError
 from ..excitation import Sweep
 from .experiment import OUTPUT_STAGES, Experiment
+from ..control.types import Injection, Reference
 
 __all__ = ["BOUNDARY_TOL_S", "ZERO_INJECTION", "ZERO_REFERENCE", "Injection", "Phase", "Reference",
            "Sequencer", "SequencerState", "Tick"]
@@ -61,26 +62,7 @@ _IDLE, _SETTLE, _EXCITE, _RECOVER, _DONE, _ABORTED = (
     Phase.IDLE, Phase.SETTLE, Phase.EXCITE, Phase.RECOVER, Phase.DONE, Phase.ABORTED)
 
 
-@dataclass(frozen=True)
-class Reference:
-    """Reference offsets from the hover trim: body-frame velocities [m/s] (FRD, w down) and
-    the yaw-angle offset [rad] from the trim yaw captured at engage."""
-
-    u_m_s: float = 0.0
-    v_m_s: float = 0.0
-    w_m_s: float = 0.0
-    yaw_offset_rad: float = 0.0
-
-
-@dataclass(frozen=True)
-class Injection:
-    """Added at the output stage. ``rates`` stage: roll/pitch/yaw in rad/s on the body-rate
-    setpoints; ``torque`` stage: normalized torques. ``thrust``: normalized thrust (both)."""
-
-    roll: float = 0.0
-    pitch: float = 0.0
-    yaw: float = 0.0
-    thrust: float = 0.0
+# Reference and Injection are the controller's input types (one definition, in control/types.py).
 
 
 ZERO_REFERENCE = Reference()
