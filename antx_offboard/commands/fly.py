@@ -1,0 +1,109 @@
+"""``antx-offboard fly``: engage offboard, run an experiment under the NDI controller, hand back."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from ..errors import UsageError
+
+__all__ = ["register"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "fly",
+        help="fly an experiment in OFFBOARD under the NDI controller (bundled emulator by default)",
+        description=(
+            "Connect to a PX4 vehicle (or start the bundled emulator), engage OFFBOARD, run the "
+            "experiment's phases under the NDI controller with every safety interlock live, hand "
+            "back to AUTO.LOITER and write an MCAP flight log. Without --connect the bundled "
+            "emulator is started on free ports and flown (take-off and landing included)."
+        ),
+    )
+    p.add_argument("--experiment", "-e", required=True, metavar="NAME",
+                   help="catalogue name (see `antx-offboard experiments`) or a YAML path")
+    p.add_argument("--connect", metavar="URL",
+                   help="vehicle connection, e.g. udpin://0.0.0.0:14540, udpin:0.0.0.0:14540, "
+                        "tcp://host:5760, serial:///dev/ttyACM0:921600 (default: bundled emulator)")
+    p.add_argument("--config", type=Path, metavar="PATH", help="config YAML (default configs/default.yaml)")
+    p.add_argument("--model", type=Path, metavar="PATH", help="model YAML (default configs/models/antx.yaml)")
+    p.add_argument("--output", choices=("rates", "torque"), help="output stage (default from config: rates)")
+    p.add_argument("--rate", type=float, metavar="HZ", help="control rate [Hz] (default from config: 250)")
+    p.add_argument("--takeoff", action=argparse.BooleanOptionalAction, default=None,
+                   help="arm and climb under the controller (default: on for the bundled emulator, "
+                        "off with --connect: then wait for the operator to have it airborne in POSCTL/LOITER)")
+    p.add_argument("--altitude", type=float, metavar="M", help="take-off height above the ground [m]")
+    p.add_argument("--land", action=argparse.BooleanOptionalAction, default=None,
+                   help="land and wait for disarm after handing back (default: as --takeoff)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="bundled emulator in lockstep: physics steps when the controller answers "
+                        "(fast, deterministic); control rate = physics rate")
+    p.add_argument("--log-dir", type=Path, metavar="DIR", help="flight log directory (default logs/)")
+    p.add_argument("--json", action="store_true", help="print one JSON summary at the end instead of the live display")
+    g = p.add_argument_group("bundled emulator (ignored with --connect)")
+    g.add_argument("--seed", type=int, default=1, help="emulator noise seed (default 1)")
+    g.add_argument("--mismatch", type=float, metavar="SIGMAS", help="fly a model perturbed by this many sigmas")
+    g.add_argument("--wind", metavar="SPEC", help="emulator wind spec (see `antx-offboard emulate --help`)")
+    g.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="emulator fault spec, repeatable (see `antx-offboard emulate --help`)")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ..config import load_config
+    from ..experiments import load_experiment
+    from ..model import load_model
+    from ..paths import default_model_path
+    from ..runtime.daemon import FlyOptions, fly
+
+    cfg = load_config(args.config)
+    model = load_model(args.model or default_model_path())
+    experiment = load_experiment(args.experiment)
+    ctl = cfg.controller
+    if args.output:
+        ctl = replace(ctl, output=args.output)
+    if args.rate is not None:
+        if not 10.0 <= args.rate <= 2000.0:
+            raise UsageError(f"--rate: {args.rate:g} Hz is outside 10..2000 Hz")
+        ctl = replace(ctl, rate_hz=float(args.rate))
+    cfg = replace(cfg, controller=ctl)
+    connect = args.connect if args.connect is not None else (cfg.link.connect or None)
+    if connect is not None:
+        from ..link.connection import parse_endpoint
+
+        parse_endpoint(connect)  # bad strings fail here, before anything is opened or sent
+        if args.lockstep:
+            raise UsageError("--lockstep: only for the bundled emulator (omit --connect)")
+    embedded = connect is None
+    takeoff = args.takeoff if args.takeoff is not None else embedded
+    land = args.land if args.land is not None else takeoff
+    altitude = args.altitude if args.altitude is not None else cfg.vehicle.takeoff_altitude_m
+    if not 0.5 <= altitude <= 50.0:
+        raise UsageError(f"--altitude: {altitude:g} m is outside 0.5..50 m")
+    log_dir = args.log_dir if args.log_dir is not None else Path(cfg.log.dir)
+    emulator_args: list[str] = ["--seed", str(args.seed)]
+    if args.mismatch is not None:
+        emulator_args += ["--mismatch", str(args.mismatch)]
+    if args.wind:
+        emulator_args += ["--wind", args.wind]
+    for f in args.fault:
+        emulator_args += ["--fault", f]
+    opts = FlyOptions(
+        config=cfg,
+        model=model,
+        model_path=str(args.model or default_model_path()),
+        experiment=experiment,
+        connect=connect,
+        takeoff=takeoff,
+        land=land,
+        altitude_m=altitude,
+        lockstep=args.lockstep,
+        log_dir=log_dir,
+        json_output=args.json,
+        emulator_args=tuple(emulator_args),
+        command_line=" ".join(["antx-offboard", *sys.argv[1:]]),
+    )
+    return fly(opts)
