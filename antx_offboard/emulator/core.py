@@ -150,12 +150,14 @@ class EmulatorCore:
                       "gcs": Link("gcs", "normal", gcs_remote, dt)}
         self.forwarding = forwarding
         self.fault_rng = random.Random(seed * 7919 + 17)
-        self.outbox: list[tuple[str, bytes, tuple[str, int]]] = []
+        self.outbox: list[tuple[str, bytes, tuple[str, int], bool]] = []
+        self._solo = False
         self.events: list[tuple[float, int, Fault]] = []
         self._event_seq = 0
         self.faults: list[Fault] = []
         self.offboard_setpoints = 0          # lockstep: valid setpoints from the offboard link
         self.frame_boundary = False          # lockstep: offboard ATTITUDE went out this step
+        self.frame_answerable = True         # ... and was not eaten or garbled by a fault
         self.wall_ns = 0
         self.started = False
 
@@ -188,11 +190,12 @@ class EmulatorCore:
                 if due_out:
                     link.out_delayed = [p for p in link.out_delayed if p[0] > t + 1e-9]
                     for _, data in due_out:
-                        self.outbox.append((link.name, data, link.remote))
+                        self.outbox.append((link.name, data, link.remote, False))
         self._flush_texts()
         self._emit_streams()
 
-    def drain(self) -> list[tuple[str, bytes, tuple[str, int]]]:
+    def drain(self) -> list[tuple[str, bytes, tuple[str, int], bool]]:
+        """(link, packet, address, solo): solo packets must go in a datagram of their own."""
         out, self.outbox = self.outbox, []
         return out
 
@@ -238,11 +241,20 @@ class EmulatorCore:
         lf = link.faults
         t = self.vehicle.t_s
         if lf.active:
+            # an injected fault that eats or garbles a setpoint still counts as the controller's
+            # answer for the lockstep clock: the controller did answer, the "link" lost it
             if lf.silent(t) or (lf.loss_pct and self.fault_rng.random() * 100.0 < lf.loss_pct):
                 st.rx_fault_dropped += 1
+                if link_name == "offboard":
+                    self._count_lockstep(data)
                 return
             if lf.corrupt_pct and self.fault_rng.random() * 100.0 < lf.corrupt_pct:
+                if link_name == "offboard":
+                    self._count_lockstep(data)
                 data = self._corrupt(data)
+                if link_name == "offboard" and not lf.delay_s:
+                    self._process(link, data, addr, wall_ns)
+                    return
             if lf.delay_s > 0:
                 link.in_delayed.append((t + lf.delay_s, data, addr, wall_ns))
                 if link_name == "offboard":
@@ -438,9 +450,8 @@ class EmulatorCore:
             return
         st.setpoints += 1
         st.setpoint_kinds[sp.kind] += 1
-        if link.name == "offboard":
-            if not link.faults.delay_s:
-                self.offboard_setpoints += 1
+        if link.name == "offboard" and not link.faults.delay_s:
+            self.offboard_setpoints += 1
         # latency from the telemetry sample it answers (time_boot_ms of that sample)
         now_ms = v.t_us // 1000
         if 0 < sample_ms <= now_ms:
@@ -456,6 +467,7 @@ class EmulatorCore:
         v = self.vehicle
         t = v.t_s
         self.frame_boundary = False
+        self.frame_answerable = True
         for link in self.links.values():
             for name, entry in link.streams.items():
                 interval, due = entry
@@ -468,9 +480,15 @@ class EmulatorCore:
                     continue
                 if name in _STATE_STREAMS:
                     link.record_sample(v.t_us // 1000, self.wall_ns)
-                    if name == "ATTITUDE" and link.name == "offboard":
-                        self.frame_boundary = True
-                self._send(link, msg)
+                solo = name == "ATTITUDE" and link.name == "offboard"
+                # under byte corruption the frame's ATTITUDE gets a datagram of its own, so a
+                # corrupted neighbour in the same datagram cannot take it along
+                self._solo = solo and link.faults.corrupt_pct > 0
+                intact = self._send(link, msg)
+                self._solo = False
+                if solo:
+                    self.frame_boundary = True
+                    self.frame_answerable = intact
         if "ATTITUDE" not in self.links["offboard"].streams:
             self.frame_boundary = True
 
@@ -484,41 +502,47 @@ class EmulatorCore:
             for link in self.links.values():
                 self._send(link, msg)
 
-    def _send(self, link: Link, msg: Any) -> None:
+    def _send(self, link: Link, msg: Any) -> bool:
+        """Pack and queue ``msg``; False if a fault dropped or corrupted it."""
         tx = link.tx
         try:
             buf = msg.pack(tx)
         except Exception:     # noqa: BLE001 - a builder bug must not stop the vehicle
             link.stats.tx_errors += 1
-            return
+            return False
         tx.seq = (tx.seq + 1) % 256
-        self._send_raw(link, buf)
+        return self._send_raw(link, buf)
 
-    def _send_raw(self, link: Link, buf: bytes) -> None:
+    def _send_raw(self, link: Link, buf: bytes) -> bool:
         lf = link.faults
         st = link.stats
+        intact = True
         if lf.active:
             t = self.vehicle.t_s
             if lf.silent(t) or (lf.loss_pct and self.fault_rng.random() * 100.0 < lf.loss_pct):
                 st.tx_fault_dropped += 1
-                return
+                return False
             if lf.corrupt_pct and self.fault_rng.random() * 100.0 < lf.corrupt_pct:
                 buf = self._corrupt(buf)
+                intact = False
             if lf.delay_s > 0:
                 link.out_delayed.append((t + lf.delay_s, buf))
                 st.tx_messages += 1
                 st.tx_bytes += len(buf)
-                return
+                return intact
         st.tx_messages += 1
         st.tx_bytes += len(buf)
-        self.outbox.append((link.name, buf, link.remote))
+        self.outbox.append((link.name, buf, link.remote, self._solo))
+        return intact
 
     def _corrupt(self, data: bytes) -> bytes:
         if not data:
             return data
+        # exactly two draws whatever the length (MAVLink 2 trims payloads, so lengths depend on
+        # content such as SYSTEM_TIME's wall-clock time; the draw count must not)
         b = bytearray(data)
-        i = self.fault_rng.randrange(len(b))
-        b[i] ^= 1 << self.fault_rng.randrange(8)
+        i = min(len(b) - 1, int(self.fault_rng.random() * len(b)))
+        b[i] ^= 1 << min(7, int(self.fault_rng.random() * 8))
         return bytes(b)
 
     # ------------------------------------------------------------------ stats

@@ -170,6 +170,7 @@ class Emulator:
         self._t0 = time.monotonic()
         self._cpu0 = time.process_time()
         self.core.start(time.monotonic_ns())
+        self._frame_mark = self.core.offboard_setpoints
         self._flush()
         if cfg.print_lines:
             self._out(json.dumps({
@@ -259,7 +260,10 @@ class Emulator:
         if not out:
             return
         bufs: dict[tuple[str, tuple[str, int]], bytearray] = {}
-        for link, data, addr in out:
+        for link, data, addr, solo in out:
+            if solo:
+                self._sendto(link, data, addr)
+                continue
             key = (link, addr)
             buf = bufs.get(key)
             if buf is None:
@@ -312,15 +316,24 @@ class Emulator:
         ls = self.lockstep_stats
         free = False
         last_hb = time.monotonic()
-        mark = core.offboard_setpoints
+        mark = self._frame_mark          # taken when the t = 0 frame went out (startup)
+        first = True
         while True:
-            # one frame: up to and including the next offboard ATTITUDE
-            while True:
-                core.step(time.monotonic_ns())
-                if core.frame_boundary:
-                    break
-            self._flush()
+            if not first:
+                # one frame: up to and including the next offboard ATTITUDE
+                while True:
+                    core.step(time.monotonic_ns())
+                    if core.frame_boundary:
+                        break
+                self._flush()
+            first = False
             ls["frames"] += 1
+            if not core.frame_answerable:
+                # an injected fault ate this frame's ATTITUDE: nobody can answer it
+                ls["lost_frames"] = ls.get("lost_frames", 0) + 1
+                await asyncio.sleep(0)
+                mark = core.offboard_setpoints
+                continue
             if free:
                 # real-time pacing of this frame, then relock as soon as a setpoint came in
                 n = max(1, int(round((core.vehicle.t_s - self._free_t_sim) / dt)))
