@@ -299,30 +299,54 @@ def rss_mb(pid: int, tree: bool = True) -> float:
     return total / 1024.0
 
 
-class Sampler:
-    """Polls (wall ns, cpu s, rss MB) of a process tree every ``every_s`` on a thread."""
+def system_busy_s() -> float:
+    """Busy CPU time of the whole machine [s] (all cores; /proc/stat, idle and iowait excluded)."""
+    with open("/proc/stat") as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    return (sum(v[:8]) - v[3] - v[4]) / CLK_TCK
 
-    def __init__(self, pid: int, every_s: float = 0.25) -> None:
-        self.pid, self.every_s = pid, every_s
-        self.samples: list[tuple[int, float, float]] = []
+
+class Sampler:
+    """Polls (wall ns, cpu s of the tree, rss MB, machine busy s, cpu s of ``others``) every ``every_s``.
+
+    ``others``: our own processes besides the measured one (the emulator, this harness), so that
+    the CPU used by anything else on the machine during a run can be reported (background load).
+    """
+
+    def __init__(self, pid: int, every_s: float = 0.25, others: tuple[int, ...] = ()) -> None:
+        self.pid, self.every_s, self.others = pid, every_s, others
+        self.samples: list[tuple[int, float, float, float, float]] = []
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, daemon=True)
         self._t.start()
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self.samples.append((time.time_ns(), cpu_s(self.pid), rss_mb(self.pid)))
+            own = sum(cpu_s(p) for p in self.others)
+            self.samples.append((time.time_ns(), cpu_s(self.pid), rss_mb(self.pid), system_busy_s(), own))
             self._stop.wait(self.every_s)
 
     def stop(self) -> None:
         self._stop.set()
         self._t.join(2.0)
 
-    def cpu_pct(self, t0_ns: int, t1_ns: int) -> float:
+    def _span(self, t0_ns: int, t1_ns: int):
         s = [x for x in self.samples if t0_ns <= x[0] <= t1_ns]
         if len(s) < 2 or s[-1][0] == s[0][0]:
+            return None
+        return s[0], s[-1], (s[-1][0] - s[0][0]) * 1e-9
+
+    def cpu_pct(self, t0_ns: int, t1_ns: int) -> float:
+        sp = self._span(t0_ns, t1_ns)
+        return math.nan if sp is None else 100.0 * (sp[1][1] - sp[0][1]) / sp[2]
+
+    def background_pct(self, t0_ns: int, t1_ns: int) -> float:
+        """CPU % (of one core) used by processes other than the measured ones in the window."""
+        sp = self._span(t0_ns, t1_ns)
+        if sp is None:
             return math.nan
-        return 100.0 * (s[-1][1] - s[0][1]) / ((s[-1][0] - s[0][0]) * 1e-9)
+        a, b, dt = sp
+        return max(0.0, 100.0 * ((b[3] - a[3]) - (b[1] - a[1]) - (b[4] - a[4])) / dt)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -344,6 +368,30 @@ def _clean(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [_clean(v) for v in obj]
     return obj
+
+
+def json_objects(text: str) -> list[dict]:
+    """Every JSON object printed on ``text``: one per line, or one pretty-printed document."""
+    try:
+        obj = json.loads(text)
+        return [obj] if isinstance(obj, dict) else []
+    except ValueError:
+        pass
+    out: list[dict] = []
+    lines = text.splitlines()
+    i = 0
+    while i < len(lines):
+        if lines[i].startswith("{"):
+            for j in range(i, len(lines)):
+                if lines[j].startswith("}") or (j == i and lines[i].rstrip().endswith("}")):
+                    try:
+                        out.append(json.loads("\n".join(lines[i:j + 1])))
+                        i = j
+                    except ValueError:
+                        pass
+                    break
+        i += 1
+    return out
 
 
 def log(msg: str) -> None:
@@ -382,7 +430,7 @@ def machine() -> dict:
         pass
     return {"cpu": cpu, "cores": os.cpu_count(), "memory_gb": round(mem_gb, 1),
             "os": f"{platform.system()} {platform.release()}", "python": platform.python_version(),
-            "hostname": platform.node()}
+            "hostname": platform.node(), "loadavg_at_start": [round(x, 2) for x in os.getloadavg()]}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -404,7 +452,8 @@ class Emulator:
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
                                      cwd=ROOT, text=True, start_new_session=True)
         self.ready = self._wait_ready(30.0)
-        self.port = int(self.ready.get("offboard_bind_port") or 0)
+        off = self.ready.get("offboard")
+        self.port = int(off["bind"][1] if isinstance(off, dict) else self.ready.get("offboard_bind_port") or 0)
 
     def _wait_ready(self, timeout_s: float) -> dict:
         box: dict = {}
@@ -439,6 +488,9 @@ class Emulator:
 
     def stop(self) -> None:
         _stop_proc(self.proc)
+        t_end = time.monotonic() + 3.0
+        while "eof" not in self._box and time.monotonic() < t_end:
+            time.sleep(0.02)
 
 
 @dataclass
@@ -493,7 +545,7 @@ def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_pytho
         t_start = time.time_ns()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
                                 cwd=ROOT, text=True, start_new_session=True)
-        sampler = Sampler(proc.pid)
+        sampler = Sampler(proc.pid, others=(emu.proc.pid, os.getpid()))
         try:
             out, err = proc.communicate(timeout=duration_s + 90.0)
         except subprocess.TimeoutExpired:
@@ -502,19 +554,24 @@ def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_pytho
         sampler.stop()
         t_end = time.time_ns()
         cap = tap.stop() if tap else Capture()
-        emu_lines = emu.lines()
         emu.stop()
+        emu_lines = emu.lines()
     row: dict[str, Any] = {"target_hz": target_hz, "physics_hz": phys, "exit_code": proc.returncode}
-    client_json = [json.loads(ln) for ln in out.splitlines() if ln.strip().startswith("{")]
+    client_json = json_objects(out)
     if client == "antx":
         summary = client_json[-1] if client_json else {}
         row["daemon"] = {"outcome": summary.get("outcome"), "loop": summary.get("loop")}
     else:
         res = [m for m in client_json if m.get("event") in ("result", "error")]
         row["client"] = res[-1] if res else None
-    emu_stats = [m for m in emu_lines if isinstance(m, dict) and m.get("event") not in ("ready",)]
+    emu_stats = [m for m in emu_lines if isinstance(m, dict) and m.get("event") == "stats"]
     if emu_stats:
-        row["emulator"] = emu_stats[-1]
+        st = emu_stats[-1]
+        off = (st.get("links") or {}).get("offboard") or {}
+        row["emulator"] = {"overruns": st.get("overruns"), "rtf": st.get("rtf"), "setpoints": off.get("setpoints"),
+                           "setpoints_rejected": off.get("setpoints_rejected"),
+                           "cpu_pct": 100.0 * st["cpu_s"] / st["wall_s"] if st.get("cpu_s") and st.get("wall_s") else None,
+                           }
     span = cap.offboard_span()
     if span is None:
         row.update(achieved_hz=0.0, deadline_miss_pct=100.0, latency_ms_p50=None, latency_ms_p99=None,
@@ -525,6 +582,7 @@ def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_pytho
     t1 = min(span[1], t0 + int(duration_s * 1e9))
     row.update(analyse(cap, target_hz, t0, t1))
     row["cpu_pct"] = sampler.cpu_pct(t0, t1)
+    row["background_cpu_pct"] = sampler.background_pct(t0, t1)
     row["rss_mb"] = max((s[2] for s in sampler.samples), default=math.nan)
     row["tap_cpu_pct"] = 100.0 * tap.cpu_s / ((t_end - t_start) * 1e-9) if tap else math.nan
     if row["window_s"] < 0.8 * duration_s:
@@ -588,11 +646,8 @@ def lockstep_long_sweep() -> dict:
         out, err = p.communicate(timeout=900)
         sampler.stop()
         wall = time.monotonic() - t0
-        summary: dict = {}
-        for ln in out.splitlines()[::-1]:
-            if ln.strip().startswith("{"):
-                summary = json.loads(ln)
-                break
+        objs = json_objects(out)
+        summary: dict = objs[-1] if objs else {}
         logs = sorted(Path(td).glob("*.mcap"))
         size = logs[-1].stat().st_size if logs else 0
         res = {"wall_s": wall, "exit_code": p.returncode, "outcome": summary.get("outcome"),
@@ -643,11 +698,8 @@ def long_flight(duration_s: float, rate_hz: float = 250.0) -> dict:
         logs = sorted((work / "logs").glob("*.mcap"))
         size = logs[-1].stat().st_size if logs else 0
     s = sampler.samples
-    summary = {}
-    for ln in out.splitlines()[::-1]:
-        if ln.strip().startswith("{"):
-            summary = json.loads(ln)
-            break
+    objs = json_objects(out)
+    summary = objs[-1] if objs else {}
     res: dict[str, Any] = {"duration_s": duration_s, "rate_hz": rate_hz, "exit_code": p.returncode,
                            "outcome": summary.get("outcome"), "loop": summary.get("loop"),
                            "log_mb": size / 1e6}
@@ -783,7 +835,7 @@ def table(res: dict) -> str:
         L.append(f"| {t} | {v} | **{ok}** |")
     L += ["", "Closed loop, real time over UDP, measured at the emulator's port (same for every client):", "",
           "| client | target Hz | achieved Hz | misses % | latency p50 ms | latency p99 ms | unanswered % "
-          "| jitter p99 ms | telemetry Hz | CPU % |", "|---|---|---|---|---|---|---|---|---|---|"]
+          "| jitter p99 ms | telemetry Hz | CPU % | other load % |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for key, name in (("closed_loop", "antx (ours)"), ("mavsdk", "MAVSDK native 4.x"), ("mavsdk_grpc", "MAVSDK gRPC")):
         rows = res.get(key)
         if isinstance(rows, dict) and rows.get("error"):
@@ -795,7 +847,7 @@ def table(res: dict) -> str:
                 continue
             L.append(f"| {name} | {r['target_hz']:g} | {_f(r.get('achieved_hz'))} | {_f(r.get('deadline_miss_pct'), 2)} "
                      f"| {_f(r.get('latency_ms_p50'), 3)} | {_f(r.get('latency_ms_p99'), 3)} | {_f(r.get('unanswered_pct'), 1)} "
-                     f"| {_f(r.get('period_jitter_ms_p99'), 3)} | {_f(r.get('telemetry_hz'))} | {_f(r.get('cpu_pct'))} |")
+                     f"| {_f(r.get('period_jitter_ms_p99'), 3)} | {_f(r.get('telemetry_hz'))} | {_f(r.get('cpu_pct'))} | {_f(r.get('background_cpu_pct'))} |")
     rt = res.get("ratios", {})
     if rt:
         L += ["", "| ratio ours / MAVSDK | " + " | ".join(f"{x['target_hz']:g} Hz" for x in
@@ -822,6 +874,10 @@ def table(res: dict) -> str:
         if isinstance(v, float):
             L.append(f"| safety {k} | {v:.2f} |")
     em = res.get("emulator") or {}
+    for c in em.get("cases") or []:
+        if isinstance(c, dict) and c.get("rtf") is not None:
+            L.append(f"| emulator real-time factor in lockstep, physics {c.get('rate_hz', 0):g} Hz, controller "
+                     f"{c.get('ctrl_hz', 0):g} Hz | x{_f(c['rtf'])} ({_f(c.get('sim_s'))} s simulated in {_f(c.get('wall_s'), 2)} s) |")
     for k, v in em.items():
         if isinstance(v, (int, float)):
             L.append(f"| emulator {k} | {_f(float(v), 2)} |")
