@@ -27,10 +27,10 @@ def rig(request):
     cfg = EmulatorConfig(lockstep=kw.get("lockstep", True), lockstep_timeout_s=0.3, offboard_port=off.port,
                          gcs_port=gcs.port, bind_offboard_port=0, bind_gcs_port=0, seed=5,
                          home=(45.5, 9.2, 120.0), faults=tuple(kw.get("faults", ())))
+    ctl = Controller(off)              # answering before the t = 0 frame goes out
     emu = EmulatorThread(cfg).start()
     off.connect(emu.ports["offboard"])
     gcs.connect(emu.ports["gcs"])
-    ctl = Controller(off)
     try:
         yield ctl, gcs, emu
     finally:

@@ -32,10 +32,10 @@ def rig():
     gcs = MavClient(sysid=255, compid=190, name="gcs")
     cfg = EmulatorConfig(lockstep=True, lockstep_timeout_s=0.3, offboard_port=off.port, gcs_port=gcs.port,
                          bind_offboard_port=0, bind_gcs_port=0, seed=3)
+    ctl = Controller(off)              # answering before the t = 0 frame goes out
     emu = EmulatorThread(cfg).start()
     off.connect(emu.ports["offboard"])
     gcs.connect(emu.ports["gcs"])
-    ctl = Controller(off, thrust=0.0)
     try:
         yield ctl, gcs, emu
     finally:
