@@ -54,6 +54,16 @@ def _wanted(mav: mavlink2.MAVLink, data: bytes) -> list:
     return out
 
 
+def _cpu_s(pid: int) -> float:
+    """utime + stime of a process [s] (Linux /proc), nan elsewhere."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
 def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: float = 120.0) -> dict:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
@@ -105,6 +115,7 @@ def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: flo
                         mav.seq = (mav.seq + 1) % 256
                 if t_start is None and t_sim >= 2.0:       # skip start-up and take-off
                     t_start, t_sim0 = time.monotonic(), t_sim
+                    cpu0, my0 = _cpu_s(proc.pid), time.process_time()
                 thrust = min(0.8, max(0.0, hover + 0.08 * (z + 2.0) + 0.1 * vz))
                 sp = mavlink2.MAVLink_set_attitude_target_message(
                     m.time_boot_ms, 1, 1, 128, [1, 0, 0, 0], -0.5 * m.rollspeed, -0.5 * m.pitchspeed,
@@ -115,10 +126,15 @@ def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: flo
             if t_start is not None and t_sim - t_sim0 >= sim_s:
                 break
         wall = time.monotonic() - t_start
+        emu_cpu = _cpu_s(proc.pid) - cpu0
+        client_cpu = time.process_time() - my0
         if abs(z + 2.0) > 1.0:
             raise RuntimeError(f"benchmark vehicle not hovering at 2 m (z = {z:.2f})")
         result.update({"rate_hz": rate_hz, "ctrl_hz": ctrl_hz, "sim_s": t_sim - t_sim0, "wall_s": wall,
-                "rtf": (t_sim - t_sim0) / wall, "frames_per_wall_s": frames / (time.monotonic() - wall0)})
+                "rtf": (t_sim - t_sim0) / wall, "frames_per_wall_s": frames / (time.monotonic() - wall0),
+                       "emulator_cpu_s": emu_cpu, "client_cpu_s": client_cpu,
+                       "rtf_emulator_cpu": (t_sim - t_sim0) / emu_cpu if emu_cpu > 0 else float("nan"),
+                       "load_avg_1min": os.getloadavg()[0]})
         return result
     finally:
         proc.terminate()
@@ -131,7 +147,6 @@ def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: flo
         for line in tail.splitlines():
             if '"stats"' in line:
                 st = json.loads(line)
-                result["emulator_rtf_cpu"] = st["rtf_cpu"]
                 result["lockstep_timeouts"] = st["lockstep"]["timeouts"]
 
 
@@ -147,12 +162,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args(argv)
     res = run(args.sim_s)
-    print(f"{'physics Hz':>10} {'ctrl Hz':>8} {'sim s':>7} {'wall s':>7} {'RTF':>7} {'emu CPU RTF':>12}")
+    print(f"{'physics Hz':>10} {'ctrl Hz':>8} {'sim s':>7} {'wall s':>7} {'RTF':>7} {'sim s/emu CPU s':>16}"
+          f" {'load':>5}")
     for c in res["cases"]:
         print(f"{c['rate_hz']:>10.0f} {c['ctrl_hz']:>8.0f} {c['sim_s']:>7.1f} {c['wall_s']:>7.2f} {c['rtf']:>7.1f}"
-              f" {c.get('emulator_rtf_cpu', float('nan')):>12.1f}")
-    print("RTF = simulated s per wall s with the controller attached (both processes share the CPUs);"
-          " emu CPU RTF = simulated s per emulator CPU s (whole run incl. start-up)")
+              f" {c['rtf_emulator_cpu']:>16.1f} {c['load_avg_1min']:>5.1f}")
+    print("RTF = simulated s per wall s, controller attached (lockstep: the two processes alternate);"
+          " sim s/emu CPU s = the emulator's own cost; load = 1-min load average (2 CPUs)")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(res, fh, indent=2)

@@ -5,7 +5,6 @@ draw is seeded and taken in simulated-time order. (Byte corruption is left out: 
 byte can make the client's stream parser swallow the next datagram, which the emulator cannot
 know, so such a run may wait for its lockstep time-out.)"""
 
-import pytest
 from pymavlink.dialects.v20 import common as M
 
 from antx_offboard.emulator import EmulatorConfig, EmulatorThread
@@ -43,17 +42,12 @@ def _fly(seed: int) -> list[bytes]:
         cl.close()
     assert stats["lockstep"]["timeouts"] == 0, "the controller fell behind: not a lockstep run"
     return [bytes(m.get_msgbuf()) for m in cl.messages()
-            if m.get_srcComponent() == 1 and m.get_type() != "SYSTEM_TIME" and m.time_boot_ms_ok(6000)]
+            if m.get_srcComponent() == 1 and m.get_type() != "SYSTEM_TIME" and _sim_ms(m) <= 6000]
 
 
-def _time_ok(m, limit_ms):
+def _sim_ms(m) -> int:
     t = getattr(m, "time_boot_ms", None)
-    if t is None:
-        t = getattr(m, "time_usec", 0) // 1000
-    return t <= limit_ms
-
-
-M.MAVLink_message.time_boot_ms_ok = lambda self, lim: _time_ok(self, lim)
+    return t if t is not None else getattr(m, "time_usec", 0) // 1000
 
 
 def test_same_seed_same_telemetry_different_seed_differs():

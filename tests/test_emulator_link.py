@@ -13,7 +13,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from antx_offboard.emulator import EmulatorConfig, EmulatorThread
-from antx_offboard.emulator.testing import Controller, MavClient, command_long
+from antx_offboard.emulator.testing import Controller, MavClient
 
 LOITER = (4 << 16) | (3 << 24)
 POSCTL = 3 << 16

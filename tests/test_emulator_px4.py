@@ -11,7 +11,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from antx_offboard.emulator import EmulatorConfig, EmulatorThread
-from antx_offboard.emulator.testing import Controller, MavClient, command_long
+from antx_offboard.emulator.testing import Controller, MavClient
 
 G = 9.80665
 Z_D = -23.748                       # configs/models/antx.yaml, Table 4

@@ -127,3 +127,43 @@ def test_spec_grammar():
     assert w.steady_ned == pytest.approx((0.0, 3.0, 0.0), abs=1e-12) and w.turbulence_sigma_m_s == 0.4
     with pytest.raises(ValueError):
         parse_wind("3@270,gusty=1")
+
+
+def test_mismatch_flies_a_drawn_model_and_reports_its_hover_thrust():
+    from antx_offboard.emulator import EmulatorConfig, build_core
+
+    nominal = build_core(EmulatorConfig(seed=1)).vehicle
+    core = build_core(EmulatorConfig(seed=1, mismatch_sigmas=3.0))
+    zd = core.vehicle.model.value("Z_d")
+    assert zd != nominal.model.value("Z_d")
+    assert core.vehicle.params["MPC_THR_HOVER"] == pytest.approx(round(9.80665 / abs(zd), 2))
+    assert nominal.params["MPC_THR_HOVER"] == pytest.approx(0.41)
+    # same seed, same draw
+    assert build_core(EmulatorConfig(seed=1, mismatch_sigmas=3.0)).vehicle.model.values() == core.vehicle.model.values()
+
+
+def test_loiter_holds_position_in_steady_wind_and_a_gust_pushes_it():
+    # no sockets: the core stepped directly (GIVEN 3 m/s from the west, WHEN in AUTO.LOITER at
+    # 2.5 m, THEN the position loop's integrator holds the point; a 4 m/s gust moves it, it returns)
+    from antx_offboard.emulator import EmulatorConfig, build_core, parse_fault
+
+    core = build_core(EmulatorConfig(wind="3@270", seed=2))
+    core.start()
+    v = core.vehicle
+    for _ in range(300):
+        core.step()
+    assert v.arm() == 0 and v.takeoff(math.nan, 0.0) == 0
+    for _ in range(250 * 20):
+        core.step()
+    s = v.truth
+    assert v.nav == Mode.AUTO_LOITER and abs(s.z_m + 2.5) < 0.15
+    assert math.hypot(s.x_m, s.y_m) < 0.3
+    core.add_fault(parse_fault(f"gust:{v.t_s + 0.5}:4:2:0"))       # from the north
+    xs = []
+    for _ in range(250 * 3):
+        core.step()
+        xs.append(v.truth.x_m)
+    assert min(xs) < -0.1                                            # pushed south
+    for _ in range(250 * 10):
+        core.step()
+    assert math.hypot(v.truth.x_m, v.truth.y_m) < 0.3
