@@ -271,3 +271,33 @@ def test_velocity_setpoints_in_offboard(rig):
     ctl.wait_until(lambda c: c.base_mode == 128 | 1 | 16, 5)  # offboard velocity: attitude controlled
     ctl.wait_sim(ctl.t + 4.0, timeout=20)
     assert ctl.vz == pytest.approx(-1.0, abs=0.1)
+
+
+def test_attitude_and_torque_setpoints(rig):
+    ctl, gcs, emu = rig
+    _take_off_offboard(ctl)
+    q = [math.cos(0.05), math.sin(0.05), 0.0, 0.0]          # roll 0.1 rad
+
+    def attitude(c):
+        # SET_ATTITUDE_TARGET with attitude + thrust (body rates ignored: type_mask 7)
+        return M.MAVLink_set_attitude_target_message(c.t_ms, 1, 1, 7, q, 0, 0, 0, HOVER / math.cos(0.1))
+
+    ctl.policy = attitude
+    t0 = ctl.t
+    ctl.wait_until(lambda c: c.base_mode == 128 | 1 | 16, 5)      # attitude controlled
+    ctl.wait_sim(t0 + 1.5)
+    att = ctl.client.wait_type("ATTITUDE", timeout=5)
+    assert att.roll == pytest.approx(0.1, abs=0.01) and abs(att.pitch) < 0.01
+
+    def torque(c):
+        # SET_ACTUATOR_CONTROL_TARGET group 0: roll, pitch, yaw, thrust (PX4 <= 1.13 offboard)
+        return M.MAVLink_set_actuator_control_target_message(c.t_ms * 1000, 0, 1, 1,
+                                                             [-0.5 * c.p, -0.5 * c.q, -0.5 * c.r, 0.5, 0, 0, 0, 0])
+
+    ctl.policy = torque
+    t1 = ctl.t
+    ctl.wait_until(lambda c: c.base_mode == 128 | 1, 5)
+    ctl.wait_sim(t1 + 1.0)
+    assert ctl.vz < -0.5                                      # thrust 0.5 > hover: climbing
+    kinds = emu.stats()["links"]["offboard"]["setpoint_kinds"]
+    assert kinds["attitude"] > 100 and kinds["torque"] > 50
