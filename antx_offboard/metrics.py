@@ -29,15 +29,38 @@ class TrackingMetrics:
         return {"rms_error": self.rms_error, "overshoot_pct": self.overshoot_pct, "rise_time_s": self.rise_time_s}
 
 
+def smooth(t: Sequence[float], y: Sequence[float], cutoff_hz: float = 2.0) -> list[float]:
+    """Zero-phase low-pass of a sampled response (2nd-order Butterworth, scipy filtfilt).
+
+    Sensor noise is not overshoot: a 1-sigma 0.01 m/s velocity noise alone puts 3-sigma peaks
+    at 6 % of a 0.5 m/s doublet. The default 2 Hz cut-off is four times the velocity loop's
+    closed-loop bandwidth (about 0.5 Hz), so the response itself passes unchanged.
+    Samples are taken as uniform at their median interval (the control ticks are).
+    """
+    import numpy as np
+    from scipy import signal
+
+    n = len(y)
+    if n < 16:
+        return list(y)
+    dt = float(np.median(np.diff(np.asarray(t, dtype=float))))
+    if not dt > 0 or cutoff_hz >= 0.5 / dt:
+        return list(y)
+    b, a = signal.butter(2, cutoff_hz, fs=1.0 / dt)
+    return list(signal.filtfilt(b, a, np.asarray(y, dtype=float), padlen=min(3 * max(len(a), len(b)), n - 1)))
+
+
 def tracking_metrics(t: Sequence[float], command: Sequence[float], filtered: Sequence[float],
-                     measured: Sequence[float]) -> TrackingMetrics:
+                     measured: Sequence[float], smooth_hz: float | None = None) -> TrackingMetrics:
     """Figures of a reference doublet (or any piecewise-constant reference) response.
 
     ``command`` is the raw piecewise-constant reference, ``filtered`` the command filter's
     output the loop is asked to follow, ``measured`` the response, all sampled at ``t``.
     Overshoot: for each constant segment with a non-zero level after a step, how far the
     response goes past that level (in the step's direction) before the next step, relative to
-    the amplitude (largest |command|); the first step's 10-90 % rise time.
+    the amplitude (largest |command|); the first step's 10-90 % rise time. With ``smooth_hz``
+    the overshoot and rise time are read off ``smooth(t, measured, smooth_hz)`` (the RMS error
+    always uses the raw samples).
     """
     n = len(t)
     if n == 0 or not (len(command) == len(filtered) == len(measured) == n):
@@ -47,6 +70,8 @@ def tracking_metrics(t: Sequence[float], command: Sequence[float], filtered: Seq
     amp = max(abs(c) for c in command)
     if amp == 0.0:
         return TrackingMetrics(rms, 0.0, math.nan)
+    if smooth_hz is not None:
+        measured = smooth(t, measured, smooth_hz)
     # segments of constant command
     seg_starts = [0] + [i for i in range(1, n) if command[i] != command[i - 1]] + [n]
     overshoot = 0.0

@@ -36,3 +36,18 @@ def test_second_order_overshoot_matches_formula():
     cmd[0] = 0.0
     m = tracking_metrics(t, cmd, cmd, y)
     assert m.overshoot_pct == pytest.approx(100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2)), rel=1e-3)
+
+
+def test_smoothing_removes_noise_peaks_but_keeps_the_response():
+    # GIVEN a first-order response (no overshoot) plus 0.01 white noise at 250 Hz
+    rng = np.random.default_rng(3)
+    t = np.arange(0, 6, 0.004)
+    cmd = np.where(t > 0.5, 0.5, 0.0)
+    y = np.where(t > 0.5, 0.5 * (1 - np.exp(-(t - 0.5) / 0.4)), 0.0)
+    noisy = y + rng.normal(0, 0.01, t.size)
+    raw = tracking_metrics(t, cmd, y, noisy)
+    smoothed = tracking_metrics(t, cmd, y, noisy, smooth_hz=2.0)
+    # THEN the raw figure reports the noise (3-sigma ~ 6 %), the smoothed one the true ~0 %
+    assert raw.overshoot_pct > 3.0
+    assert smoothed.overshoot_pct < 1.0
+    assert smoothed.rise_time_s == pytest.approx(0.4 * math.log(9), abs=0.03)

@@ -368,9 +368,17 @@ class Daemon:
             tick = self.seq.step(self.seq_state, self._exp_time(now))
             self.seq_state = tick.state
             ref, inj = tick.reference, tick.injection
-            excite = tick.phase == Phase.EXCITE
+            # position feedback is off while exciting; for reference doublets also through the
+            # recovery, so the response to the last step is the velocity loop's alone (as flown
+            # in the thesis) and the tracking figures measure the NDI loop, not the hold loop
+            excite = tick.phase == Phase.EXCITE or (tick.phase == Phase.RECOVER and self.exp.injection == "reference")
             if tick.changed:
                 self._phase_changed(now, tick.phase.name.lower())
+                if tick.phase in (Phase.RECOVER, Phase.ABORTED) and self.hold is not None:
+                    # hold where the excitation left the vehicle (position feedback was off
+                    # during it): the recovery is then a pure velocity-zero response, and the
+                    # vehicle does not dash back across the geofence box
+                    self.hold = HoldPoint(vs.x_m, vs.y_m, vs.z_m, self.hold.yaw_rad)
             if tick.phase in (Phase.DONE, Phase.ABORTED) and not self.handed_back:
                 if tick.phase == Phase.DONE and self.latch.action < Action.HOLD:
                     self.outcome = self.outcome or "completed"
@@ -759,7 +767,7 @@ class Daemon:
         tracking: dict[str, Any] = {}
         if self.record is not None and self.record.t:
             r = self.record
-            tracking[_TRACK_KEY.get(r.axis, r.axis)] = tracking_metrics(r.t, r.cmd, r.filt, r.meas).as_dict()
+            tracking[_TRACK_KEY.get(r.axis, r.axis)] = tracking_metrics(r.t, r.cmd, r.filt, r.meas, smooth_hz=2.0).as_dict()
         return {
             "experiment": self.exp.name,
             "outcome": self.outcome or "error",
