@@ -10,7 +10,8 @@ writes, raw MAVLink both ways, a longitudinal sweep), repeated to the requested 
   estimated from the two.
 - ``mb_per_min_250hz``: file size per minute of flight (10-minute flight by default).
 - ``export_csv_s`` / ``export_mat_s`` (and ``_per_min``): ``log export`` of that flight;
-  ``info_s``, ``plot_s``: ``log info`` / ``log plot``.
+  ``info_s``, ``plot_s``: ``log info`` / ``log plot``; ``*_cpu_s``: the same in process CPU time
+  (stable when the machine is busy; ``load_avg_1min`` says how busy it was).
 
     python bench/bench_flightlog.py [--minutes 10]
 """
@@ -18,6 +19,7 @@ writes, raw MAVLink both ways, a longitudinal sweep), repeated to the requested 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -94,19 +96,23 @@ def run(minutes: float = 10.0) -> dict:
         out["messages"] = len(ev)
         out["mb_per_min_250hz"] = p.stat().st_size / 1e6 / flight_min
         del ev
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         log_info(p)
         out["info_s"] = time.perf_counter() - t
+        out["info_cpu_s"] = time.process_time() - c
         for fmt in ("csv", "mat"):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             res = export_log(p, fmt, d / fmt)
             s = time.perf_counter() - t
             out[f"export_{fmt}_s"] = s
+            out[f"export_{fmt}_cpu_s"] = time.process_time() - c
             out[f"export_{fmt}_s_per_min"] = s / flight_min
             out[f"{fmt}_mb_per_min"] = sum(f.stat().st_size for f in res.files) / 1e6 / flight_min
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         plot_log(p, d / "png")
         out["plot_s"] = time.perf_counter() - t
+        out["plot_cpu_s"] = time.process_time() - c
+        out["load_avg_1min"] = os.getloadavg()[0]  # wall times above are only as good as this
     return out
 
 
@@ -116,6 +122,8 @@ _UNITS = {
     "mb_per_min_250hz": "MB/min", "info_s": "s", "export_csv_s": "s",
     "export_csv_s_per_min": "s/min", "csv_mb_per_min": "MB/min", "export_mat_s": "s",
     "export_mat_s_per_min": "s/min", "mat_mb_per_min": "MB/min", "plot_s": "s",
+    "info_cpu_s": "s CPU", "export_csv_cpu_s": "s CPU", "export_mat_cpu_s": "s CPU",
+    "plot_cpu_s": "s CPU", "load_avg_1min": "",
 }
 
 

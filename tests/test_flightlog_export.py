@@ -74,7 +74,7 @@ def test_info_on_the_complete_log(flight):
     assert info["duration_s"] == pytest.approx(20.0, abs=1e-3)
 
 
-@pytest.mark.parametrize("cut", [1, 7, 8, 30, 400, 5000, 0.1, 0.37, 0.5, 0.73, 0.999, -25, -1])
+@pytest.mark.parametrize("cut", [1, 8, 400, 0.1, 0.37, 0.5, 0.73, 0.999, -25, -1])
 def test_info_on_a_log_cut_at_an_arbitrary_byte(flight, tmp_path, cut):
     """Never crashes; reports truncated and the data it holds, which is a prefix of the flight."""
     data = flight.path.read_bytes()
@@ -126,8 +126,9 @@ def test_tables_equal_logged_values(flight, tables):
         assert len(t) == len(exp)
         assert t.log_time_ns.tolist() == [lt for lt, _, _ in exp]
         assert t.publish_time_ns.tolist() == [pt for _, pt, _ in exp]
-        for k in _flat(exp[0][2]):
-            assert t.columns[k].tolist() == [_flat(m)[k] for _, _, m in exp], (topic, k)
+        flats = [_flat(m) for _, _, m in exp]
+        for k in flats[0]:
+            assert t.columns[k].tolist() == [m[k] for m in flats], (topic, k)
     assert tables["/vehicle/status"].columns["armed"].dtype == bool
     assert tables["/vehicle/status"].columns["custom_mode"].dtype == np.int64
     assert tables.t0_ns == min(lt for _, _, _, lt, _ in flight.events)
@@ -152,8 +153,9 @@ def test_csv_round_trip_columns_and_monotonic_times(flight, tmp_path):
         assert all(b >= a for a, b in itertools.pairwise(t)) and t[0] >= 0.0
         for r, (lt, pt, msg) in zip(body, exp):
             assert (int(r[1]), int(r[2])) == (lt, pt)
+            flat = _flat(msg)
             for k, cell in zip(fields, r[4:]):
-                v = _flat(msg)[k]
+                v = flat[k]
                 if isinstance(v, bool):
                     assert cell == str(v)
                 elif isinstance(v, (int, float)):

@@ -43,13 +43,12 @@ def log_info(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Flight summary of one log as a JSON-able dict (see ``format_info`` for the fields)."""
     with open_log(path) as log:
         t0, t1 = log.start_time_ns, log.end_time_ns
-        chans = log.channels
-        small = [t for t in (PHASE, SAFETY_EVENT, LOOP_STATS, LINK_STATS, SUMMARY, STATUS)
-                 if t in chans]
+        small = log.scan((PHASE, SAFETY_EVENT, LOOP_STATS, LINK_STATS, SUMMARY, STATUS))
+        chans = log.channels  # counted by the scan above: no second pass
         phases: list[dict[str, Any]] = []
         events: list[dict[str, Any]] = []
         last: dict[str, Any] = {}
-        for m in log.iter_messages(small):
+        for m in small:
             d = m.data if isinstance(m.data, dict) else {}
             if m.topic == PHASE:
                 name = str(d.get("phase", ""))

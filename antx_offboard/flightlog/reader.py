@@ -289,7 +289,7 @@ class FlightLogReader:
 
         ``buffer`` is the decompressed chunk (a new object per chunk) or the file map for
         top-level (unchunked) messages."""
-        channels, schemas = self._channels, self._schemas
+        channels = self._channels
         hdr = _MSG_HDR.unpack_from
         items = reversed(self._items) if reverse else self._items
         for it in items:
@@ -333,24 +333,33 @@ class FlightLogReader:
                             yield ch.topic, lt, pt, seq, data, i + 31, end
                     i = end
                     continue
-                (length,) = _U64.unpack_from(data, i + 1)
-                end = i + 9 + length
-                if end > n:
-                    self.corrupt_chunks += 1
-                    break
-                try:
-                    if op == _OP_SCHEMA:
-                        s = _parse(Schema, data, i + 9, end)
-                        schemas.setdefault(s.id, s)
-                    elif op == _OP_CHANNEL:
-                        c = _parse(Channel, data, i + 9, end)
-                        channels.setdefault(c.id, c)
-                        if ids is not None and c.topic in want:  # type: ignore[operator]
-                            ids.add(c.id)
-                except Exception:  # noqa: BLE001 - malformed record inside a chunk
-                    self.corrupt_chunks += 1
+                end = self._inner_record(op, data, i, n, ids, want)
+                if end < 0:
                     break
                 i = end
+
+    def _inner_record(self, op: int, data: bytes, i: int, n: int, ids: set[int] | None,
+                      want: set[str] | None) -> int:
+        """A non-message record inside a chunk (schema, channel, unknown): register it; returns
+        its end, or -1 (counted corrupt) when malformed."""
+        (length,) = _U64.unpack_from(data, i + 1)
+        end = i + 9 + length
+        if end > n:
+            self.corrupt_chunks += 1
+            return -1
+        try:
+            if op == _OP_SCHEMA:
+                s = _parse(Schema, data, i + 9, end)
+                self._schemas.setdefault(s.id, s)
+            elif op == _OP_CHANNEL:
+                c = _parse(Channel, data, i + 9, end)
+                self._channels.setdefault(c.id, c)
+                if ids is not None and want is not None and c.topic in want:
+                    ids.add(c.id)
+        except Exception:  # noqa: BLE001 - malformed record inside a chunk
+            self.corrupt_chunks += 1
+            return -1
+        return end
 
     def _want(self, topics: Iterable[str] | str | None) -> set[str] | None:
         if topics is None:
@@ -362,22 +371,77 @@ class FlightLogReader:
 
         Batches of one topic come in file order; messages keep their order within a batch.
         """
+        want = self._want(topics)
+        channels = self._channels
+        hdr = _MSG_HDR.unpack_from
+        top: list[tuple[int, int]] = []
+        for it in self._items:
+            if isinstance(it, tuple):  # top-level messages (unchunked writers): generic path
+                top.append(it)
+                continue
+            if top:
+                yield from self._toplevel_batches(top, want)
+                top = []
+            try:
+                data = self._chunk_data(it)
+            except Exception:  # noqa: BLE001 - corrupt chunk (bad zstd, CRC): count, skip
+                self.corrupt_chunks += 1
+                continue
+            ids = None if want is None else {c for c, ch in channels.items() if ch.topic in want}
+            groups: dict[int, list[tuple[int, int, int, int, int]]] = {}
+            n = len(data)
+            i = 0
+            while i + 9 <= n:
+                op = data[i]
+                if op == _OP_MESSAGE:
+                    if i + 31 > n:
+                        self.corrupt_chunks += 1
+                        break
+                    length, cid, seq, lt, pt = hdr(data, i + 1)
+                    end = i + 9 + length
+                    if end > n or length < 22:
+                        self.corrupt_chunks += 1
+                        break
+                    if ids is None or cid in ids:
+                        g = groups.get(cid)
+                        if g is None:
+                            g = groups[cid] = []
+                        g.append((lt, pt, seq, i + 31, end))
+                    i = end
+                    continue
+                end = self._inner_record(op, data, i, n, ids, want)
+                if end < 0:
+                    break
+                i = end
+            for cid, g in groups.items():
+                ch = channels.get(cid)
+                if ch is None:
+                    self.bad_messages += len(g)
+                    continue
+                lts, pts, seqs, starts, ends = zip(*g, strict=True)
+                yield MessageBatch(ch.topic, list(lts), list(pts), list(seqs),
+                                   [data[a:b] for a, b in zip(starts, ends, strict=True)])
+        if top:
+            yield from self._toplevel_batches(top, want)
+
+    def _toplevel_batches(self, items: list[tuple[int, int]], want: set[str] | None
+                          ) -> Iterator[MessageBatch]:
         groups: dict[str, MessageBatch] = {}
-        cur_buf: Any = None
-        count = 0
-        for topic, lt, pt, seq, buf, a, b in self._records(self._want(topics)):
-            if buf is not cur_buf or count >= 65536:
-                yield from groups.values()
-                groups = {}
-                cur_buf, count = buf, 0
-            g = groups.get(topic)
+        for pos, end in items:
+            _, cid, seq, lt, pt = _MSG_HDR.unpack_from(self._buf, pos + 1)
+            ch = self._channels.get(cid)
+            if ch is None:
+                self.bad_messages += 1
+                continue
+            if want is not None and ch.topic not in want:
+                continue
+            g = groups.get(ch.topic)
             if g is None:
-                g = groups[topic] = MessageBatch(topic, [], [], [], [])
+                g = groups[ch.topic] = MessageBatch(ch.topic, [], [], [], [])
             g.log_time_ns.append(lt)
             g.publish_time_ns.append(pt)
             g.sequence.append(seq)
-            g.payloads.append(bytes(buf[a:b]))
-            count += 1
+            g.payloads.append(bytes(self._buf[pos + 31:end]))
         yield from groups.values()
 
     def iter_messages(self, topics: Iterable[str] | str | None = None, *,
@@ -424,30 +488,45 @@ class FlightLogReader:
 
     # ------------------------------------------------------------------ channels / counts
 
-    def _ensure_scan(self) -> dict[int, list[Any]]:
-        if self._scan is None:
-            counts: dict[int, list[Any]] = {}
-            ids = {c.topic: c.id for c in self._channels.values()}
-            for topic, lt, *_ in self._records(None):
-                cid = ids.get(topic)
-                if cid is None:
-                    ids = {c.topic: c.id for c in self._channels.values()}
-                    cid = ids[topic]
-                e = counts.get(cid)
-                if e is None:
-                    counts[cid] = [1, lt, lt]
-                else:
-                    e[0] += 1
-                    e[1] = min(e[1], lt)
-                    e[2] = max(e[2], lt)
-            self._scan = counts
-        return self._scan
+    def _ensure_scan(self, decode: set[str] | None = None) -> list[LogMessage]:
+        """One pass over every message header: per-channel counts and log-time range (cached);
+        messages of the ``decode`` topics met on the way are returned decoded."""
+        out: list[LogMessage] = []
+        if self._scan is not None:
+            return list(self.iter_messages(decode)) if decode else out
+        counts: dict[int, list[Any]] = {}
+        ids = {c.topic: c.id for c in self._channels.values()}
+        for topic, lt, pt, seq, buf, a, b in self._records(None):
+            cid = ids.get(topic)
+            if cid is None:
+                ids = {c.topic: c.id for c in self._channels.values()}
+                cid = ids[topic]
+            e = counts.get(cid)
+            if e is None:
+                counts[cid] = [1, lt, lt]
+            else:
+                e[0] += 1
+                e[1] = min(e[1], lt)
+                e[2] = max(e[2], lt)
+            if decode and topic in decode:
+                try:
+                    out.append(LogMessage(topic, lt, pt, seq, json.loads(bytes(buf[a:b]))))
+                except ValueError:
+                    self.bad_messages += 1
+        self._scan = counts
+        return out
+
+    def scan(self, decode: Iterable[str] = ()) -> list[LogMessage]:
+        """Count every channel (see ``channels``) and, in the same pass, return the decoded
+        messages of the ``decode`` topics (small ones: events, phases, stats) in file order."""
+        return self._ensure_scan(set(decode))
 
     @property
     def channels(self) -> dict[str, ChannelInfo]:
         """``topic -> ChannelInfo`` of every channel with its message count (one full pass over
         the chunks the first time; message headers only, no JSON)."""
-        scan = self._ensure_scan()
+        self._ensure_scan()
+        scan = self._scan or {}
         out: dict[str, ChannelInfo] = {}
         for cid, ch in sorted(self._channels.items()):
             s = self._schemas.get(ch.schema_id)

@@ -11,8 +11,9 @@ in seconds with ~8 bytes per value in memory.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -114,7 +115,39 @@ def _flatten(row: Mapping[str, Any], prefix: str = "", out: dict[str, Any] | Non
     return out
 
 
-def _infer(values: list[Any]) -> str:
+def _columns(rows: Sequence[Any], prefix: str) -> dict[str, Sequence[Any]]:
+    """Transpose dict rows into flattened columns (``a.b`` for nested objects).
+
+    Fast path, when every row has the same keys: ``itemgetter`` + ``zip`` do the work in C,
+    column by column and recursively for nested objects. Otherwise the union of keys, with
+    None where a row lacks one (and nested objects flattened row by row).
+    """
+    cols: list[Sequence[Any]] | None = None
+    keys: list[str] = []
+    if set(map(type, rows)) == {dict}:
+        keys = list(rows[0])
+        # every row has every key (no KeyError) and no more (same total): one shape
+        if len(keys) > 1 and sum(map(len, rows)) == len(keys) * len(rows):
+            try:
+                cols = list(zip(*map(itemgetter(*keys), rows), strict=True))
+            except KeyError:
+                cols = None
+    if cols is not None:
+        out: dict[str, Sequence[Any]] = {}
+        for k, col in zip(keys, cols, strict=True):
+            if type(col[0]) is dict and set(map(type, col)) == {dict}:
+                out.update(_columns(col, f"{prefix}{k}."))
+            else:
+                out[f"{prefix}{k}"] = col
+        return out
+    flat = [_flatten(r, prefix) if isinstance(r, dict) else {} for r in rows]
+    union: dict[str, None] = {}
+    for r in flat:
+        union.update(dict.fromkeys(r))
+    return {k: [r.get(k) for r in flat] for k in union}
+
+
+def _infer(values: Sequence[Any]) -> str:
     t = "null"
     for v in values:
         if v is None:
@@ -139,7 +172,7 @@ def _infer(values: list[Any]) -> str:
     return t
 
 
-def _convert(values: list[Any], jtype: str | None) -> np.ndarray:
+def _convert(values: Sequence[Any], jtype: str | None) -> np.ndarray:
     t = jtype if jtype in ("number", "integer", "boolean", "string") else _infer(values)
     if t == "number" or t == "null":
         try:
@@ -197,26 +230,17 @@ class _Accumulator:
         return t
 
     def add(self, rows: list[Any], lt: list[int], pt: list[int], seq: list[int]) -> None:
-        keep = [i for i, r in enumerate(rows) if isinstance(r, dict)]
-        if len(keep) != len(rows):
+        if set(map(type, rows)) != {dict}:  # undecodable messages (None) or non-objects
+            keep = [i for i, r in enumerate(rows) if isinstance(r, dict)]
             rows = [rows[i] for i in keep]
             lt, pt, seq = [lt[i] for i in keep], [pt[i] for i in keep], [seq[i] for i in keep]
         if not rows:
             return
-        if self.nested or any(type(v) is dict for v in rows[0].values()):
-            rows = [_flatten(r) if any(type(v) is dict for v in r.values()) else r for r in rows]
-        first = rows[0].keys()
-        if all(r.keys() == first for r in rows):
-            keys: dict[str, None] = dict.fromkeys(first)
-        else:
-            keys = {}
-            for r in rows:
-                keys.update(dict.fromkeys(r))
-        for k in keys:
+        for k, values in _columns(rows, "").items():
             if k not in self.known:
                 self.known.add(k)
                 self.order.append(k)
-            arr = _convert([r.get(k) for r in rows], self._type(k))
+            arr = _convert(values, self._type(k))
             self.pieces.setdefault(k, []).append((self.n, arr))
         self.lt.append(np.array(lt, dtype=np.int64))
         self.pt.append(np.array(pt, dtype=np.int64))

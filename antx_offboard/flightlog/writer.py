@@ -228,7 +228,6 @@ class FlightLog:
         self._error: str | None = None
         self._failed = False
         self._closing = False
-        self._finished = False
         self._stats: FlightLogStats | None = None
         self._wake = threading.Event()
         self._lock = threading.Lock()
@@ -281,7 +280,8 @@ class FlightLog:
         """Queue one message; never blocks. Returns False when it was dropped (and counted).
 
         ``msg`` must not be mutated afterwards (it is encoded later, on the writer thread).
-        Unknown topic -> ``LogError`` naming the known ones; a negative or non-integer time ->
+        The MCAP ``sequence`` of a message counts every call on its topic, so a gap in a
+        channel's sequence is a dropped message. Unknown topic -> ``LogError`` naming the known ones; a negative or non-integer time ->
         ``ValueError`` / ``TypeError`` (programming errors, raised at the call).
         """
         try:
@@ -302,6 +302,8 @@ class FlightLog:
         topic = _RAW_TOPICS.get(direction)
         if topic is None:
             raise ValueError(f"raw MAVLink direction must be 'rx' or 'tx', got {direction!r}")
+        if topic not in self._seq:
+            raise LogError(f"flight log: no schema for {topic} in this log's schemas")
         seq = self._seq[topic] + 1
         self._seq[topic] = seq
         return self._put(topic, bytes(data), log_time_ns, publish_time_ns, seq)
