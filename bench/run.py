@@ -306,6 +306,21 @@ def system_busy_s() -> float:
     return (sum(v[:8]) - v[3] - v[4]) / CLK_TCK
 
 
+def wait_quiet(max_wait_s: float, threshold_pct: float = 25.0) -> float:
+    """Wait (up to ``max_wait_s``) until the rest of the machine uses < threshold % of one core
+    over 1 s; returns the last measured background load [%]. A shared machine's other jobs only
+    ever add latency, so the closed-loop runs start in a quiet second when there is one."""
+    t_end = time.monotonic() + max_wait_s
+    me = os.getpid()
+    while True:
+        b0, c0, t0 = system_busy_s(), cpu_s(me), time.monotonic()
+        time.sleep(1.0)
+        load = 100.0 * ((system_busy_s() - b0) - (cpu_s(me) - c0)) / (time.monotonic() - t0)
+        if load < threshold_pct or time.monotonic() >= t_end:
+            return load
+        log(f"  waiting for a quiet machine (other load {load:.0f} % of a core)")
+
+
 class Sampler:
     """Polls (wall ns, cpu s of the tree, rss MB, machine busy s, cpu s of ``others``) every ``every_s``.
 
@@ -533,9 +548,12 @@ def hover_experiment(workdir: Path, settle_s: float) -> Path:
     return path
 
 
-def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_python: str | None) -> dict:
+def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_python: str | None,
+                    quiet_wait_s: float = 0.0) -> dict:
     """Fly one client at one target rate; the row at the emulator's port (module doc)."""
     phys = max(250.0, target_hz)
+    if quiet_wait_s > 0:
+        wait_quiet(quiet_wait_s)
     with tempfile.TemporaryDirectory(prefix="antx-bench-") as td:
         work = Path(td)
         emu = Emulator(phys)
@@ -628,12 +646,82 @@ def _bench_module(name: str):
         raise
 
 
-def controller_step() -> dict:
+def _chain_stats(samples_ns: list[int]) -> dict:
+    us = sorted(x / 1e3 for x in samples_ns)
+    return {"p50": _pct(us, 50), "p99": _pct(us, 99), "max": us[-1]}
+
+
+def _time_chain(stage: str, n: int, repeats: int) -> dict:
+    """One control tick's pure chain as the daemon runs it: SafetyInput + evaluate + latch update,
+    Sequencer.step (long_sweep: settle then the sweep), Controller.step. Inputs: the noisy
+    closed-loop doublet flight recorded by bench/bench_control.py. Best repeat by p99."""
+    import gc
+
+    import bench.bench_control as bc
+    from antx_offboard.config import SafetyLimits
+    from antx_offboard.experiments import Sequencer, load_experiment
+    from antx_offboard.model import load_model
+    from antx_offboard.paths import default_model_path
+    from antx_offboard.safety import Latch, SafetyInput, apply_overrides, evaluate
+
+    model = load_model(default_model_path())
+    c, st0, hold, ticks, dt = bc._record(model, stage)
+    exp = load_experiment("long_sweep")
+    limits = apply_overrides(SafetyLimits(), exp.limits)
+    seq = Sequencer(exp, stage)
+    step, m = c.step, len(ticks)
+    runs, cpu_runs = [], []
+    for rep in range(repeats + 2):            # the first is a warm-up, the last on the CPU clock
+        clock = time.thread_time_ns if rep == repeats + 1 else time.perf_counter_ns
+        st, sst, latch = st0, seq.start(0.0), Latch()
+        samples = [0] * n
+        gc.collect()
+        for i in range(n):
+            vs, _ref, _ex = ticks[i % m]
+            now = i * dt
+            t0 = clock()
+            inp = SafetyInput(now_s=now, state=vs, attitude_age_s=0.002, position_age_s=0.002, engage_x_m=0.0,
+                              engage_y_m=0.0, ground_z_m=0.0, battery_pct=90.0, engaged=True,
+                              expected_mode=6 << 16, pending_mode=None, vehicle_mode=6 << 16, armed=True,
+                              climbing=False, experiment_elapsed_s=now, experiment_total_s=exp.total_s)
+            latch = latch.update(evaluate(inp, limits))
+            tick = seq.step(sst, now)
+            sst = tick.state
+            st, out = step(st, vs, tick.reference, tick.injection, dt, hold, tick.phase.name == "EXCITE")
+            samples[i] = clock() - t0
+        if rep == repeats + 1:
+            cpu_runs.append(_chain_stats(samples))
+        elif rep:
+            runs.append(_chain_stats(samples))
+    best = min(runs, key=lambda r: r["p99"])
+    best["cpu_p50"], best["cpu_p99"] = cpu_runs[0]["p50"], cpu_runs[0]["p99"]
+    return best
+
+
+def controller_step(n: int = 10000, repeats: int = 3) -> dict:
+    """controller_step_us: {p50, p99} of the full pure tick chain (rates stage, the default) and
+    per_stage {rates, torque}: that chain plus bench/bench_control.py's Controller.step alone."""
     mod = _bench_module("bench_control")
     if mod is None:
         return {"p50": None, "p99": None, "note": "bench/bench_control.py not present yet"}
-    res = mod.run()
-    return res
+    alone = mod.run()
+    out: dict[str, Any] = {"per_stage": {}, "load_avg_1min": alone.get("load_avg_1min")}
+    for stage in ("rates", "torque"):
+        row: dict[str, Any] = {}
+        try:
+            row.update(_time_chain(stage, n, repeats))
+        except Exception as e:  # chain timing needs bench_control internals; keep controller-only
+            row["chain_error"] = f"{type(e).__name__}: {e}"
+        best = (alone.get(stage) or {}).get("best") or {}
+        row["controller_only_p50"] = best.get("median_us")
+        row["controller_only_p99"] = best.get("p99_us")
+        if "p99" not in row:
+            row["p50"], row["p99"] = row["controller_only_p50"], row["controller_only_p99"]
+        out["per_stage"][stage] = row
+    out["p50"] = out["per_stage"]["rates"]["p50"]
+    out["p99"] = out["per_stage"]["rates"]["p99"]
+    out["what"] = "safety evaluate + latch + sequencer step + controller step (one tick's pure chain)"
+    return out
 
 
 def lockstep_long_sweep() -> dict:
@@ -650,17 +738,32 @@ def lockstep_long_sweep() -> dict:
         summary: dict = objs[-1] if objs else {}
         logs = sorted(Path(td).glob("*.mcap"))
         size = logs[-1].stat().st_size if logs else 0
+        sim_s = _log_vehicle_span_s(logs[-1]) if logs else math.nan
         res = {"wall_s": wall, "exit_code": p.returncode, "outcome": summary.get("outcome"),
-               "flight_s": summary.get("duration_s"), "log_mb": size / 1e6,
+               "flight_s": sim_s, "daemon_duration_s": summary.get("duration_s"), "log_mb": size / 1e6,
                "cpu_s_fly_and_emulator": (sampler.samples[-1][1] if sampler.samples else math.nan)}
-        if summary.get("duration_s"):
-            res["realtime_factor"] = summary["duration_s"] / wall
+        if math.isfinite(sim_s):
+            res["realtime_factor"] = sim_s / wall
+            res["log_mb_per_sim_min"] = size / 1e6 / (sim_s / 60.0)
         if p.returncode != 0 and not summary:
             res["error"] = (err.strip().splitlines() or [f"exit {p.returncode}"])[-1]
         if logs:
             res["_log"] = str(logs[-1])
             res.update(export_times(logs[-1]))
         return res
+
+
+def _log_vehicle_span_s(path: Path) -> float:
+    """Simulated seconds covered by a flight log (publish_time = vehicle time of /vehicle/attitude)."""
+    from mcap.reader import make_reader
+
+    lo = hi = None
+    with open(path, "rb") as f:
+        for _schema, _channel, msg in make_reader(f).iter_messages(topics=["/vehicle/attitude"]):
+            t = msg.publish_time
+            lo = t if lo is None else min(lo, t)
+            hi = t if hi is None else max(hi, t)
+    return (hi - lo) * 1e-9 if lo is not None else math.nan
 
 
 def export_times(log_path: Path) -> dict:
@@ -677,13 +780,15 @@ def export_times(log_path: Path) -> dict:
     return out
 
 
-def long_flight(duration_s: float, rate_hz: float = 250.0) -> dict:
+def long_flight(duration_s: float, rate_hz: float = 250.0, quiet_wait_s: float = 0.0) -> dict:
     """Our daemon in real time for ``duration_s`` of hover: RSS over the flight (no growth)."""
+    if quiet_wait_s > 0:
+        wait_quiet(quiet_wait_s)
     with tempfile.TemporaryDirectory(prefix="antx-bench-") as td:
         work = Path(td)
         emu = Emulator(max(250.0, rate_hz))
         url = f"udpin://0.0.0.0:{emu.client_port}"
-        exp = hover_experiment(work, settle_s=duration_s)
+        exp = hover_experiment(work, settle_s=max(1.0, duration_s - 2.0))
         cmd = [sys.executable, "-m", "antx_offboard", "fly", "--connect", url, "--takeoff", "--no-land",
                "--rate", f"{rate_hz:g}", "--experiment", str(exp), "--json", "--log-dir", str(work / "logs")]
         p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
@@ -741,6 +846,13 @@ def post_flight(log_path: str | None) -> dict:
         if r.returncode:
             out["analyze"]["error"] = (r.stderr.strip().splitlines() or ["?"])[-1]
     return out
+
+
+def _flightlog_row(minutes: float) -> dict:
+    mod = _bench_module("bench_flightlog")
+    if mod is None:
+        return {"note": "bench/bench_flightlog.py not present yet"}
+    return mod.run(minutes=minutes)
 
 
 def _module_row(name: str) -> dict:
@@ -805,19 +917,19 @@ def verdicts(res: dict) -> list[tuple[str, str, str]]:
         rt = res.get("ratios", {}).get(key)
         if not rt or not res.get(key):
             continue
-        s_them = rt["sustained_hz"]["theirs"]
+        s_us, s_them = rt["sustained_hz"]["ours"], rt["sustained_hz"]["theirs"]
         ratio = rt.get("sustained_rate")
-        ok_rate = ratio is not None and ratio >= 5.0
-        lat_ok = all((x.get("latency_p99") or math.inf) < 1.0 for x in rt["per_rate"]
-                     if x["target_hz"] <= s_them) if s_them else False
-        txt = f"sustained {rt['sustained_hz']['ours']:g} vs {s_them:g} Hz"
-        if ratio:
-            txt += f" ({ratio:.1f}x)"
+        txt = f"sustained {s_us:g} vs {s_them:g} Hz" + (f" ({ratio:.1f}x)" if ratio else "")
+        lat = [x.get("latency_p99") for x in rt["per_rate"] if x["target_hz"] <= s_them]
+        lat_ok = bool(lat) and all(v is not None and v < 1.0 for v in lat)
         if s_them:
-            worst = max((x.get("latency_p99") or math.inf) for x in rt["per_rate"] if x["target_hz"] <= s_them)
-            txt += f"; p99 latency ratio <= {worst:.2f} where {label} keeps up"
-        out.append((f">= 5x {label} sustained rate, or lower p99 latency", txt,
-                    "PASS" if ok_rate or lat_ok else "MISS"))
+            txt += f"; p99 latency ours/theirs {max(v or math.inf for v in lat):.2f} at rates {label} keeps up with"
+        else:
+            allr = [x.get("latency_p99") for x in rt["per_rate"] if x.get("latency_p99") is not None]
+            if allr:
+                txt += f"; neither sustains a rate here; p99 latency ours/theirs {min(allr):.2f}..{max(allr):.2f}"
+        ok = (ratio is not None and ratio >= 5.0) or lat_ok
+        out.append((f">= 5x {label} sustained rate, or lower p99 latency where it keeps up", txt, "PASS" if ok else "MISS"))
     cs = res.get("controller_step_us", {})
     p99s = [v.get("p99") for v in (cs.get("per_stage") or {}).values()] if cs.get("per_stage") else [cs.get("p99")]
     p99s = [x for x in p99s if x is not None]
@@ -865,7 +977,10 @@ def table(res: dict) -> str:
     cs = res.get("controller_step_us", {})
     if isinstance(cs.get("per_stage"), dict):
         for st, v in cs["per_stage"].items():
-            L.append(f"| controller+safety+sequencer step, {st} stage | p50 {_f(v.get('p50'))} us, p99 {_f(v.get('p99'))} us |")
+            L.append(f"| control tick (safety + sequencer + controller), {st} stage | p50 {_f(v.get('p50'))} us, "
+                     f"p99 {_f(v.get('p99'))} us wall, p99 {_f(v.get('cpu_p99'))} us on the thread CPU clock "
+                     f"(controller step alone: p50 {_f(v.get('controller_only_p50'))}, "
+                     f"p99 {_f(v.get('controller_only_p99'))} us) |")
     elif cs.get("p50") is not None:
         L.append(f"| controller step | p50 {_f(cs.get('p50'))} us, p99 {_f(cs.get('p99'))} us |")
     else:
@@ -938,6 +1053,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--full", action="store_true", help="the issue's full runs: 10-minute memory flight")
     p.add_argument("--skip", default="", help="comma list of sections to skip: control,closed_loop,mavsdk,"
                                               "mavsdk_grpc,emulator,long_sweep,flightlog,post_flight,long_flight")
+    p.add_argument("--quiet-wait", type=float, default=30.0, metavar="S",
+                   help="before each real-time run, wait up to S s for the rest of the machine to be idle "
+                        "(< 25 %% of a core; default 30, 0 = don't wait)")
     p.add_argument("--out", type=Path, default=BENCH / "results.json")
     args = p.parse_args(argv)
     if args.full:
@@ -983,7 +1101,7 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             rows = []
             for hz in rates:
-                row = section(f"{key} {hz:g} Hz", closed_loop_run, client, hz, args.duration, gpy)
+                row = section(f"{key} {hz:g} Hz", closed_loop_run, client, hz, args.duration, gpy, args.quiet_wait)
                 row.setdefault("target_hz", hz)
                 rows.append(row)
                 log(f"  -> achieved {_f(row.get('achieved_hz'))} Hz, misses {_f(row.get('deadline_miss_pct'), 2)} %, "
@@ -995,14 +1113,14 @@ def main(argv: list[str] | None = None) -> int:
     res["emulator"] = section("emulator", lambda: _module_row("bench_emulator"))
     ls = section("long_sweep", lockstep_long_sweep)
     res["long_sweep_lockstep"] = {k: v for k, v in ls.items() if not k.startswith("_")}
-    res["flightlog"] = section("flightlog", lambda: _module_row("bench_flightlog"))
+    res["flightlog"] = section("flightlog", lambda: _flightlog_row(10.0 if args.full else 2.0))
     res["post_flight"] = section("post_flight", post_flight, ls.get("_log"))
     res["scaling"] = {
         "loop_cpu": [{"target_hz": r["target_hz"], "cpu_pct": r.get("cpu_pct"),
                       "cpu_us_per_tick": (r["cpu_pct"] / 100.0 / r["achieved_hz"] * 1e6)
                       if r.get("cpu_pct") and r.get("achieved_hz") else None}
                      for r in res["closed_loop"] if isinstance(r, dict)] if isinstance(res["closed_loop"], list) else [],
-        "long_flight": section("long_flight", long_flight, args.long_flight),
+        "long_flight": section("long_flight", long_flight, args.long_flight, 250.0, args.quiet_wait),
     }
     res["total_s"] = time.monotonic() - t_all
     clean = _clean(res)
