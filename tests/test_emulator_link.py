@@ -277,7 +277,10 @@ def test_runtime_link_faults(rig):
     ctl.wait_sim(t0 + 1.0)
     late = [m for m in ctl.client.messages("ATTITUDE") if m.time_boot_ms / 1000 > t0 + 0.5]
     assert late
+    lat = emu.stats()["links"]["offboard"]["latency_sim_s"]
+    assert lat["max"] >= 0.05 - 1e-9             # telemetry reaches the controller 50 ms late
     emu.clear_faults()
+    assert emu.stats()["lockstep"]["timeouts"] == 0   # delayed frames still lock-step
 
 
 @pytest.mark.parametrize("rig", [{"faults": ("drop:1.0:0.5", "battery_sag:0.5:95", "mode_switch:2.0:POSCTL")}],

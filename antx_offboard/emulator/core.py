@@ -102,7 +102,7 @@ class Link:
         self.streams: dict[str, list[float]] = {}
         self.sent_wall: dict[int, int] = {}
         self._sent_keys: deque = deque()
-        self.out_delayed: list[tuple[float, bytes]] = []
+        self.out_delayed: list[tuple[float, bytes, int]] = []   # (release t, packet, frame flag)
         self.in_delayed: list[tuple[float, bytes, tuple[str, int], int]] = []
         self.reset_streams()
 
@@ -152,6 +152,7 @@ class EmulatorCore:
         self.fault_rng = random.Random(seed * 7919 + 17)
         self.outbox: list[tuple[str, bytes, tuple[str, int], bool]] = []
         self._solo = False
+        self._frame_msg = False
         self.events: list[tuple[float, int, Fault]] = []
         self._event_seq = 0
         self.faults: list[Fault] = []
@@ -172,6 +173,8 @@ class EmulatorCore:
     def step(self, wall_ns: int = 0) -> None:
         """One physics step, then scheduled events, delayed packets and due streams."""
         self.wall_ns = wall_ns
+        self.frame_boundary = False
+        self.frame_answerable = True
         v = self.vehicle
         v.step()
         t = v.t_s
@@ -189,8 +192,11 @@ class EmulatorCore:
                 due_out = [p for p in link.out_delayed if p[0] <= t + 1e-9]
                 if due_out:
                     link.out_delayed = [p for p in link.out_delayed if p[0] > t + 1e-9]
-                    for _, data in due_out:
-                        self.outbox.append((link.name, data, link.remote, False))
+                    for _, data, frame in due_out:
+                        self.outbox.append((link.name, data, link.remote, bool(frame)))
+                        if frame:       # a delayed frame ATTITUDE reaches the wire only now
+                            self.frame_boundary = True
+                            self.frame_answerable = frame == 1
         self._flush_texts()
         self._emit_streams()
 
@@ -466,8 +472,6 @@ class EmulatorCore:
     def _emit_streams(self) -> None:
         v = self.vehicle
         t = v.t_s
-        self.frame_boundary = False
-        self.frame_answerable = True
         for link in self.links.values():
             for name, entry in link.streams.items():
                 interval, due = entry
@@ -484,11 +488,13 @@ class EmulatorCore:
                 # under byte corruption the frame's ATTITUDE gets a datagram of its own, so a
                 # corrupted neighbour in the same datagram cannot take it along
                 self._solo = solo and link.faults.corrupt_pct > 0
+                self._frame_msg = solo
                 intact = self._send(link, msg)
-                self._solo = False
-                if solo:
+                self._solo = self._frame_msg = False
+                if solo and not link.faults.delay_s:
                     self.frame_boundary = True
                     self.frame_answerable = intact
+                # with a delay the frame ends when the ATTITUDE is released (step())
         if "ATTITUDE" not in self.links["offboard"].streams:
             self.frame_boundary = True
 
@@ -526,7 +532,8 @@ class EmulatorCore:
                 buf = self._corrupt(buf)
                 intact = False
             if lf.delay_s > 0:
-                link.out_delayed.append((t + lf.delay_s, buf))
+                frame = (1 if intact else 2) if self._frame_msg else 0
+                link.out_delayed.append((t + lf.delay_s, buf, frame))
                 st.tx_messages += 1
                 st.tx_bytes += len(buf)
                 return intact
