@@ -108,6 +108,7 @@ class Link:
 
     def reset_streams(self) -> None:
         self.streams = {name: [1.0 / hz, 0.0] for name, hz in DEFAULT_RATES[self.mode].items()}
+        self.next_due = 0.0           # earliest due time of any stream (skip idle steps fast)
 
     @property
     def remote(self) -> tuple[str, int]:
@@ -124,10 +125,11 @@ class Link:
         interval_s = max(self.dt, interval_s)
         entry = self.streams.get(name)
         if entry is None:
-            self.streams[name] = [interval_s, t_s]
+            self.streams[name] = entry = [interval_s, t_s]
         else:
             entry[0] = interval_s
             entry[1] = min(entry[1], t_s + interval_s)
+        self.next_due = min(self.next_due, entry[1])
 
     def record_sample(self, time_ms: int, wall_ns: int) -> None:
         if time_ms in self.sent_wall:
@@ -473,6 +475,8 @@ class EmulatorCore:
         v = self.vehicle
         t = v.t_s
         for link in self.links.values():
+            if t + 1e-9 < link.next_due:
+                continue
             for name, entry in link.streams.items():
                 interval, due = entry
                 if t + 1e-9 < due:
@@ -495,6 +499,7 @@ class EmulatorCore:
                     self.frame_boundary = True
                     self.frame_answerable = intact
                 # with a delay the frame ends when the ATTITUDE is released (step())
+            link.next_due = min((e[1] for e in link.streams.values()), default=float("inf"))
         if "ATTITUDE" not in self.links["offboard"].streams:
             self.frame_boundary = True
 
