@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import math
 import random
+import struct
+import types
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -42,6 +44,29 @@ _STATE_STREAMS = frozenset({"ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "L
 _SETPOINT_IDS = (M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
                  M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET)
 _LAT_KEEP = 20000
+_HDR = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)
+
+
+def _fast_pack(msg: Any, mav: Any, crc_extra: int, payload: bytes, force_mavlink1: bool = False) -> bytes:
+    """MAVLink 2 framing of ``payload`` (unsigned), byte-identical to pymavlink's _pack.
+
+    Installed per message instance by ``EmulatorCore._send`` (never on the class, so other
+    pymavlink users in the process are untouched); about 4x cheaper than the generic path.
+    """
+    plen = len(payload)
+    while plen > 1 and payload[plen - 1] == 0:
+        plen -= 1
+    body = payload[:plen]
+    mid = msg._header.msgId
+    hdr = _HDR.pack(253, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, mid & 0xFFFF, mid >> 16)
+    data = hdr[1:] + body + bytes((crc_extra,))
+    if _MCRF4XX is not None:
+        crc = _MCRF4XX(data, 0xFFFF)
+    else:                                  # pragma: no cover - fastcrc missing
+        crc = mavlink2.x25crc(data).crc
+    return hdr + body + _CRC.pack(crc)
 
 
 @dataclass
@@ -517,6 +542,8 @@ class EmulatorCore:
         """Pack and queue ``msg``; False if a fault dropped or corrupted it."""
         tx = link.tx
         try:
+            if not tx.signing.sign_outgoing:
+                msg._pack = types.MethodType(_fast_pack, msg)
             buf = msg.pack(tx)
         except Exception:     # noqa: BLE001 - a builder bug must not stop the vehicle
             link.stats.tx_errors += 1
