@@ -379,3 +379,25 @@ def test_csv_quotes_strings_that_need_it(tmp_path):
         (row,) = list(csv.DictReader(f))
     assert row["event.message"] == msg and row["event.action"] == "HOLD"
     assert row["event.value"] == "nan" and float(row["event.limit"]) == 0.52
+
+
+def test_experiment_record_from_metadata_json_and_catalogue():
+    from antx_offboard.flightlog.axes import excited_axes, experiment_record
+
+    rec = experiment_record({"experiment": {"name": "x", "yaml": '{"axis": "lateral", '
+                                            '"kind": "prbs", "channel": "roll"}'}})
+    assert (rec["axis"], rec["kind"], rec["channel"]) == ("lateral", "prbs", "roll")
+    # the daemon's records: name only -> completed from the experiment catalogue
+    rec = experiment_record({"experiment": {"name": "long_sweep", "yaml": "long_sweep"}})
+    assert (rec["axis"], rec["kind"]) == ("longitudinal", "sweep")
+    assert experiment_record({"experiment": {"name": "gone"}}) == {"name": "gone"}
+    assert excited_axes(None, {"experiment": {"name": "x", "channel": "thrust"}}) == ["vertical"]
+
+
+def test_plot_lines_break_at_data_gaps():
+    from antx_offboard.flightlog.plot import _break_gaps
+
+    x = np.array([0.0, 0.004, 0.008, 2.0, 2.004])
+    xs, ys = _break_gaps(x, np.arange(5.0))
+    assert np.isnan(ys[3]) and xs[3] == pytest.approx(1.004) and len(xs) == 6
+    assert np.array_equal(_break_gaps(x[:3], np.ones(3))[1], np.ones(3))

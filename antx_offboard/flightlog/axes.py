@@ -17,7 +17,7 @@ from typing import Any
 
 from .schemas import ATTITUDE, COMMAND, EXCITATION, LOCAL_POSITION
 
-__all__ = ["AXES", "CHANNEL_AXIS", "AxisSpec", "Output", "excited_axes"]
+__all__ = ["AXES", "CHANNEL_AXIS", "AxisSpec", "Output", "excited_axes", "experiment_record"]
 
 
 @dataclass(frozen=True)
@@ -70,6 +70,37 @@ AXES: dict[str, AxisSpec] = {
 CHANNEL_AXIS: dict[str, str] = {ch: ax.name for ax in AXES.values() for ch in ax.channels}
 
 
+def experiment_record(metadata: Mapping[str, Mapping[str, str]] | None) -> dict[str, Any]:
+    """What the log says about its experiment: the ``experiment`` metadata record (its ``yaml``
+    field parsed when it holds a JSON/YAML mapping), completed from the experiment catalogue by
+    name when the record lacks ``axis``/``kind``/``channel`` (best effort: a log of an
+    experiment that no longer exists keeps what it has)."""
+    import json
+
+    rec: dict[str, Any] = dict((metadata or {}).get("experiment") or {})
+    raw = rec.get("yaml")
+    if isinstance(raw, str) and raw.strip()[:1] in ("{", "["):
+        try:
+            parsed = json.loads(raw)
+        except ValueError:
+            parsed = None
+        if isinstance(parsed, dict):
+            rec = {**{k: v for k, v in parsed.items() if isinstance(v, (str, int, float))}, **rec}
+    if not rec.get("name"):
+        rec["name"] = ((metadata or {}).get("flight") or {}).get("experiment", "")
+    if rec.get("name") and not all(rec.get(k) for k in ("axis", "kind", "channel")):
+        try:
+            from ..experiments import load_experiment
+
+            exp = load_experiment(str(rec["name"]))
+        except Exception:  # noqa: BLE001 - unknown / changed experiment: keep what the log has
+            exp = None
+        for k in ("axis", "kind", "channel", "injection"):
+            if exp is not None and not rec.get(k):
+                rec[k] = getattr(exp, k, None)
+    return rec
+
+
 def excited_axes(tables: Any, metadata: Mapping[str, Mapping[str, str]] | None = None
                  ) -> list[str]:
     """Axes excited in this flight: from the ``/excitation`` channels, else the ``experiment``
@@ -84,7 +115,7 @@ def excited_axes(tables: Any, metadata: Mapping[str, Mapping[str, str]] | None =
                 if ax and ax not in found:
                     found.append(ax)
     if not found and metadata:
-        rec = metadata.get("experiment") or {}
+        rec = experiment_record(metadata)
         ax = rec.get("axis")
         if ax in AXES:
             found.append(ax)

@@ -70,7 +70,8 @@ def log_info(path: str | os.PathLike[str]) -> dict[str, Any]:
         outcome = (summary or {}).get("outcome") or ("unknown (truncated)" if log.truncated
                                                       else "unknown")
         version = md.get("version") or {}
-        sw = (version.get("antx_offboard") or md.get("flightlog", {}).get("antx_offboard_version")
+        sw = (version.get("antx_offboard") or (md.get("software") or {}).get("version")
+              or md.get("flightlog", {}).get("antx_offboard_version")
               or log.header_library or None)
         status = last.get(STATUS) or {}
         vehicle = dict(md.get("vehicle", {}))
@@ -104,6 +105,7 @@ def log_info(path: str | os.PathLike[str]) -> dict[str, Any]:
             "experiment": experiment,
             "outcome": outcome,
             "vehicle": vehicle,
+            "setup": dict(md.get("flight") or {}),
             "software_version": sw,
             "writer": log.header_library,
             "messages": sum(c["messages"] for c in channels),
@@ -153,6 +155,7 @@ def format_info(info: Mapping[str, Any]) -> str:
         ("outcome", info.get("outcome")),
         ("software", info.get("software_version")),
         ("vehicle", ", ".join(f"{k}={v}" for k, v in (info.get("vehicle") or {}).items()) or None),
+        ("setup", ", ".join(f"{k}={v}" for k, v in (info.get("setup") or {}).items()) or None),
         ("messages", info.get("messages")),
     ]
     for k, v in rows:

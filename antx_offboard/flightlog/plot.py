@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import LogError
-from .axes import AXES, excited_axes
+from .axes import AXES, excited_axes, experiment_record
 from .export import default_out_dir, identification_arrays
 from .reader import open_log
 from .schemas import (
@@ -133,7 +133,22 @@ def _series(tables: Tables, line: Line) -> tuple[np.ndarray, np.ndarray] | None:
     if line.unwrap:
         ok = np.isfinite(v)
         v[ok] = np.unwrap(v[ok], period=360.0 if line.scale == _DEG else 2 * math.pi)
-    return t.time_s(tables.t0_ns), v
+    return _break_gaps(t.time_s(tables.t0_ns), v)
+
+
+def _break_gaps(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """NaN after samples followed by a gap > 10 median periods: no line drawn across a gap in
+    the data (a stream that stopped), instead of a straight segment that looks like data."""
+    if len(x) < 3:
+        return x, y
+    d = np.diff(x)
+    med = float(np.median(d))
+    gaps = np.flatnonzero(d > 10 * med) if med > 0 else np.zeros(0, int)
+    if not gaps.size:
+        return x, y
+    xs = np.insert(x, gaps + 1, x[gaps] + 0.5 * d[gaps])
+    ys = np.insert(y.astype(float), gaps + 1, np.nan)
+    return xs, ys
 
 
 def _phases(tables: Tables) -> list[tuple[str, float, float]]:
@@ -299,7 +314,7 @@ def _overview_figure(tables: Tables, title: str) -> Any:
 
 
 def _is_broadband(metadata: Mapping[str, Mapping[str, str]] | None, experiment: str) -> bool:
-    kind = ((metadata or {}).get("experiment") or {}).get("kind", "").lower()
+    kind = str(experiment_record(metadata).get("kind") or "").lower()
     name = experiment.lower()
     return kind in ("sweep", "prbs", "chirp") or any(k in name for k in ("sweep", "prbs", "chirp"))
 
