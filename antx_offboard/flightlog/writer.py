@@ -413,9 +413,9 @@ class FlightLog:
 
     def _flush_file(self) -> None:
         flush = getattr(self._writer, "flush", None)
-        if flush is not None:  # mcap >= 1.2: finalize the chunk, write indexes, flush the stream
+        if flush is not None:  # Writer.flush(): finalize the chunk + its indexes, flush the stream
             flush()
-        else:  # older mcap: same thing through the private method
+        else:  # an mcap without Writer.flush(): the same through the private method
             self._writer._Writer__finalize_chunk()  # type: ignore[attr-defined]
             self._file.flush()
         self._bytes = self._file.tell()
