@@ -39,8 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--land", action=argparse.BooleanOptionalAction, default=None,
                    help="land and wait for disarm after handing back (default: as --takeoff)")
     p.add_argument("--lockstep", action="store_true",
-                   help="bundled emulator in lockstep: physics steps when the controller answers "
-                        "(fast, deterministic); control rate = physics rate")
+                   help="the vehicle is a lockstep simulator (physics steps when the controller "
+                        "answers; fast, deterministic): run on its clock. Starts the bundled emulator "
+                        "in lockstep; with --connect, the simulator must be in lockstep too")
     p.add_argument("--log-dir", type=Path, metavar="DIR", help="flight log directory (default logs/)")
     p.add_argument("--json", action="store_true", help="print one JSON summary at the end instead of the live display")
     g = p.add_argument_group("bundled emulator (ignored with --connect)")
@@ -75,8 +76,6 @@ def _run(args: argparse.Namespace) -> int:
         from ..link.connection import parse_endpoint
 
         parse_endpoint(connect)  # bad strings fail here, before anything is opened or sent
-        if args.lockstep:
-            raise UsageError("--lockstep: only for the bundled emulator (omit --connect)")
     embedded = connect is None
     takeoff = args.takeoff if args.takeoff is not None else embedded
     land = args.land if args.land is not None else takeoff

@@ -96,13 +96,13 @@ class _Record:
 class _Terminal:
     """One line per event on stderr; a rich progress line when stderr is a terminal."""
 
-    def __init__(self, enabled: bool, total_s: float, title: str) -> None:
+    def __init__(self, enabled: bool, total_s: float, title: str, live: bool = True) -> None:
         self.enabled = enabled
         self.live = None
         self.progress = None
         self.task = None
         self.last_event = ""
-        if enabled and sys.stderr.isatty():
+        if enabled and live and sys.stderr.isatty():
             from rich.console import Console
             from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -144,7 +144,6 @@ class Daemon:
         self.log: FlightLog | None = None
         self.emulator: EmbeddedEmulator | None = None
         self.stop_event = asyncio.Event()
-        self.tick_event = asyncio.Event()
         self.done = asyncio.Event()
         self.outcome: str | None = None
         self.stats = LoopStats(self.period_s)
@@ -174,7 +173,9 @@ class Daemon:
         self.ground_z = 0.0
         self.flight_t0_wall = time.monotonic()
         self.last_stats_log = -math.inf
-        self.terminal = _Terminal(opts.display and not opts.json_output, self.exp.total_s, self.exp.name)
+        # events go to stderr as lines in every mode; the live progress bar only on a terminal
+        # and not with --json
+        self.terminal = _Terminal(opts.display, self.exp.total_s, self.exp.name, live=not opts.json_output)
         self.log_path: Path | None = None
         self._sigints = 0
         self._vehicle_time = 0.0
@@ -183,6 +184,7 @@ class Daemon:
         self.force_land = False               # a LAND safety action asks for landing regardless of --land
         self.connect_url = ""
         self._rx_prev: tuple[int, float] = (0, 0.0)
+        self._last_tick_wall = time.monotonic()
 
     # ------------------------------------------------------------------ clocks
 
@@ -278,9 +280,14 @@ class Daemon:
             if msg.sysid != self.cfg.link.target_sysid or msg.compid != self.cfg.link.target_compid:
                 return
             t.hb, t.hb_wall = msg, wall
-            # an operator mode change stops commanding at once, before the next tick
+            # an operator mode change stops commanding at once, before the next tick (the tick's
+            # safety evaluation would see it too; acting here saves up to one period)
             if self.engaged and self.streaming and msg.custom_mode not in (self.expected_mode, self.pending_mode):
-                self.streaming = False
+                now = self.now()
+                self.latch = Latch(Action.STOP, self.latch.reported | {"mode_change"}, True, ())
+                self._safety_event(now, "mode_change", "stop", float(msg.custom_mode), float(self.expected_mode or 0),
+                                   f"mode {msg.mode_name} by operator: stopped")
+                self._act(Action.STOP, "mode_change")
             self._log("/vehicle/status", {
                 "t_s": self._vehicle_time, "armed": msg.armed, "custom_mode": msg.custom_mode,
                 "mode": msg.mode_name, "system_status": msg.system_status,
@@ -303,7 +310,8 @@ class Daemon:
             return  # not a new sample period yet (telemetry faster than the loop)
         # paired: the position sample is as new as the attitude one, or position streams slower
         if pos.time_boot_s >= att.time_boot_s or att.time_boot_s - pos.time_boot_s > 1.5 * self.period_s:
-            self.tick_event.set()
+            if not self.done.is_set():
+                self._tick(True)
 
     def _battery_pct(self) -> float | None:
         if self.tel.battery is not None and getattr(self.tel.battery, "remaining_pct", -1) >= 0:
@@ -326,20 +334,19 @@ class Daemon:
     # ------------------------------------------------------------------ control loop
 
     async def control_loop(self) -> None:
+        """The deadline watchdog. Fresh samples tick from the reader callback itself (no task
+        switch between receipt and setpoint); this task ticks only when none came in time."""
         wd = self.cfg.runtime.lockstep_timeout_s if self.opts.lockstep else 1.5 * self.period_s
         while not self.done.is_set():
-            try:
-                await asyncio.wait_for(self.tick_event.wait(), wd)
-                fresh = True
-            except asyncio.TimeoutError:
-                fresh = False
-            self.tick_event.clear()
-            if self.done.is_set():
-                return
-            self._tick(fresh)
+            delay = self._last_tick_wall + wd - time.monotonic()
+            if delay > 0:
+                await asyncio.sleep(delay)
+                continue
+            self._tick(False)
 
     def _tick(self, fresh: bool) -> None:
         start = time.monotonic()
+        self._last_tick_wall = start
         att = self.tel.att
         vs = self._state()
         if att is not None and fresh:
@@ -713,7 +720,6 @@ class Daemon:
             finally:
                 await self._finish_flight()
                 self.done.set()
-                self.tick_event.set()
                 stopper.cancel()
 
     async def _finish_flight(self) -> None:

@@ -1,0 +1,183 @@
+"""Helpers for end-to-end tests: the real `antx-offboard fly` and `emulate` as processes over UDP.
+
+No sleeps as synchronisation: every wait reads a pipe or a socket with a time-out.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import selectors
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2  # a third-party GCS client, not our link
+
+ENV = dict(os.environ, PYTHONUNBUFFERED="1")
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def fly_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "antx_offboard", "fly", *args]
+
+
+@dataclass
+class FlyResult:
+    returncode: int
+    summary: dict[str, Any]
+    stderr: str
+
+
+def run_fly(*args: str, timeout_s: float = 300.0, log_dir: Path) -> FlyResult:
+    p = subprocess.run(fly_cmd(*args, "--json", "--log-dir", str(log_dir)), capture_output=True, text=True,
+                       timeout=timeout_s, env=ENV, stdin=subprocess.DEVNULL)
+    try:
+        summary = json.loads(p.stdout) if p.stdout.strip() else {}
+    except ValueError:
+        summary = {"_stdout": p.stdout}
+    return FlyResult(p.returncode, summary, p.stderr)
+
+
+class LineReader:
+    """Read a child's pipe line by line with a time-out (selectors, no threads)."""
+
+    def __init__(self, stream: Any) -> None:
+        self.stream = stream
+        self.sel = selectors.DefaultSelector()
+        self.sel.register(stream, selectors.EVENT_READ)
+        self.buf = b""
+        self.lines: list[str] = []
+
+    def wait_for(self, needle: str, timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
+        for line in self.lines:
+            if needle in line:
+                return line
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"{needle!r} not seen in {timeout_s} s; got: {self.lines[-5:]}")
+            if not self.sel.select(left):
+                continue
+            chunk = os.read(self.stream.fileno(), 65536)
+            if not chunk:
+                raise EOFError(f"stream closed before {needle!r}; got: {self.lines[-5:]}")
+            self.buf += chunk
+            *done, self.buf = self.buf.split(b"\n")
+            for raw in done:
+                line = raw.decode(errors="replace")
+                self.lines.append(line)
+                if needle in line:
+                    return line
+
+
+@dataclass
+class Emulator:
+    """`antx-offboard emulate` as a separate process; offboard link sends to ``offboard_port``."""
+
+    offboard_port: int
+    gcs_port: int
+    args: tuple[str, ...] = ()
+    proc: subprocess.Popen | None = None
+    ready: dict[str, Any] = field(default_factory=dict)
+
+    def start(self) -> "Emulator":
+        cmd = [sys.executable, "-m", "antx_offboard", "emulate", "--offboard-port", str(self.offboard_port),
+               "--gcs-port", str(self.gcs_port), "--bind-offboard-port", "0", "--bind-gcs-port", "0", *self.args]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                                     env=ENV)
+        self.out = LineReader(self.proc.stdout)
+        self.ready = json.loads(self.out.wait_for('"ready"', 30.0))
+        return self
+
+    @property
+    def gcs_bind_port(self) -> int:
+        return int(self.ready["gcs"]["bind"][1])
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+class Gcs:
+    """A ground station on the emulator's GCS link, written with pymavlink's generated codec."""
+
+    def __init__(self, port: int, emulator_gcs_port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.peer = ("127.0.0.1", emulator_gcs_port)
+        self.mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.mav.robust_parsing = True
+        self.statustexts: list[str] = []
+        self.heartbeats: list[Any] = []
+
+    def send(self, msg: Any) -> None:
+        self.sock.sendto(msg.pack(self.mav), self.peer)
+
+    def heartbeat(self) -> None:
+        self.send(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))  # GCS, INVALID autopilot
+
+    def set_mode(self, main: int, sub: int = 0) -> None:
+        self.send(mavlink2.MAVLink_command_long_message(1, 1, 176, 0, 1, main, sub, 0, 0, 0, 0))
+
+    def poll(self, timeout_s: float) -> list[Any]:
+        self.sock.settimeout(timeout_s)
+        try:
+            data = self.sock.recv(65536)
+        except socket.timeout:
+            return []
+        msgs = self.mav.parse_buffer(data) or []
+        for m in msgs:
+            if m.get_type() == "STATUSTEXT":
+                self.statustexts.append(m.text)
+            elif m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
+                self.heartbeats.append(m)
+        return msgs
+
+    def wait_statustext(self, needle: str, timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
+        last_hb = 0.0
+        while time.monotonic() < deadline:
+            if time.monotonic() - last_hb > 1.0:
+                self.heartbeat()
+                last_hb = time.monotonic()
+            self.poll(0.1)
+            for t in self.statustexts:
+                if needle in t:
+                    return t
+        raise TimeoutError(f"STATUSTEXT {needle!r} not seen; got {self.statustexts[-5:]}")
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def read_log(path: str | Path) -> dict[str, list[Any]]:
+    """Every message of a flight log by topic, decoded with the mcap library's own reader."""
+    from mcap.reader import make_reader
+
+    out: dict[str, list[Any]] = {}
+    with open(path, "rb") as f:
+        for _schema, channel, message in make_reader(f).iter_messages():
+            data = message.data
+            try:
+                decoded = json.loads(data)
+            except ValueError:
+                decoded = data
+            out.setdefault(channel.topic, []).append((message.log_time, message.publish_time, decoded))
+    return out

@@ -1,0 +1,236 @@
+"""End-to-end: the real `antx-offboard fly` daemon against the real emulator, separate processes
+over UDP on free ports. Lockstep where timing would make a test flaky; real time where the
+test is about timing.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from antx_offboard.experiments import experiment_names
+
+from e2e import ENV, Emulator, Gcs, LineReader, fly_cmd, free_udp_port, read_log, run_fly
+
+#: Channels DESIGN.md's flight log lists (telemetry, reference, controller internals, commands,
+#: excitation, phase, safety events (only when one happened), statistics, raw MAVLink).
+CHANNELS = {"/vehicle/attitude", "/vehicle/local_position", "/vehicle/status", "/reference", "/controller",
+            "/command", "/excitation", "/experiment/phase", "/stats/loop", "/stats/link", "/mavlink/rx",
+            "/mavlink/tx", "/flight/summary"}
+
+
+@pytest.mark.parametrize("output", ["rates", "torque"])
+@pytest.mark.parametrize("experiment", experiment_names())
+def test_catalogue_experiment_completes_in_lockstep(tmp_path: Path, experiment: str, output: str):
+    r = run_fly("--experiment", experiment, "--lockstep", "--output", output, log_dir=tmp_path)
+    s = r.summary
+    assert r.returncode == 0, (s, r.stderr[-2000:])
+    assert s["outcome"] == "completed" and s["experiment"] == experiment and s["output"] == output
+    assert s["safety_events"] == []
+    log = read_log(s["log"])
+    assert CHANNELS <= set(log), CHANNELS - set(log)
+    phases = [m[2]["phase"] for m in log["/experiment/phase"]]
+    assert phases[-1] == "done" and {"settle", "excite", "recover"} <= set(phases)
+    cmds = log["/command"]
+    assert all(m[2]["output"] == output for m in cmds)
+    # the vehicle was flown, handed back and landed: last status disarmed
+    status = log["/vehicle/status"]
+    assert any(m[2]["mode"] == "OFFBOARD" for m in status)
+    if s["tracking"]:
+        (axis, m), = s["tracking"].items()
+        # over the wire, with sensor noise and the emulator's rate loop: overshoot < 10 %
+        assert m["overshoot_pct"] < 10.0, (axis, m)
+        assert m["rise_time_s"] is not None and m["rise_time_s"] < 2.0, (axis, m)
+
+
+def _gcs_mode_switch_flight(tmp_path: Path, experiment: str, fly_args: tuple[str, ...] = ()):
+    """Fly with an external emulator and a GCS; returns (emulator, gcs, fly process, stderr reader)."""
+    ours, gcs_port = free_udp_port(), free_udp_port()
+    emu = Emulator(ours, gcs_port, ("--lockstep", "--seed", "3")).start()
+    gcs = Gcs(gcs_port, emu.gcs_bind_port)
+    proc = subprocess.Popen(fly_cmd("--experiment", experiment, "--connect", f"udpin://127.0.0.1:{ours}",
+                                    "--takeoff", "--lockstep",
+                                    "--log-dir", str(tmp_path), "--json", *fly_args),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, env=ENV)
+    return emu, gcs, proc
+
+
+def test_operator_mode_switch_stops_commanding_within_one_tick(tmp_path: Path):
+    # GIVEN a flight of doublet_u with a ground station attached on the GCS link
+    emu, gcs, proc = _gcs_mode_switch_flight(tmp_path, "doublet_u", ("--land",))
+    try:
+        # WHEN the GCS sees the daemon's STATUSTEXT (forwarded) that the excitation started
+        gcs.wait_statustext("doublet_u excite", 120.0)
+        # AND switches the vehicle to POSCTL from the GCS link
+        gcs.set_mode(3)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        gcs.close()
+        emu.stop()
+    summary = json.loads(out)
+    # THEN the outcome is override, exit non-zero, and nothing more was commanded
+    assert summary["outcome"] == "override", (summary, err[-2000:])
+    assert proc.returncode != 0
+    assert any(e["kind"] == "mode_change" and e["action"] == "stop" for e in summary["safety_events"])
+    log = read_log(summary["log"])
+    status = log["/vehicle/status"]
+    t_switch = next(pub for _lt, pub, m in status if m["mode"] == "POSCTL")
+    after = [pub for _lt, pub, _m in log["/command"] if pub > t_switch]
+    assert len(after) <= 1, f"{len(after)} setpoints after the operator's mode change"
+    # and the daemon never switched back: no OFFBOARD heartbeat after the switch, no landing
+    assert not [m for _lt, pub, m in status if pub > t_switch and m["mode"] == "OFFBOARD"]
+    tx_modes = [m for _lt, pub, m in status if pub > t_switch]
+    assert tx_modes and all(m["mode"] == "POSCTL" for m in tx_modes)
+
+
+def test_link_loss_hands_back_within_the_telemetry_timeout(tmp_path: Path):
+    # the emulator's offboard link goes silent for 3 s once the experiment runs (sim time 14 s:
+    # boot + take-off + settle is about 10 s); real time so the 0.3 s time-out is wall time
+    r = run_fly("--experiment", "doublet_u", "--fault", "drop:14:3", "--no-land", log_dir=tmp_path, timeout_s=120)
+    s = r.summary
+    assert s["outcome"] == "link_lost", (s, r.stderr[-2000:])
+    assert r.returncode != 0
+    ev = [e for e in s["safety_events"] if e["kind"] == "stale_telemetry"]
+    assert ev and ev[0]["action"] == "handback"
+    log = read_log(s["log"])
+    att = [pub for _lt, pub, _m in log["/vehicle/attitude"]]
+    gaps = [b - a for a, b in zip(att, att[1:])]
+    assert max(gaps) > 2.5e9  # the drop happened (vehicle time, ns)
+    # stale detected within the configured 0.3 s (+ one watchdog period) of the last sample
+    ev_log = log["/safety/event"][0]
+    last_before = max(lt for lt, _p, _m in log["/vehicle/attitude"] if lt < ev_log[0])
+    assert (ev_log[0] - last_before) / 1e9 < 0.3 + 0.05
+
+
+def test_ten_percent_packet_loss_still_completes(tmp_path: Path):
+    r = run_fly("--experiment", "doublet_v", "--fault", "loss:10", "--no-land", log_dir=tmp_path, timeout_s=120)
+    assert r.summary.get("outcome") == "completed", (r.summary, r.stderr[-2000:])
+    assert r.summary["link"]["dropped"] > 0  # the loss was real: sequence gaps seen
+
+
+def test_gust_soft_limit_aborts_the_excitation_and_holds(tmp_path: Path):
+    # a 25 m/s 1-cosine gust during the excitation (X_u = -0.10/s makes it push ~2.5 m/s^2):
+    # the doublets' speed soft limit (1.5 m/s) trips -> abort the excitation, hold
+    r = run_fly("--experiment", "doublet_u", "--lockstep", "--fault", "gust:13:25:3", log_dir=tmp_path)
+    s = r.summary
+    assert s["outcome"] == "aborted", (s, r.stderr[-2000:])
+    kinds = {(e["kind"], e["action"]) for e in s["safety_events"]}
+    assert ("speed_soft", "hold") in kinds or ("tilt_soft", "hold") in kinds, kinds
+    log = read_log(s["log"])
+    phases = [m[2]["phase"] for m in log["/experiment/phase"]]
+    assert "aborted" in phases
+    # after the abort no excitation: the reference of the doublet axis is back to zero
+    t_abort = next(pub for _lt, pub, m in log["/experiment/phase"] if m["phase"] == "aborted")
+    exc_after = [m["value"] for _lt, pub, m in log["/excitation"] if pub > t_abort]
+    assert all(v == 0.0 for v in exc_after)
+    # it held under our controller (still commanding) after the abort before handing back
+    assert [pub for _lt, pub, _m in log["/command"] if pub > t_abort]
+
+
+@pytest.mark.parametrize("rate", [100, 250])
+def test_real_time_loop_meets_its_deadlines(tmp_path: Path, rate: int):
+    r = run_fly("--experiment", "doublet_w", "--rate", str(rate), "--no-land", log_dir=tmp_path, timeout_s=120)
+    s = r.summary
+    assert s["outcome"] == "completed", (s, r.stderr[-2000:])
+    loop = s["loop"]
+    assert loop["rate_hz"] == pytest.approx(rate, rel=0.03)
+    assert loop["deadline_miss_pct"] < 1.0, loop
+    assert 0 < loop["latency_ms_p50"] <= loop["latency_ms_p99"]
+    assert loop["ticks"] > 10 * rate
+
+
+def _start_fly(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, LineReader]:
+    proc = subprocess.Popen(fly_cmd(*args, "--log-dir", str(tmp_path)), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, env=ENV)
+    return proc, LineReader(proc.stderr)
+
+
+def test_sigint_mid_flight_hands_back_and_closes_a_valid_log(tmp_path: Path):
+    proc, err = _start_fly(tmp_path, "--experiment", "long_sweep", "--lockstep", "--json")
+    try:
+        err.wait_for("long_sweep: excite", 120)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    s = json.loads(out)
+    assert s["outcome"] == "interrupted" and proc.returncode == 130
+    log = read_log(s["log"])  # the mcap reader reads it whole: summary and index written
+    assert log["/flight/summary"][0][2]["outcome"] == "interrupted"
+    modes = [m["mode"] for _lt, _p, m in log["/vehicle/status"]]
+    assert "AUTO.LOITER" in modes[modes.index("OFFBOARD"):], "handed back to hold"
+
+
+def test_kill_9_leaves_a_readable_log(tmp_path: Path):
+    proc, err = _start_fly(tmp_path, "--experiment", "long_sweep", "--lockstep")
+    line = err.wait_for("started bundled emulator (pid", 60)
+    emu_pid = int(line.split("(pid ")[1].split(",")[0])
+    try:
+        err.wait_for("long_sweep: excite", 120)
+        t_kill = time.time_ns()
+        proc.kill()
+        proc.wait(10)
+    finally:
+        import os
+
+        try:
+            os.kill(emu_pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    (path,) = list(tmp_path.glob("*.mcap"))
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    topics: dict[str, int] = {}
+    names: dict[int, str] = {}
+    last = 0
+    with open(path, "rb") as f:
+        # the killed file has no summary section: the mcap library's stream reader reads it
+        # record by record, up to the end of the last flushed chunk, then reports EndOfFile
+        with pytest.raises(EndOfFile):
+            for rec in StreamReader(f).records:
+                if isinstance(rec, Channel):
+                    names[rec.id] = rec.topic
+                elif isinstance(rec, Message):
+                    topic = names[rec.channel_id]
+                    topics[topic] = topics.get(topic, 0) + 1
+                    last = max(last, rec.log_time)
+    assert topics.get("/vehicle/attitude", 0) > 100 and topics.get("/command", 0) > 100, topics
+    assert "/experiment/phase" in topics
+    # flushed at least every second: data up to within ~1 s of the kill
+    assert (t_kill - last) / 1e9 < 1.5
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (("--experiment", "doublet_u", "--connect", "udpin://0.0.0.0"), "--connect"),
+        (("--experiment", "doublet_u", "--connect", "carrier-pigeon://x:1"), "carrier-pigeon"),
+        (("--experiment", "long_swep"), "long_sweep"),
+        (("--experiment", "doublet_u", "--config", "MISSING"), "MISSING"),
+    ],
+)
+def test_bad_input_is_one_line_nonzero_and_nothing_is_sent(tmp_path: Path, args, needle):
+    p = subprocess.run(fly_cmd(*args, "--log-dir", str(tmp_path / "logs")), capture_output=True, text=True,
+                       timeout=60, env=ENV, stdin=subprocess.DEVNULL)
+    assert p.returncode != 0
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+    assert needle in lines[0] or needle.lstrip("-") in lines[0], lines[0]
+    assert not (tmp_path / "logs").exists(), "nothing opened, no log written"
+
+
+def test_bad_config_field_is_named(tmp_path: Path):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("safety:\n  tilt_soft_deg: steep\n")
+    p = subprocess.run(fly_cmd("--experiment", "doublet_u", "--config", str(cfg)), capture_output=True,
+                       text=True, timeout=60, env=ENV, stdin=subprocess.DEVNULL)
+    assert p.returncode != 0 and p.stderr.count("\n") == 1
+    assert f"{cfg}: safety.tilt_soft_deg:" in p.stderr
