@@ -934,7 +934,7 @@ def verdicts(res: dict) -> list[tuple[str, str, str]]:
     p99s = [v.get("p99") for v in (cs.get("per_stage") or {}).values()] if cs.get("per_stage") else [cs.get("p99")]
     p99s = [x for x in p99s if x is not None]
     if p99s:
-        out.append(("controller step p99 < 100 us", f"{max(p99s):.1f} us", "PASS" if max(p99s) < 100 else "MISS"))
+        out.append(("control tick (controller + safety + sequencer) p99 < 100 us, worst stage", f"{max(p99s):.1f} us", "PASS" if max(p99s) < 100 else "MISS"))
     return out
 
 
