@@ -38,7 +38,7 @@ from ..experiments import Experiment, Phase, Sequencer
 from ..flightlog.writer import FlightLog, flight_log_path
 from ..link import px4_mode
 from ..link.messages import Attitude, ExtendedSysState, Heartbeat, LocalPosition, SysStatus, BatteryStatus
-from ..link.vehicle_link import MavLink
+from ..link.vehicle_link import LinkTimeout, MavLink
 from ..metrics import tracking_metrics
 from ..model import Model, model_to_dict
 from ..safety import Action, Latch, SafetyInput, apply_overrides, evaluate
@@ -185,6 +185,8 @@ class Daemon:
         self.connect_url = ""
         self._rx_prev: tuple[int, float] = (0, 0.0)
         self._last_tick_wall = time.monotonic()
+        self._tick_pending = False
+        self._abort_t: float | None = None     # when a soft limit aborted the excitation
 
     # ------------------------------------------------------------------ clocks
 
@@ -270,7 +272,6 @@ class Daemon:
             if msg.sysid != self.cfg.link.target_sysid:
                 return
             t.pos, t.pos_wall = msg, wall
-            self._maybe_tick()
             vs = self._state()
             u, v, w = vs.body_velocity if vs is not None else (math.nan,) * 3
             self._log("/vehicle/local_position", {
@@ -301,17 +302,22 @@ class Daemon:
             t.ext = msg
 
     def _maybe_tick(self) -> None:
-        """Signal the control loop when a fresh, paired attitude/position sample is in."""
-        att, pos = self.tel.att, self.tel.pos
-        if att is None or pos is None:
+        """Schedule a tick for a fresh attitude sample, to run right after the datagram it came
+        in has been dispatched whole (the vehicle batches ATTITUDE with LOCAL_POSITION_NED of
+        the same step): no task switch and no wait for a second stream."""
+        att = self.tel.att
+        if att is None or self.tel.pos is None or self._tick_pending:
             return
         last = self.last_tick_att_time
         if last is not None and att.time_boot_s < last + 0.5 * self.period_s:
             return  # not a new sample period yet (telemetry faster than the loop)
-        # paired: the position sample is as new as the attitude one, or position streams slower
-        if pos.time_boot_s >= att.time_boot_s or att.time_boot_s - pos.time_boot_s > 1.5 * self.period_s:
-            if not self.done.is_set():
-                self._tick(True)
+        self._tick_pending = True
+        asyncio.get_running_loop().call_soon(self._fresh_tick)
+
+    def _fresh_tick(self) -> None:
+        self._tick_pending = False
+        if not self.done.is_set():
+            self._tick(True)
 
     def _battery_pct(self) -> float | None:
         if self.tel.battery is not None and getattr(self.tel.battery, "remaining_pct", -1) >= 0:
@@ -386,7 +392,12 @@ class Daemon:
                     # during it): the recovery is then a pure velocity-zero response, and the
                     # vehicle does not dash back across the geofence box
                     self.hold = HoldPoint(vs.x_m, vs.y_m, vs.z_m, self.hold.yaw_rad)
-            if tick.phase in (Phase.DONE, Phase.ABORTED) and not self.handed_back:
+            if tick.phase == Phase.ABORTED and self._abort_t is None:
+                self._abort_t = now
+            # done: hand back. Aborted (soft limit): hold hover under the controller for the
+            # experiment's recovery time first, then hand back
+            held = self._abort_t is not None and now - self._abort_t >= max(self.exp.recover_s, 3.0)
+            if (tick.phase == Phase.DONE or held) and not self.handed_back:
                 if tick.phase == Phase.DONE and self.latch.action < Action.HOLD:
                     self.outcome = self.outcome or "completed"
                 else:
@@ -517,6 +528,10 @@ class Daemon:
         try:
             await self._set_mode(px4_mode.AUTO_LOITER)
             self.expected_mode = px4_mode.AUTO_LOITER
+            # confirmed by the vehicle's HEARTBEAT (1 Hz), not just the ACK
+            await self._wait_wall(lambda: self.tel.hb is not None and self.tel.hb.custom_mode == px4_mode.AUTO_LOITER,
+                                  self.cfg.runtime.mode_confirm_timeout_s, "HEARTBEAT to show AUTO.LOITER")
+            self.terminal.event("handed back: AUTO.LOITER")
         except AntxError as exc:
             self.terminal.event(f"hand-back: {exc}")
         finally:
@@ -562,11 +577,27 @@ class Daemon:
     async def _set_mode(self, custom_mode: int) -> None:
         assert self.link is not None
         main, sub = px4_mode.split_custom_mode(custom_mode)
-        ack = await self.link.command_long(
-            176, (1.0, float(main), float(sub), 0, 0, 0, 0),  # MAV_CMD_DO_SET_MODE, base 1 = custom
-            timeout_s=self.cfg.link.command_timeout_s, retries=self.cfg.link.command_retries)
+        try:
+            ack = await self.link.command_long(
+                176, (1.0, float(main), float(sub), 0, 0, 0, 0),  # MAV_CMD_DO_SET_MODE, base 1 = custom
+                timeout_s=self.cfg.link.command_timeout_s, retries=self.cfg.link.command_retries)
+        except LinkTimeout:
+            # every ACK lost (a lossy link): the vehicle's HEARTBEAT is the authority on its mode
+            hb = self.tel.hb
+            if hb is not None and hb.custom_mode == custom_mode:
+                return
+            raise
         if not ack.accepted:
             raise LinkError(f"DO_SET_MODE {px4_mode.mode_name(custom_mode)} refused ({ack.result_name})")
+
+    async def _wait_wall(self, cond, timeout_s: float, what: str) -> None:
+        """Wait for ``cond()`` on the wall clock (after we stopped streaming, a lockstep vehicle
+        runs in real time)."""
+        t0 = time.monotonic()
+        while not cond():
+            if time.monotonic() - t0 > timeout_s:
+                raise LinkError(f"timed out after {timeout_s:g} s waiting for {what}")
+            await asyncio.sleep(0.01)  # polling the telemetry cache, not synchronisation
 
     async def _wait(self, cond, timeout_s: float, what: str) -> None:
         """Wait for ``cond()`` on every tick/message, ``timeout_s`` of the daemon clock."""
