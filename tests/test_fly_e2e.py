@@ -27,7 +27,11 @@ CHANNELS = {"/vehicle/attitude", "/vehicle/local_position", "/vehicle/status", "
 @pytest.mark.parametrize("output", ["rates", "torque"])
 @pytest.mark.parametrize("experiment", experiment_names())
 def test_catalogue_experiment_completes_in_lockstep(tmp_path: Path, experiment: str, output: str):
-    r = run_fly("--experiment", experiment, "--lockstep", "--output", output, log_dir=tmp_path)
+    # landing happens in real time after the hand-back (no more setpoints to lock on): one
+    # flight lands and checks the disarm, the rest stop at the hand-back to keep the suite short
+    land = experiment == "doublet_u" and output == "rates"
+    r = run_fly("--experiment", experiment, "--lockstep", "--output", output,
+                "--land" if land else "--no-land", log_dir=tmp_path)
     s = r.summary
     assert r.returncode == 0, (s, r.stderr[-2000:])
     assert s["outcome"] == "completed" and s["experiment"] == experiment and s["output"] == output
@@ -38,9 +42,12 @@ def test_catalogue_experiment_completes_in_lockstep(tmp_path: Path, experiment: 
     assert phases[-1] == "done" and {"settle", "excite", "recover"} <= set(phases)
     cmds = log["/command"]
     assert all(m[2]["output"] == output for m in cmds)
-    # the vehicle was flown, handed back and landed: last status disarmed
+    # the vehicle was flown in OFFBOARD, handed back to hold (and landed: disarmed)
     status = log["/vehicle/status"]
-    assert any(m[2]["mode"] == "OFFBOARD" for m in status)
+    modes = [m[2]["mode"] for m in status]
+    assert "OFFBOARD" in modes and "AUTO.LOITER" in modes[modes.index("OFFBOARD"):]
+    if land:
+        assert status[-1][2]["armed"] is False and status[-1][2]["mode"] == "AUTO.LAND"
     if s["tracking"]:
         (axis, m), = s["tracking"].items()
         # over the wire, with sensor noise and the emulator's rate loop: overshoot < 10 %

@@ -187,6 +187,7 @@ class Daemon:
         self._last_tick_wall = time.monotonic()
         self._tick_pending = False
         self._abort_t: float | None = None     # when a soft limit aborted the excitation
+        self._intervals_set: list[int] = []    # message ids whose interval we changed
 
     # ------------------------------------------------------------------ clocks
 
@@ -619,9 +620,15 @@ class Daemon:
         cfg = self.cfg
         self.terminal.event(f"connecting {self.connect_url}")
         await link.wait_heartbeat(cfg.link.heartbeat_timeout_s)
-        for msg_id in (30, 32):  # ATTITUDE, LOCAL_POSITION_NED at the control rate
+        # On our link only (PX4 sets intervals per MAVLink instance; the GCS link keeps its
+        # streams): ATTITUDE and LOCAL_POSITION_NED at the control rate, and the high-rate
+        # streams we do not use off, so the receive path decodes what the loop needs.
+        # Restored to the vehicle's defaults when we leave.
+        for msg_id, hz in ((30, cfg.controller.rate_hz), (32, cfg.controller.rate_hz),
+                           (31, 0.0), (105, 0.0), (33, 0.0), (331, 0.0)):
             try:
-                await link.set_message_interval(msg_id, cfg.controller.rate_hz)
+                await link.set_message_interval(msg_id, hz)
+                self._intervals_set.append(msg_id)
             except AntxError as exc:
                 self.terminal.event(f"message interval {msg_id}: {exc}")
         await self._wait(lambda: self._state() is not None, 5.0, "attitude and local position telemetry")
@@ -794,6 +801,11 @@ class Daemon:
 
     async def shutdown(self) -> None:
         if self.link is not None:
+            for msg_id in self._intervals_set:  # best effort: give the vehicle its default streams back
+                try:
+                    await self.link.set_message_interval(msg_id, None, timeout_s=0.3, retries=0)
+                except AntxError:
+                    pass
             await self.link.aclose()
         if self.emulator is not None:
             await self.emulator.stop()
