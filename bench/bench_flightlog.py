@@ -3,11 +3,17 @@
 Uses the synthetic 250 Hz flight of ``tests/flightlog_fixtures.py`` (every topic the daemon
 writes, raw MAVLink both ways, a longitudinal sweep), repeated to the requested length:
 
-- ``writer_msgs_per_s``: sustained messages/s of the writer thread (JSON encode + MCAP chunking +
-  zstd + file writes), writing a 60 s flight as fast as the producer can queue it;
-  ``producer_write_us``: mean cost of one ``write()`` call meanwhile (what the control loop pays);
-  ``writer_cpu_pct_at_250hz``: the writer's share of one core for a real-time 250 Hz flight,
-  estimated from the two.
+- ``writer_msgs_per_s``: sustained messages/s of the writer process (JSON encode + MCAP
+  chunking + zstd + file writes), writing a 60 s flight as fast as the producer can hand it over;
+  ``producer_write_us``: mean wall time of one ``write()`` call meanwhile (what the control loop
+  pays); ``writer_cpu_pct_at_250hz``: the writer's share of one core for a real-time 250 Hz
+  flight, estimated from the two.
+- ``caller_write_us`` / ``caller_write_cpu_us``: wall and CPU time of one ``write()`` in the
+  caller when the writer keeps up (a real-time-like stream: 1 s of flight, then a pause), and
+  ``daemon_cpu_pct_at_250hz`` / ``writer_proc_cpu_pct_at_250hz``: the CPU share of one core in
+  the daemon's process (our calls) and in the writer process (its CPU time from
+  ``RUSAGE_CHILDREN``) for a real-time 250 Hz flight; ``daemon_cpu_share_pct``: the daemon's
+  part of the logging CPU.
 - ``mb_per_min_250hz``: file size per minute of flight (10-minute flight by default).
 - ``export_csv_s`` / ``export_mat_s`` (and ``_per_min``): ``log export`` of that flight;
   ``info_s``, ``plot_s``: ``log info`` / ``log plot``; ``*_cpu_s``: the same in process CPU time
@@ -52,6 +58,39 @@ def _write(path: Path, events: list, queue_size: int) -> tuple[float, float, obj
     return time.perf_counter() - t0, t_put, stats
 
 
+def _caller_cost(path: Path, events: list) -> dict:
+    """Caller-side cost per write() when the writer keeps up, and the CPU of both processes."""
+    import resource
+
+    per_s = len(events) / 20.0  # the synthetic flight is 20 s long
+    block = max(1, int(per_s / 10))  # 0.1 s of flight per burst
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    log = FlightLog(path, fx.METADATA, LogConfig(queue_size=len(events) + 10), start_time=fx.START)
+    wall = cpu = 0.0
+    for i in range(0, len(events), block):
+        a, c = time.perf_counter(), time.process_time()
+        for kind, name, msg, lt, pt in events[i:i + block]:
+            if kind == "raw":
+                log.write_raw(name, msg, lt, pt)
+            else:
+                log.write(name, msg, lt, pt)
+        wall += time.perf_counter() - a
+        cpu += time.process_time() - c
+        log.flush(10.0)  # let the writer catch up (the real loop is paced by the clock)
+    stats = log.finish(timeout_s=600)
+    assert stats.messages_dropped == 0 and stats.error is None, stats
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    child_cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    n = len(events)
+    rate = n / 20.0  # messages per second of the 250 Hz flight
+    out = {"caller_write_us": wall / n * 1e6, "caller_write_cpu_us": cpu / n * 1e6,
+           "writer_proc_cpu_us_per_msg": child_cpu / n * 1e6}
+    out["daemon_cpu_pct_at_250hz"] = 100.0 * rate * cpu / n
+    out["writer_proc_cpu_pct_at_250hz"] = 100.0 * rate * child_cpu / n
+    out["daemon_cpu_share_pct"] = 100.0 * cpu / max(1e-12, cpu + child_cpu)
+    return out
+
+
 def _long_flight(minutes: float) -> list:
     """``minutes`` of flight: the 20 s synthetic flight's stream repeated with shifted times."""
     block = list(fx.flight_events(20.0))
@@ -86,6 +125,14 @@ def run(minutes: float = 10.0) -> dict:
         out["msgs_per_s_of_flight_250hz"] = len(ev) / flight_s
         out["writer_cpu_pct_at_250hz"] = 100.0 * out["msgs_per_s_of_flight_250hz"] / \
             out["writer_msgs_per_s"]
+
+        # the daemon's messages hold builtin floats (the fixture's numpy scalars pickle ~20x
+        # slower): the caller's cost as the daemon pays it
+        from antx_offboard.flightlog.writer import _plain
+
+        plain = [(k, n, m if k == "raw" else _plain(m), lt, pt)
+                 for k, n, m, lt, pt in fx.flight_events(20.0)]
+        out.update(_caller_cost(d / "caller.mcap", plain))
 
         # a long flight for size and post-flight tools
         ev = _long_flight(minutes)
@@ -123,7 +170,10 @@ _UNITS = {
     "export_csv_s_per_min": "s/min", "csv_mb_per_min": "MB/min", "export_mat_s": "s",
     "export_mat_s_per_min": "s/min", "mat_mb_per_min": "MB/min", "plot_s": "s",
     "info_cpu_s": "s CPU", "export_csv_cpu_s": "s CPU", "export_mat_cpu_s": "s CPU",
-    "plot_cpu_s": "s CPU", "load_avg_1min": "",
+    "plot_cpu_s": "s CPU", "load_avg_1min": "", "caller_write_us": "us",
+    "caller_write_cpu_us": "us CPU", "writer_proc_cpu_us_per_msg": "us CPU",
+    "daemon_cpu_pct_at_250hz": "% core", "writer_proc_cpu_pct_at_250hz": "% core",
+    "daemon_cpu_share_pct": "%",
 }
 
 

@@ -6,6 +6,7 @@ import json
 import math
 import os
 import selectors
+import signal
 import subprocess
 import sys
 import threading
@@ -267,49 +268,152 @@ def test_add_metadata_and_flush_make_data_readable_while_open(tmp_path):
         assert log.stats().flushes >= 1
 
 
-def test_full_queue_drops_and_counts_without_blocking(tmp_path, monkeypatch):
-    """GIVEN a writer thread stuck on disk WHEN the loop keeps writing THEN write() returns at
-    once, the queue holds queue_size messages and the rest are counted as dropped."""
-    from mcap.writer import Writer
-
-    entered, release = threading.Event(), threading.Event()
-    original = Writer.add_message
-
-    def slow_add(self, *a, **k):
-        entered.set()
-        release.wait(10)
-        return original(self, *a, **k)
-
-    monkeypatch.setattr(Writer, "add_message", slow_add)
+def test_full_queue_drops_and_counts_without_blocking(tmp_path):
+    """GIVEN a writer process that does not read (stopped) WHEN the loop keeps writing THEN
+    write() returns at once: the pipe fills, then the in-process queue holds queue_size
+    messages and the rest are counted as dropped; once the writer runs again all it accepted
+    reaches the file."""
     log = FlightLog(tmp_path / "x.mcap", config=LogConfig(queue_size=100))
-    log.write("/vehicle/attitude", ATT, 1)
-    assert entered.wait(5)  # the writer thread holds message 1 and is blocked on "disk"
-    # these calls return although the writer is stuck (release is not set yet)
-    accepted = sum(log.write("/vehicle/attitude", ATT, 2 + i) for i in range(1000))
-    assert accepted == 100 and log.stats().messages_dropped == 900
-    assert log.stats().queue_high_water == 100 and log.stats().messages_queued == 100
-    release.set()
+    os.kill(log._proc.pid, signal.SIGSTOP)
+    try:
+        accepted = 0
+        for i in range(200_000):  # ~1 MiB of pipe, then the queue: far fewer than this
+            if not log.write("/vehicle/attitude", ATT, 1 + i):
+                break
+            accepted += 1
+        assert 100 < accepted < 200_000
+        # these calls return although the writer does not read
+        assert sum(log.write("/vehicle/attitude", ATT, 10**6 + i) for i in range(1000)) == 0
+        s = log.stats()
+        assert s.messages_dropped == 1001 and s.queue_high_water == 100
+        assert s.messages_queued == accepted and s.messages_written == 0
+    finally:
+        os.kill(log._proc.pid, signal.SIGCONT)
     s = log.finish()
-    assert s.messages_written == 101 and s.messages_dropped == 900 and s.error is None
+    assert s.messages_written == accepted and s.messages_dropped == 1001 and s.error is None
+    with open_log(tmp_path / "x.mcap") as r:
+        seqs = [m.sequence for m in r.messages("/vehicle/attitude")]
+    assert seqs == list(range(1, accepted + 1))  # the drops are the gap after the last one
+
+
+# the writer process with mcap's Writer.add_message failing like a full disk
+_DISK_FULL = """
+import runpy
+from mcap.writer import Writer
+def disk_full(self, *a, **k):
+    raise OSError(28, "No space left on device")
+Writer.add_message = disk_full
+runpy.run_module("antx_offboard.flightlog._writer_proc", run_name="__main__")
+"""
 
 
 def test_writer_failure_is_reported_not_raised(tmp_path, monkeypatch):
-    from mcap.writer import Writer
+    from antx_offboard.flightlog import writer
 
-    def disk_full(self, *a, **k):
-        raise OSError(28, "No space left on device")
-
-    monkeypatch.setattr(Writer, "add_message", disk_full)
+    monkeypatch.setattr(writer, "_child_argv", lambda: [sys.executable, "-c", _DISK_FULL])
     log = FlightLog(tmp_path / "x.mcap")
     log.write("/vehicle/attitude", ATT, 1)
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + 10
     while log.error is None and time.monotonic() < deadline:
-        log._wake.set()
-        time.sleep(0.01)  # polling the condition (error set by the writer thread)
+        time.sleep(0.01)  # polling the condition (reported by the writer process)
     assert "No space left" in (log.error or "")
     assert not log.write("/vehicle/attitude", ATT, 2)
     s = log.finish()
-    assert s.error and s.messages_dropped >= 1
+    assert s.error and s.messages_dropped >= 1 and s.messages_written == 0
+
+
+def test_writer_process_killed_is_noticed_writes_fail_nothing_blocks(tmp_path):
+    """GIVEN the writer process dies WHEN the loop keeps writing THEN write() returns False
+    (counted), ``error`` says so, finish() returns at once; the file reads up to its last
+    flush."""
+    p = tmp_path / "x.mcap"
+    log = FlightLog(p)
+    for i in range(50):
+        assert log.write("/vehicle/attitude", dict(ATT, t_s=i * 0.004), 1000 + i)
+    assert log.flush(10.0)
+    log._proc.kill()
+    log._proc.wait(10)
+    results = [log.write("/vehicle/attitude", ATT, 2000 + i) for i in range(100)]
+    assert results[-1] is False and results.count(True) <= 1  # EPIPE at the first os.write
+    assert "killed by SIGKILL" in (log.error or "")
+    s = log.finish(timeout_s=10)
+    assert "killed by SIGKILL" in s.error and s.messages_written == 50
+    assert s.messages_dropped == 100 and s.messages_queued == 0
+    assert log.finish() is s
+    with open_log(p) as r:
+        assert r.truncated and r.message_count("/vehicle/attitude") == 50
+
+
+def test_writer_process_ignores_sigint_and_ends_the_file_at_end_of_input(tmp_path):
+    """Ctrl-C goes to the daemon (which calls finish()), not to the writer; the writer ends
+    when its input ends (what a dead daemon leaves): complete file, exit status 0."""
+    p = tmp_path / "x.mcap"
+    log = FlightLog(p)
+    proc = log._proc
+    assert os.getsid(proc.pid) != os.getsid(0)  # its own session: no terminal signals
+    os.kill(proc.pid, signal.SIGINT)  # ignored
+    for i in range(20):
+        log.write("/vehicle/attitude", dict(ATT, t_s=i * 0.004), 1000 + i)
+    assert log.flush(10.0) and proc.poll() is None
+    os.close(log._wfd)  # as when the daemon dies: end of file on the pipe
+    log._wfd = -1
+    assert proc.wait(20) == 0
+    with open_log(p) as r:
+        assert r.complete and r.message_count("/vehicle/attitude") == 20
+
+
+def test_write_does_no_encoding_or_file_work_in_the_callers_process(tmp_path, monkeypatch):
+    """The caller's cost: no thread of ours, no JSON, no MCAP, no compression in this process,
+    and a bounded number of function calls per write() (counted, not timed: timings are in
+    bench/bench_flightlog.py)."""
+    import mcap.writer
+
+    p = tmp_path / "x.mcap"
+    threads = threading.active_count()
+    log = FlightLog(p, {"config": "a: 1"})
+    assert threading.active_count() == threads
+
+    def forbidden(*a, **k):
+        raise AssertionError("encoding/MCAP work in the caller's process")
+
+    for cls, name in [(mcap.writer.Writer, "add_message"), (mcap.writer.Writer, "flush"),
+                      (json.JSONEncoder, "encode"), (json.JSONEncoder, "iterencode")]:
+        monkeypatch.setattr(cls, name, forbidden)
+    calls = 0
+
+    def count(frame, event, arg):
+        nonlocal calls
+        calls += event in ("call", "c_call")
+
+    msgs = [dict(ATT, t_s=i * 0.004) for i in range(200)]
+    sys.setprofile(count)
+    try:
+        for i, m in enumerate(msgs):
+            log.write("/vehicle/attitude", m, 1000 + i)
+            log.write_raw("tx", b"\xfd\x09" + bytes(20), 1000 + i)
+    finally:
+        sys.setprofile(None)
+    # write -> _put -> index x2, pickle.dumps, pack, os.write, lock enter/exit (+ bytes() raw)
+    assert calls / 400 <= 12, calls / 400
+    s = log.finish()
+    monkeypatch.undo()
+    assert s.messages_written == 400 and s.error is None
+    with open_log(p) as r:
+        assert [m.data for m in r.messages("/vehicle/attitude")] == msgs
+        assert r.message_count("/mavlink/tx") == 200
+
+
+def test_unencodable_messages_are_dropped_and_counted(tmp_path):
+    class Opaque:
+        pass
+
+    p = tmp_path / "x.mcap"
+    with FlightLog(p) as log:
+        assert not log.write("/vehicle/attitude", dict(ATT, roll_rad=Opaque()), 1)  # here
+        assert log.write("/vehicle/attitude", dict(ATT, roll_rad=b"\x00"), 2)  # in the writer
+        assert log.write("/vehicle/attitude", ATT, 3)
+    s = log.stats()
+    assert (s.messages_written, s.messages_dropped, s.encode_errors) == (1, 2, 2)
 
 
 # ----------------------------------------------------------------------------- kill -9
@@ -350,11 +454,26 @@ def _assert_prefix(got, events) -> None:
         assert m.data == (raw_message(msg) if kind == "raw" else msg)
 
 
+def _wait_complete(p: Path, timeout: float) -> None:
+    """The daemon is dead; its writer process reads the rest of the pipe and ends the file."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            with open_log(p) as r:
+                if r.complete:
+                    return
+        except LogError:
+            pass
+        assert time.monotonic() < deadline, f"{p} not completed within {timeout} s"
+        time.sleep(0.02)  # polling the condition (another process writes the file)
+
+
 def test_kill_9_after_periodic_flush_leaves_every_message_readable(tmp_path):
     """The child writes 8 s of flight and idles; only the timer flush puts it on disk. After
-    SIGKILL our reader and the mcap library's sequential reader read every message."""
-    from mcap.exceptions import EndOfFile
-    from mcap.records import Message
+    SIGKILL of the child (the daemon) its writer process completes the file: our reader and the
+    mcap library's indexed and sequential readers read every message, with a summary."""
+    from mcap.reader import make_reader
+    from mcap.records import Footer, Message
     from mcap.stream_reader import StreamReader
 
     p = tmp_path / "killed.mcap"
@@ -372,24 +491,29 @@ def test_kill_9_after_periodic_flush_leaves_every_message_readable(tmp_path):
                 count = -1
             if count != n:
                 time.sleep(0.02)
+        with open_log(p) as r:
+            assert r.truncated  # while the daemon lives: flushed chunks, no summary yet
     finally:
         _kill(proc)
+    _wait_complete(p, 20)
     events = list(fx.flight_events(12.0))[:n]
     with open_log(p) as r:
-        assert r.truncated and r.corrupt is None
+        assert r.complete and not r.truncated and r.corrupt is None
         got = list(r.iter_messages())
         assert r.metadata["experiment"]["name"] == "long_sweep"
     assert len(got) == n
     _assert_prefix(got, events)
-    seen = 0
-    # the library stops exactly at the end of the data
-    with open(p, "rb") as fh, pytest.raises(EndOfFile):
-        for rec in StreamReader(fh).records:
-            seen += isinstance(rec, Message)
-    assert seen == n
+    with open(p, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics.message_count == n
+        assert sum(1 for _ in reader.iter_messages()) == n
+    with open(p, "rb") as fh:  # the library's sequential reader: every record, to the footer
+        recs = list(StreamReader(fh).records)
+    assert sum(isinstance(rec, Message) for rec in recs) == n and isinstance(recs[-1], Footer)
 
 
-def test_kill_9_mid_write_reads_up_to_the_last_flush_and_never_more_than_was_written(tmp_path):
+def test_kill_9_mid_write_keeps_everything_handed_over_and_never_more_than_was_written(tmp_path):
     p = tmp_path / "killed.mcap"
     proc = _start_child(p, "flushes")
     try:
@@ -400,9 +524,10 @@ def test_kill_9_mid_write_reads_up_to_the_last_flush_and_never_more_than_was_wri
             flushed = int(line.split()[1])
     finally:
         _kill(proc)  # while it writes the next block
+    _wait_complete(p, 20)
     events = list(fx.flight_events(12.0))
     with open_log(p) as r:
-        assert r.truncated
+        assert r.complete and r.corrupt is None
         got = list(r.iter_messages())
     assert len(got) >= flushed
     _assert_prefix(got, events)

@@ -191,24 +191,33 @@ def test_kill_9_leaves_a_readable_log(tmp_path: Path):
         except ProcessLookupError:
             pass
     (path,) = list(tmp_path.glob("*.mcap"))
-    from mcap.exceptions import EndOfFile
-    from mcap.records import Channel, Message
+    from mcap.records import Channel, Footer, Message
     from mcap.stream_reader import StreamReader
 
+    from antx_offboard.flightlog.reader import open_log
+
+    # the daemon's flight-log writer process sees end of file and completes the file
+    deadline = time.monotonic() + 30
+    while True:
+        with open_log(path) as r:
+            if r.complete:
+                break
+        assert time.monotonic() < deadline, "the killed flight's log was not completed"
+        time.sleep(0.05)  # polling the condition (the writer process writes the file)
     topics: dict[str, int] = {}
     names: dict[int, str] = {}
     last = 0
+    rec = None
     with open(path, "rb") as f:
-        # the killed file has no summary section: the mcap library's stream reader reads it
-        # record by record, up to the end of the last flushed chunk, then reports EndOfFile
-        with pytest.raises(EndOfFile):
-            for rec in StreamReader(f).records:
-                if isinstance(rec, Channel):
-                    names[rec.id] = rec.topic
-                elif isinstance(rec, Message):
-                    topic = names[rec.channel_id]
-                    topics[topic] = topics.get(topic, 0) + 1
-                    last = max(last, rec.log_time)
+        # the mcap library's stream reader reads it record by record, to the footer
+        for rec in StreamReader(f).records:
+            if isinstance(rec, Channel):
+                names[rec.id] = rec.topic
+            elif isinstance(rec, Message):
+                topic = names[rec.channel_id]
+                topics[topic] = topics.get(topic, 0) + 1
+                last = max(last, rec.log_time)
+    assert isinstance(rec, Footer)
     assert topics.get("/vehicle/attitude", 0) > 100 and topics.get("/command", 0) > 100, topics
     assert "/experiment/phase" in topics
     # flushed at least every second: data up to within ~1 s of the kill

@@ -1,32 +1,49 @@
 """MCAP flight-log writer: the lifecycle wrapper around ``mcap.writer.Writer`` (STYLE.md).
 
-``FlightLog`` owns one MCAP file per flight. The control loop calls ``write()`` /
-``write_raw()``, which only append to a bounded in-memory queue (a ``collections.deque``:
-an append is a few hundred nanoseconds and never touches the disk). A writer thread drains the
-queue, JSON-encodes, registers the schema and channel of a topic on its first message, adds the
+``FlightLog`` owns one MCAP file per flight. The encoding, the MCAP records, the compression and
+the file writes happen in a separate *process* (``_writer_proc``), not in a thread of the
+daemon: a writer thread competed with the control loop for the GIL (after every ``sendto`` the
+loop waited up to milliseconds to get it back). The control loop's ``write()`` / ``write_raw()``
+only serialise the message with ``pickle`` (a few microseconds; JSON encoding is ~4x that) and
+hand the frame to a non-blocking pipe (``os.write``, enlarged to 1 MiB where the kernel allows):
+no thread of ours runs in the daemon's process. Each message goes into the pipe at once (one
+``os.write``, atomic below ``PIPE_BUF``): nothing waits in the daemon for a later call, so the
+writer process has everything ``write()`` accepted even when the loop goes quiet or is killed.
+When the pipe is full (the writer is behind) frames wait in a bounded in-process queue of
+``queue_size`` messages, sent (several per ``os.write``) by the next calls; when that is full
+too the message is dropped and counted; the loop is never blocked.
+
+The writer process registers the schema and channel of a topic on its first message, adds the
 messages to the current MCAP chunk and, at least every ``flush_interval_s``, closes the chunk and
 flushes the file (``Writer.flush()``: finalize the chunk + message indexes, then
-``file.flush()``; no ``fsync``). Everything up to the last flush is a sequence of complete MCAP
-records on disk, so a ``kill -9`` leaves a file that a sequential MCAP reader reads up to that
-point (``flightlog.reader`` does it and says the file is truncated). When the queue is full the
-message is dropped and counted; the loop is never blocked.
+``file.flush()``; no ``fsync``). It reports its counters back on a second pipe (``stats()``).
+
+Crash semantics: when the daemon dies, even by ``SIGKILL``, the writer process sees end of file
+on the pipe, writes what it received, the MCAP summary and the footer: the file is complete.
+It ignores ``SIGINT`` and runs in its own session (the daemon's SIGINT handling calls
+``finish()``). If the writer process dies, ``write()`` returns False, ``error`` says so and the
+messages it had not written are counted as dropped; nothing blocks or raises in the daemon. A
+file left by a killed *writer* is readable up to its last flush (``flightlog.reader`` says it is
+truncated).
 
 All times are integer nanoseconds: ``log_time_ns`` = receive/wall time of the sample on the
 daemon's clock, ``publish_time_ns`` = vehicle time (DESIGN.md "Units, frames, time").
-
-The writer thread yields the GIL (``time.sleep(0)``) every ``_BATCH`` messages so a busy writer
-delays the control loop by at most one batch (~0.5 ms), not by the interpreter's 5 ms switch
-interval.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
-import math
+import marshal
 import operator
 import os
+import pickle
 import re
+import select
+import struct
+import subprocess
+import sys
 import threading
 import time
 from collections import deque
@@ -37,11 +54,11 @@ from enum import Enum
 from pathlib import Path
 from typing import Any, Self
 
-from mcap.writer import CompressionType, Writer
-
 from .. import __version__
 from ..config import LogConfig
 from ..errors import LogError
+from . import _writer_proc as _proc
+from ._writer_proc import _encode, _finite, _json_default  # noqa: F401 - re-exported helpers
 from .schemas import (
     MAVLINK_RX,
     MAVLINK_TX,
@@ -49,7 +66,6 @@ from .schemas import (
     SCHEMA_ENCODING,
     SCHEMAS,
     TopicSchema,
-    raw_message,
 )
 
 __all__ = ["METADATA_FORMAT", "Compression", "FlightLog", "FlightLogStats", "flight_log_path"]
@@ -59,8 +75,17 @@ METADATA_FORMAT = "antx-offboard flight log"
 #: Bumped when a schema changes incompatibly.
 SCHEMA_VERSION = "1"
 
-_BATCH = 64  # messages per GIL yield in the writer thread
 _RAW_TOPICS = {"rx": MAVLINK_RX, "tx": MAVLINK_TX}
+_PIPE_SIZE = 1 << 20  # bytes; /proc/sys/fs/pipe-max-size is 1 MiB by default
+_START_TIMEOUT_S = 30.0
+_JOIN_BYTES = 1 << 16  # queued frames joined into one os.write up to this size
+_HDR = struct.Struct("<I")
+_pack_len = _HDR.pack
+_PROTOCOL = pickle.HIGHEST_PROTOCOL
+
+
+def _dumps(obj: Any, _pickle: Any = pickle.dumps, _protocol: int = _PROTOCOL) -> bytes:
+    return _pickle(obj, _protocol)
 
 
 class Compression(Enum):
@@ -71,11 +96,7 @@ class Compression(Enum):
     NONE = ""
 
 
-_MCAP_COMPRESSION = {
-    Compression.ZSTD: CompressionType.ZSTD,
-    Compression.LZ4: CompressionType.LZ4,
-    Compression.NONE: CompressionType.NONE,
-}
+_MCAP_COMPRESSION = {Compression.ZSTD: "ZSTD", Compression.LZ4: "LZ4", Compression.NONE: "NONE"}
 
 
 @dataclass(frozen=True)
@@ -119,45 +140,6 @@ def flight_log_path(log_dir: str | os.PathLike[str], experiment: str | None,
     return p
 
 
-def _json_default(obj: Any) -> Any:
-    # numpy scalars/arrays and enums without importing numpy here
-    if isinstance(obj, Enum):
-        return obj.name
-    item = getattr(obj, "item", None)
-    if callable(item) and getattr(obj, "shape", None) == ():
-        return item()
-    tolist = getattr(obj, "tolist", None)
-    if callable(tolist):
-        return tolist()
-    if isinstance(obj, (set, frozenset, tuple)):
-        return list(obj)
-    raise TypeError(f"cannot JSON-encode {type(obj).__name__}")
-
-
-def _finite(obj: Any) -> Any:
-    """Replace non-finite floats by None (JSON has no NaN/Inf) recursively."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, Mapping):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if hasattr(obj, "tolist") or hasattr(obj, "item"):
-        return _finite(_json_default(obj))
-    return obj
-
-
-_json_encode = json.JSONEncoder(separators=(",", ":"), allow_nan=False,
-                                default=_json_default).encode
-
-
-def _encode(msg: Any) -> bytes:
-    try:
-        return _json_encode(msg).encode()
-    except ValueError:  # NaN / Inf somewhere
-        return _json_encode(_finite(msg)).encode()
-
-
 def _metadata_record(value: Any) -> dict[str, str]:
     """dict -> str->str record (non-str values JSON-encoded); str -> {"text": value}."""
     if isinstance(value, Mapping):
@@ -168,11 +150,46 @@ def _metadata_record(value: Any) -> dict[str, str]:
     raise LogError(f"flight log metadata must be a dict of str or a str, got {type(value).__name__}")
 
 
-class _Flush:
-    __slots__ = ("done",)
 
-    def __init__(self) -> None:
-        self.done = threading.Event()
+def _plain(obj: Any, depth: int = 0) -> Any:
+    """``obj`` as builtin types, JSON-encoded as the writer process would encode the original
+    (str/int/float subclasses by value, enums by name, numpy scalars/arrays by ``item``/
+    ``tolist``). Only for the rare message ``pickle`` refuses (an object of a local class)."""
+    if depth > 200:
+        raise RecursionError("message nested too deeply")
+    if obj is None or obj is True or obj is False:
+        return obj
+    if isinstance(obj, str):
+        return str.__str__(obj)
+    if isinstance(obj, int):
+        return int(obj)
+    if isinstance(obj, float):
+        return float(obj)
+    if isinstance(obj, (bytes, bytearray, memoryview)):
+        return bytes(obj)
+    if isinstance(obj, Mapping):
+        return {_plain(k, depth + 1): _plain(v, depth + 1) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v, depth + 1) for v in obj]
+    return _plain(_json_default(obj), depth + 1)
+
+
+def _child_argv() -> list[str]:
+    """The writer process's command line (tests wrap it)."""
+    return [sys.executable, "-m", _proc.__name__]
+
+
+def _describe_exit(rc: int | None) -> str:
+    if rc is None:
+        return "ended"
+    if rc < 0:
+        import signal
+
+        try:
+            return f"was killed by {signal.Signals(-rc).name}"
+        except ValueError:
+            return f"was killed by signal {-rc}"
+    return f"exited with status {rc}"
 
 
 class FlightLog:
@@ -189,7 +206,8 @@ class FlightLog:
         ``config``, ``model``, ``version``, ``command_line``, ``experiment``, ``vehicle``. A
         ``flightlog`` record (format, schema version, start time, writer options) is always added.
     config
-        ``LogConfig``: ``chunk_size`` [B], ``flush_interval_s`` [s], ``queue_size`` [messages],
+        ``LogConfig``: ``chunk_size`` [B], ``flush_interval_s`` [s], ``queue_size`` [messages:
+        the in-process queue used while the pipe to the writer process is full],
         ``raw_mavlink`` (``write_raw`` is a no-op when false). Default ``LogConfig()``.
     compression
         Chunk compression (``Compression.ZSTD`` default).
@@ -197,6 +215,9 @@ class FlightLog:
         ``topic -> TopicSchema``; default every topic of ``flightlog.schemas``.
     start_time
         UTC start of the flight for the ``flightlog`` record (default now).
+
+    The constructor returns once the writer process has written the header and the metadata
+    (~0.1-0.3 s: it starts a Python interpreter); a failure to start is a ``LogError``.
     """
 
     def __init__(
@@ -213,26 +234,31 @@ class FlightLog:
         self.path = Path(path)
         self.config = cfg
         self._schemas: dict[str, TopicSchema] = dict(SCHEMAS if schemas is None else schemas)
-        self._seq: dict[str, int] = {t: 0 for t in self._schemas}
+        # topic -> [index on the pipe, last sequence number]
+        self._topics: dict[str, list[int]] = {t: [i, 0] for i, t in enumerate(self._schemas)}
         self._maxlen = int(cfg.queue_size)
-        self._queue: deque[tuple[Any, ...]] = deque()
         self._interval = float(cfg.flush_interval_s)
         self._raw = bool(cfg.raw_mavlink)
-        self._dropped = 0
+        self._pending: deque[list[Any]] = deque()  # [frame bytes, is a message]
+        self._pending_msgs = 0
+        self._accepted = 0  # messages handed over (pipe or pending)
+        self._dropped = 0  # refused here (full, closed, failed, unencodable)
         self._encode_errors = 0
         self._high_water = 0
-        self._written = 0
-        self._written_by_topic: dict[str, int] = {}
-        self._flushes = 0
-        self._bytes = 0
+        self._child: dict[str, Any] = {"written": 0, "encode_errors": 0, "by_topic": {},
+                                       "flushes": 0, "bytes": 0, "flush_token": 0,
+                                       "error": None, "done": False}
+        self._status_buf = bytearray()
+        self._reports = 0
+        self._poll_lock = threading.Lock()
+        self._flush_token = 0
         self._error: str | None = None
         self._failed = False
         self._closing = False
         self._stats: FlightLogStats | None = None
-        self._wake = threading.Event()
-        self._lock = threading.Lock()
-        self._channels: dict[str, int] = {}
-        self._schema_ids: dict[tuple[str, bytes], int] = {}
+        self._lock = threading.Lock()  # the pipe and the queue (write_raw may come from a thread)
+        self._finish_lock = threading.Lock()
+        self._wfd = self._sfd = -1
 
         md = {k: _metadata_record(v) for k, v in (metadata or {}).items()}
         started = start_time or datetime.now(UTC)
@@ -253,45 +279,97 @@ class FlightLog:
 
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "xb")  # noqa: SIM115 - owned by the writer thread
+            file = open(self.path, "xb")  # noqa: SIM115 - handed to the writer process
         except FileExistsError:
             raise LogError(f"{self.path}: flight log exists already, not overwriting") from None
         except OSError as exc:
             raise LogError(f"{self.path}: cannot create flight log ({exc.strerror})") from None
+        start = {
+            "chunk_size": int(cfg.chunk_size), "compression": _MCAP_COMPRESSION[compression],
+            "library": f"antx-offboard/{__version__}", "metadata": md,
+            "topics": [(t, s.name, bytes(s.data)) for t, s in self._schemas.items()],
+            "schema_encoding": SCHEMA_ENCODING, "message_encoding": MESSAGE_ENCODING,
+            "flush_interval_s": self._interval,
+        }
         try:
-            self._writer = Writer(self._file, chunk_size=int(cfg.chunk_size),
-                                  compression=_MCAP_COMPRESSION[compression])
-            self._writer.start(profile="", library=f"antx-offboard/{__version__}")
-            for name, record in md.items():
-                self._writer.add_metadata(name, record)
-            self._file.flush()
-            self._bytes = self._file.tell()
+            self._start(file, start)
         except Exception as exc:  # noqa: BLE001 - any failure here is a one-line LogError
-            self._file.close()
+            self._abort_start()
             raise LogError(f"{self.path}: cannot start flight log ({exc})") from None
-        self._thread = threading.Thread(target=self._run, name=f"flightlog:{self.path.name}",
-                                        daemon=True)
-        self._thread.start()
+        finally:
+            file.close()
+
+    def _start(self, file: Any, start: dict[str, Any]) -> None:
+        data_r, self._wfd = os.pipe()
+        status_r, status_w = os.pipe()
+        self._sfd = status_r
+        try:
+            with contextlib.suppress(OSError, AttributeError):
+                fcntl.fcntl(self._wfd, fcntl.F_SETPIPE_SZ, _PIPE_SIZE)
+            fd = file.fileno()
+            self._proc = subprocess.Popen(
+                [*_child_argv(), str(data_r), str(status_w), str(fd)],
+                pass_fds=(data_r, status_w, fd), stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL, start_new_session=True)
+        finally:
+            os.close(data_r)
+            os.close(status_w)
+        os.set_blocking(self._wfd, False)
+        os.set_blocking(self._sfd, False)
+        deadline = time.monotonic() + _START_TIMEOUT_S
+        body = _dumps(start)
+        self._enqueue(_pack_len(len(body)) + body, False)
+        self._push(deadline)
+        if self._pending:
+            raise LogError("the writer process does not read")
+        while not self._reports:  # the first report: header and metadata are written
+            if self._poll() or self._failed:
+                break
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise LogError(f"the writer process did not start within {_START_TIMEOUT_S} s")
+            select.select([self._sfd], [], [], left)
+        if self._failed:
+            raise LogError(self._error or "the writer process failed")
+        if self._child["done"]:
+            raise LogError(self._child["error"] or "the writer process ended")
+
+    def _abort_start(self) -> None:
+        proc = getattr(self, "_proc", None)
+        for fd in (self._wfd, self._sfd):
+            if fd >= 0:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self._wfd = self._sfd = -1
+        if proc is not None:
+            with contextlib.suppress(OSError):
+                proc.kill()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(5)
 
     # ------------------------------------------------------------------ producer side
 
     def write(self, topic: str, msg: Mapping[str, Any], log_time_ns: int,
               publish_time_ns: int | None = None) -> bool:
-        """Queue one message; never blocks. Returns False when it was dropped (and counted).
+        """Hand one message to the writer process; never blocks. Returns False when it was
+        dropped (and counted).
 
-        ``msg`` must not be mutated afterwards (it is encoded later, on the writer thread).
-        The MCAP ``sequence`` of a message counts every call on its topic, so a gap in a
-        channel's sequence is a dropped message. Unknown topic -> ``LogError`` naming the known ones; a negative or non-integer time ->
-        ``ValueError`` / ``TypeError`` (programming errors, raised at the call).
+        ``msg`` is serialised at the call (it may be mutated afterwards); builtin types,
+        numpy scalars/arrays, enums (by name) and non-finite floats (stored as null) are fine.
+        A message that cannot be encoded is dropped, counted in ``encode_errors`` too. The
+        MCAP ``sequence`` of a message counts every call on its topic, so a gap in a channel's
+        sequence is a dropped message. Unknown topic -> ``LogError`` naming the known ones; a
+        negative or non-integer time -> ``ValueError`` / ``TypeError`` (programming errors,
+        raised at the call).
         """
         try:
-            seq = self._seq[topic] + 1
+            t = self._topics[topic]
         except (KeyError, TypeError):
             raise LogError(
                 f"flight log: unknown topic {topic!r} (known: {', '.join(self._schemas)})"
             ) from None
-        self._seq[topic] = seq
-        return self._put(topic, msg, log_time_ns, publish_time_ns, seq)
+        seq = t[1] = t[1] + 1
+        return self._put(t[0], msg, log_time_ns, publish_time_ns, seq)
 
     def write_raw(self, direction: str, data: bytes | bytearray | memoryview, log_time_ns: int,
                   publish_time_ns: int | None = None) -> bool:
@@ -302,35 +380,117 @@ class FlightLog:
         topic = _RAW_TOPICS.get(direction)
         if topic is None:
             raise ValueError(f"raw MAVLink direction must be 'rx' or 'tx', got {direction!r}")
-        if topic not in self._seq:
+        t = self._topics.get(topic)
+        if t is None:
             raise LogError(f"flight log: no schema for {topic} in this log's schemas")
-        seq = self._seq[topic] + 1
-        self._seq[topic] = seq
-        return self._put(topic, bytes(data), log_time_ns, publish_time_ns, seq)
+        seq = t[1] = t[1] + 1
+        return self._put(t[0], bytes(data), log_time_ns, publish_time_ns, seq)
 
-    def _put(self, topic: str, msg: Any, log_time_ns: int, publish_time_ns: int | None,
+    def _put(self, tid: int, msg: Any, log_time_ns: int, publish_time_ns: int | None,
              seq: int) -> bool:
         log_time_ns = operator.index(log_time_ns)
         publish_time_ns = log_time_ns if publish_time_ns is None else operator.index(publish_time_ns)
         if log_time_ns < 0 or publish_time_ns < 0:
             raise ValueError(f"flight log times must be >= 0 ns, got {log_time_ns}, {publish_time_ns}")
-        q = self._queue
-        n = len(q)
-        if n >= self._maxlen or self._closing or self._failed:
+        if self._closing or self._failed:
             self._dropped += 1
             return False
-        q.append((topic, msg, log_time_ns, publish_time_ns, seq))
-        if n >= self._high_water:
-            self._high_water = n + 1
-        return True
+        try:
+            body = _dumps((tid, seq, log_time_ns, publish_time_ns, msg))
+        except Exception:  # noqa: BLE001 - unpicklable (local class, lambda...): plain types
+            try:
+                body = _dumps((tid, seq, log_time_ns, publish_time_ns, _plain(msg)))
+            except Exception:  # noqa: BLE001 - not encodable at all
+                self._encode_errors += 1
+                self._dropped += 1
+                return False
+        frame = _pack_len(len(body)) + body
+        with self._lock:
+            if self._pending:
+                if self._pending_msgs >= self._maxlen:
+                    self._dropped += 1
+                    return False
+                self._enqueue(frame, True)
+                self._drain()
+            else:
+                try:
+                    n = os.write(self._wfd, frame)
+                except BlockingIOError:
+                    n = 0
+                except OSError:  # EPIPE: the writer process is gone
+                    self._dropped += 1
+                    self._writer_gone()
+                    return False
+                if n < len(frame):
+                    self._enqueue(frame[n:], True)
+            self._accepted += 1
+        return not self._failed
+
+    def _enqueue(self, frame: bytes, is_msg: bool) -> None:
+        self._pending.append([frame, is_msg])
+        if is_msg:
+            self._pending_msgs += 1
+            if self._pending_msgs > self._high_water:
+                self._high_water = self._pending_msgs
+
+    def _drain(self) -> None:
+        """Send queued frames, several per ``os.write``, until the pipe is full (lock held)."""
+        q = self._pending
+        while q:
+            if len(q) > 1 and len(q[0][0]) < _JOIN_BYTES:
+                parts, size, k = [], 0, 0
+                for item in q:
+                    if size + len(item[0]) > _JOIN_BYTES and parts:
+                        break
+                    parts.append(item[0])
+                    size += len(item[0])
+                    k += 1
+                data = b"".join(parts)
+            else:
+                data, k = q[0][0], 1
+            try:
+                n = os.write(self._wfd, data)
+            except BlockingIOError:
+                return
+            except OSError:
+                self._writer_gone()
+                return
+            while k and n:
+                item = q[0]
+                m = len(item[0])
+                if n >= m:
+                    q.popleft()
+                    self._pending_msgs -= item[1]
+                    n -= m
+                    k -= 1
+                else:
+                    item[0] = item[0][n:]
+                    return
+
+    def _push(self, deadline: float) -> bool:
+        """Send every queued frame, waiting for the pipe (not for the control loop)."""
+        while True:
+            with self._lock:
+                if self._failed or self._wfd < 0:
+                    return False
+                self._drain()
+                if not self._pending:
+                    return True
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            select.select([], [self._wfd], [], min(left, 0.1))
+            self._poll()
 
     def add_metadata(self, name: str, data: Mapping[str, Any] | str) -> None:
         """Queue one more metadata record (e.g. the trim captured at engage). Never blocks."""
         record = _metadata_record(data)
         if self._closing or self._failed:
             raise LogError(f"{self.path}: flight log is closed")
-        self._queue.append((None, "metadata", name, record))
-        self._wake.set()
+        body = _dumps((_proc.META, str(name), record))
+        with self._lock:
+            self._enqueue(_pack_len(len(body)) + body, False)
+            self._drain()
 
     def flush(self, timeout_s: float = 5.0) -> bool:
         """Block until everything queued so far is in a closed chunk and flushed to the file.
@@ -340,29 +500,123 @@ class FlightLog:
         """
         if self._closing or self._failed:
             return False
-        marker = _Flush()
-        self._queue.append((None, "flush", marker))
-        self._wake.set()
-        return marker.done.wait(timeout_s) and not self._failed
+        deadline = time.monotonic() + timeout_s
+        with self._lock:
+            self._flush_token += 1
+            token = self._flush_token
+            body = _dumps((_proc.FLUSH, token))
+            self._enqueue(_pack_len(len(body)) + body, False)
+            self._drain()
+        if not self._push(deadline):
+            return False
+        return self._wait_status(lambda: self._child["flush_token"] >= token, deadline)
+
+    def _wait_status(self, cond: Any, deadline: float) -> bool:
+        while True:
+            eof = self._poll()
+            if cond():
+                return not self._failed
+            if eof or self._failed or self._sfd < 0:
+                return False
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            select.select([self._sfd], [], [], left)
+
+    # ------------------------------------------------------------------ writer process
+
+    def _poll(self) -> bool:
+        """Read the writer's status reports (non-blocking). True at end of file."""
+        if not self._poll_lock.acquire(blocking=False):
+            return self._sfd < 0  # another thread is reading them right now
+        try:
+            return self._poll_locked()
+        finally:
+            self._poll_lock.release()
+
+    def _poll_locked(self) -> bool:
+        fd = self._sfd
+        if fd < 0:
+            return True
+        buf = self._status_buf
+        eof = False
+        try:
+            while chunk := os.read(fd, 65536):
+                buf += chunk
+            eof = True
+        except BlockingIOError:
+            pass
+        except OSError:
+            eof = True
+        pos, n = 0, len(buf)
+        last = None
+        while n - pos >= 4:
+            (size,) = _HDR.unpack_from(buf, pos)
+            if n - pos - 4 < size:
+                break
+            last = buf[pos + 4:pos + 4 + size]
+            pos += 4 + size
+        if pos:
+            del buf[:pos]
+        if last is not None:
+            self._child = marshal.loads(last)
+            self._reports += 1
+            if self._child["error"] and not self._failed:
+                self._fail(f"flight-log writer failed: {self._child['error']}")
+            elif self._child["done"] and not self._closing and not self._failed:
+                self._fail("flight-log writer process ended before finish()")
+        if eof:
+            os.close(fd)
+            self._sfd = -1
+            if not self._child["done"] and not self._failed:
+                self._fail(f"flight-log writer process (pid {self._proc.pid}) "
+                           f"{_describe_exit(self._proc.poll())}")
+        return eof
+
+    def _fail(self, error: str) -> None:
+        self._error = self._error or error
+        self._failed = True
+        self._pending.clear()
+        self._pending_msgs = 0
+
+    def _writer_gone(self) -> None:
+        """``os.write`` said EPIPE: take the writer's last report, record the failure."""
+        self._poll()
+        if not self._failed:
+            self._fail(f"flight-log writer process (pid {self._proc.pid}) "
+                       f"{_describe_exit(self._proc.poll())}")
 
     # ------------------------------------------------------------------ lifecycle
 
     def finish(self, timeout_s: float = 30.0) -> FlightLogStats:
-        """Drain the queue, write the MCAP summary and footer, close the file. Idempotent.
+        """Send what is queued, let the writer process write the MCAP summary and footer and
+        close the file; wait for it to exit. Idempotent.
 
-        Returns the final stats. Does not raise for a writer-thread failure: check
-        ``stats.error`` (the daemon reports it). A drain that takes longer than ``timeout_s``
-        leaves the file as after a kill (readable up to the last flush) and sets ``error``.
+        Returns the final stats. Does not raise for a writer failure: check ``stats.error``
+        (the daemon reports it). A drain that takes longer than ``timeout_s`` sets ``error``;
+        the writer process, which has seen the end of its input, completes the file on its own.
         """
-        with self._lock:
+        with self._finish_lock:
             if self._stats is not None:
                 return self._stats
             self._closing = True
-            self._wake.set()
-            self._thread.join(timeout_s)
-            if self._thread.is_alive():
-                self._error = self._error or f"writer did not finish within {timeout_s} s"
-                self._failed = True
+            deadline = time.monotonic() + timeout_s
+            if not self._failed:
+                self._push(deadline)
+            with self._lock:
+                if self._wfd >= 0:
+                    os.close(self._wfd)  # end of file: the writer finishes the file and exits
+                    self._wfd = -1
+            if not self._failed:
+                self._wait_status(lambda: self._child["done"], deadline)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self._proc.wait(max(0.0, deadline - time.monotonic()) if not self._failed else 1.0)
+            self._poll()
+            if not self._child["done"] and not self._failed:
+                self._fail(f"writer did not finish within {timeout_s} s")
+            if self._sfd >= 0 and self._proc.returncode is not None:
+                os.close(self._sfd)
+                self._sfd = -1
             self._stats = self.stats()
             return self._stats
 
@@ -374,119 +628,47 @@ class FlightLog:
     def __exit__(self, *exc: object) -> None:
         self.finish()
 
+    def __del__(self) -> None:
+        # a FlightLog dropped without finish(): the writer sees end of file and completes it
+        for fd in (getattr(self, "_wfd", -1), getattr(self, "_sfd", -1)):
+            if fd >= 0:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+
     @property
     def finished(self) -> bool:
         return self._stats is not None
 
     @property
     def error(self) -> str | None:
-        """Fatal writer-thread error (the log stopped being written), or None."""
+        """Fatal writer error (the log stopped being written), or None."""
+        if self._error is None and self._stats is None:
+            self._poll()
         return self._error
 
     def stats(self) -> FlightLogStats:
-        """Current counters (cheap; safe to call from the control loop)."""
+        """Current counters (cheap: one non-blocking read of the writer's reports; safe to call
+        from the control loop)."""
+        if self._stats is None:
+            if self._pending:
+                with self._lock:
+                    self._drain()
+            self._poll()
+        c = self._child
+        written, child_bad = c["written"], c["encode_errors"]
+        in_flight = max(0, self._accepted - written - child_bad)
+        lost = in_flight if self._failed else 0
         return FlightLogStats(
-            messages_written=self._written,
-            messages_dropped=self._dropped,
-            messages_queued=len(self._queue),
+            messages_written=written,
+            messages_dropped=self._dropped + child_bad + lost,
+            messages_queued=0 if self._failed else in_flight,
             queue_high_water=self._high_water,
-            bytes_written=self._bytes,
-            flushes=self._flushes,
-            encode_errors=self._encode_errors,
-            written_by_topic=dict(self._written_by_topic),
+            bytes_written=c["bytes"],
+            flushes=c["flushes"],
+            encode_errors=self._encode_errors + child_bad,
+            written_by_topic=dict(c["by_topic"]),
             error=self._error,
         )
-
-    # ------------------------------------------------------------------ writer thread
-
-    def _channel(self, topic: str) -> int:
-        s = self._schemas[topic]
-        key = (s.name, s.data)
-        sid = self._schema_ids.get(key)
-        if sid is None:
-            sid = self._writer.register_schema(name=s.name, encoding=SCHEMA_ENCODING, data=s.data)
-            self._schema_ids[key] = sid
-        cid = self._writer.register_channel(topic=topic, message_encoding=MESSAGE_ENCODING,
-                                            schema_id=sid)
-        self._channels[topic] = cid
-        return cid
-
-    def _flush_file(self) -> None:
-        flush = getattr(self._writer, "flush", None)
-        if flush is not None:  # Writer.flush(): finalize the chunk + its indexes, flush the stream
-            flush()
-        else:  # an mcap without Writer.flush(): the same through the private method
-            self._writer._Writer__finalize_chunk()  # type: ignore[attr-defined]
-            self._file.flush()
-        self._bytes = self._file.tell()
-        self._flushes += 1
-
-    def _handle_control(self, item: tuple[Any, ...]) -> None:
-        kind = item[1]
-        if kind == "flush":
-            self._flush_file()
-            item[2].done.set()
-        elif kind == "metadata":
-            self._writer.add_metadata(item[2], item[3])
-
-    def _run(self) -> None:
-        q = self._queue
-        popleft = q.popleft
-        channels = self._channels
-        add = self._writer.add_message
-        by_topic = self._written_by_topic
-        interval = self._interval
-        next_flush = time.monotonic() + interval
-        try:
-            while True:
-                if not q:
-                    if self._closing:
-                        break
-                    self._wake.wait(max(0.0, min(0.02, next_flush - time.monotonic())))
-                    self._wake.clear()
-                n = 0
-                while q:
-                    item = popleft()
-                    topic = item[0]
-                    if topic is None:
-                        self._handle_control(item)
-                        continue
-                    msg = item[1]
-                    try:
-                        data = _encode(raw_message(msg) if type(msg) is bytes else msg)
-                    except (TypeError, ValueError, RecursionError):
-                        self._encode_errors += 1
-                        self._dropped += 1
-                        continue
-                    cid = channels.get(topic)
-                    if cid is None:
-                        cid = self._channel(topic)
-                    add(cid, item[2], data, item[3], item[4] & 0xFFFFFFFF)
-                    self._written += 1
-                    by_topic[topic] = by_topic.get(topic, 0) + 1
-                    n += 1
-                    if n % _BATCH == 0:
-                        time.sleep(0)  # let the control loop have the GIL
-                        if time.monotonic() >= next_flush:
-                            break
-                now = time.monotonic()
-                if now >= next_flush:
-                    self._flush_file()
-                    next_flush = now + interval
-            self._writer.finish()
-            self._file.flush()
-            self._bytes = self._file.tell()
-            self._file.close()
-        except BaseException as exc:  # noqa: BLE001 - disk full, I/O error: stop logging, keep flying
-            self._error = f"{type(exc).__name__}: {exc}"
-            self._failed = True
-            self._dropped += len(q)
-            for item in list(q):
-                if item[0] is None and item[1] == "flush":
-                    item[2].done.set()
-            q.clear()
-            with contextlib.suppress(OSError):
-                self._file.close()
 
 
 def _mcap_version() -> str:

@@ -1,0 +1,313 @@
+"""The flight-log writer process: ``python -m antx_offboard.flightlog._writer_proc DATA STATUS FILE``.
+
+Started by ``FlightLog`` (``writer.py``), never by hand. It owns the MCAP file: it reads framed
+records from the ``DATA`` pipe (the daemon's side only serialises each message with ``pickle``
+and hands it over), JSON-encodes them, builds the MCAP records with ``mcap.writer.Writer``,
+compresses the chunks and, at least every ``flush_interval_s``, closes the chunk and flushes the
+file. It reports its counters on the ``STATUS`` pipe (after every flush, on a flush request and
+at the end).
+
+Lifetime: end of file on ``DATA`` (the daemon called ``finish()``, or died, even by ``SIGKILL``)
+-> process what was read, write the MCAP summary and footer, close the file, report, exit 0. The
+daemon's parent pid changing is taken as the same end (a descendant that inherited the pipe's
+write end must not keep us alive). ``SIGINT`` is ignored (the daemon's own SIGINT handling calls
+``finish()``); ``SIGTERM`` ends the log like end of file. ``SIGXFSZ`` is ignored so a file-size
+limit is an ``OSError`` (reported as the log's error), not a silent death. A fatal error (disk
+full, ...) is reported on ``STATUS`` and the process exits 1; the daemon then sees a broken pipe.
+
+Frames (both pipes): ``<u32 length little endian><body>``, ``pickle`` bodies on ``DATA``
+(builtin types; numpy scalars and enums are rebuilt here and JSON-encoded as before), ``marshal``
+dicts on ``STATUS``. Data bodies:
+``(topic_index >= 0, sequence, log_time_ns, publish_time_ns, message)`` for messages,
+``(-1, name, record)`` metadata, ``(-2, token)`` flush request. The first frame is the start
+record: ``{"chunk_size", "compression", "library", "metadata", "topics", "flush_interval_s"}``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import marshal
+import math
+import os
+import pickle
+import select
+import signal
+import struct
+import sys
+import time
+from collections.abc import Mapping
+from enum import Enum
+from typing import Any
+
+_HDR = struct.Struct("<I")
+_READ = 1 << 20
+_BATCH_S = 0.002  # after a read, let the pipe fill this long: ~500 wake-ups/s at most
+_STATUS_TIMEOUT_S = 5.0
+_PULL_EVERY = 256  # frames processed between two reads of the pipe while busy
+_BACKLOG_BYTES = 256 << 20  # read-ahead bound in this process
+
+META = -1
+FLUSH = -2
+
+
+def _json_default(obj: Any) -> Any:
+    # numpy scalars/arrays and enums without importing numpy here
+    if isinstance(obj, Enum):
+        return obj.name
+    item = getattr(obj, "item", None)
+    if callable(item) and getattr(obj, "shape", None) == ():
+        return item()
+    tolist = getattr(obj, "tolist", None)
+    if callable(tolist):
+        return tolist()
+    if isinstance(obj, (set, frozenset, tuple)):
+        return list(obj)
+    raise TypeError(f"cannot JSON-encode {type(obj).__name__}")
+
+
+def _finite(obj: Any) -> Any:
+    """Replace non-finite floats by None (JSON has no NaN/Inf) recursively."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Mapping):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if hasattr(obj, "tolist") or hasattr(obj, "item"):
+        return _finite(_json_default(obj))
+    return obj
+
+
+_json_encode = json.JSONEncoder(separators=(",", ":"), allow_nan=False,
+                                default=_json_default).encode
+
+
+def _encode(msg: Any) -> bytes:
+    try:
+        return _json_encode(msg).encode()
+    except ValueError:  # NaN / Inf somewhere
+        return _json_encode(_finite(msg)).encode()
+
+
+class _Proc:
+    def __init__(self, data_fd: int, status_fd: int, file_fd: int) -> None:
+        self.data_fd = data_fd
+        self.status_fd = status_fd
+        self.file = os.fdopen(file_fd, "wb")
+        self.buf = bytearray()
+        self.eof = False
+        self.stop = False
+        self.written = 0
+        self.encode_errors = 0
+        self.by_topic: dict[str, int] = {}
+        self.flushes = 0
+        self.bytes = 0
+        self.flush_token = 0
+        self.error: str | None = None
+        self.ppid = os.getppid()
+        os.set_blocking(data_fd, False)
+
+    # ------------------------------------------------------------------ pipes
+
+    def read_frames(self, block_s: float) -> list[bytes]:
+        """Wait up to ``block_s`` for data, read what is there, return the complete frames."""
+        if not self.eof:
+            try:
+                ready, _, _ = select.select([self.data_fd], [], [], block_s)
+            except InterruptedError:  # pragma: no cover - PEP 475 retries
+                ready = []
+            if ready:
+                chunk = os.read(self.data_fd, _READ)
+                if chunk:
+                    self.buf += chunk
+                else:
+                    self.eof = True
+        if not self.eof and (self.stop or os.getppid() != self.ppid):
+            self.eof = True  # SIGTERM, or the daemon is gone: take what is readable, then end
+            self.drain()
+        out = []
+        buf = self.buf
+        pos = 0
+        n = len(buf)
+        while n - pos >= 4:
+            (size,) = _HDR.unpack_from(buf, pos)
+            if n - pos - 4 < size:
+                break
+            out.append(bytes(buf[pos + 4:pos + 4 + size]))
+            pos += 4 + size
+        if pos:
+            del buf[:pos]
+        return out
+
+    def drain(self) -> None:
+        os.set_blocking(self.data_fd, False)
+        with contextlib.suppress(BlockingIOError, OSError):
+            while chunk := os.read(self.data_fd, _READ):
+                self.buf += chunk
+
+    def pull(self) -> None:
+        """Move what the pipe holds into this process (non-blocking) while busy, so the daemon
+        finds room in the pipe even when a burst outruns the encoder."""
+        if self.eof:
+            return
+        try:
+            while len(self.buf) < _BACKLOG_BYTES:
+                chunk = os.read(self.data_fd, _READ)
+                if not chunk:
+                    self.eof = True
+                    return
+                self.buf += chunk
+        except BlockingIOError:
+            pass
+
+    def status(self, done: bool = False, wait: bool = False) -> None:
+        body = marshal.dumps({
+            "written": self.written, "encode_errors": self.encode_errors,
+            "by_topic": self.by_topic, "flushes": self.flushes, "bytes": self.bytes,
+            "flush_token": self.flush_token, "error": self.error, "done": done})
+        frame = _HDR.pack(len(body)) + body
+        deadline = time.monotonic() + _STATUS_TIMEOUT_S
+        while frame:
+            try:
+                n = os.write(self.status_fd, frame)
+            except BlockingIOError:
+                n = 0
+            except OSError:  # the daemon is gone: nobody to tell
+                return
+            frame = frame[n:]
+            if frame:
+                left = deadline - time.monotonic()
+                if (not wait and n == 0) or left <= 0:
+                    return  # a snapshot; the next one says the same and more
+                select.select([], [self.status_fd], [], left)
+
+
+def _run(proc: _Proc) -> int:
+    from mcap.writer import CompressionType, Writer
+
+    from .schemas import raw_message
+
+    frames: list[bytes] = []
+    while not frames:
+        frames = proc.read_frames(1.0)
+        if proc.eof and not frames:
+            return 1  # the daemon went away before starting
+    start = pickle.loads(frames.pop(0))
+    writer = Writer(proc.file, chunk_size=int(start["chunk_size"]),
+                    compression=CompressionType[start["compression"]])
+    writer.start(profile="", library=start["library"])
+    for name, record in start["metadata"].items():
+        writer.add_metadata(name, record)
+    topics: list[tuple[str, str, bytes]] = start["topics"]
+    schema_enc, message_enc = start["schema_encoding"], start["message_encoding"]
+    interval = float(start["flush_interval_s"])
+    channels: dict[int, int] = {}
+    schema_ids: dict[tuple[str, bytes], int] = {}
+    add = writer.add_message
+    by_topic = proc.by_topic
+
+    def channel(tid: int) -> int:
+        topic, name, data = topics[tid]
+        sid = schema_ids.get((name, data))
+        if sid is None:
+            sid = schema_ids[(name, data)] = writer.register_schema(
+                name=name, encoding=schema_enc, data=data)
+        cid = channels[tid] = writer.register_channel(
+            topic=topic, message_encoding=message_enc, schema_id=sid)
+        return cid
+
+    def flush() -> None:
+        fl = getattr(writer, "flush", None)
+        if fl is not None:  # Writer.flush(): finalize the chunk + its indexes, flush the stream
+            fl()
+        else:  # an mcap without Writer.flush(): the same through the private method
+            writer._Writer__finalize_chunk()  # type: ignore[attr-defined]
+            proc.file.flush()
+        proc.bytes = proc.file.tell()
+        proc.flushes += 1
+
+    proc.file.flush()
+    proc.bytes = proc.file.tell()
+    proc.status()  # ready
+    next_flush = time.monotonic() + interval
+    loads = pickle.loads
+    while True:
+        for k, frame in enumerate(frames, 1):
+            if k % _PULL_EVERY == 0:
+                proc.pull()
+            try:
+                item = loads(frame)
+            except Exception:  # noqa: BLE001 - a class this process cannot import
+                proc.encode_errors += 1
+                continue
+            tid = item[0]
+            if tid < 0:
+                if tid == META:
+                    writer.add_metadata(item[1], item[2])
+                elif tid == FLUSH:
+                    flush()
+                    proc.flush_token = item[1]
+                    proc.status(wait=True)
+                    next_flush = time.monotonic() + interval
+                continue
+            msg = item[4]
+            try:
+                data = _encode(raw_message(msg) if type(msg) is bytes else msg)
+            except (TypeError, ValueError, RecursionError):
+                proc.encode_errors += 1
+                continue
+            cid = channels.get(tid)
+            if cid is None:
+                cid = channel(tid)
+            add(cid, item[2], data, item[3], item[1] & 0xFFFFFFFF)
+            proc.written += 1
+            topic = topics[tid][0]
+            by_topic[topic] = by_topic.get(topic, 0) + 1
+        now = time.monotonic()
+        if now >= next_flush:
+            flush()
+            proc.status()
+            next_flush = now + interval
+        if proc.eof:
+            frames = proc.read_frames(0.0)
+            if not frames:
+                break
+            continue
+        if frames:
+            time.sleep(_BATCH_S)  # we were busy: let a few ms collect, one read for many
+        frames = proc.read_frames(max(0.0, min(0.25, next_flush - time.monotonic())))
+    writer.finish()
+    proc.file.flush()
+    proc.bytes = proc.file.tell()
+    proc.file.close()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "SIGXFSZ"):
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    data_fd, status_fd, file_fd = (int(a) for a in args[:3])
+    proc = _Proc(data_fd, status_fd, file_fd)
+
+    def on_term(_sig: int, _frame: Any) -> None:
+        proc.stop = True
+
+    signal.signal(signal.SIGTERM, on_term)
+    os.set_blocking(status_fd, False)
+    try:
+        rc = _run(proc)
+    except BaseException as exc:  # noqa: BLE001 - disk full, I/O error: report, exit
+        proc.error = f"{type(exc).__name__}: {exc}"
+        with contextlib.suppress(OSError):
+            proc.file.close()
+        proc.status(done=True, wait=True)
+        return 1
+    proc.status(done=True, wait=True)
+    return rc
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
