@@ -9,12 +9,29 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["VehicleState", "euler_to_dcm", "ned_to_body", "body_to_ned", "wrap_pi"]
+__all__ = ["VehicleState", "euler_to_dcm", "euler_to_quat", "ned_to_body", "body_to_ned", "quat_to_euler", "wrap_pi"]
 
 
 def wrap_pi(a: float) -> float:
     """Wrap an angle to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def quat_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """Hamilton unit quaternion (body->NED) -> ZYX (roll, pitch, yaw) [rad]."""
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """ZYX (roll, pitch, yaw) [rad] -> Hamilton unit quaternion (w, x, y, z), body->NED."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 def euler_to_dcm(roll: float, pitch: float, yaw: float) -> tuple[tuple[float, float, float], ...]:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from . import px4_mode
+from ..state import quat_to_euler
 
 __all__ = [
     "Attitude",
@@ -213,15 +214,6 @@ class Attitude(Message):
     r_rad_s: float = 0.0
 
 
-def _quat_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """Hamilton quaternion (body->NED) -> ZYX (roll, pitch, yaw) [rad]."""
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    s = 2.0 * (w * y - z * x)
-    pitch = math.asin(max(-1.0, min(1.0, s)))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
 @dataclass(frozen=True, slots=True, kw_only=True)
 class AttitudeQuaternion(Message):
     """ATTITUDE_QUATERNION (31): body->NED quaternion (w, x, y, z) and body rates [rad/s]."""
@@ -239,7 +231,7 @@ class AttitudeQuaternion(Message):
     @property
     def euler_rad(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw) [rad], ZYX."""
-        return _quat_to_euler(self.qw, self.qx, self.qy, self.qz)
+        return quat_to_euler(self.qw, self.qx, self.qy, self.qz)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -287,7 +279,7 @@ class Odometry(Message):
 
     @property
     def euler_rad(self) -> tuple[float, float, float]:
-        return _quat_to_euler(self.qw, self.qx, self.qy, self.qz)
+        return quat_to_euler(self.qw, self.qx, self.qy, self.qz)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

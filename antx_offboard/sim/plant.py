@@ -30,7 +30,7 @@ import random
 from dataclasses import dataclass, field, replace
 
 from ..model import Model
-from ..state import VehicleState
+from ..state import VehicleState, euler_to_quat, quat_to_euler
 
 __all__ = ["NoiseParams", "Plant", "PlantParams", "PlantState", "RateGains", "RateLoop", "measure"]
 
@@ -245,11 +245,7 @@ class Plant:
     def euler(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw) [rad], ZYX."""
         s = self.state
-        qw, qx, qy, qz = s.qw, s.qx, s.qy, s.qz
-        roll = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
-        pitch = math.asin(max(-1.0, min(1.0, 2 * (qw * qy - qz * qx))))
-        yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-        return roll, pitch, yaw
+        return quat_to_euler(s.qw, s.qx, s.qy, s.qz)
 
     def ned_velocity(self) -> tuple[float, float, float]:
         s = self.state
@@ -261,14 +257,8 @@ class Plant:
         )
 
     def set_attitude(self, roll: float, pitch: float, yaw: float) -> None:
-        cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-        cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-        cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
         s = self.state
-        s.qw = cr * cp * cy + sr * sp * sy
-        s.qx = sr * cp * cy - cr * sp * sy
-        s.qy = cr * sp * cy + sr * cp * sy
-        s.qz = cr * cp * sy - sr * sp * cy
+        s.qw, s.qx, s.qy, s.qz = euler_to_quat(roll, pitch, yaw)
 
     def set_hover(self, altitude_m: float, yaw: float = 0.0) -> None:
         """Put the vehicle in trimmed hover ``altitude_m`` above the ground (for tests)."""

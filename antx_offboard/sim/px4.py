@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from ..state import euler_to_quat, quat_to_euler as _quat_to_euler
 
 __all__ = [
     "CascadeGains",
@@ -118,20 +119,8 @@ def _quat_between(src: Vec3, dst: Vec3) -> Quat:
     return (w / n, cr[0] / n, cr[1] / n, cr[2] / n)
 
 
-def euler_to_quat(roll: float, pitch: float, yaw: float) -> Quat:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
 def quat_to_euler(q: Quat) -> Vec3:
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
+    return _quat_to_euler(*q)
 
 
 # --------------------------------------------------------------------------- attitude
