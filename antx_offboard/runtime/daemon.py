@@ -618,7 +618,7 @@ class Daemon:
         link = self.link
         assert link is not None
         cfg = self.cfg
-        self.terminal.event(f"connecting {self.connect_url}")
+        self.terminal.event(f"waiting for the vehicle's HEARTBEAT ({self.connect_url})")
         await link.wait_heartbeat(cfg.link.heartbeat_timeout_s)
         # On our link only (PX4 sets intervals per MAVLink instance; the GCS link keeps its
         # streams): ATTITUDE and LOCAL_POSITION_NED at the control rate, and the high-rate
@@ -693,8 +693,7 @@ class Daemon:
                              and abs(self._state().vz_m_s) < 0.2, 30.0, f"climb to {alt:.1f} m")
         self.climbing = False
         self.seq_t0 = self.now()
-        self.seq_state = self.seq.start(self.seq_t0 - self.seq_t0)
-        self._phase_changed(self.seq_t0, "settle")
+        self.seq_state = self.seq.start(0.0)  # its first tick reports the settle phase
         await self.flight_over.wait()
 
     def _ground_guess(self) -> float:
@@ -931,12 +930,18 @@ def fly(opts: FlyOptions) -> int:
     if opts.json_output:
         print(json.dumps(summary, indent=2))
     else:
-        tr = "".join(f"  {ax}: rms {m.get('rms_error')}, overshoot {m.get('overshoot_pct')} %, rise {m.get('rise_time_s')} s\n"
-                     for ax, m in summary["tracking"].items())
+        def f(x: Any, spec: str) -> str:
+            return "n/a" if x is None else format(x, spec)
+
         lp = summary["loop"]
-        print(f"{summary['experiment']}: {summary['outcome']} in {summary['duration_s']:.1f} s, log {summary['log']}\n"
-              f"  loop {lp.get('rate_hz')} Hz, deadline misses {lp.get('deadline_miss_pct')} %, "
-              f"latency p50 {lp.get('latency_ms_p50')} ms p99 {lp.get('latency_ms_p99')} ms\n{tr}", end="")
+        print(f"{summary['experiment']}: {summary['outcome']} in {summary['duration_s']:.1f} s, log {summary['log']}")
+        print(f"  loop {f(lp.get('rate_hz'), '.1f')} Hz, deadline misses {f(lp.get('deadline_miss_pct'), '.2f')} %, "
+              f"latency p50 {f(lp.get('latency_ms_p50'), '.2f')} ms, p99 {f(lp.get('latency_ms_p99'), '.2f')} ms")
+        for ax, m in summary["tracking"].items():
+            print(f"  {ax}: rms error {f(m.get('rms_error'), '.3f')}, overshoot {f(m.get('overshoot_pct'), '.1f')} %, "
+                  f"rise time {f(m.get('rise_time_s'), '.2f')} s")
+        for e in summary["safety_events"]:
+            print(f"  safety: t={e['time_s']:.2f} s {e['kind']} -> {e['action']}")
         if "error" in summary:
             print(f"  error: {summary['error']}")
     return OUTCOME_EXIT.get(summary["outcome"], 1)
