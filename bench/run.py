@@ -988,6 +988,14 @@ def table(res: dict) -> str:
     for k, v in (res.get("safety") or {}).items():
         if isinstance(v, float):
             L.append(f"| safety {k} | {v:.2f} |")
+    rt = res.get("realtime") or {}
+    for row in rt.get("fly") or []:
+        L.append(f"| real-time deadlines, fly doublet_w at {row['target_hz']} Hz (< 1 % misses, rate within 3 %) | "
+                 f"{_f(row.get('rate_hz'))} Hz, {_f(row.get('deadline_miss_pct'), 2)} % misses: **{row['verdict']}** |")
+    if isinstance(rt.get("emulator_clock"), dict):
+        ec = rt["emulator_clock"]
+        L.append(f"| emulator in real time: simulated s per wall s (1 +- 0.3) | {_f(ec.get('sim_per_wall'), 3)}: "
+                 f"**{ec.get('verdict')}** |")
     em = res.get("emulator") or {}
     for c in em.get("cases") or []:
         if isinstance(c, dict) and c.get("rtf") is not None:
@@ -1052,7 +1060,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="real-time flight for the memory row [s] (default 60; --full: 600)")
     p.add_argument("--full", action="store_true", help="the issue's full runs: 10-minute memory flight")
     p.add_argument("--skip", default="", help="comma list of sections to skip: control,closed_loop,mavsdk,"
-                                              "mavsdk_grpc,emulator,long_sweep,flightlog,post_flight,long_flight")
+                                              "mavsdk_grpc,emulator,realtime,long_sweep,flightlog,post_flight,long_flight")
     p.add_argument("--quiet-wait", type=float, default=30.0, metavar="S",
                    help="before each real-time run, wait up to S s for the rest of the machine to be idle "
                         "(< 25 %% of a core; default 30, 0 = don't wait)")
@@ -1111,6 +1119,8 @@ def main(argv: list[str] | None = None) -> int:
             if isinstance(res.get(key), list) and res[key] and res["closed_loop"]:
                 res["ratios"][key] = ratios(res["closed_loop"], res[key])
     res["emulator"] = section("emulator", lambda: _module_row("bench_emulator"))
+    # the real-time deadline checks that used to be tests (bench/bench_realtime.py)
+    res["realtime"] = section("realtime", lambda: _module_row("bench_realtime"))
     ls = section("long_sweep", lockstep_long_sweep)
     res["long_sweep_lockstep"] = {k: v for k, v in ls.items() if not k.startswith("_")}
     res["flightlog"] = section("flightlog", lambda: _flightlog_row(10.0 if args.full else 2.0))

@@ -194,7 +194,7 @@ async def test_wait_heartbeat_times_out() -> None:
         t0 = time.monotonic()
         with pytest.raises(LinkTimeout, match=r"no HEARTBEAT from sysid 1 compid 1 within 0.2 s"):
             await link.wait_heartbeat(0.2)
-        assert 0.15 < time.monotonic() - t0 < 1.5
+        assert time.monotonic() - t0 >= 0.2  # never gives up early (how late: a machine matter)
     finally:
         link.close()
 
@@ -371,7 +371,7 @@ async def test_command_times_out_after_all_retries() -> None:
         with pytest.raises(LinkTimeout, match=r"DO_SET_MODE \(176\).*no COMMAND_ACK after 3 tries"):
             await link.command_long(176, (1, 6, 0), timeout_s=0.1, retries=2)
         elapsed = time.monotonic() - t0
-        assert 0.25 < elapsed < 2.0  # 3 tries x 0.1 s
+        assert elapsed >= 0.3  # 3 tries x 0.1 s, never early
         assert [m.confirmation for m in v.received("COMMAND_LONG")] == [0, 1, 2]
     finally:
         link.close()
