@@ -1,5 +1,6 @@
 """Model package: thesis Tables 1-4 and the per-axis state spaces (section 3)."""
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -111,3 +112,66 @@ def test_missing_and_invalid_model_files(tmp_path: Path):
     (tmp_path / "x.yaml").write_text("longitudinal: [1, 2\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_model(tmp_path / "x.yaml")
+
+
+# --------------------------------------------------------------------------- rate_loop block
+
+_RATE_LOOP = {
+    "roll": {"tau_s": {"value": 0.05, "unit": "s", "sigma_pct": 4.0}, "delay_s": {"value": 0.008, "sigma_pct": 10.0}},
+    "pitch": {"tau_s": 0.05, "delay_s": 0.008},
+    "yaw": {"tau_s": {"value": 0.12}, "delay_s": {"value": 0.0}},
+    "gains": {"MC_ROLLRATE_P": 0.15},
+}
+
+
+def _with_rate_loop(rl):
+    import copy
+
+    from antx_offboard.model import model_to_dict
+    from antx_offboard.paths import default_model_path
+
+    d = model_to_dict(load_model(default_model_path()))
+    d["rate_loop"] = copy.deepcopy(rl)
+    return d
+
+
+def test_rate_loop_block_loads_and_round_trips():
+    from antx_offboard.model import model_from_dict, model_to_dict
+
+    m = model_from_dict(_with_rate_loop(_RATE_LOOP), "x.yaml")
+    assert m.rate_loop is not None
+    assert m.rate_loop.roll.tau_s.value == 0.05 and m.rate_loop.roll.tau_s.sigma_pct == 4.0
+    assert m.rate_loop.pitch.delay_s.unit == "s" and m.rate_loop.yaw.tau_s.value == 0.12
+    assert m.rate_loop.gains == {"MC_ROLLRATE_P": 0.15}
+    again = model_from_dict(model_to_dict(m), "y.yaml")
+    assert again.rate_loop == m.rate_loop
+    assert "rate_loop" not in m.meta
+
+
+def test_model_without_rate_loop_has_none():
+    from antx_offboard.model import model_from_dict, model_to_dict
+    from antx_offboard.paths import default_model_path
+
+    d = model_to_dict(load_model(default_model_path()))
+    d.pop("rate_loop", None)
+    assert model_from_dict(d, "x.yaml").rate_loop is None
+
+
+@pytest.mark.parametrize("mutate, needle", [
+    (lambda rl: rl.pop("yaw"), "rate_loop.yaw: missing section"),
+    (lambda rl: rl["roll"].pop("delay_s"), "rate_loop.roll.delay_s: missing parameter"),
+    (lambda rl: rl["pitch"].update(tau_s=0.0), "rate_loop.pitch.tau_s.value: must be > 0"),
+    (lambda rl: rl["pitch"].update(delay_s=-0.01), "rate_loop.pitch.delay_s.value: must be >= 0"),
+    (lambda rl: rl["roll"].update(bandwidth=3), "rate_loop.roll.bandwidth: unknown field"),
+    (lambda rl: rl["roll"].update(tau_s="fast"), "rate_loop.roll.tau_s: expected a number"),
+])
+def test_rate_loop_errors_name_the_field(mutate, needle):
+    import copy
+
+    from antx_offboard.errors import ConfigError
+    from antx_offboard.model import model_from_dict
+
+    rl = copy.deepcopy(_RATE_LOOP)
+    mutate(rl)
+    with pytest.raises(ConfigError, match=re.escape(needle)):
+        model_from_dict(_with_rate_loop(rl), "m.yaml")

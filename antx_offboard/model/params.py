@@ -27,6 +27,9 @@ __all__ = [
     "AxisModel",
     "Model",
     "Parameter",
+    "RATE_AXES",
+    "RateLoopAxis",
+    "RateLoopModel",
     "load_model",
     "model_from_dict",
     "model_to_dict",
@@ -77,6 +80,34 @@ class AxisModel:
         return self.params[key].value
 
 
+#: Axes of the optional ``rate_loop`` block (PX4's closed body-rate loop, per axis).
+RATE_AXES = ("roll", "pitch", "yaw")
+
+
+@dataclass(frozen=True)
+class RateLoopAxis:
+    """PX4's closed rate loop on one axis as first order plus delay: rate(s)/rate_sp(s) =
+    exp(-delay_s s) / (tau_s s + 1). Both are identified parameters (value, unit s, sigma %)."""
+
+    tau_s: Parameter
+    delay_s: Parameter
+
+
+@dataclass(frozen=True)
+class RateLoopModel:
+    """The ``rate_loop`` block: what the rates output stage actually drives (thesis eq. 6 applied
+    to p' = (p_sp - p)/tau). ``gains``: the vehicle's rate-loop parameters it was identified
+    with (e.g. ``{"MC_ROLLRATE_P": 0.15}``), to tell when the vehicle has been retuned since."""
+
+    roll: RateLoopAxis
+    pitch: RateLoopAxis
+    yaw: RateLoopAxis
+    gains: Mapping[str, float] = field(default_factory=dict)
+
+    def axis(self, name: str) -> RateLoopAxis:
+        return getattr(self, name)
+
+
 @dataclass(frozen=True)
 class Model:
     """The complete identified model (four decoupled axes around hover)."""
@@ -89,6 +120,8 @@ class Model:
     source: str = ""
     g: float = G
     meta: Mapping[str, Any] = field(default_factory=dict)
+    #: PX4's closed rate loop (optional: a model identified without it has None)
+    rate_loop: RateLoopModel | None = None
 
     def axis(self, name: str) -> AxisModel:
         return getattr(self, name)
@@ -194,13 +227,58 @@ def model_from_dict(data: Any, file: object = "<model>") -> Model:
     for name in ("M_d", "L_d", "N_d", "Z_d"):
         if axes[_axis_of(name)].params[name].value == 0.0:
             raise ConfigError.at(file, f"{_axis_of(name)}.{name}.value", "control derivative must be non-zero (the inversion divides by it)")
-    meta = {k: v for k, v in data.items() if k not in AXES and k not in ("name", "source")}
+    meta = {k: v for k, v in data.items() if k not in AXES and k not in ("name", "source", "rate_loop")}
+    rate_loop = _rate_loop_from(data["rate_loop"], file) if data.get("rate_loop") is not None else None
     return Model(
         name=str(data.get("name", Path(str(file)).stem)),
         source=str(data.get("source", "")),
         meta=meta,
+        rate_loop=rate_loop,
         **axes,
     )
+
+
+def _param_entry(entry: Any, file: object, path: str, unit: str) -> Parameter:
+    if isinstance(entry, Mapping):
+        if "value" not in entry:
+            raise ConfigError.at(file, f"{path}.value", "missing")
+        value = _number(entry["value"], file, f"{path}.value")
+        sigma = _number(entry.get("sigma_pct", 0.0), file, f"{path}.sigma_pct")
+        if sigma < 0:
+            raise ConfigError.at(file, f"{path}.sigma_pct", f"must be >= 0, got {sigma}")
+        return Parameter(value, str(entry.get("unit", unit)), sigma)
+    return Parameter(_number(entry, file, path), unit, 0.0)
+
+
+def _rate_loop_from(data: Any, file: object) -> RateLoopModel:
+    if not isinstance(data, Mapping):
+        raise ConfigError.at(file, "rate_loop", "expected a mapping with roll/pitch/yaw")
+    extra = set(data) - set(RATE_AXES) - {"gains"}
+    if extra:
+        raise ConfigError.at(file, f"rate_loop.{sorted(extra)[0]}", "unknown field (roll, pitch, yaw, gains)")
+    axes = {}
+    for ax in RATE_AXES:
+        sec = data.get(ax)
+        if not isinstance(sec, Mapping):
+            raise ConfigError.at(file, f"rate_loop.{ax}", "missing section (tau_s, delay_s)")
+        bad = set(sec) - {"tau_s", "delay_s"}
+        if bad:
+            raise ConfigError.at(file, f"rate_loop.{ax}.{sorted(bad)[0]}", "unknown field (tau_s, delay_s)")
+        for k in ("tau_s", "delay_s"):
+            if k not in sec:
+                raise ConfigError.at(file, f"rate_loop.{ax}.{k}", "missing parameter")
+        tau = _param_entry(sec["tau_s"], file, f"rate_loop.{ax}.tau_s", "s")
+        delay = _param_entry(sec["delay_s"], file, f"rate_loop.{ax}.delay_s", "s")
+        if not tau.value > 0.0:
+            raise ConfigError.at(file, f"rate_loop.{ax}.tau_s.value", f"must be > 0 s, got {tau.value}")
+        if delay.value < 0.0:
+            raise ConfigError.at(file, f"rate_loop.{ax}.delay_s.value", f"must be >= 0 s, got {delay.value}")
+        axes[ax] = RateLoopAxis(tau, delay)
+    gains_raw = data.get("gains") or {}
+    if not isinstance(gains_raw, Mapping):
+        raise ConfigError.at(file, "rate_loop.gains", "expected a mapping of PX4 parameter -> value")
+    gains = {str(k): _number(v, file, f"rate_loop.gains.{k}") for k, v in gains_raw.items()}
+    return RateLoopModel(gains=gains, **axes)
 
 
 def _axis_of(name: str) -> str:
@@ -238,6 +316,15 @@ def model_to_dict(model: Model) -> dict[str, Any]:
             k: {"value": float(p.value), "unit": p.unit, "sigma_pct": float(p.sigma_pct)}
             for k, p in model.axis(axis).params.items()
         }
+    if model.rate_loop is not None:
+        rl: dict[str, Any] = {}
+        for ax in RATE_AXES:
+            a = model.rate_loop.axis(ax)
+            rl[ax] = {k: {"value": float(getattr(a, k).value), "unit": getattr(a, k).unit,
+                          "sigma_pct": float(getattr(a, k).sigma_pct)} for k in ("tau_s", "delay_s")}
+        if model.rate_loop.gains:
+            rl["gains"] = {k: float(v) for k, v in model.rate_loop.gains.items()}
+        out["rate_loop"] = rl
     return out
 
 
