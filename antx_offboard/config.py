@@ -24,6 +24,7 @@ __all__ = [
     "Config",
     "ControllerConfig",
     "Gains",
+    "GuardConfig",
     "LinkConfig",
     "LogConfig",
     "RuntimeConfig",
@@ -187,10 +188,26 @@ class LogConfig:
 
 
 @dataclass(frozen=True)
+class GuardConfig:
+    """Loss-of-control guard (``safety/guard.py``): hands back to PX4 when the law that flies is
+    visibly failing. Each detector looks at a sliding window of ``window_s``; any one trips."""
+
+    enabled: bool = spec(True, doc="the guard watches every law that flies (turn off only to reproduce a limit cycle)")
+    window_s: float = spec(0.4, 0.1, 2.0, "s", "sliding window of every detector")
+    saturation_fraction: float = spec(0.5, 0.05, 1.0, "", "rate (or torque) setpoint saturated this fraction of the window")
+    band_hz: list = spec([1.0, 8.0], unit="Hz", doc="oscillation band [low, high] of the band-pass")
+    attitude_oscillation_deg: float = spec(6.0, 0.5, 90.0, "deg", "RMS of the band-passed roll/pitch error")
+    rate_oscillation_deg_s: float = spec(90.0, 5.0, 2000.0, "deg/s", "RMS of the band-passed roll/pitch rate")
+    tracking_error_deg: float = spec(15.0, 1.0, 90.0, "deg", "roll/pitch error beyond this for the whole window")
+    arm_delay_s: float = spec(0.2, 0.0, 5.0, "s", "after a law takes over, detectors wait this long (filter start-up)")
+
+
+@dataclass(frozen=True)
 class Config:
     controller: ControllerConfig = spec(ControllerConfig())
     vehicle: VehicleConfig = spec(VehicleConfig())
     safety: SafetyLimits = spec(SafetyLimits())
+    guard: GuardConfig = spec(GuardConfig())
     link: LinkConfig = spec(LinkConfig())
     runtime: RuntimeConfig = spec(RuntimeConfig())
     log: LogConfig = spec(LogConfig())
@@ -300,6 +317,10 @@ def _check(cfg: Config, file: object) -> None:
     for name, big, small, other in pairs:
         if big <= small:
             raise ConfigError.at(file, name, f"must be greater than {other} ({big} <= {small})")
+    band = cfg.guard.band_hz
+    if (len(band) != 2 or not all(isinstance(b, (int, float)) and not isinstance(b, bool) for b in band)
+            or not 0.1 <= band[0] < band[1] <= 40.0):
+        raise ConfigError.at(file, "guard.band_hz", f"expected [low, high] in Hz with 0.1 <= low < high <= 40, got {band!r}")
     ht = cfg.vehicle.hover_thrust
     if isinstance(ht, str) and ht not in ("auto", "model"):
         raise ConfigError.at(file, "vehicle.hover_thrust", f"{ht!r} is not 'auto', 'model' or a number")

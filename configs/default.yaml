@@ -33,7 +33,7 @@ vehicle:
   hover_thrust: auto       # auto: read MPC_THR_HOVER from the vehicle; model: g/|Z_d|; or a number
   takeoff_altitude_m: 2.5
 
-safety:                    # soft: abort excitation, hold under the controller; hard: hand back to PX4 hold
+safety:                    # soft: abort excitation, hold under the baseline law; hard: hand back to PX4 hold
   tilt_soft_deg: 30.0
   tilt_hard_deg: 45.0
   rate_soft_deg_s: 250.0
@@ -47,6 +47,16 @@ safety:                    # soft: abort excitation, hold under the controller; 
   battery_land_pct: 15.0
   telemetry_timeout_s: 0.3
   experiment_timeout_margin_s: 10.0
+
+guard:                     # loss of control: hand back to PX4 at once (outcome unstable)
+  enabled: true
+  window_s: 0.4            # sliding window of every detector [s]
+  saturation_fraction: 0.5 # roll/pitch rate (or torque) setpoint at its limit this fraction of the window
+  band_hz: [1.0, 8.0]      # oscillation band of the band-pass [Hz]
+  attitude_oscillation_deg: 6.0   # RMS of the band-passed roll/pitch error (commanded - measured) [deg]
+  rate_oscillation_deg_s: 90.0    # RMS of the band-passed roll/pitch rate [deg/s]
+  tracking_error_deg: 15.0 # roll/pitch error beyond this for the whole window [deg]
+  arm_delay_s: 0.2         # detectors start this long after a law takes over [s]
 
 link:
   connect: ""              # empty: start the bundled emulator; e.g. udpin://0.0.0.0:14540

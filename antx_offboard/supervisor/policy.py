@@ -1,0 +1,390 @@
+"""The supervisor: the flight policy as a pure state machine (see the package docstring).
+
+Flight phases and the law that flies in each::
+
+    ENGAGE      setpoints stream before and while OFFBOARD is engaged. --takeoff: idle (zero
+                rates, zero thrust) on the ground; in the air: the baseline holds.
+    CLIMB       --takeoff, once armed: the baseline climbs to the hold point.
+    EXPERIMENT  settle -> excite -> recover under the configured law (ndi or baseline); the NDI
+                takes over at the start of settle, bumplessly (``Decision.takeover``).
+    HOLD        a soft limit aborted the excitation: the baseline holds hover where the vehicle
+                is (never the law that is suspect) for ``hold_s``; a second soft event
+                escalates to hand-back at once.
+    OVER        handed back (or stopped for the operator): nothing is sent any more.
+
+Reactions, strongest first (an operator mode change always wins):
+
+=======================================  =================================  ============
+what                                     action                             outcome
+=======================================  =================================  ============
+operator mode change, disarm             stop streaming, never re-engage    override
+stale telemetry                          hand back                          link_lost
+loss-of-control guard trip               hand back                          unstable
+hard limit, geofence, altitude band,     hand back                          aborted
+non-finite numbers, experiment timeout
+low battery                              hand back, then land               aborted
+soft limit (tilt, rate, speed)           abort excitation, HOLD             aborted
+second soft event in HOLD                hand back                          aborted
+SIGINT / SIGTERM                         hand back                          interrupted
+experiment done, no soft event           hand back                          completed
+=======================================  =================================  ============
+
+Land after the hand-back: when the LAND action asked for it, or with ``--land`` unless the
+operator took over, the link was lost or the run was interrupted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from enum import StrEnum
+
+from ..config import GuardConfig, SafetyLimits
+from ..control.types import HoldPoint, Injection, Reference
+from ..experiments import Phase, Sequencer
+from ..safety import Action, Latch, SafetyInput, evaluate
+from ..safety.guard import Guard, GuardSample
+
+__all__ = [
+    "OUTCOME_EXIT",
+    "Decision",
+    "FlightPhase",
+    "Inputs",
+    "Law",
+    "Outcome",
+    "PolicyConfig",
+    "Supervisor",
+    "SupervisorEvent",
+]
+
+
+class Outcome(StrEnum):
+    COMPLETED = "completed"
+    ABORTED = "aborted"
+    UNSTABLE = "unstable"
+    OVERRIDE = "override"
+    LINK_LOST = "link_lost"
+    INTERRUPTED = "interrupted"
+    ERROR = "error"
+
+
+#: Process exit code per outcome (0 only for a completed experiment).
+OUTCOME_EXIT: dict[str, int] = {
+    Outcome.COMPLETED: 0, Outcome.ABORTED: 1, Outcome.UNSTABLE: 1, Outcome.OVERRIDE: 1,
+    Outcome.LINK_LOST: 1, Outcome.INTERRUPTED: 130, Outcome.ERROR: 1,
+}
+
+
+class FlightPhase(StrEnum):
+    ENGAGE = "engage"
+    CLIMB = "climb"
+    EXPERIMENT = "experiment"
+    HOLD = "hold"
+    OVER = "over"
+
+
+class Law(StrEnum):
+    IDLE = "idle"            # zero rates / torques and zero thrust: the pre-arm ground stream
+    BASELINE = "baseline"
+    NDI = "ndi"
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """What the policy needs from the command line, config and experiment.
+
+    ``law``: the law that flies the experiment (``ndi`` or ``baseline``). ``takeoff``: arm and
+    climb under the baseline. ``land``: land after the hand-back. ``hold_s``: how long a soft
+    abort holds before handing back [s]. ``reference_experiment``: the experiment injects on the
+    velocity/yaw references (doublets): position feedback stays off through the recovery.
+    ``climb_tol_m``, ``climb_vz_tol_m_s``: the climb is over within these of the hold point.
+    """
+
+    law: str = "ndi"
+    takeoff: bool = False
+    land: bool = False
+    hold_s: float = 3.0
+    reference_experiment: bool = False
+    climb_tol_m: float = 0.15
+    climb_vz_tol_m_s: float = 0.2
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorEvent:
+    """Something the operator must be told (and the log must record). ``kind``: a safety kind,
+    ``loss_of_control``, ``takeover``, ``hold``, ``escalate``, ``flight_over``."""
+
+    time_s: float
+    kind: str
+    action: str
+    value: float
+    limit: float
+    message: str
+
+
+@dataclass(frozen=True, slots=True)
+class Inputs:
+    """One tick's inputs. ``safety``: the interlock input the daemon built from its telemetry
+    cache (the policy fills in ``climbing`` and the experiment times itself). ``finite``: the
+    law's previous output was finite. ``interrupted``: SIGINT/SIGTERM arrived."""
+
+    safety: SafetyInput
+    finite: bool = True
+    interrupted: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    """What the daemon does this tick.
+
+    ``law``: the law to run and send, None to send nothing. ``takeover``: the law changed (or
+    starts): initialise it bumplessly from the last command sent (or the vehicle state).
+    ``hold``: the hold point to fly to (moved by the policy after an excitation). ``handback``:
+    stop streaming and hand back to PX4 now; ``stop``: stop streaming and leave the mode alone
+    (the operator has it). ``land``: land after the hand-back. ``outcome``: set once the
+    flight is over. ``events``: new events to log and show. ``seq_phase``/``seq_changed``: the
+    experiment's phase, and whether it changed on this tick.
+    """
+
+    phase: FlightPhase
+    law: Law | None
+    ref: Reference
+    inj: Injection
+    hold: HoldPoint | None
+    excite: bool = False
+    takeover: bool = False
+    handback: bool = False
+    stop: bool = False
+    land: bool = False
+    outcome: Outcome | None = None
+    events: tuple[SupervisorEvent, ...] = ()
+    seq_phase: Phase | None = None
+    seq_changed: bool = False
+    experiment_elapsed_s: float | None = None
+
+
+_NO_REF = Reference()
+_NO_INJ = Injection()
+
+
+class Supervisor:
+    """The policy of one flight. ``limits``: the safety limits in force (experiment overrides
+    applied); ``guard``: the loss-of-control guard configuration; ``rate_hz``: control rate."""
+
+    def __init__(self, cfg: PolicyConfig, sequencer: Sequencer, limits: SafetyLimits,
+                 guard: GuardConfig, rate_hz: float) -> None:
+        if cfg.law not in (Law.NDI, Law.BASELINE):
+            raise ValueError(f"law must be 'ndi' or 'baseline', got {cfg.law!r}")
+        self.cfg = cfg
+        self.seq = sequencer
+        self.limits = limits
+        self.guard = Guard(guard, rate_hz)
+        self.phase = FlightPhase.ENGAGE
+        self.law: Law | None = None
+        self.latch = Latch()
+        self.hold: HoldPoint | None = None
+        self.outcome: Outcome | None = None
+        self.land = False
+        self.seq_state = None
+        self.t_exp0: float | None = None
+        self.abort_t: float | None = None
+        self.events: list[SupervisorEvent] = []       # every event of the flight, in order
+        self._final: Decision | None = None
+        self._after: Decision | None = None
+
+    # ------------------------------------------------------------------ set-up
+
+    def set_hold(self, hold: HoldPoint) -> None:
+        """The engage point: the hold point the flight starts from (target of the climb)."""
+        self.hold = hold
+
+    @property
+    def over(self) -> bool:
+        return self.phase == FlightPhase.OVER
+
+    def experiment_elapsed(self, now: float) -> float | None:
+        return None if self.t_exp0 is None else now - self.t_exp0
+
+    # ------------------------------------------------------------------ the tick
+
+    def step(self, now: float, inp: Inputs) -> Decision:
+        """One tick: interlocks, interrupts, phase logic. Call :meth:`observe` after the law ran."""
+        if self._final is not None:
+            return self._after
+        ev: list[SupervisorEvent] = []
+        elapsed = self.experiment_elapsed(now)
+        climbing = self.cfg.takeoff and self.phase in (FlightPhase.ENGAGE, FlightPhase.CLIMB)
+        s = inp.safety
+        # on the ground before arming (--takeoff) "disarmed" is the normal state, not a stop
+        armed = s.armed or (self.cfg.takeoff and self.phase == FlightPhase.ENGAGE)
+        if s.climbing != climbing or s.experiment_elapsed_s != elapsed or armed != s.armed:
+            s = replace(s, climbing=climbing, experiment_elapsed_s=elapsed, armed=armed,
+                        experiment_total_s=self.seq.total_s if elapsed is not None else None)
+        prev = self.latch.action
+        self.latch = self.latch.update(evaluate(s, self.limits))
+        for e in self.latch.new:
+            ev.append(SupervisorEvent(now, e.kind, e.action.name.lower(), e.value, e.limit, e.message))
+        a = self.latch.action
+        if a == Action.STOP:
+            return self._end(now, Outcome.OVERRIDE, ev, stop=True)
+        if a >= Action.HANDBACK:
+            lost = "stale_telemetry" in self.latch.reported
+            return self._end(now, Outcome.LINK_LOST if lost else Outcome.ABORTED, ev,
+                             land_now=a == Action.LAND)
+        if not inp.finite:
+            ev.append(SupervisorEvent(now, "non_finite", "handback", math.nan, 0.0, "non-finite controller output"))
+            return self._end(now, Outcome.ABORTED, ev)
+        if inp.interrupted:
+            return self._end(now, Outcome.INTERRUPTED, ev)
+        vs = s.state
+        ref, inj, excite, takeover = _NO_REF, _NO_INJ, False, False
+        seq_phase, seq_changed = None, False
+        if self.phase == FlightPhase.ENGAGE:
+            if self.cfg.takeoff:
+                law = Law.IDLE
+                if s.engaged and inp.safety.armed:
+                    self.phase = FlightPhase.CLIMB
+                    law = Law.BASELINE
+                    ev.append(SupervisorEvent(now, "takeover", "none", 0.0, 0.0, "armed: climbing under the baseline law"))
+            else:
+                law = Law.BASELINE
+                if s.engaged:
+                    law = self._start_experiment(now, ev)
+        elif self.phase == FlightPhase.CLIMB:
+            law = Law.BASELINE
+            h = self.hold
+            if h is not None and abs(vs.z_m - h.z_m) < self.cfg.climb_tol_m and abs(vs.vz_m_s) < self.cfg.climb_vz_tol_m_s:
+                law = self._start_experiment(now, ev)
+        elif self.phase == FlightPhase.HOLD:
+            law = Law.BASELINE
+            if self.latch.new and any(e.action == Action.HOLD for e in self.latch.new):
+                ev.append(SupervisorEvent(now, "escalate", "handback", 0.0, 0.0,
+                                          "second soft limit while holding: handing back"))
+                return self._end(now, Outcome.ABORTED, ev)
+            assert self.abort_t is not None
+            if now - self.abort_t >= self.cfg.hold_s:
+                recovered = a < Action.HOLD or not _soft_active(s, self.limits)
+                ev.append(SupervisorEvent(now, "flight_over", "handback", 0.0, self.cfg.hold_s,
+                                          "held after the abort: handing back" if recovered
+                                          else "no recovery within the hold time: handing back"))
+                return self._end(now, Outcome.ABORTED, ev)
+        else:  # EXPERIMENT
+            law = Law(self.cfg.law)
+        if self.phase == FlightPhase.EXPERIMENT:
+            if a == Action.HOLD and prev < Action.HOLD:
+                return self._enter_hold(now, ev, vs)
+            assert self.t_exp0 is not None and self.seq_state is not None
+            tick = self.seq.step(self.seq_state, now - self.t_exp0)
+            self.seq_state = tick.state
+            ref, inj = tick.reference, tick.injection
+            seq_phase, seq_changed = tick.phase, tick.changed
+            excite = tick.phase == Phase.EXCITE or (tick.phase == Phase.RECOVER and self.cfg.reference_experiment)
+            if tick.changed and tick.phase == Phase.RECOVER and self.hold is not None:
+                # position feedback was off during the excitation: hold where it left the
+                # vehicle (a pure velocity-zero recovery, no dash back across the box)
+                self.hold = HoldPoint(vs.x_m, vs.y_m, vs.z_m, self.hold.yaw_rad)
+            if tick.phase == Phase.DONE:
+                done = Outcome.COMPLETED if a < Action.HOLD else Outcome.ABORTED
+                ev.append(SupervisorEvent(now, "flight_over", "handback", 0.0, 0.0, "experiment done: handing back"))
+                return self._end(now, done, ev, seq_phase=tick.phase, seq_changed=tick.changed)
+        if law != self.law:
+            takeover = law in (Law.BASELINE, Law.NDI)
+            self.law = law
+            if takeover:
+                self.guard.restart(now)
+        d = Decision(self.phase, law, ref, inj, self.hold, excite, takeover, events=tuple(ev),
+                     seq_phase=seq_phase, seq_changed=seq_changed,
+                     experiment_elapsed_s=self.experiment_elapsed(now))
+        self.events.extend(ev)
+        return d
+
+    def observe(self, now: float, sample: GuardSample) -> Decision | None:
+        """After the law ran: the loss-of-control guard. A trip ends the flight (hand back,
+        outcome unstable); the caller must not send this tick's command."""
+        if self._final is not None or self.law not in (Law.BASELINE, Law.NDI):
+            return None
+        trip = self.guard.update(sample)
+        if trip is None:
+            return None
+        ev = [SupervisorEvent(now, "loss_of_control", "handback", trip.value, trip.limit,
+                              f"{trip.message} under the {self.law} law")]
+        return self._end(now, Outcome.UNSTABLE, ev)
+
+    def mode_changed(self, now: float, custom_mode: int, engaged: bool, expected: int | None,
+                     pending: int | None, mode_name: str = "") -> Decision | None:
+        """The vehicle HEARTBEAT's mode, as soon as it arrives (before the next tick): a mode
+        the daemon did not set, once engaged, is the operator's and stops commanding at once."""
+        if self._final is not None or not engaged or custom_mode in (expected, pending):
+            return None
+        self.latch = Latch(Action.STOP, self.latch.reported | {"mode_change"}, True, ())
+        ev = [SupervisorEvent(now, "mode_change", "stop", float(custom_mode), float(expected or 0),
+                              f"mode {mode_name or custom_mode} by operator: stopped")]
+        return self._end(now, Outcome.OVERRIDE, ev, stop=True)
+
+    def interrupt(self, now: float) -> Decision:
+        """SIGINT/SIGTERM outside a tick (e.g. before the link streams)."""
+        return self._after if self._final is not None else self._end(now, Outcome.INTERRUPTED, [])
+
+    def fail(self, now: float, message: str) -> Decision:
+        """An error the daemon could not recover from (e.g. the vehicle refused a mode)."""
+        if self._final is not None:
+            return self._after
+        return self._end(now, Outcome.ERROR, [SupervisorEvent(now, "error", "handback", 0.0, 0.0, message)])
+
+    # ------------------------------------------------------------------ transitions
+
+    def _start_experiment(self, now: float, ev: list[SupervisorEvent]) -> Law:
+        self.phase = FlightPhase.EXPERIMENT
+        self.t_exp0 = now
+        self.seq_state = self.seq.start(0.0)
+        law = Law(self.cfg.law)
+        if law != self.law:
+            ev.append(SupervisorEvent(now, "takeover", "none", 0.0, 0.0, f"experiment starts: the {law} law takes over"))
+        return law
+
+    def _enter_hold(self, now: float, ev: list[SupervisorEvent], vs) -> Decision:
+        assert self.t_exp0 is not None and self.seq_state is not None
+        self.seq_state = self.seq.abort(self.seq_state, now - self.t_exp0)
+        self.phase = FlightPhase.HOLD
+        self.abort_t = now
+        if self.hold is not None:
+            self.hold = HoldPoint(vs.x_m, vs.y_m, vs.z_m, self.hold.yaw_rad)
+        ev.append(SupervisorEvent(now, "hold", "hold", 0.0, self.cfg.hold_s,
+                                  f"excitation aborted: holding {self.cfg.hold_s:g} s under the baseline law"))
+        takeover = self.law != Law.BASELINE
+        self.law = Law.BASELINE
+        if takeover:
+            self.guard.restart(now)
+        d = Decision(self.phase, Law.BASELINE, _NO_REF, _NO_INJ, self.hold, False, takeover, events=tuple(ev),
+                     seq_phase=Phase.ABORTED, seq_changed=True, experiment_elapsed_s=self.experiment_elapsed(now))
+        self.events.extend(ev)
+        return d
+
+    def _end(self, now: float, outcome: Outcome, ev: list[SupervisorEvent], *, stop: bool = False,
+             land_now: bool = False, seq_phase: Phase | None = None, seq_changed: bool = False) -> Decision:
+        self.phase = FlightPhase.OVER
+        self.outcome = outcome
+        self.law = None
+        self.land = land_now or (self.cfg.land and outcome not in (Outcome.OVERRIDE, Outcome.LINK_LOST,
+                                                                   Outcome.INTERRUPTED))
+        if outcome == Outcome.OVERRIDE:
+            self.land = False
+        self.events.extend(ev)
+        self._final = Decision(FlightPhase.OVER, None, _NO_REF, _NO_INJ, self.hold, handback=not stop, stop=stop,
+                               land=self.land, outcome=outcome, events=tuple(ev), seq_phase=seq_phase,
+                               seq_changed=seq_changed, experiment_elapsed_s=self.experiment_elapsed(now))
+        # later calls get the same decision without the events and actions (done once)
+        self._after = replace(self._final, events=(), seq_changed=False, handback=False, stop=False)
+        return self._final
+
+    def final(self) -> Decision | None:
+        """The decision that ended the flight (None while it goes on)."""
+        return self._final
+
+
+def _soft_active(s: SafetyInput, lim: SafetyLimits) -> bool:
+    vs = s.state
+    tilt = math.acos(max(-1.0, min(1.0, math.cos(vs.roll_rad) * math.cos(vs.pitch_rad))))
+    rate = math.sqrt(vs.p_rad_s ** 2 + vs.q_rad_s ** 2 + vs.r_rad_s ** 2)
+    speed = math.sqrt(vs.vx_m_s ** 2 + vs.vy_m_s ** 2 + vs.vz_m_s ** 2)
+    return tilt > lim.tilt_soft_rad or rate > lim.rate_soft_rad_s or speed > lim.speed_soft_m_s
