@@ -139,6 +139,18 @@ def test_param_value_px4_bytewise_integers() -> None:
     assert cast.value == pytest.approx(as_float)
 
 
+def test_actuator_output_status_keeps_the_first_active_outputs() -> None:
+    # PX4 fills `active` with actuator_outputs.noutputs (a count): 4 motors -> 4 values
+    v = vehicle()
+    vals = [0.25, 0.5, 0.75, 1.0] + [9.0] * 28
+    data = frame(v, v.actuator_output_status_encode(123456789, 4, vals))
+    (a,) = Codec().decode(data, 7)
+    assert isinstance(a, M.ActuatorOutputs)
+    assert (a.time_usec, a.active, a.outputs, a.rx_time_ns) == (123456789, 4, (0.25, 0.5, 0.75, 1.0), 7)
+    (z,) = Codec().decode(frame(v, v.actuator_output_status_encode(1, 0, [0.0] * 32)), 8)
+    assert isinstance(z, M.ActuatorOutputs) and z.outputs == ()
+
+
 def test_untyped_known_and_unknown_ids_come_as_raw() -> None:
     v = vehicle()
     gps = frame(v, v.gps_raw_int_encode(1, 3, 1, 2, 3, 4, 5, 6, 7, 8))

@@ -19,6 +19,15 @@ faults (times in simulated seconds, LINK = offboard|gcs|all, default offboard):
   loss:PCT[:LINK]  delay:MS[:LINK]  drop:START_S:DURATION_S[:LINK]  corrupt:PCT[:LINK]
   battery_sag:T_S:PCT  gust:T_S:SPEED_M_S:DURATION_S[:FROM_DEG]  mode_switch:T_S:MODE
 wind: SPEED_M_S[@FROM_DEG][,turb=SIGMA_M_S], e.g. 3@270
+
+vehicles (--vehicle):
+  antx       the identified ANT-X model (--model, default configs/models/antx.yaml); --mismatch
+             draws every derivative from N(value, (SIGMAS*sigma)^2)
+  sih_quadx  PX4 SIH's default quadrotor (airframe 10040) as physics: 1 kg, 4 x 5 N rotors on
+             0.2 m arms, 50 ms motors, PX4 default rate loop, MPC_THR_HOVER 0.5; its PX4 streams
+             ATTITUDE at most ~230 Hz, LOCAL_POSITION_NED ~130 Hz, ignores
+             SET_ACTUATOR_CONTROL_TARGET. --mismatch scales mass, inertia, SIH_T_MAX and
+             SIH_T_TAU by 1 + SIGMAS * 5 % * N(0, 1) each. --model is an error.
 """
 
 
@@ -49,7 +58,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="PX4-like quadrotor emulator: the identified ANT-X model behind PX4's MAVLink "
                     "interface, modes, arming and offboard rules. Runs until SIGINT/SIGTERM.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", metavar="PATH", help="model YAML (default: configs/models/antx.yaml)")
+    p.add_argument("--vehicle", choices=("antx", "sih_quadx"), default="antx",
+                   help="emulated vehicle (default antx; see below)")
+    p.add_argument("--model", metavar="PATH",
+                   help="antx vehicle: model YAML (default: configs/models/antx.yaml)")
     p.add_argument("--lockstep", action="store_true",
                    help="step physics only when the controller answers (deterministic, as fast as possible)")
     p.add_argument("--rate", type=float, default=250.0, metavar="HZ", help="physics rate (default 250)")
@@ -90,10 +102,12 @@ def run(args: argparse.Namespace) -> int:
             parse_wind(args.wind)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    if args.vehicle == "sih_quadx" and args.model:
+        raise UsageError("--model sets the antx vehicle's truth; sih_quadx is physics")
     if not (0.01 <= args.lockstep_timeout <= 60):
         raise UsageError("--lockstep-timeout must be in [0.01, 60] s")
     cfg = EmulatorConfig(
-        model_path=args.model, lockstep=args.lockstep, rate_hz=args.rate, seed=args.seed,
+        model_path=args.model, vehicle=args.vehicle, lockstep=args.lockstep, rate_hz=args.rate, seed=args.seed,
         mismatch_sigmas=args.mismatch, wind=args.wind, faults=tuple(args.fault),
         offboard_port=args.offboard_port, gcs_port=args.gcs_port,
         bind_offboard_port=args.bind_offboard_port, bind_gcs_port=args.bind_gcs_port,

@@ -45,6 +45,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log-dir", type=Path, metavar="DIR", help="flight log directory (default logs/)")
     p.add_argument("--json", action="store_true", help="print one JSON summary at the end instead of the live display")
     g = p.add_argument_group("bundled emulator (ignored with --connect)")
+    g.add_argument("--vehicle", choices=("antx", "sih_quadx"),
+                   help="emulated vehicle (default antx; see `antx-offboard emulate --help`)")
     g.add_argument("--seed", type=int, default=1, help="emulator noise seed (default 1)")
     g.add_argument("--mismatch", type=float, metavar="SIGMAS", help="fly a model perturbed by this many sigmas")
     g.add_argument("--wind", metavar="SPEC", help="emulator wind spec (see `antx-offboard emulate --help`)")
@@ -84,6 +86,8 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError(f"--altitude: {altitude:g} m is outside 0.5..50 m")
     log_dir = args.log_dir if args.log_dir is not None else Path(cfg.log.dir)
     emulator_args: list[str] = ["--seed", str(args.seed)]
+    if args.vehicle is not None:
+        emulator_args += ["--vehicle", args.vehicle]
     if args.mismatch is not None:
         emulator_args += ["--mismatch", str(args.mismatch)]
     if args.wind:

@@ -12,7 +12,10 @@ Per link (PX4 SITL: "offboard" = the onboard-mode instance bound to 14580 sendin
 - The peer is learned from the last valid packet (PX4 udp: answer whoever talks to it); until
   then packets go to the link's default remote address.
 - Streams at PX4's default rates for the link's mode; SET_MESSAGE_INTERVAL per link, up to the
-  physics rate; REQUEST_MESSAGE one-shots.
+  physics rate and the vehicle's per-stream cap (``VehicleKind.stream_max_hz``); REQUEST_MESSAGE
+  one-shots. On vehicles without it (sih_quadx, PX4 >= 1.14) SET_MESSAGE_INTERVAL for
+  ACTUATOR_CONTROL_TARGET is answered MAV_RESULT_FAILED and SET_ACTUATOR_CONTROL_TARGET is
+  ignored (counted as rejected).
 - Forwarding like PX4 with ``-f`` (Mavlink::forward_message): a message received on one link is
   re-sent verbatim on the other unless it is addressed to this autopilot exactly.
 - Faults: loss, delay (simulated time), drop window, byte corruption, both directions.
@@ -113,8 +116,10 @@ def _summary(values: deque) -> dict[str, float] | None:
 class Link:
     """One MAVLink instance (a UDP port pair in the server)."""
 
-    def __init__(self, name: str, mode: str, default_remote: tuple[str, int], dt: float) -> None:
+    def __init__(self, name: str, mode: str, default_remote: tuple[str, int], dt: float,
+                 max_hz: dict[str, float] | None = None) -> None:
         self.name = name
+        self.max_hz = dict(max_hz or {})     # stream -> cap [Hz] (the vehicle's PX4)
         self.mode = mode
         self.default_remote = default_remote
         self.peer: tuple[str, int] | None = None
@@ -148,6 +153,9 @@ class Link:
             self.streams.pop(name, None)
             return
         interval_s = max(self.dt, interval_s)
+        cap = self.max_hz.get(name)
+        if cap:
+            interval_s = max(interval_s, 1.0 / cap)
         entry = self.streams.get(name)
         if entry is None:
             self.streams[name] = entry = [interval_s, t_s]
@@ -173,8 +181,9 @@ class EmulatorCore:
         self.vehicle = vehicle
         self.geo = geo
         dt = vehicle.dt
-        self.links = {"offboard": Link("offboard", "onboard", offboard_remote, dt),
-                      "gcs": Link("gcs", "normal", gcs_remote, dt)}
+        caps = dict(vehicle.kind.stream_max_hz)
+        self.links = {"offboard": Link("offboard", "onboard", offboard_remote, dt, caps),
+                      "gcs": Link("gcs", "normal", gcs_remote, dt, caps)}
         self.forwarding = forwarding
         self.fault_rng = random.Random(seed * 7919 + 17)
         self.outbox: list[tuple[str, bytes, tuple[str, int], bool]] = []
@@ -423,6 +432,9 @@ class EmulatorCore:
         if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return v.rtl()
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            if (v.kind.refuse_actuator_control_target_stream and math.isfinite(p[0])
+                    and int(p[0]) == M.MAVLINK_MSG_ID_ACTUATOR_CONTROL_TARGET):
+                return Result.FAILED
             name = MSG_IDS.get(int(p[0])) if math.isfinite(p[0]) else None
             if name is None or name == "AUTOPILOT_VERSION":
                 return Result.DENIED
@@ -472,6 +484,9 @@ class EmulatorCore:
             sample_ms = msg.time_boot_ms
         else:
             sp = None
+            if not v.kind.actuator_control_target:
+                st.setpoints_rejected += 1          # PX4 >= 1.14: no handler, ignored
+                return
             if msg.group_mlx == 0:
                 c = msg.controls
                 vals = (c[0], c[1], c[2], c[3])

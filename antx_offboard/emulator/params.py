@@ -10,7 +10,7 @@ import math
 import struct
 from dataclasses import dataclass
 
-__all__ = ["Param", "ParamServer", "REAL32", "INT32", "default_params"]
+__all__ = ["Param", "ParamServer", "REAL32", "INT32", "default_params", "rotor_params", "sih_params"]
 
 INT32 = 6    # MAV_PARAM_TYPE_INT32
 REAL32 = 9   # MAV_PARAM_TYPE_REAL32
@@ -89,6 +89,22 @@ def default_params(hover_thrust: float) -> list[Param]:
         Param("MAV_TYPE", 2, i, 0, 30),
         Param("SYS_AUTOSTART", 4001, i, 0, 9999999),
     ]
+
+
+def rotor_params(ca: dict[str, float]) -> list[Param]:
+    """CA_ROTOR_COUNT (INT32) and CA_ROTORn_PX/PY/KM/CT (REAL32), from ``sim.allocation.rotor_params``."""
+    out = []
+    for name, value in ca.items():
+        if name == "CA_ROTOR_COUNT":
+            out.append(Param(name, value, INT32, 0, 12))
+        else:
+            out.append(Param(name, value, REAL32))
+    return out
+
+
+def sih_params(sih: dict[str, float]) -> list[Param]:
+    """SIH_* (REAL32) as served by SIH SITL (``QuadXParams.sih_params``)."""
+    return [Param(name, value, REAL32, 0.0) for name, value in sih.items()]
 
 
 class ParamServer:

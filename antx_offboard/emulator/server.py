@@ -40,14 +40,17 @@ from typing import Any, Callable
 from ..errors import ConfigError, LinkError, UsageError
 from ..model import Model, load_model
 from ..paths import default_model_path
+from ..sim import Plant, QuadXParams, QuadXPlant
+from ..sim.allocation import rotor_params
 from ..sim.wind import Wind, WindParams
 from .core import EmulatorCore
 from .faults import Fault, parse_fault, parse_wind
-from .params import ParamServer, default_params
+from .params import ParamServer, default_params, sih_params
+from .params import rotor_params as rotor_params_list
 from .streams import GeoRef
 from .vehicle import Vehicle, VehicleConfig
 
-__all__ = ["Emulator", "EmulatorConfig", "EmulatorThread", "build_core"]
+__all__ = ["VEHICLES", "Emulator", "EmulatorConfig", "EmulatorThread", "build_core", "vehicle_params"]
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)      # PX4 SITL's default home
 _MTU = 1400                                       # bytes per datagram when batching
@@ -56,6 +59,7 @@ _MTU = 1400                                       # bytes per datagram when batc
 @dataclass(frozen=True)
 class EmulatorConfig:
     model_path: str | None = None
+    vehicle: str = "antx"               # antx | sih_quadx
     lockstep: bool = False
     rate_hz: float = 250.0
     seed: int = 0
@@ -77,26 +81,63 @@ class EmulatorConfig:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def _load(cfg: EmulatorConfig) -> tuple[Model, WindParams, list[Fault]]:
+#: ``--vehicle`` names (``vehicle.KINDS``).
+VEHICLES = ("antx", "sih_quadx")
+
+
+def _load(cfg: EmulatorConfig) -> tuple[Model | None, Plant | None, WindParams, list[Fault]]:
+    """(model, None) for antx, (None, plant) for the physical vehicles; wind, faults."""
     if cfg.rate_hz < 50 or cfg.rate_hz > 4000:
         raise UsageError(f"--rate must be in [50, 4000] Hz, got {cfg.rate_hz:g}")
     if cfg.mismatch_sigmas < 0 or cfg.mismatch_sigmas > 10:
         raise UsageError(f"--mismatch must be in [0, 10] sigmas, got {cfg.mismatch_sigmas:g}")
+    if cfg.vehicle not in VEHICLES:
+        raise UsageError(f"--vehicle: unknown vehicle {cfg.vehicle!r} (antx, sih_quadx)")
     lat, lon, alt = cfg.home
     if not (-90 <= lat <= 90 and -180 <= lon <= 180):
         raise UsageError(f"--home {lat},{lon},{alt}: latitude/longitude out of range")
-    path = Path(cfg.model_path) if cfg.model_path else default_model_path()
-    model = load_model(path)
-    if cfg.mismatch_sigmas > 0:
-        import numpy as np
+    import numpy as np
 
-        model = model.perturbed(np.random.default_rng(cfg.seed), cfg.mismatch_sigmas)
+    model: Model | None = None
+    plant: Plant | None = None
+    if cfg.vehicle == "sih_quadx":
+        if cfg.model_path:
+            raise UsageError("--model sets the antx vehicle's truth; sih_quadx is physics")
+        qp = QuadXParams(dt_s=1.0 / cfg.rate_hz)
+        if cfg.mismatch_sigmas > 0:
+            # mass, Ixx, Iyy, Izz, T_MAX, T_TAU each ~ N(value, (SIGMAS * 5 %)^2), seeded
+            qp = qp.perturbed(np.random.default_rng(cfg.seed), cfg.mismatch_sigmas)
+        plant = QuadXPlant(qp)
+    else:
+        path = Path(cfg.model_path) if cfg.model_path else default_model_path()
+        model = load_model(path)
+        if cfg.mismatch_sigmas > 0:
+            model = model.perturbed(np.random.default_rng(cfg.seed), cfg.mismatch_sigmas)
     try:
         wind = parse_wind(cfg.wind) if cfg.wind else WindParams()
         faults = [parse_fault(s) for s in cfg.faults]
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    return model, wind, faults
+    return model, plant, wind, faults
+
+
+def vehicle_params(model: Model | None, plant: Plant | None) -> ParamServer:
+    """PX4's parameters of the vehicle: the common set, CA_ROTOR* geometry, SIH_* for SIH.
+
+    antx: MPC_THR_HOVER is the model's own hover thrust, CA_ROTOR* the nominal quad-X its
+    ACTUATOR_OUTPUT_STATUS is mixed with. sih_quadx: PX4's defaults (MPC_THR_HOVER 0.5,
+    SYS_AUTOSTART 10040, CA_ROTOR* of airframe 10040) and the nominal SIH_* values (with
+    ``--mismatch`` the physics differs from them, as a real airframe differs from its file).
+    """
+    ca = rotor_params()
+    if plant is not None and isinstance(plant, QuadXPlant):
+        plist = default_params(0.5) + rotor_params_list(ca) + sih_params(QuadXParams().sih_params())
+        ps = ParamServer(plist)
+        ps.get("SYS_AUTOSTART").value = 10040          # type: ignore[union-attr]
+        ps.get("MPC_THR_HOVER").value = 0.5            # type: ignore[union-attr]
+        return ps
+    assert model is not None
+    return ParamServer(default_params(model.hover_thrust) + rotor_params_list(ca))
 
 
 def build_core(cfg: EmulatorConfig, offboard_remote: tuple[str, int] | None = None,
@@ -104,11 +145,11 @@ def build_core(cfg: EmulatorConfig, offboard_remote: tuple[str, int] | None = No
     """The transport-free core for ``cfg`` (tests can drive it without sockets)."""
     import random
 
-    model, wind_params, faults = _load(cfg)
+    model, plant, wind_params, faults = _load(cfg)
     wind = Wind(wind_params, random.Random(cfg.seed * 31 + 7))
-    params = ParamServer(default_params(model.hover_thrust))
+    params = vehicle_params(model, plant)
     vehicle = Vehicle(model, VehicleConfig(rate_hz=cfg.rate_hz, seed=cfg.seed, ekf_init_s=cfg.ekf_init_s),
-                      wind, params)
+                      wind, params, plant=plant)
     core = EmulatorCore(vehicle, GeoRef(*cfg.home, epoch_us=epoch_us),
                         offboard_remote or (cfg.host, cfg.offboard_port),
                         gcs_remote or (cfg.host, cfg.gcs_port), seed=cfg.seed, forwarding=cfg.forwarding)
@@ -177,7 +218,7 @@ class Emulator:
                 "event": "ready", "pid": os.getpid(),
                 "offboard": {"bind": [cfg.host, self.ports["offboard"]], "remote": list(self.core.links["offboard"].default_remote)},
                 "gcs": {"bind": [cfg.host, self.ports["gcs"]], "remote": list(self.core.links["gcs"].default_remote)},
-                "lockstep": cfg.lockstep, "rate_hz": cfg.rate_hz, "seed": cfg.seed,
+                "lockstep": cfg.lockstep, "rate_hz": cfg.rate_hz, "seed": cfg.seed, "vehicle": cfg.vehicle,
             }))
         self.ready.set()
 

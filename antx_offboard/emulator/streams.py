@@ -136,7 +136,7 @@ def _ned_to_body(v: Vehicle, n: float, e: float, d: float) -> tuple[float, float
 def highres_imu(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
     s = v.measured
     a = v.accel_ned
-    g = v.model.g
+    g = v.plant.g
     fx, fy, fz = _ned_to_body(v, a[0], a[1], a[2] - g)
     mx, my, mz = _ned_to_body(v, *MAG_NED)
     alt = geo.amsl(v.truth.z_m)
@@ -212,21 +212,27 @@ def gps_raw_int(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
                                          int(round(vel * 100)), cog, 12, alt_mm, 500, 800, 200, 0, 0)
 
 
-_MIX = ((-1.0, 1.0, 1.0), (1.0, -1.0, 1.0), (1.0, 1.0, -1.0), (-1.0, -1.0, -1.0))   # PX4 quad x
-
-
 def servo_output_raw(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
-    ps = v.plant.state
-    out = []
-    for r, p, y in _MIX:
-        if not v.armed:
-            out.append(900)
-            continue
-        m = ps.a_thrust + 0.25 * (r * ps.a_roll + p * ps.a_pitch + y * ps.a_yaw)
-        out.append(int(1000 + 1000 * min(1.0, max(0.0, m))))
+    """The motor commands of ACTUATOR_OUTPUT_STATUS as PWM: 1000 + 1000 u [us], 900 disarmed."""
+    if v.armed:
+        out = [int(1000 + 1000 * u) for u in v.plant.motor_outputs()]
+    else:
+        out = [900] * 4
+    out = (out + [0] * 4)[:4]
     t32 = v.t_us & 0xFFFFFFFF
     return M.MAVLink_servo_output_raw_message(t32, 0, out[0], out[1], out[2], out[3], 0, 0, 0, 0,
                                               0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def actuator_output_status(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    """PX4's ACTUATOR_OUTPUT_STATUS (streams/ACTUATOR_OUTPUT_STATUS.hpp): the actuator_outputs
+    topic, ``active`` = its number of outputs (a count, as PX4 fills it), ``actuator[i]`` the
+    outputs. Here: the 4 motor commands u in [0, 1] (dimensionless, 0 = stopped, 1 = full
+    thrust) as allocated, before the motor lag, the values SIH reads as motor inputs;
+    0 while disarmed."""
+    u = list(v.plant.motor_outputs()) if v.armed else [0.0] * 4
+    n = len(u)
+    return M.MAVLink_actuator_output_status_message(v.t_us, n, u + [0.0] * (32 - n))
 
 
 def vfr_hud(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
@@ -259,7 +265,8 @@ BUILDERS: dict[str, Builder] = {
     "GLOBAL_POSITION_INT": global_position_int, "LOCAL_POSITION_NED": local_position_ned,
     "ODOMETRY": odometry, "ALTITUDE": altitude, "ATTITUDE_TARGET": attitude_target,
     "BATTERY_STATUS": battery_status, "HOME_POSITION": home_position, "GPS_RAW_INT": gps_raw_int,
-    "SERVO_OUTPUT_RAW": servo_output_raw, "VFR_HUD": vfr_hud, "SYSTEM_TIME": system_time,
+    "SERVO_OUTPUT_RAW": servo_output_raw, "ACTUATOR_OUTPUT_STATUS": actuator_output_status,
+    "VFR_HUD": vfr_hud, "SYSTEM_TIME": system_time,
     "AUTOPILOT_VERSION": autopilot_version,
 }
 

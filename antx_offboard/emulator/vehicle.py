@@ -22,6 +22,13 @@ where the behaviour comes from (PX4 v1.14 sources):
   the Position fallback with the RC-loss action), so manual modes can run: POSCTL and AUTO
   modes hold position, ALTCTL altitude, STABILIZED/MANUAL level attitude with hover thrust,
   ACRO zero rates.
+- Vehicles (``KINDS``): ``antx``, the identified ANT-X model (``sim.Plant``), and ``sih_quadx``,
+  PX4 SIH's default quadrotor as physics (``sim.QuadXPlant``). They differ in their plant and
+  parameters and in what their PX4 does: on sih_quadx (PX4 >= 1.14, measured on SIH SITL)
+  ATTITUDE streams at most about 230 Hz and LOCAL_POSITION_NED about 130 Hz whatever is
+  requested, SET_ACTUATOR_CONTROL_TARGET is ignored (PX4 1.14 dropped it) and a
+  SET_MESSAGE_INTERVAL for ACTUATOR_CONTROL_TARGET fails; the antx vehicle keeps the emulator's
+  earlier behaviour (direct torque setpoints accepted, no stream caps).
 - AUTO.TAKEOFF climbs to MIS_TAKEOFF_ALT (or the command's altitude) at MPC_TKO_SPEED and
   switches to AUTO.LOITER within NAV_MC_ALT_RAD; AUTO.LAND descends at MPC_LAND_SPEED and
   auto-disarms after landing; AUTO.RTL climbs to RTL_RETURN_ALT, returns, lands.
@@ -32,6 +39,7 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass, field
+from typing import Mapping
 
 from ..model import Model
 from ..sim import NoiseParams, Plant, PlantParams, RateGains, measure
@@ -41,7 +49,7 @@ from ..state import VehicleState
 from .modes import Mode
 from .params import ParamServer, default_params
 
-__all__ = ["Setpoint", "Vehicle", "VehicleConfig", "Result", "Severity"]
+__all__ = ["KINDS", "Setpoint", "Vehicle", "VehicleConfig", "VehicleKind", "Result", "Severity"]
 
 
 class Result:
@@ -73,6 +81,26 @@ _PREVENT_ARMING = (Mode.AUTO_LAND, Mode.AUTO_RTL)
 
 
 @dataclass(frozen=True)
+class VehicleKind:
+    """What differs between the emulated vehicles beyond their plant."""
+
+    name: str
+    #: stream -> the most its PX4 sends [Hz], whatever SET_MESSAGE_INTERVAL asks
+    stream_max_hz: Mapping[str, float] = field(default_factory=dict)
+    #: SET_ACTUATOR_CONTROL_TARGET honoured as a torque setpoint (PX4 < 1.14)
+    actuator_control_target: bool = True
+    #: SET_MESSAGE_INTERVAL(ACTUATOR_CONTROL_TARGET) answered FAILED (PX4 >= 1.14 has no stream)
+    refuse_actuator_control_target_stream: bool = False
+
+
+KINDS: dict[str, VehicleKind] = {
+    "antx": VehicleKind("antx"),
+    "sih_quadx": VehicleKind("sih_quadx", {"ATTITUDE": 230.0, "LOCAL_POSITION_NED": 130.0},
+                             actuator_control_target=False, refuse_actuator_control_target_stream=True),
+}
+
+
+@dataclass(frozen=True)
 class VehicleConfig:
     rate_hz: float = 250.0                  # physics rate [Hz]
     seed: int = 0
@@ -101,17 +129,25 @@ class Setpoint:
 class Vehicle:
     """One emulated PX4 quadrotor. Time advances only through ``step()``."""
 
-    def __init__(self, model: Model, config: VehicleConfig | None = None,
-                 wind: Wind | None = None, params: ParamServer | None = None) -> None:
+    def __init__(self, model: Model | None, config: VehicleConfig | None = None,
+                 wind: Wind | None = None, params: ParamServer | None = None,
+                 plant: Plant | None = None) -> None:
+        """``model``: the antx vehicle's truth; ``plant``: any other plant (e.g. ``QuadXPlant``,
+        then ``model`` is None), stepped at ``config.rate_hz``."""
         self.cfg = config or VehicleConfig()
         self.model = model
         self.dt = 1.0 / self.cfg.rate_hz
-        self.params = params or ParamServer(default_params(model.hover_thrust))
-        self.plant = Plant(model, PlantParams(dt_s=self.dt))
+        if plant is None:
+            if model is None:
+                raise ValueError("Vehicle needs a model or a plant")
+            plant = Plant(model, PlantParams(dt_s=self.dt))
+        self.plant = plant
+        self.kind = KINDS[plant.kind]
+        self.params = params or ParamServer(default_params(plant.hover_thrust))
         self.wind = wind or Wind()
         self.rng = random.Random(self.cfg.seed)
         self._params_version = -1
-        self.gains = CascadeGains(hover_thrust=model.hover_thrust)
+        self.gains = CascadeGains(hover_thrust=plant.hover_thrust)
         self.posctl = PositionControl(self.gains)
         self._apply_params()
         # commander state
@@ -218,7 +254,7 @@ class Vehicle:
             z_vel_p=p["MPC_Z_VEL_P_ACC"], z_vel_i=p["MPC_Z_VEL_I_ACC"], z_vel_d=p["MPC_Z_VEL_D_ACC"],
             xy_vel_max=p["MPC_XY_VEL_MAX"], z_vel_max_up=p["MPC_Z_VEL_MAX_UP"], z_vel_max_dn=p["MPC_Z_VEL_MAX_DN"],
             tilt_max=d2r(p["MPC_TILTMAX_AIR"]), thr_min=p["MPC_THR_MIN"], thr_max=p["MPC_THR_MAX"],
-            hover_thrust=p["MPC_THR_HOVER"], g=self.model.g)
+            hover_thrust=p["MPC_THR_HOVER"], g=self.plant.g)
         self.posctl.gains = self.gains
 
     # ------------------------------------------------------------------ arming
@@ -405,7 +441,7 @@ class Vehicle:
 
     def _battery(self, dt: float) -> None:
         thrust = self.plant.state.a_thrust if self.armed else 0.0
-        hover = self.model.hover_thrust
+        hover = self.plant.hover_thrust
         frac = (thrust / hover) ** 1.5 if thrust > 0 else 0.0
         drain = 100.0 * frac * dt / self.cfg.endurance_s
         self.battery_pct = max(0.0, self.battery_pct - drain)

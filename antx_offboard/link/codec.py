@@ -292,6 +292,12 @@ def _ping(m: Any, env: dict[str, Any]) -> M.Message:
                   target_component=m.target_component, **env)
 
 
+def _actuator_output_status(m: Any, env: dict[str, Any]) -> M.Message:
+    n = max(0, min(int(m.active), len(m.actuator)))       # PX4: active = number of outputs
+    return M.ActuatorOutputs(time_usec=m.time_usec, active=m.active,
+                             outputs=tuple(float(x) for x in m.actuator[:n]), **env)
+
+
 _Decoder = Callable[[Any, dict[str, Any]], M.Message]
 _DECODERS: dict[int, _Decoder] = {
     M.Heartbeat.msg_id: _heartbeat,
@@ -308,6 +314,7 @@ _DECODERS: dict[int, _Decoder] = {
     M.AutopilotVersion.msg_id: _autopilot_version,
     M.Timesync.msg_id: _timesync,
     M.Ping.msg_id: _ping,
+    M.ActuatorOutputs.msg_id: _actuator_output_status,
     # PARAM_VALUE and STATUSTEXT need codec state: handled in Codec._typed.
 }
 

@@ -27,6 +27,7 @@ from . import px4_mode
 from ..state import quat_to_euler
 
 __all__ = [
+    "ActuatorOutputs",
     "Attitude",
     "AttitudeQuaternion",
     "AttitudeTarget",
@@ -489,3 +490,21 @@ class Ping(Message):
     ping_seq: int = 0
     target_system: int = 0
     target_component: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ActuatorOutputs(Message):
+    """ACTUATOR_OUTPUT_STATUS (375): PX4's ``actuator_outputs`` topic.
+
+    ``active``: the number of outputs, as PX4 fills it (streams/ACTUATOR_OUTPUT_STATUS.hpp sets
+    ``active = actuator_outputs.noutputs``, a count, though the field is named like a mask);
+    ``outputs``: the first ``active`` values (at most 32), in the output driver's units. On SIH
+    and the bundled emulator these are the motor commands u in [0, 1] (0 stopped, 1 full
+    thrust) as allocated, before the motor dynamics; a PWM driver would carry microseconds.
+    ``time_usec`` [us] is the vehicle's time stamp of the sample.
+    """
+
+    msg_id: ClassVar[int] = 375
+    time_usec: int = 0
+    active: int = 0
+    outputs: tuple[float, ...] = ()

@@ -1,4 +1,5 @@
-"""The plant: identified ANT-X model in nonlinear rigid-body kinematics. Pure, fixed-step.
+"""The plants: identified ANT-X model in nonlinear rigid-body kinematics (``plant``), and PX4
+SIH's default quad-X as physics (``quadx``). Pure, fixed-step, one interface.
 
 One plant, three users: the core's closed-loop tests, the emulator, the analysis campaigns.
 """
@@ -12,5 +13,7 @@ from .plant import (
     RateLoop,
     measure,
 )
+from .quadx import QuadXParams, QuadXPlant, QuadXState
 
-__all__ = ["NoiseParams", "Plant", "PlantParams", "PlantState", "RateGains", "RateLoop", "measure"]
+__all__ = ["NoiseParams", "Plant", "PlantParams", "PlantState", "QuadXParams", "QuadXPlant", "QuadXState",
+           "RateGains", "RateLoop", "measure"]

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, replace
 
 from ..model import Model
 from ..state import VehicleState, euler_to_quat, quat_to_euler
+from .allocation import QUADX_10040, allocation_matrix, mix
 
 __all__ = ["NoiseParams", "Plant", "PlantParams", "PlantState", "RateGains", "RateLoop", "measure"]
 
@@ -125,8 +126,15 @@ class RateLoop:
         return out[0], out[1], out[2]
 
 
+#: Nominal quad-X allocation for the ANT-X's motor outputs (the thesis gives no geometry: PX4's
+#: square X of airframe 10040, which only fixes signs and PX4's normalization).
+_ANTX_MIX = tuple(tuple(float(x) for x in row) for row in allocation_matrix(QUADX_10040))
+
+
 class Plant:
     """The identified vehicle. ``step_*`` advance one fixed step of ``params.dt_s``."""
+
+    kind = "antx"
 
     def __init__(self, model: Model, params: PlantParams | None = None,
                  state: PlantState | None = None) -> None:
@@ -140,6 +148,14 @@ class Plant:
                    v["N_r"], v["N_d"], v["Z_w"], v["Z_d"], model.g)
         self._lag = 1.0 - math.exp(-self.params.dt_s / self.params.actuator_tau_s)
         self.hover_thrust = model.hover_thrust
+        self.g = model.g
+        self.command = (0.0, 0.0, 0.0, 0.0)   # last (roll, pitch, yaw, thrust), clipped
+
+    def motor_outputs(self) -> tuple[float, ...]:
+        """Motor commands in [0, 1]: the last commanded torques/thrust (before the actuator lag)
+        through PX4's allocation of a nominal quad-X (``allocation.QUADX_10040``)."""
+        r, p, y, t = self.command
+        return mix(_ANTX_MIX, r, p, y, t)
 
     # ------------------------------------------------------------------ inputs
 
@@ -190,6 +206,7 @@ class Plant:
     def _step(self, roll: float, pitch: float, yaw: float, thrust: float,
               wind_ned: tuple[float, float, float]) -> None:
         s, dt, k = self.state, self.params.dt_s, self._lag
+        self.command = (roll, pitch, yaw, thrust)
         s.a_roll += (roll - s.a_roll) * k
         s.a_pitch += (pitch - s.a_pitch) * k
         s.a_yaw += (yaw - s.a_yaw) * k
@@ -267,6 +284,7 @@ class Plant:
         s.u = s.v = s.w = s.p = s.q = s.r = 0.0
         s.a_roll = s.a_pitch = s.a_yaw = 0.0
         s.a_thrust = self.hover_thrust
+        self.command = (0.0, 0.0, 0.0, self.hover_thrust)
         s.landed = False
         self.set_attitude(0.0, 0.0, yaw)
         self.rate_loop.reset()
