@@ -24,3 +24,20 @@ directional:             # x = [r, psi], u = delta_dir         (Table 3, time do
 vertical:                # x = [w], u = delta_vert (w positive down)  (Table 4, time domain, PRBS)
   Z_w: {value: -0.615141, unit: 1/s,          sigma_pct: 1.9633}
   Z_d: {value: -23.748,   unit: m/s^2,        sigma_pct: 0.3948}
+# PX4's closed rate loop on the ANT-X emulator (sim.Plant, its default PX4 rate loop, gains
+# below), first order + delay fitted to a 0.3 rad/s rate step at hover by bench/fit_rate_loop.py.
+# Not identified in the thesis; sigma_pct nominal. Yaw is poorly described by a unity-gain first
+# order: the strong N_r damping leaves a P-only DC gain of 0.74 that the integrator closes slowly.
+rate_loop:
+  roll:                  # fit window 0.6 s, rms error 5.4 % of the step
+    tau_s:   {value: 0.0201, unit: s, sigma_pct: 10}
+    delay_s: {value: 0.0069, unit: s, sigma_pct: 20}
+  pitch:                 # fit window 0.6 s, rms error 3.2 % of the step
+    tau_s:   {value: 0.0216, unit: s, sigma_pct: 10}
+    delay_s: {value: 0.0076, unit: s, sigma_pct: 20}
+  yaw:                   # fit window 1.5 s, rms error 18 % of the step
+    tau_s:   {value: 0.0929, unit: s, sigma_pct: 10}
+    delay_s: {value: 0.0, unit: s, sigma_pct: 20}
+  gains: {MC_ROLLRATE_P: 0.15, MC_ROLLRATE_I: 0.2, MC_ROLLRATE_D: 0.003, MC_ROLLRATE_K: 1.0,
+          MC_PITCHRATE_P: 0.15, MC_PITCHRATE_I: 0.2, MC_PITCHRATE_D: 0.003, MC_PITCHRATE_K: 1.0,
+          MC_YAWRATE_P: 0.2, MC_YAWRATE_I: 0.1, MC_YAWRATE_D: 0.0, MC_YAWRATE_K: 1.0}
