@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
-__all__ = ["TrackingMetrics", "percentile", "tracking_metrics"]
+__all__ = ["TrackingMetrics", "axis_samples", "percentile", "tracking_metrics"]
 
 
 def percentile(values: Sequence[float], pct: float) -> float:
@@ -102,3 +102,24 @@ def tracking_metrics(t: Sequence[float], command: Sequence[float], filtered: Seq
         if t10 is not None and t90 is not None:
             rise = t90 - t10
     return TrackingMetrics(rms, 100.0 * overshoot, rise)
+
+
+def axis_samples(channel: str, ref: Any, reference: Mapping[str, float], vs: Any,
+                 hold_yaw_rad: float) -> tuple[float, float, float]:
+    """(command, filtered command, measured) of a reference doublet's axis at one tick.
+
+    ``ref``: the experiment's Reference; ``reference``: the law's ``/reference`` record
+    (``u_f_m_s``, ``yaw_f_rad``, ...); ``vs``: the VehicleState; yaw relative to the hold yaw.
+    """
+    u, v, w = vs.body_velocity
+    if channel == "u":
+        return ref.u_m_s, reference["u_f_m_s"], u
+    if channel == "v":
+        return ref.v_m_s, reference["v_f_m_s"], v
+    if channel == "w":
+        return ref.w_m_s, reference["w_f_m_s"], w
+    return (ref.yaw_offset_rad, _wrap(reference["yaw_f_rad"] - hold_yaw_rad), _wrap(vs.yaw_rad - hold_yaw_rad))
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi

@@ -31,6 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", type=Path, metavar="PATH", help="config YAML (default configs/default.yaml)")
     p.add_argument("--model", type=Path, metavar="PATH", help="model YAML (default configs/models/antx.yaml)")
     p.add_argument("--output", choices=("rates", "torque"), help="output stage (default from config: rates)")
+    p.add_argument("--controller", choices=("ndi", "baseline"),
+                   help="the law that flies the experiment (default from config controller.law: ndi); "
+                        "take-off and climb always fly under the baseline")
     p.add_argument("--rate", type=float, metavar="HZ", help="control rate [Hz] (default from config: 250)")
     p.add_argument("--takeoff", action=argparse.BooleanOptionalAction, default=None,
                    help="arm and climb under the controller (default: on for the bundled emulator, "
@@ -49,6 +52,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="emulated vehicle (default antx; see `antx-offboard emulate --help`)")
     g.add_argument("--seed", type=int, default=1, help="emulator noise seed (default 1)")
     g.add_argument("--mismatch", type=float, metavar="SIGMAS", help="fly a model perturbed by this many sigmas")
+    g.add_argument("--truth", type=Path, metavar="PATH",
+                   help="antx vehicle: the model YAML the emulator flies as its truth (default: --model)")
     g.add_argument("--wind", metavar="SPEC", help="emulator wind spec (see `antx-offboard emulate --help`)")
     g.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="emulator fault spec, repeatable (see `antx-offboard emulate --help`)")
@@ -64,6 +69,10 @@ def _run(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     model = load_model(args.model or default_model_path())
+    if args.truth is not None:
+        if args.vehicle == "sih_quadx":
+            raise UsageError("--truth sets the antx vehicle's model; sih_quadx is physics")
+        load_model(args.truth)   # a bad truth file fails here, with its name
     experiment = load_experiment(args.experiment)
     ctl = cfg.controller
     if args.output:
@@ -108,5 +117,8 @@ def _run(args: argparse.Namespace) -> int:
         json_output=args.json,
         emulator_args=tuple(emulator_args),
         command_line=" ".join(["antx-offboard", *sys.argv[1:]]),
+        law=args.controller or cfg.controller.law,
+        # the antx vehicle flies a model as its truth; sih_quadx is physics (no --model)
+        emulator_model=None if args.vehicle == "sih_quadx" else str(args.truth or args.model or default_model_path()),
     )
     return fly(opts)

@@ -17,6 +17,8 @@ Topics and who writes them (the daemon, one dict per message):
 ``/vehicle/attitude``       attitude and body rates from telemetry (ATTITUDE)
 ``/vehicle/local_position`` NED position/velocity and body velocity (LOCAL_POSITION_NED)
 ``/vehicle/status``         armed, PX4 mode, battery, landed state (HEARTBEAT, SYS_STATUS...)
+``/vehicle/params``         the vehicle parameters read at start (trim, gains, rotor geometry)
+``/vehicle/actuator_outputs`` motor outputs (ACTUATOR_OUTPUT_STATUS), for identification
 ``/reference``              velocity/yaw reference, raw and after the command filters
 ``/controller``             NDI pseudo-commands, integrators, saturation flags, outer-loop cmds
 ``/command``                what was sent to the vehicle (output stage) incl. the injection
@@ -40,6 +42,7 @@ from typing import Any
 
 __all__ = [
     "ALL_TOPICS",
+    "ACTUATOR_OUTPUTS",
     "ATTITUDE",
     "COMMAND",
     "CONTROLLER",
@@ -52,6 +55,7 @@ __all__ = [
     "MAVLINK_RX",
     "MAVLINK_TX",
     "MESSAGE_ENCODING",
+    "PARAMS",
     "PHASE",
     "RAW_TOPICS",
     "REFERENCE",
@@ -74,6 +78,8 @@ JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 ATTITUDE = "/vehicle/attitude"
 LOCAL_POSITION = "/vehicle/local_position"
 STATUS = "/vehicle/status"
+PARAMS = "/vehicle/params"
+ACTUATOR_OUTPUTS = "/vehicle/actuator_outputs"
 REFERENCE = "/reference"
 CONTROLLER = "/controller"
 COMMAND = "/command"
@@ -384,6 +390,32 @@ _schemas = [
         },
         kind=TopicKind.SUMMARY, short="summary",
         required=("experiment", "outcome", "duration_s"),
+    ),
+]
+
+_schemas += [
+    _topic(
+        PARAMS, "antx_offboard.VehicleParams", "Vehicle parameters",
+        "the vehicle's parameters read at start: hover thrust, PX4 controller gains, rotor geometry "
+        "(CA_ROTOR*), the parameters the baseline law and identification use; name -> value",
+        {
+            "t_s": _T_S,
+            "params": {"type": "object", "description": "PX4 parameter name -> value",
+                       "properties": {}, "additionalProperties": {"type": "number"}},
+        },
+        kind=TopicKind.EVENT, short="params",
+    ),
+    _topic(
+        ACTUATOR_OUTPUTS, "antx_offboard.ActuatorOutputs", "Actuator outputs",
+        "motor outputs as the vehicle reports them (ACTUATOR_OUTPUT_STATUS), active outputs only",
+        {
+            "t_s": _T_S,
+            "time_usec": _int("vehicle time stamp [us]"),
+            "active": _int("bitmask of the active outputs"),
+            "outputs": {"type": "array", "description": "output values of the active outputs, in order",
+                        "items": {"type": "number"}},
+        },
+        short="actuator_outputs",
     ),
 ]
 

@@ -12,8 +12,10 @@ latest 1.5 periods after the previous tick (counted as a deadline miss), so the 
 the newest sample with minimal latency and setpoints keep flowing when telemetry hiccups. In
 lockstep the daemon's clock is the vehicle's (time_boot), and the vehicle steps when we answer.
 
-Data flow per tick (DESIGN.md): telemetry -> state -> safety -> experiment phase -> controller
--> command -> link + log. Everything in that chain is the pure core; this module wires it.
+Data flow per tick (DESIGN.md): telemetry -> state -> supervisor (safety, experiment phase,
+which law flies) -> law -> loss-of-control guard -> command -> link + log. Everything in that
+chain is the pure core; this module holds no flight policy: it asks the supervisor
+(antx_offboard/supervisor) and carries out its decisions (engage, hand back, land).
 """
 
 from __future__ import annotations
@@ -32,23 +34,48 @@ from typing import Any
 
 from .. import __version__
 from ..config import Config
-from ..control import Controller, HoldPoint, Injection, Reference
+from ..control import Controller, HoldPoint, Injection, RatesCommand, Reference
+from ..control.baseline import BaselineController
 from ..errors import AntxError, LinkError
 from ..experiments import Experiment, Phase, Sequencer
 from ..flightlog.writer import FlightLog, flight_log_path
 from ..link import px4_mode
-from ..link.messages import Attitude, ExtendedSysState, Heartbeat, LocalPosition, SysStatus, BatteryStatus
+from ..link.messages import (
+    ActuatorOutputs,
+    Attitude,
+    BatteryStatus,
+    ExtendedSysState,
+    Heartbeat,
+    LocalPosition,
+    SysStatus,
+)
 from ..link.vehicle_link import LinkTimeout, MavLink
-from ..metrics import tracking_metrics
+from ..metrics import axis_samples, tracking_metrics
 from ..model import Model, model_to_dict
-from ..safety import Action, Latch, SafetyInput, apply_overrides, evaluate
+from ..safety import SafetyInput, apply_overrides
+from ..safety.guard import GuardSample
 from ..state import VehicleState
+from ..supervisor import OUTCOME_EXIT, Decision, Inputs, Law, Outcome, PolicyConfig, Supervisor
 from .embedded import EmbeddedEmulator
 from .stats import LoopStats
 
 __all__ = ["FlyOptions", "Daemon", "fly"]
 
-OUTCOME_EXIT = {"completed": 0, "aborted": 1, "override": 1, "link_lost": 1, "interrupted": 130, "error": 1}
+#: Event kinds that are safety events (logged on /safety/event, listed in the summary); the
+#: supervisor's other events (takeover, hold, flight_over) are told to the operator only.
+_NOT_SAFETY = frozenset({"takeover", "hold", "flight_over"})
+
+#: Vehicle parameters read at start and logged on /vehicle/params: the baseline law's gains
+#: (PX4 mc_pos_control, mc_att_control), the rate loop the model's rate_loop was identified
+#: with, and the rotor geometry identification inverts the motor outputs with.
+_PARAMS_READ = (
+    "MPC_THR_HOVER", "MPC_XY_P", "MPC_Z_P", "MPC_XY_VEL_P_ACC", "MPC_XY_VEL_I_ACC", "MPC_XY_VEL_D_ACC",
+    "MPC_Z_VEL_P_ACC", "MPC_Z_VEL_I_ACC", "MPC_Z_VEL_D_ACC", "MPC_TILTMAX_AIR", "MPC_THR_MIN", "MPC_THR_MAX",
+    "MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P", "MC_YAW_WEIGHT", "MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX",
+    *(f"MC_{ax}RATE_{k}" for ax in ("ROLL", "PITCH", "YAW") for k in ("P", "I", "D", "K")),
+    "CA_ROTOR_COUNT",
+    *(f"CA_ROTOR{i}_{k}" for i in range(4) for k in ("PX", "PY", "PZ", "KM", "CT")),
+)
 
 
 @dataclass(frozen=True)
@@ -67,6 +94,8 @@ class FlyOptions:
     emulator_args: tuple[str, ...] = ()
     command_line: str = ""
     display: bool = True
+    law: str = "ndi"                 # the law that flies the experiment: ndi | baseline
+    emulator_model: str | None = None  # bundled emulator, antx vehicle: its truth (model YAML)
 
 
 @dataclass
@@ -145,27 +174,29 @@ class Daemon:
         self.emulator: EmbeddedEmulator | None = None
         self.stop_event = asyncio.Event()
         self.done = asyncio.Event()
-        self.outcome: str | None = None
         self.stats = LoopStats(self.period_s)
         self.safety_limits = apply_overrides(self.cfg.safety, self.exp.limits)
-        self.latch = Latch()
         self.safety_events: list[dict[str, Any]] = []
-        self.events_log: list[str] = []
-        # control state
+        # the flight policy: all of it in the supervisor
+        self.sup = Supervisor(
+            PolicyConfig(law=opts.law, takeoff=opts.takeoff, land=opts.land,
+                         hold_s=max(self.exp.recover_s, 3.0), reference_experiment=self.exp.injection == "reference"),
+            # the baseline only flies the rates stage: its injections are rate-setpoint ones
+            Sequencer(self.exp, "rates" if opts.law == Law.BASELINE else self.cfg.controller.output),
+            self.safety_limits, self.cfg.guard,
+            self.cfg.controller.rate_hz)
+        # protocol state (I/O): what we stream and which mode we set
         self.streaming = False            # setpoints are being sent
-        self.controlling = False          # the controller (vs idle ground setpoints) drives them
         self.handed_back = False          # once True: never stream again in this run
         self.engaged = False              # OFFBOARD confirmed
         self.expected_mode: int | None = None
         self.pending_mode: int | None = None
-        self.climbing = False
-        self.controller: Controller | None = None
-        self.ctl_state = None
-        self.hold: HoldPoint | None = None
+        self.laws: dict[Law, Any] = {}    # the law objects (pure), built once the trim is known
+        self.law_state: Any = None
+        self.last_cmd: Any = None         # the last setpoint sent by a law (bumpless take-over)
+        self._last_finite = True
         self.hover_thrust = opts.model.hover_thrust
-        self.seq = Sequencer(self.exp, self.cfg.controller.output)
-        self.seq_state = None
-        self.seq_t0: float | None = None
+        self.vehicle_params: dict[str, float] = {}
         self.phase_name = "connect"
         self.last_tick_att_time: float | None = None
         self.record = _Record(self.exp.channel) if self.exp.injection == "reference" else None
@@ -181,13 +212,16 @@ class Daemon:
         self._vehicle_time = 0.0
         self.flight_over = asyncio.Event()    # the flight part ended (experiment end or safety action)
         self.handback_done = asyncio.Event()
-        self.force_land = False               # a LAND safety action asks for landing regardless of --land
         self.connect_url = ""
         self._rx_prev: tuple[int, float] = (0, 0.0)
         self._last_tick_wall = time.monotonic()
         self._tick_pending = False
-        self._abort_t: float | None = None     # when a soft limit aborted the excitation
-        self._intervals_set: list[int] = []    # message ids whose interval we changed
+        self._intervals_set: list[int] = []
+        self._wakers: set[asyncio.Event] = set()  # one per pending _wait    # message ids whose interval we changed
+
+    @property
+    def outcome(self) -> str | None:
+        return str(self.sup.outcome) if self.sup.outcome is not None else None
 
     # ------------------------------------------------------------------ clocks
 
@@ -228,7 +262,8 @@ class Daemon:
         if self.opts.connect is None:
             port = self.link.local_address[1]
             args = ["--offboard-port", str(port), "--bind-offboard-port", "0", "--bind-gcs-port", "0",
-                    "--rate", f"{self.cfg.controller.rate_hz:g}", "--model", self.opts.model_path,
+                    "--rate", f"{self.cfg.controller.rate_hz:g}",
+                    *(("--model", self.opts.emulator_model) if self.opts.emulator_model else ()),
                     *self.opts.emulator_args]
             if self.opts.lockstep:
                 args.append("--lockstep")
@@ -245,6 +280,7 @@ class Daemon:
             "flight": {
                 "experiment": self.exp.name, "connect": self.opts.connect or "bundled emulator",
                 "output": self.cfg.controller.output, "rate_hz": f"{self.cfg.controller.rate_hz:g}",
+                "law": self.opts.law,
                 "lockstep": str(self.opts.lockstep).lower(), "takeoff": str(self.opts.takeoff).lower(),
                 "land": str(self.opts.land).lower(), "start_utc": datetime.now(timezone.utc).isoformat(),
             },
@@ -284,23 +320,29 @@ class Daemon:
             t.hb, t.hb_wall = msg, wall
             # an operator mode change stops commanding at once, before the next tick (the tick's
             # safety evaluation would see it too; acting here saves up to one period)
-            if self.engaged and self.streaming and msg.custom_mode not in (self.expected_mode, self.pending_mode):
-                now = self.now()
-                self.latch = Latch(Action.STOP, self.latch.reported | {"mode_change"}, True, ())
-                self._safety_event(now, "mode_change", "stop", float(msg.custom_mode), float(self.expected_mode or 0),
-                                   f"mode {msg.mode_name} by operator: stopped")
-                self._act(Action.STOP, "mode_change")
+            if self.streaming:
+                d = self.sup.mode_changed(self.now(), msg.custom_mode, self.engaged, self.expected_mode,
+                                          self.pending_mode, msg.mode_name)
+                if d is not None:
+                    self._apply(self.now(), d)
             self._log("/vehicle/status", {
                 "t_s": self._vehicle_time, "armed": msg.armed, "custom_mode": msg.custom_mode,
                 "mode": msg.mode_name, "system_status": msg.system_status,
                 "battery_pct": self._battery_pct() if self._battery_pct() is not None else -1.0,
                 "landed_state": t.ext.landed_state if t.ext else 0}, self._vehicle_time)
+        elif isinstance(msg, ActuatorOutputs):
+            if msg.sysid == self.cfg.link.target_sysid:
+                self._log("/vehicle/actuator_outputs", {"t_s": self._vehicle_time, "time_usec": msg.time_usec,
+                                                        "active": msg.active, "outputs": list(msg.outputs)},
+                          self._vehicle_time)
         elif isinstance(msg, SysStatus):
             t.sys_status = msg
         elif isinstance(msg, BatteryStatus):
             t.battery = msg
         elif isinstance(msg, ExtendedSysState):
             t.ext = msg
+        if self._wakers:
+            self._notify()
 
     def _maybe_tick(self) -> None:
         """Schedule a tick for a fresh attitude sample, to run right after the datagram it came
@@ -359,80 +401,82 @@ class Daemon:
         if att is not None and fresh:
             self.last_tick_att_time = att.time_boot_s
         now = self.now()
-        if not self.streaming or self.link is None or vs is None:
+        if not self.streaming or self.link is None or vs is None or self.sup.over:
             self._after_tick(now)
             return
-        # ---- safety
-        if self.controlling:
-            verdict = evaluate(self._safety_input(now, vs), self.safety_limits)
-            prev = self.latch.action
-            self.latch = self.latch.update(verdict)
-            for ev in self.latch.new:
-                self._safety_event(now, ev.kind, ev.action.name.lower(), ev.value, ev.limit, ev.message)
-            if self.latch.action >= Action.HANDBACK:
-                self._act(self.latch.action, self.latch.new[0].kind if self.latch.new else "")
-                self._after_tick(now)
-                return
-            if self.latch.action == Action.HOLD and prev < Action.HOLD and self.seq_state is not None:
-                self.seq_state = self.seq.abort(self.seq_state, self._exp_time(now))
-                self._statustext("antx: excitation aborted, holding", 4)
-        # ---- experiment phase
-        ref, inj, excite = Reference(), Injection(), False
-        if self.seq_state is not None:
-            tick = self.seq.step(self.seq_state, self._exp_time(now))
-            self.seq_state = tick.state
-            ref, inj = tick.reference, tick.injection
-            # position feedback is off while exciting; for reference doublets also through the
-            # recovery, so the response to the last step is the velocity loop's alone (as flown
-            # in the thesis) and the tracking figures measure the NDI loop, not the hold loop
-            excite = tick.phase == Phase.EXCITE or (tick.phase == Phase.RECOVER and self.exp.injection == "reference")
-            if tick.changed:
-                self._phase_changed(now, tick.phase.name.lower())
-                if tick.phase in (Phase.RECOVER, Phase.ABORTED) and self.hold is not None:
-                    # hold where the excitation left the vehicle (position feedback was off
-                    # during it): the recovery is then a pure velocity-zero response, and the
-                    # vehicle does not dash back across the geofence box
-                    self.hold = HoldPoint(vs.x_m, vs.y_m, vs.z_m, self.hold.yaw_rad)
-            if tick.phase == Phase.ABORTED and self._abort_t is None:
-                self._abort_t = now
-            # done: hand back. Aborted (soft limit): hold hover under the controller for the
-            # experiment's recovery time first, then hand back
-            held = self._abort_t is not None and now - self._abort_t >= max(self.exp.recover_s, 3.0)
-            if (tick.phase == Phase.DONE or held) and not self.handed_back:
-                if tick.phase == Phase.DONE and self.latch.action < Action.HOLD:
-                    self.outcome = self.outcome or "completed"
-                else:
-                    self.outcome = self.outcome or "aborted"
-                self._act(Action.HANDBACK, "experiment_end")
-                self._after_tick(now)
-                return
-            if excite or tick.phase == Phase.RECOVER:
-                self._log("/excitation", {"t_s": now, "channel": self.exp.channel,
-                                          "value": _inj_value(self.exp.channel, ref, inj),
-                                          "phase": tick.phase.name.lower()}, now)
-        # ---- controller
-        if self.controlling and self.controller is not None:
-            self.ctl_state, out = self.controller.step(self.ctl_state, vs, ref, inj, self.period_s, self.hold, excite)
-            cmd = out.command
+        d = self.sup.step(now, Inputs(self._safety_input(now, vs), finite=self._last_finite))
+        self._apply(now, d)
+        if d.law is None or not self.streaming:
+            self._after_tick(now)
+            return
+        if d.law == Law.IDLE:
+            self._send_idle()
+        else:
+            law = self.laws[d.law]
+            if d.takeover:
+                self.law_state = self._takeover(d.law, vs, d.hold)
+            self.law_state, out = law.step(self.law_state, vs, d.ref, d.inj, self.period_s, d.hold, d.excite)
             if not out.finite:
-                self._safety_event(now, "non_finite", "handback", math.nan, 0.0, "non-finite controller output")
-                self._act(Action.HANDBACK, "non_finite")
+                self._last_finite = False
+                self._apply(now, self.sup.step(now, Inputs(self._safety_input(now, vs), finite=False)))
                 self._after_tick(now)
                 return
+            trip = self.sup.observe(now, self._guard_sample(now, vs, out))
+            if trip is not None:      # loss of control: this tick's command is not sent
+                self._apply(now, trip)
+                self._after_tick(now)
+                return
+            cmd = out.command
+            self.last_cmd = cmd
             self._send(cmd)
-            self._log_control(now, ref, inj, out)
-            if self.record is not None and self.seq_state is not None and self.seq_state.phase in (Phase.EXCITE, Phase.RECOVER):
-                c, f, m = _axis_samples(self.exp.channel, ref, out, vs, self.hold)
+            self._log_control(now, d.ref, d.inj, out, d.law)
+            if self.record is not None and d.seq_phase in (Phase.EXCITE, Phase.RECOVER):
+                c, f, m = axis_samples(self.exp.channel, d.ref, out.status.reference, vs, d.hold.yaw_rad if d.hold else 0.0)
                 self.record.t.append(now)
                 self.record.cmd.append(c)
                 self.record.filt.append(f)
                 self.record.meas.append(m)
-        else:
-            self._send_idle()
         latency = (time.monotonic() - self.tel.att_wall) if fresh else None
         # period/jitter on the daemon clock (vehicle time in lockstep); compute and latency on the wall
         self.stats.tick(now, time.monotonic() - start, latency)
         self._after_tick(now)
+
+    def _takeover(self, law: Law, vs: VehicleState, hold: HoldPoint | None) -> Any:
+        """A law takes over: its state starts bumplessly from the last setpoint sent (the NDI's
+        integrators from the baseline's output), or from the vehicle state if none was sent."""
+        ctl = self.laws[law]
+        last = self.last_cmd
+        if law == Law.NDI and isinstance(last, RatesCommand):
+            return ctl.initial_state_from(vs, hold, last)
+        return ctl.initial_state(vs, hold, thrust=last.thrust if last is not None else None)
+
+    def _guard_sample(self, now: float, vs: VehicleState, out: Any) -> GuardSample:
+        ref = out.status.reference if out.status is not None else {}
+        cmd = out.command
+        lim = self.cfg.controller.limits
+        if isinstance(cmd, RatesCommand):
+            sat = max(abs(cmd.roll_rate_rad_s), abs(cmd.pitch_rate_rad_s)) >= 0.995 * lim.max_rate_rad_s
+        else:
+            sat = max(abs(cmd.roll), abs(cmd.pitch)) >= 0.995 * lim.max_torque
+        return GuardSample(now, vs.p_rad_s, vs.q_rad_s, ref.get("roll_f_rad", vs.roll_rad) - vs.roll_rad,
+                           ref.get("pitch_f_rad", vs.pitch_rad) - vs.pitch_rad, sat)
+
+    def _apply(self, now: float, d: Decision) -> None:
+        """Carry out a decision's I/O: tell and log its events and phase, hand back or stop."""
+        for ev in d.events:
+            if ev.kind in _NOT_SAFETY:
+                self._statustext(f"antx: {ev.message}"[:50], 5)
+                self.terminal.event(ev.message)
+            else:
+                self._safety_event(now, ev.kind, ev.action, ev.value, ev.limit, ev.message)
+        if d.seq_changed and d.seq_phase is not None:
+            self._phase_changed(now, d.seq_phase.name.lower())
+        if d.seq_phase in (Phase.EXCITE, Phase.RECOVER) and d.law is not None:
+            self._log("/excitation", {"t_s": now, "channel": self.exp.channel,
+                                      "value": _inj_value(self.exp.channel, d.ref, d.inj),
+                                      "phase": d.seq_phase.name.lower()}, now)
+        if d.handback or d.stop:
+            self._act(d)
 
     def _after_tick(self, now: float) -> None:
         wall = time.monotonic()
@@ -449,9 +493,6 @@ class Daemon:
                                           "rx_bad_crc": c.bad_crc, "rx_dropped": c.dropped,
                                           "rx_out_of_order": c.out_of_order, "rx_rate_hz": rate}, now)
 
-    def _exp_time(self, now: float) -> float:
-        return now - (self.seq_t0 if self.seq_t0 is not None else now)
-
     def _safety_input(self, now: float, vs: VehicleState) -> SafetyInput:
         wall = time.monotonic()
         if self.opts.lockstep:
@@ -461,21 +502,19 @@ class Daemon:
         else:
             att_age, pos_age = wall - self.tel.att_wall, wall - self.tel.pos_wall
         hb = self.tel.hb
-        elapsed = self._exp_time(now) if self.seq_t0 is not None else None
         return SafetyInput(
             now_s=now, state=vs, attitude_age_s=att_age, position_age_s=pos_age,
             engage_x_m=self.engage_xy[0], engage_y_m=self.engage_xy[1], ground_z_m=self.ground_z,
             battery_pct=self._battery_pct(), engaged=self.engaged, expected_mode=self.expected_mode,
             pending_mode=self.pending_mode, vehicle_mode=hb.custom_mode if hb else None,
-            armed=hb.armed if hb else True, climbing=self.climbing,
-            experiment_elapsed_s=elapsed, experiment_total_s=self.exp.total_s if elapsed is not None else None,
+            armed=hb.armed if hb else True,
         )
 
     def _send(self, cmd: Any) -> None:
         assert self.link is not None
         if not self.streaming:  # an operator change arrived between safety and send
             return
-        if self.cfg.controller.output == "rates":
+        if isinstance(cmd, RatesCommand):
             self.link.send_rates(cmd.roll_rate_rad_s, cmd.pitch_rate_rad_s, cmd.yaw_rate_rad_s, cmd.thrust)
         else:
             self.link.send_torque(cmd.roll, cmd.pitch, cmd.yaw, cmd.thrust)
@@ -488,41 +527,37 @@ class Daemon:
         else:
             self.link.send_torque(0.0, 0.0, 0.0, 0.0)
 
-    def _log_control(self, now: float, ref: Reference, inj: Injection, out: Any) -> None:
+    def _log_control(self, now: float, ref: Reference, inj: Injection, out: Any, law: Law) -> None:
         st = out.status
         self._log("/reference", {"t_s": now, **st.reference}, now)
         self._log("/controller", {"t_s": now, **st.internals}, now)
         cmd = out.command
-        if self.cfg.controller.output == "rates":
+        if isinstance(cmd, RatesCommand):
             vals = (cmd.roll_rate_rad_s, cmd.pitch_rate_rad_s, cmd.yaw_rate_rad_s, cmd.thrust)
         else:
             vals = (cmd.roll, cmd.pitch, cmd.yaw, cmd.thrust)
-        self._log("/command", {"t_s": now, "output": self.cfg.controller.output, "roll": vals[0], "pitch": vals[1],
+        self._log("/command", {"t_s": now, "output": self.cfg.controller.output, "law": str(law),
+                               "roll": vals[0], "pitch": vals[1],
                                "yaw": vals[2], "thrust": vals[3], "injection_roll": inj.roll,
                                "injection_pitch": inj.pitch, "injection_yaw": inj.yaw,
                                "injection_thrust": inj.thrust}, now)
 
     # ------------------------------------------------------------------ actions
 
-    def _act(self, action: Action, kind: str) -> None:
-        """Act on a latched safety action or the experiment's end (from the tick)."""
+    def _act(self, d: Decision) -> None:
+        """Stop streaming for good; hand back to PX4 (unless the operator already has it)."""
         if self.handed_back:
             return
         self.streaming = False
-        self.controlling = False
         self.handed_back = True
-        if action == Action.STOP:
-            self.outcome = self.outcome or "override"
+        if d.stop:
             self.terminal.event("operator mode change: stopped commanding, not re-engaging")
-        else:
-            if kind == "stale_telemetry":
-                self.outcome = self.outcome or "link_lost"
-            elif kind != "experiment_end":
-                self.outcome = self.outcome or "aborted"
-            asyncio.get_running_loop().create_task(self._handback(land=(action == Action.LAND)))
+        elif self.link is not None:
+            asyncio.get_running_loop().create_task(self._handback())
         self.flight_over.set()
+        self._notify()
 
-    async def _handback(self, land: bool) -> None:
+    async def _handback(self) -> None:
         assert self.link is not None
         self.pending_mode = px4_mode.AUTO_LOITER
         self._statustext("antx: handing back to AUTO.LOITER", 5)
@@ -537,11 +572,9 @@ class Daemon:
             self.terminal.event(f"hand-back: {exc}")
         finally:
             self.handback_done.set()
-        if land:
-            self.force_land = True
 
     def _safety_event(self, now: float, kind: str, action: str, value: float, limit: float, message: str) -> None:
-        rel = now - (self.seq_t0 if self.seq_t0 is not None else now)
+        rel = self.sup.experiment_elapsed(now) or 0.0
         self.safety_events.append({"time_s": round(rel, 4), "kind": kind, "action": action})
         self._log("/safety/event", {"t_s": now, "kind": kind, "action": action,
                                     "value": value if math.isfinite(value) else -1.0,
@@ -552,7 +585,7 @@ class Daemon:
     def _phase_changed(self, now: float, phase: str) -> None:
         self.phase_name = phase
         self._log("/experiment/phase", {"t_s": now, "experiment": self.exp.name, "phase": phase,
-                                        "elapsed_s": self._exp_time(now)}, now)
+                                        "elapsed_s": self.sup.experiment_elapsed(now) or 0.0}, now)
         self._statustext(f"antx: {self.exp.name} {phase}", 6)
         self.terminal.event(f"{self.exp.name}: {phase}")
 
@@ -571,6 +604,7 @@ class Daemon:
                 self.log.finish()
             os._exit(130)
         self.stop_event.set()
+        self._notify()
         self.terminal.event(f"{signal.Signals(sig).name}: aborting, handing back")
 
     # ------------------------------------------------------------------ mission
@@ -591,28 +625,54 @@ class Daemon:
         if not ack.accepted:
             raise LinkError(f"DO_SET_MODE {px4_mode.mode_name(custom_mode)} refused ({ack.result_name})")
 
+    def _notify(self) -> None:
+        """Wake every waiter: a message arrived, a tick ran, or the flight ended."""
+        for ev in self._wakers:
+            ev.set()
+
+    async def _until(self, cond, ev: asyncio.Event, wall_left: float) -> None:
+        ev.clear()
+        try:
+            # woken by the next message or tick; the cap re-checks daemon-clock time-outs
+            await asyncio.wait_for(ev.wait(), max(0.0, min(wall_left, 0.1)))
+        except asyncio.TimeoutError:
+            pass
+
     async def _wait_wall(self, cond, timeout_s: float, what: str) -> None:
         """Wait for ``cond()`` on the wall clock (after we stopped streaming, a lockstep vehicle
         runs in real time)."""
         t0 = time.monotonic()
-        while not cond():
-            if time.monotonic() - t0 > timeout_s:
-                raise LinkError(f"timed out after {timeout_s:g} s waiting for {what}")
-            await asyncio.sleep(0.01)  # polling the telemetry cache, not synchronisation
+        ev = asyncio.Event()
+        self._wakers.add(ev)
+        try:
+            while not cond():
+                left = timeout_s - (time.monotonic() - t0)
+                if left < 0:
+                    raise LinkError(f"timed out after {timeout_s:g} s waiting for {what}")
+                await self._until(cond, ev, left)
+        finally:
+            self._wakers.discard(ev)
 
     async def _wait(self, cond, timeout_s: float, what: str) -> None:
-        """Wait for ``cond()`` on every tick/message, ``timeout_s`` of the daemon clock."""
+        """Wait for ``cond()``, re-checked on every message and tick, ``timeout_s`` of the
+        daemon clock (vehicle time in lockstep, with a generous wall-clock bound)."""
         t0 = self.now()
         wall0 = time.monotonic()
         wall_limit = timeout_s if not self.opts.lockstep else max(timeout_s, self.cfg.runtime.lockstep_timeout_s) * 20
-        while not cond():
-            if self.stop_event.is_set():
-                raise _Interrupted()
-            if self.flight_over.is_set():
-                raise _FlightOver()
-            if self.now() - t0 > timeout_s or time.monotonic() - wall0 > wall_limit:
-                raise LinkError(f"timed out after {timeout_s:g} s waiting for {what}")
-            await asyncio.sleep(0.002)  # polling the telemetry cache, not synchronisation
+        ev = asyncio.Event()
+        self._wakers.add(ev)
+        try:
+            while not cond():
+                if self.stop_event.is_set():
+                    raise _Interrupted()
+                if self.flight_over.is_set():
+                    raise _FlightOver()
+                wall_left = wall_limit - (time.monotonic() - wall0)
+                if self.now() - t0 > timeout_s or wall_left < 0:
+                    raise LinkError(f"timed out after {timeout_s:g} s waiting for {what}")
+                await self._until(cond, ev, wall_left)
+        finally:
+            self._wakers.discard(ev)
 
     async def mission(self) -> None:
         link = self.link
@@ -625,6 +685,7 @@ class Daemon:
         # streams we do not use off, so the receive path decodes what the loop needs.
         # Restored to the vehicle's defaults when we leave.
         for msg_id, hz in ((30, cfg.controller.rate_hz), (32, cfg.controller.rate_hz),
+                           (375, cfg.controller.rate_hz),   # ACTUATOR_OUTPUT_STATUS: identification input
                            (31, 0.0), (105, 0.0), (33, 0.0), (331, 0.0)):
             try:
                 await link.set_message_interval(msg_id, hz)
@@ -644,6 +705,8 @@ class Daemon:
             self.hover_thrust = float(ht)
         if not 0.05 <= self.hover_thrust <= 0.95:
             raise LinkError(f"vehicle hover thrust {self.hover_thrust} outside 0.05..0.95")
+        self.vehicle_params = await self._read_params(_PARAMS_READ)
+        self._log("/vehicle/params", {"t_s": self._vehicle_time, "params": self.vehicle_params}, self._vehicle_time)
         self._preflight_checks()
         vs = self._state()
         assert vs is not None
@@ -661,12 +724,10 @@ class Daemon:
         self.engage_xy = (vs.x_m, vs.y_m)
         self.ground_z = vs.z_m if on_ground else vs.z_m + max(0.0, -(vs.z_m - self._ground_guess()))
         alt = self.opts.altitude_m if self.opts.takeoff else -(vs.z_m - self.ground_z)
-        self.hold = HoldPoint(vs.x_m, vs.y_m, self.ground_z - alt if self.opts.takeoff else vs.z_m, vs.yaw_rad)
-        self.controller = Controller(cfg.controller, self.opts.model, self.hover_thrust)
-        self.ctl_state = self.controller.initial_state(vs, self.hold)
-        # stream, then OFFBOARD
+        self.sup.set_hold(HoldPoint(vs.x_m, vs.y_m, self.ground_z - alt if self.opts.takeoff else vs.z_m, vs.yaw_rad))
+        self._build_laws()
+        # stream (idle on the ground, the baseline holding in the air), then OFFBOARD
         self.streaming = True
-        self.controlling = not self.opts.takeoff
         t0 = self.now()
         await self._wait(lambda: self.now() - t0 >= cfg.runtime.engage_stream_s, cfg.runtime.engage_stream_s + 5, "setpoint stream")
         self.pending_mode = px4_mode.OFFBOARD
@@ -682,19 +743,33 @@ class Daemon:
             if not ack.accepted:
                 raise LinkError(f"arming refused ({ack.result_name})")
             await self._wait(lambda: self.tel.hb is not None and self.tel.hb.armed, 3.0, "armed HEARTBEAT")
-            self.climbing = True
-            vs = self._state()
-            assert vs is not None
-            self.ctl_state = self.controller.initial_state(vs, self.hold)
-            self.controlling = True
             self.terminal.event(f"armed, climbing to {alt:.1f} m")
-            target_z = self.hold.z_m
-            await self._wait(lambda: self._state() is not None and abs(self._state().z_m - target_z) < 0.15
-                             and abs(self._state().vz_m_s) < 0.2, 30.0, f"climb to {alt:.1f} m")
-        self.climbing = False
-        self.seq_t0 = self.now()
-        self.seq_state = self.seq.start(0.0)  # its first tick reports the settle phase
+        # from here the supervisor flies the flight (climb, experiment, hold, hand-back)
         await self.flight_over.wait()
+
+    def _build_laws(self) -> None:
+        cfg = self.cfg
+        self.laws = {
+            Law.NDI: Controller(cfg.controller, self.opts.model, self.hover_thrust),
+            Law.BASELINE: BaselineController(cfg.controller, self.hover_thrust, self.vehicle_params),
+        }
+        for note in getattr(self.laws[Law.NDI], "notes", ()):
+            self.terminal.event(f"ndi: {note}")
+
+    async def _read_params(self, names: tuple[str, ...]) -> dict[str, float]:
+        """The vehicle's values of ``names`` (all requests in flight at once); a parameter the
+        vehicle does not have is left out (the law then uses its config value)."""
+        assert self.link is not None
+        link = self.link
+
+        async def one(name: str) -> tuple[str, float] | None:
+            try:
+                return name, float((await link.get_param(name, timeout_s=0.5, retries=1)).value)
+            except AntxError:
+                return None
+
+        got = await asyncio.gather(*(one(n) for n in names))
+        return dict(g for g in got if g is not None)
 
     def _ground_guess(self) -> float:
         return self.tel.pos.z_m if self.tel.pos is not None else 0.0
@@ -729,7 +804,7 @@ class Daemon:
     async def display_loop(self) -> None:
         while not self.done.is_set():
             now = self.now()
-            el = self._exp_time(now) if self.seq_t0 is not None else 0.0
+            el = self.sup.experiment_elapsed(now) or 0.0
             s = self.stats.summary() if self.stats.ticks > 1 else None
             txt = f"{s.rate_hz:6.1f} Hz  miss {s.deadline_miss_pct:4.1f} %  lat p99 {s.latency_ms_p99:5.2f} ms" if s else ""
             self.terminal.update(self.phase_name, min(el, self.exp.total_s), txt)
@@ -750,11 +825,17 @@ class Daemon:
             try:
                 done, _ = await asyncio.wait({mission, stopper}, return_when=asyncio.FIRST_COMPLETED)
                 if stopper in done and not mission.done():
-                    self.outcome = self.outcome or "interrupted"
+                    self._apply(self.now(), self.sup.interrupt(self.now()))
                     mission.cancel()
                 elif mission.done() and mission.exception() is None:
                     stopper.cancel()
             finally:
+                if not self.sup.over:
+                    exc = mission.exception() if mission.done() and not mission.cancelled() else None
+                    if isinstance(exc, (_Interrupted, _FlightOver)) or exc is None:
+                        self._apply(self.now(), self.sup.interrupt(self.now()))
+                    else:
+                        self._apply(self.now(), self.sup.fail(self.now(), str(exc)))
                 await self._finish_flight()
                 self.done.set()
                 stopper.cancel()
@@ -764,18 +845,16 @@ class Daemon:
         if self.link is None:
             return
         if not self.handed_back and (self.streaming or self.engaged):
-            self.streaming = self.controlling = False
+            self.streaming = False
             self.handed_back = True
-            await self._handback(land=False)
-        elif self.handed_back and self.engaged:
+            await self._handback()
+        elif self.handed_back and self.engaged and self.sup.outcome != Outcome.OVERRIDE:  # noqa: SIM114
             try:
                 await asyncio.wait_for(self.handback_done.wait(), 10.0)
             except asyncio.TimeoutError:
                 pass
-        land = (self.opts.land or self.force_land) and self.outcome not in ("override", "link_lost")
-        if land and self.engaged and self.outcome != "interrupted":
-            await self._land()
-        elif land and self.outcome == "interrupted" and self.force_land:
+        # land-or-not is the supervisor's (--land, or the LAND action of a low battery)
+        if self.sup.land and self.engaged:
             await self._land()
 
     async def _land(self) -> None:
@@ -788,12 +867,17 @@ class Daemon:
             self.expected_mode = px4_mode.AUTO_LAND
             t0 = time.monotonic()
             limit = self.cfg.runtime.landed_timeout_s
-            while self.tel.hb is None or self.tel.hb.armed:
-                if time.monotonic() - t0 > limit and not self.opts.lockstep:
-                    raise LinkError(f"vehicle not disarmed {limit:g} s after LAND")
-                if self.stop_event.is_set() and self._sigints > 0 and self.outcome != "interrupted":
-                    break
-                await asyncio.sleep(0.01)  # polling the heartbeat cache
+            ev = asyncio.Event()
+            self._wakers.add(ev)
+            try:
+                while self.tel.hb is None or self.tel.hb.armed:
+                    if time.monotonic() - t0 > limit and not self.opts.lockstep:
+                        raise LinkError(f"vehicle not disarmed {limit:g} s after LAND")
+                    if self.stop_event.is_set() and self._sigints > 0 and self.outcome != "interrupted":
+                        break
+                    await self._until(None, ev, 0.1)   # woken by the next HEARTBEAT
+            finally:
+                self._wakers.discard(ev)
             self.terminal.event("landed and disarmed")
         except AntxError as exc:
             self.terminal.event(f"landing: {exc}")
@@ -819,6 +903,7 @@ class Daemon:
         return {
             "experiment": self.exp.name,
             "outcome": self.outcome or "error",
+            "law": self.opts.law,
             "duration_s": round(duration_s, 3),
             "log": str(self.log_path) if self.log_path else None,
             "output": self.cfg.controller.output,
@@ -843,12 +928,12 @@ class Daemon:
             await self.startup()
             await self.main_loop()
         except* _Interrupted:
-            self.outcome = self.outcome or "interrupted"
+            self.sup.interrupt(self.now())
         except* _FlightOver:
             pass
         except* AntxError as eg:
             error = eg.exceptions[0]  # type: ignore[assignment]
-            self.outcome = self.outcome or "error"
+            self.sup.fail(self.now(), str(error))
         finally:
             summary = self.summary(time.monotonic() - t0)
             if error is not None:
@@ -879,21 +964,6 @@ def _inj_value(channel: str, ref: Reference, inj: Injection) -> float:
         "roll": inj.roll, "pitch": inj.pitch, "yaw": inj.yaw, "thrust": inj.thrust,
         "u": ref.u_m_s, "v": ref.v_m_s, "w": ref.w_m_s, "yaw_angle": ref.yaw_offset_rad,
     }.get(channel, 0.0)
-
-
-def _axis_samples(channel: str, ref: Reference, out: Any, vs: VehicleState, hold: HoldPoint | None) -> tuple[float, float, float]:
-    r = out.status.reference
-    u, v, w = vs.body_velocity
-    if channel == "u":
-        return ref.u_m_s, r["u_f_m_s"], u
-    if channel == "v":
-        return ref.v_m_s, r["v_f_m_s"], v
-    if channel == "w":
-        return ref.w_m_s, r["w_f_m_s"], w
-    from ..state import wrap_pi
-
-    yaw0 = hold.yaw_rad if hold is not None else 0.0
-    return ref.yaw_offset_rad, wrap_pi(r["yaw_f_rad"] - yaw0), wrap_pi(vs.yaw_rad - yaw0)
 
 
 def _link_stats(link: MavLink | None) -> dict[str, int]:
