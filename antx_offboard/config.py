@@ -9,6 +9,7 @@ Pure apart from ``load_config`` reading the file it is given.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import types
 import typing
@@ -21,6 +22,7 @@ import yaml
 from .errors import ConfigError
 
 __all__ = [
+    "BaselineGains",
     "Config",
     "ControllerConfig",
     "Gains",
@@ -107,9 +109,64 @@ class ControllerLimits:
 
 
 @dataclass(frozen=True)
+class BaselineGains:
+    """The baseline law's gains: PX4's multicopter defaults (mc_pos_control, mc_att_control;
+    PX4 v1.14-v1.16 param files), ranges as PX4 declares them. ``from_params`` overrides them
+    with the vehicle's own parameters (MAVLink PARAM_VALUE) where it has them."""
+
+    xy_p: float = spec(0.95, 0.0, 2.0, "1/s", "MPC_XY_P: horizontal position error -> velocity")
+    z_p: float = spec(1.0, 0.1, 1.5, "1/s", "MPC_Z_P: vertical position error -> velocity")
+    xy_vel_p: float = spec(1.8, 1.2, 5.0, "1/s", "MPC_XY_VEL_P_ACC: horizontal velocity error -> acceleration")
+    xy_vel_i: float = spec(0.4, 0.0, 60.0, "1/s^2", "MPC_XY_VEL_I_ACC")
+    xy_vel_d: float = spec(0.2, 0.0, 2.0, "", "MPC_XY_VEL_D_ACC (on the filtered measured acceleration)")
+    z_vel_p: float = spec(4.0, 2.0, 15.0, "1/s", "MPC_Z_VEL_P_ACC")
+    z_vel_i: float = spec(2.0, 0.2, 3.0, "1/s^2", "MPC_Z_VEL_I_ACC")
+    z_vel_d: float = spec(0.0, 0.0, 2.0, "", "MPC_Z_VEL_D_ACC")
+    vel_deriv_lp_hz: float = spec(5.0, 0.5, 100.0, "Hz", "MPC_VELD_LP: velocity-derivative low-pass cutoff")
+    tilt_max_deg: float = spec(45.0, 1.0, 89.0, "deg", "MPC_TILTMAX_AIR (the smaller of it and controller.limits.max_tilt_deg applies)")
+    roll_p: float = spec(6.5, 0.0, 12.0, "1/s", "MC_ROLL_P: roll error -> rate")
+    pitch_p: float = spec(6.5, 0.0, 12.0, "1/s", "MC_PITCH_P")
+    yaw_p: float = spec(2.8, 0.0, 5.0, "1/s", "MC_YAW_P")
+    yaw_weight: float = spec(0.4, 0.0, 1.0, "", "MC_YAW_WEIGHT: yaw de-prioritisation in the attitude error")
+    roll_rate_max_deg_s: float = spec(220.0, 1.0, 1800.0, "deg/s", "MC_ROLLRATE_MAX (the smaller of it and controller.limits applies)")
+    pitch_rate_max_deg_s: float = spec(220.0, 1.0, 1800.0, "deg/s", "MC_PITCHRATE_MAX")
+    yaw_rate_max_deg_s: float = spec(200.0, 1.0, 1800.0, "deg/s", "MC_YAWRATE_MAX")
+
+    #: field -> PX4 parameter name
+    PX4_NAMES: typing.ClassVar[dict[str, str]] = {
+        "xy_p": "MPC_XY_P", "z_p": "MPC_Z_P", "xy_vel_p": "MPC_XY_VEL_P_ACC",
+        "xy_vel_i": "MPC_XY_VEL_I_ACC", "xy_vel_d": "MPC_XY_VEL_D_ACC",
+        "z_vel_p": "MPC_Z_VEL_P_ACC", "z_vel_i": "MPC_Z_VEL_I_ACC", "z_vel_d": "MPC_Z_VEL_D_ACC",
+        "vel_deriv_lp_hz": "MPC_VELD_LP", "tilt_max_deg": "MPC_TILTMAX_AIR",
+        "roll_p": "MC_ROLL_P", "pitch_p": "MC_PITCH_P", "yaw_p": "MC_YAW_P",
+        "yaw_weight": "MC_YAW_WEIGHT", "roll_rate_max_deg_s": "MC_ROLLRATE_MAX",
+        "pitch_rate_max_deg_s": "MC_PITCHRATE_MAX", "yaw_rate_max_deg_s": "MC_YAWRATE_MAX",
+    }
+
+    @classmethod
+    def from_params(cls, base: "BaselineGains", params: Mapping[str, float]) -> "BaselineGains":
+        """``base`` with every field the vehicle has a finite parameter for replaced by the
+        vehicle's value (``params``: PX4 name -> value, e.g. from PARAM_VALUE). A value outside
+        the field's declared range raises ConfigError naming the parameter."""
+        kw: dict[str, Any] = {}
+        for f in fields(cls):
+            name = cls.PX4_NAMES.get(f.name)
+            if name is None or name not in params:
+                continue
+            raw = params[name]
+            if isinstance(raw, bool) or not isinstance(raw, (int, float)) or not math.isfinite(raw):
+                continue
+            kw[f.name] = _convert(float(raw), float, f.metadata, "vehicle parameters", name)
+        return dataclasses.replace(base, **kw)
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
+    law: str = spec("ndi", choices=("ndi", "baseline"), doc="ndi: the thesis's inversion; baseline: PX4-like cascade, no model (take-off, holds, identification)")
     output: str = spec("rates", choices=("rates", "torque"), doc="rates: SET_ATTITUDE_TARGET body rates + thrust; torque: SET_ACTUATOR_CONTROL_TARGET")
+    rates_stage: str = spec("inversion", choices=("inversion", "ideal"), doc="NDI rates stage: inversion of the model's rate_loop (PX4's closed rate loop); ideal: Table 5 integrated once, rate loop assumed ideal (limit-cycles on slow rate loops)")
     rate_hz: float = spec(250.0, 10.0, 2000.0, "Hz", "control loop rate")
+    baseline: BaselineGains = spec(BaselineGains())
     gains: ControllerGains = spec(ControllerGains())
     filters: ControllerFilters = spec(ControllerFilters())
     limits: ControllerLimits = spec(ControllerLimits())

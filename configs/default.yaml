@@ -2,6 +2,8 @@
 # SI units; degrees only in fields named *_deg / *_deg_s.
 
 controller:
+  law: ndi                 # ndi (thesis inversion) | baseline (PX4-like cascade, needs no model)
+  rates_stage: inversion   # inversion (of the model's rate_loop) | ideal (rate loop assumed ideal)
   output: rates            # rates (SET_ATTITUDE_TARGET body rates + thrust) | torque (SET_ACTUATOR_CONTROL_TARGET)
   rate_hz: 250             # control loop rate [Hz]
   gains:                   # thesis Table 5
@@ -28,6 +30,24 @@ controller:
     max_velocity_m_s: 2.0
     max_vertical_velocity_m_s: 1.5
     max_torque: 1.0
+  baseline:                # PX4 defaults; the vehicle's own MPC_*/MC_* parameters override them
+    xy_p: 0.95             # MPC_XY_P [1/s]
+    z_p: 1.0               # MPC_Z_P [1/s]
+    xy_vel_p: 1.8          # MPC_XY_VEL_P_ACC [1/s]
+    xy_vel_i: 0.4          # MPC_XY_VEL_I_ACC [1/s^2]
+    xy_vel_d: 0.2          # MPC_XY_VEL_D_ACC
+    z_vel_p: 4.0           # MPC_Z_VEL_P_ACC [1/s]
+    z_vel_i: 2.0           # MPC_Z_VEL_I_ACC [1/s^2]
+    z_vel_d: 0.0           # MPC_Z_VEL_D_ACC
+    vel_deriv_lp_hz: 5.0   # MPC_VELD_LP [Hz]
+    tilt_max_deg: 45.0     # MPC_TILTMAX_AIR (capped by limits.max_tilt_deg)
+    roll_p: 6.5            # MC_ROLL_P [1/s]
+    pitch_p: 6.5           # MC_PITCH_P [1/s]
+    yaw_p: 2.8             # MC_YAW_P [1/s]
+    yaw_weight: 0.4        # MC_YAW_WEIGHT
+    roll_rate_max_deg_s: 220.0   # MC_ROLLRATE_MAX (capped by limits.max_rate_deg_s)
+    pitch_rate_max_deg_s: 220.0  # MC_PITCHRATE_MAX
+    yaw_rate_max_deg_s: 200.0    # MC_YAWRATE_MAX (capped by limits.max_yaw_rate_deg_s)
 
 vehicle:
   hover_thrust: auto       # auto: read MPC_THR_HOVER from the vehicle; model: g/|Z_d|; or a number

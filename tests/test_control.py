@@ -45,7 +45,11 @@ def model():
 
 
 def ctl(model, stage, cfg=None):
-    return Controller(cfg or ControllerConfig(), model, model.hover_thrust, output=stage)
+    # the pinned rates-stage numbers here are the ideal-rate-loop stage (rates_stage: ideal);
+    # the inversion has its own tests (tests/test_rates_inversion.py)
+    return Controller(
+        cfg or ControllerConfig(), model, model.hover_thrust, output=stage, rates_stage="ideal"
+    )
 
 
 def hover_state(**kw):

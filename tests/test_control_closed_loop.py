@@ -5,6 +5,8 @@ roots of the Table 5 error polynomials (numpy.roots), a continuous-time linear c
 in this file from the thesis matrices and the control law, the first-order filtered doublet
 (closed form) and its response through the attitude-filter model (scipy.signal.lsim).
 The plant is antx_offboard.sim.Plant in process (RK4, 30 ms actuator lag, PX4-like rate loop).
+The rates stage here is ``rates_stage: ideal`` (the pinned numbers are that stage's); the
+default inversion stage is tested in tests/test_rates_inversion.py.
 """
 
 import math
@@ -45,13 +47,16 @@ def fly(
     cfg=None,
     noise_seed=None,
     params=None,
+    rates_stage="ideal",
 ):
     """Closed loop on the Plant from trimmed hover at 10 m; returns per-tick arrays."""
     params = params or PlantParams()
     dt = params.dt_s
     pl = Plant(plant_model or model, params)
     pl.set_hover(10.0)
-    c = Controller(cfg or ControllerConfig(), model, model.hover_thrust, output=stage)
+    c = Controller(
+        cfg or ControllerConfig(), model, model.hover_thrust, output=stage, rates_stage=rates_stage
+    )
     vs = pl.vehicle_state()
     hold = HoldPoint.at(vs)
     st = c.initial_state(vs, hold)
@@ -248,11 +253,13 @@ def closed_loop_jacobian(model, stage, params):
     """Jacobian of one tick (controller step then Plant step) at trimmed hover, by central
     differences over plant states, Euler angles, the PX4 rate-loop memory (rates stage) and the
     controller state. The hold point is the trim point (position hold on)."""
-    unused = {"ticks", "last_thrust"} | (
+    unused = {"ticks", "last_thrust", "z_yaw"} | (
         {"z_roll", "z_pitch"} if stage == "torque" else {"i_yaw_rate"}
     )
     cs_names = [f.name for f in fields(ControllerState) if f.name not in unused]
-    ctrl = Controller(ControllerConfig(), model, model.hover_thrust, output=stage)
+    ctrl = Controller(
+        ControllerConfig(), model, model.hover_thrust, output=stage, rates_stage="ideal"
+    )
     hold = HoldPoint(0.0, 0.0, -10.0, 0.0)
     n_rl = 6 if stage == "rates" else 0
 

@@ -13,7 +13,9 @@ from .kinematics import (
     invert_rates_dynamics,
     invert_thrust,
 )
-from .ndi import DT_MAX_S, DT_MIN_S, Controller
+from .baseline import BaselineController, BaselineState
+from .ndi import CONSERVATIVE_POLE_RAD_S, DT_MAX_S, DT_MIN_S, Controller
+from .rates_design import RateAxisDesign, design_axis
 from .types import (
     ControllerState,
     ControllerStatus,
@@ -27,6 +29,11 @@ from .types import (
 )
 
 __all__ = [
+    "CONSERVATIVE_POLE_RAD_S",
+    "BaselineController",
+    "BaselineState",
+    "RateAxisDesign",
+    "design_axis",
     "DT_MAX_S",
     "DT_MIN_S",
     "ControlOutput",

@@ -76,12 +76,13 @@ values from before this tick's update (PX4 RateControl order).
 from __future__ import annotations
 
 import math
-from dataclasses import fields
+from dataclasses import fields, replace
 
-from ..config import ControllerConfig
+from ..config import ControllerConfig, Gains
 from ..model import Model
 from ..state import VehicleState, wrap_pi
 from .kinematics import COS_MIN
+from .rates_design import RateAxisDesign, design_axis, scaled_gains
 from .types import (
     ControllerState,
     ControllerStatus,
@@ -93,7 +94,11 @@ from .types import (
     TorqueCommand,
 )
 
-__all__ = ["DT_MAX_S", "DT_MIN_S", "Controller"]
+__all__ = ["CONSERVATIVE_POLE_RAD_S", "DT_MAX_S", "DT_MIN_S", "Controller"]
+
+#: Without rate-loop data the rates stage's attitude error polynomial is (s + a)^3 with this a
+#: [rad/s] on an assumed ideal rate loop (see the module docstring).
+CONSERVATIVE_POLE_RAD_S = 2.0
 
 #: dt clamp [s] (PX4 mc_rate_control clamps to [0.2 ms, 20 ms]; we allow a slower loop).
 DT_MIN_S = 2e-4
@@ -101,6 +106,28 @@ DT_MAX_S = 0.05
 
 _TWO_PI = 2.0 * math.pi
 _PI = math.pi
+
+
+def _solve3(a: list[list[float]], b: list[float]) -> list[float] | None:
+    """x with a x = b (3x3, Cramer's rule); None if singular."""
+
+    def det(m: list[list[float]]) -> float:
+        return (
+            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+        )
+
+    d = det(a)
+    if not math.isfinite(d) or abs(d) < 1e-12:
+        return None
+    x = []
+    for j in range(3):
+        m = [row[:] for row in a]
+        for i in range(3):
+            m[i][j] = b[i]
+        x.append(det(m) / d)
+    return x
 
 
 def _filter2(
@@ -124,11 +151,19 @@ class Controller:
     """
 
     def __init__(
-        self, config: ControllerConfig, model: Model, hover_thrust: float, output: str | None = None
+        self,
+        config: ControllerConfig,
+        model: Model,
+        hover_thrust: float,
+        output: str | None = None,
+        rates_stage: str | None = None,
     ) -> None:
         stage = output if output is not None else config.output
         if stage not in ("rates", "torque"):
             raise ValueError(f"output stage must be 'rates' or 'torque', got {stage!r}")
+        rstage = rates_stage if rates_stage is not None else config.rates_stage
+        if rstage not in ("inversion", "ideal"):
+            raise ValueError(f"rates stage must be 'inversion' or 'ideal', got {rstage!r}")
         if not (math.isfinite(hover_thrust) and 0.0 < hover_thrust < 1.0):
             raise ValueError(f"hover_thrust must be in (0, 1), got {hover_thrust!r}")
         self.config = config
@@ -163,8 +198,76 @@ class Controller:
         self._vxy_max = lim.max_velocity_m_s
         self._vz_max = lim.max_vertical_velocity_m_s
         self._torque_max = lim.max_torque
+        #: what the operator must be told at start (printed by the daemon, logged)
+        self.notes: list[str] = []
+        #: rates stage actually flown: "inversion", "ideal" or "ideal-conservative"
+        self.rates_mode = rstage
+        #: per axis (roll, pitch, yaw) design of the inversion (None unless rates_mode inversion)
+        self.rate_design: dict[str, RateAxisDesign] | None = None
+        # inversion: per-axis weight of the measured rate and rate-loop time constant
+        self._alpha = (1.0, 1.0, 1.0)
+        self._tau_rl = (0.0, 0.0, 0.0)
+        self._inversion = False
+        if not self._torque:
+            self._setup_rates_stage(rstage)
         # dt -> (dt, exp(-dt/tau), attitude filter sub-steps, yaw filter sub-steps)
         self._exp_cache: tuple[float, float, int, int] = (math.nan, 0.0, 1, 1)
+
+    def _setup_rates_stage(self, rstage: str) -> None:
+        rl = self.model.rate_loop
+        if rstage == "ideal":
+            return
+        if rl is None:
+            a = CONSERVATIVE_POLE_RAD_S
+            g = Gains(3.0 * a * a, a**3, 3.0 * a)  # (s + a)^3
+            self._groll = self._gpitch = g
+            self.rates_mode = "ideal-conservative"
+            self.notes.append(
+                f"model '{self.model.name}' has no rate_loop block: the rates stage cannot invert "
+                f"PX4's rate loop and flies the attitude loop with conservative gains "
+                f"(error polynomial (s+{a:g})^3: kp {g.kp:g}, ki {g.ki:g}, kd {g.kd:g}) on an "
+                "assumed ideal rate loop; identify the rate loop for the Table 5 response"
+            )
+            return
+        k_psi = self._k_yaw
+        designs: dict[str, RateAxisDesign] = {}
+        for ax, g in (("roll", self._groll), ("pitch", self._gpitch)):
+            a = rl.axis(ax)
+            designs[ax] = design_axis(
+                "attitude", (g.kp, g.ki, g.kd), a.tau_s.value, a.delay_s.value,
+                a.tau_s.sigma_pct, a.delay_s.sigma_pct,
+            )
+        a = rl.axis("yaw")
+        gy = self._gr
+        designs["yaw"] = design_axis(
+            "yaw", (gy.kp, gy.ki), a.tau_s.value, a.delay_s.value,
+            a.tau_s.sigma_pct, a.delay_s.sigma_pct, k_psi,
+        )
+        self.rate_design = designs
+        self._inversion = True
+        sr = scaled_gains("attitude", (self._groll.kp, self._groll.ki, self._groll.kd),
+                          designs["roll"].scale)
+        sp = scaled_gains("attitude", (self._gpitch.kp, self._gpitch.ki, self._gpitch.kd),
+                          designs["pitch"].scale)
+        sy = scaled_gains("yaw", (gy.kp, gy.ki), designs["yaw"].scale)
+        self._groll = Gains(sr[0], sr[1], sr[2])
+        self._gpitch = Gains(sp[0], sp[1], sp[2])
+        self._gr = Gains(sy[0], sy[1])
+        self._alpha = (designs["roll"].alpha, designs["pitch"].alpha, designs["yaw"].alpha)
+        self._tau_rl = (designs["roll"].tau_s, designs["pitch"].tau_s, designs["yaw"].tau_s)
+        for ax, d in designs.items():
+            if d.scale < 1.0:
+                self.notes.append(
+                    f"rates stage {ax}: bandwidth limited to {d.scale:g} x Table 5 for the rate "
+                    f"loop's {d.delay_s * 1e3:.0f} ms delay (PM {d.pm_deg:.0f} deg, "
+                    f"GM {d.gm_db:.1f} dB)"
+                )
+            if not d.met:
+                self.notes.append(
+                    f"rates stage {ax}: margins below target on the model's rate loop "
+                    f"(tau {d.tau_s:g} s, delay {d.delay_s:g} s): PM {d.pm_deg:.0f} deg, "
+                    f"GM {d.gm_db:.1f} dB"
+                )
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -223,6 +326,61 @@ class Controller:
     #: The lead's name: same as :meth:`initial_state`.
     reset = initial_state
 
+    def initial_state_from(
+        self,
+        vehicle: VehicleState,
+        hold: HoldPoint,
+        command: RatesCommand,
+        ref: Reference | None = None,
+        excite: bool = False,
+    ) -> ControllerState:
+        """Bumpless transfer from another law (the baseline): a state whose first output, for
+        this ``vehicle``, ``hold``, ``ref`` (default zero) and ``excite``, equals ``command``
+        (the other law's last command, without its injection).
+
+        :meth:`initial_state` with ``thrust=command.thrust`` (the w integrator carries the
+        thrust), then the attitude integrators solved so the body-rate setpoints match: rates
+        stage ``inversion``: the PID integrators i_roll, i_pitch and the yaw-rate PI integrator
+        i_yaw_rate; ``ideal``: z_roll, z_pitch and the yaw filter's rate (the ideal stage has no
+        yaw integrator). The output is affine in them: three probes and a 3x3 solve. Exact
+        unless ``command`` is beyond this law's rate limits (then the first output is the
+        clipped value). Torque stage: thrust only (a rates command has no torque equivalent).
+        """
+        st = self.initial_state(vehicle, hold, thrust=command.thrust)
+        if self._torque:
+            return st
+        ref = ref if ref is not None else Reference()
+        names = (
+            ("i_roll", "i_pitch", "i_yaw_rate") if self._inversion
+            else ("z_roll", "z_pitch", "yaw_f_dot_rad_s")
+        )
+        base = [getattr(st, n) for n in names]
+
+        def out(x: list[float]) -> tuple[float, float, float]:
+            s2 = replace(st, **dict(zip(names, x)))
+            _, o = self._step(s2, vehicle, ref, Injection(), 0.004, hold, excite)
+            c = o.command
+            return c.roll_rate_rad_s, c.pitch_rate_rad_s, c.yaw_rate_rad_s  # type: ignore[union-attr]
+
+        y0 = out(base)
+        h = 1e-4
+        cols = []
+        for j in range(3):
+            x = list(base)
+            x[j] += h
+            yj = out(x)
+            cols.append([(yj[i] - y0[i]) / h for i in range(3)])
+        a = [[cols[j][i] for j in range(3)] for i in range(3)]  # a[i][j] = d y_i / d x_j
+        b = [
+            command.roll_rate_rad_s - y0[0],
+            command.pitch_rate_rad_s - y0[1],
+            command.yaw_rate_rad_s - y0[2],
+        ]
+        dx = _solve3(a, b)
+        if dx is None:
+            return st
+        return replace(st, **{n: base[j] + dx[j] for j, n in enumerate(names)})
+
     @staticmethod
     def reset_integrators(state: ControllerState) -> ControllerState:
         """All integrators to zero, filters kept (PX4 ``resetIntegral``)."""
@@ -243,6 +401,7 @@ class Controller:
             state.pitch_f_dot_rad_s,
             state.yaw_f_rad,
             state.yaw_f_dot_rad_s,
+            0.0,
             0.0,
             0.0,
             0.0,
@@ -471,10 +630,10 @@ class Controller:
 
         groll, gpitch, gr = self._groll, self._gpitch, self._gr
         i_roll, i_pitch, i_r = st.i_roll, st.i_pitch, st.i_yaw_rate
-        z_roll, z_pitch = st.z_roll, st.z_pitch
+        z_roll, z_pitch, z_yaw = st.z_roll, st.z_pitch, st.z_yaw
         cmd: RatesCommand | TorqueCommand
-        if self._torque:
-            # ---- torque stage: Euler-acceleration pseudo-commands -> body -> (CB)^-1 (nu - CA x)
+        if self._torque or self._inversion:
+            # ---- Euler-acceleration pseudo-commands -> body accelerations (exact kinematics)
             nu_ph = phfdd + groll.kd * ed_ph + groll.kp * e_ph + groll.ki * i_roll
             nu_th = thfdd + gpitch.kd * ed_th + gpitch.kp * e_th + gpitch.ki * i_pitch
             nu_r = r_cd + gr.kp * e_r + gr.ki * i_r
@@ -495,6 +654,8 @@ class Controller:
                 - sphi * sth * th_d * psi_d
                 + sphi * cth * psi_dd
             )
+        if self._torque:
+            # ---- torque stage: (CB)^-1 (nu - CA x)
             L_d, M_d, N_d = self._L_d, self._M_d, self._N_d
             o1 = (pd - self._L_v * v_ - self._L_p * p) / L_d + inj.roll
             o2 = (qd - self._M_u * u - self._M_q * q) / M_d + inj.pitch
@@ -502,19 +663,36 @@ class Controller:
             lim1 = lim2 = lim3 = self._torque_max
             s1, s2, s3 = e_ph / L_d, e_th * cphi / M_d, e_r / N_d
         else:
-            # ---- rates stage: the same PID integrated once -> Euler rates -> body rates
+            # ---- rates stage: the Table 5 law integrated once -> Euler-rate commands
             slope_r = groll.kp * e_ph + groll.ki * i_roll
             slope_p = gpitch.kp * e_th + gpitch.ki * i_pitch
-            nu_ph = phfd + groll.kd * e_ph + z_roll
-            nu_th = thfd + gpitch.kd * e_th + z_pitch
-            nu_r = r_cd
-            # exact inverse kinematics of the Euler-rate commands (phi', theta', psi' = r_cmd)
-            o1 = nu_ph - sth * r_c + inj.roll
-            o2 = cphi * nu_th + sphi * cth * r_c + inj.pitch
-            o3 = -sphi * nu_th + cphi * cth * r_c + inj.yaw
+            rate_ph = phfd + groll.kd * e_ph + z_roll
+            rate_th = thfd + gpitch.kd * e_th + z_pitch
+            if self._inversion:
+                slope_y = gr.kp * e_r + gr.ki * i_r
+                rate_ps = r_c + z_yaw
+            else:
+                slope_y = 0.0
+                rate_ps = r_c
+                nu_ph, nu_th, nu_r = rate_ph, rate_th, r_cd
+            # exact inverse kinematics of the Euler-rate commands -> body-rate commands
+            pc = rate_ph - sth * rate_ps
+            qc = cphi * rate_th + sphi * cth * rate_ps
+            rc = -sphi * rate_th + cphi * cth * rate_ps
+            if self._inversion:
+                # eq. 6 on PX4's rate loop p' = (p_sp - p)/tau: p_sp = p_hat + tau nu, with
+                # p_hat = (1 - alpha) p_cmd + alpha p_meas (rates_design)
+                a1, a2, a3 = self._alpha
+                t1, t2, t3 = self._tau_rl
+                pc = pc + a1 * (p - pc) + t1 * pd
+                qc = qc + a2 * (q - qc) + t2 * qd
+                rc = rc + a3 * (r - rc) + t3 * nu_r
+            o1 = pc + inj.roll
+            o2 = qc + inj.pitch
+            o3 = rc + inj.yaw
             lim1 = lim2 = self._rate_max
             lim3 = rmax
-            s1, s2, s3 = slope_r, slope_p * cphi, 0.0
+            s1, s2, s3 = slope_r, slope_p * cphi, slope_y
         y1 = lim1 if o1 > lim1 else (-lim1 if o1 < -lim1 else o1)
         y2 = lim2 if o2 > lim2 else (-lim2 if o2 < -lim2 else o2)
         y3 = lim3 if o3 > lim3 else (-lim3 if o3 < -lim3 else o3)
@@ -538,9 +716,13 @@ class Controller:
             if not hold2:
                 z_pitch += slope_p * dt
                 i_pitch += e_th * dt
+            if self._inversion and not hold3:
+                z_yaw += slope_y * dt
+                i_r += e_r * dt
 
         if not math.isfinite(
             y1 + y2 + y3 + thrust + nu_u + nu_v + nu_w + i_roll + i_pitch + i_r + z_roll + z_pitch
+            + z_yaw
         ):
             return st, self._fault(st, "non-finite controller output")
 
@@ -590,6 +772,7 @@ class Controller:
             i_r,
             z_roll,
             z_pitch,
+            z_yaw,
             thrust,
             st.ticks + 1,
         )
@@ -640,5 +823,6 @@ class Controller:
             sat_thr,
             dt,
             dt_clamped,
+            z_yaw,
         )
         return new, ControlOutput(cmd, status)

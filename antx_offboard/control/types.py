@@ -129,7 +129,8 @@ class ControllerState:
       ``i_roll, i_pitch`` = int(phi_f - phi) dt [rad s];
       ``i_yaw_rate`` = int(r_cmd - r) dt [rad] (torque stage; stays 0 in the rates stage);
       ``z_roll, z_pitch`` [rad/s]: rates stage only, int(kp e + ki int e) dt, the integral part
-      of the Euler-rate command (the Table 5 PID integrated once).
+      of the Euler-rate command (the Table 5 PID integrated once); ``z_yaw`` [rad/s]: rates
+      stage (inversion) only, int(kp e_r + ki int e_r) dt, the yaw-rate PI integrated once.
     ``last_thrust``: last good thrust (used by the non-finite fallback); ``ticks``: steps taken.
     """
 
@@ -154,6 +155,7 @@ class ControllerState:
     i_yaw_rate: float = 0.0
     z_roll: float = 0.0
     z_pitch: float = 0.0
+    z_yaw: float = 0.0
     last_thrust: float = 0.0
     ticks: int = 0
 
@@ -176,7 +178,10 @@ class ControllerStatus:
     ``*_f_rad`` filtered, ``nu_roll``/``nu_pitch``: Euler-angle acceleration pseudo-command
     [rad/s^2] (torque stage) or the Euler-rate command [rad/s] (rates stage). Yaw: ``yaw_ref_rad``
     (trim + offset), ``yaw_f_rad``, ``yaw_rate_cmd_rad_s``, ``nu_yaw`` body yaw-acceleration
-    pseudo-command [rad/s^2] (rates stage: the feedforward r_cmd_dot only).
+    pseudo-command [rad/s^2] (rates stage ``ideal``: the feedforward r_cmd_dot only; rates stage
+    ``inversion``: nu_roll/nu_pitch/nu_yaw are the angular-acceleration pseudo-commands, as in
+    the torque stage). ``law``: "ndi" or "baseline" (the baseline law fills the same fields with
+    its analogues, 0.0 where it has none).
     ``thrust_ctrl``: thrust before the injection. Saturation flags ``sat_*`` are True when that
     limit clipped this tick. ``dt_s``: the step actually used (clamped to [dt_min, dt_max]).
     """
@@ -227,6 +232,8 @@ class ControllerStatus:
     sat_thrust: bool
     dt_s: float
     dt_clamped: bool
+    z_yaw: float = 0.0
+    law: str = "ndi"
 
     @property
     def reference(self) -> dict[str, float]:
@@ -246,6 +253,7 @@ class ControllerStatus:
             "yaw_f_rad": self.yaw_f_rad,
             "u_ref_m_s": self.u_ref_m_s,
             "v_ref_m_s": self.v_ref_m_s,
+            "law": self.law,
         }
 
     @property
@@ -267,6 +275,7 @@ class ControllerStatus:
                 "v": self.i_v,
                 "roll_rate": self.z_roll,
                 "pitch_rate": self.z_pitch,
+                "yaw_rate": self.z_yaw,
             },
             "saturated": {
                 "roll": self.sat_roll,
@@ -291,6 +300,7 @@ class ControllerStatus:
             "w_m_s": self.w_m_s,
             "thrust_ctrl": self.thrust_ctrl,
             "dt_s": self.dt_s,
+            "law": self.law,
         }
 
     def as_dict(self) -> dict[str, Any]:
