@@ -253,10 +253,13 @@ class GuardConfig:
     window_s: float = spec(0.4, 0.1, 2.0, "s", "sliding window of every detector")
     saturation_fraction: float = spec(0.5, 0.05, 1.0, "", "rate (or torque) setpoint saturated this fraction of the window")
     band_hz: list = spec([1.0, 8.0], unit="Hz", doc="oscillation band [low, high] of the band-pass")
-    attitude_oscillation_deg: float = spec(6.0, 0.5, 90.0, "deg", "RMS of the band-passed roll/pitch error")
-    rate_oscillation_deg_s: float = spec(90.0, 5.0, 2000.0, "deg/s", "RMS of the band-passed roll/pitch rate")
+    attitude_oscillation_deg: float = spec(4.0, 0.5, 90.0, "deg", "RMS of the band-passed roll/pitch error")
+    rate_oscillation_deg_s: float = spec(60.0, 5.0, 2000.0, "deg/s", "RMS of the band-passed roll/pitch rate")
     tracking_error_deg: float = spec(15.0, 1.0, 90.0, "deg", "roll/pitch error beyond this for the whole window")
     arm_delay_s: float = spec(0.2, 0.0, 5.0, "s", "after a law takes over, detectors wait this long (filter start-up)")
+    min_swings: int = spec(3, 1, 20, "", "half-cycles above half the limit amplitude an oscillation needs")
+    swing_window_s: float = spec(0.8, 0.1, 5.0, "s", "the half-cycles are counted over this window")
+    excitation_factor: float = spec(2.5, 1.0, 10.0, "", "oscillation limits x this during an output-stage excitation")
 
 
 @dataclass(frozen=True)

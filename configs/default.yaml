@@ -73,10 +73,13 @@ guard:                     # loss of control: hand back to PX4 at once (outcome 
   window_s: 0.4            # sliding window of every detector [s]
   saturation_fraction: 0.5 # roll/pitch rate (or torque) setpoint at its limit this fraction of the window
   band_hz: [1.0, 8.0]      # oscillation band of the band-pass [Hz]
-  attitude_oscillation_deg: 6.0   # RMS of the band-passed roll/pitch error (commanded - measured) [deg]
-  rate_oscillation_deg_s: 90.0    # RMS of the band-passed roll/pitch rate [deg/s]
+  attitude_oscillation_deg: 4.0   # RMS of the band-passed roll/pitch error (commanded - measured) [deg]
+  rate_oscillation_deg_s: 60.0    # RMS of the band-passed roll/pitch rate [deg/s]
   tracking_error_deg: 15.0 # roll/pitch error beyond this for the whole window [deg]
   arm_delay_s: 0.2         # detectors start this long after a law takes over [s]
+  min_swings: 3            # an oscillation: this many half-cycles above half the limit amplitude...
+  swing_window_s: 0.8      # ...within this window [s] (a setpoint step's burst is not one)
+  excitation_factor: 2.5   # oscillation limits x this while a sweep/PRBS moves the vehicle on purpose
 
 link:
   connect: ""              # empty: start the bundled emulator; e.g. udpin://0.0.0.0:14540

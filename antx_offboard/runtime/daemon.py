@@ -35,6 +35,7 @@ from typing import Any
 from .. import __version__
 from ..config import Config
 from ..control import Controller, HoldPoint, Injection, RatesCommand, Reference
+from ..config import BaselineGains
 from ..control.baseline import BaselineController
 from ..errors import AntxError, LinkError
 from ..experiments import Experiment, Phase, Sequencer
@@ -751,7 +752,8 @@ class Daemon:
         cfg = self.cfg
         self.laws = {
             Law.NDI: Controller(cfg.controller, self.opts.model, self.hover_thrust),
-            Law.BASELINE: BaselineController(cfg.controller, self.hover_thrust, self.vehicle_params),
+            Law.BASELINE: BaselineController(cfg.controller, self.hover_thrust,
+                                             BaselineGains.from_params(cfg.controller.baseline, self.vehicle_params)),
         }
         for note in getattr(self.laws[Law.NDI], "notes", ()):
             self.terminal.event(f"ndi: {note}")

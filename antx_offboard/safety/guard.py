@@ -21,6 +21,12 @@ tracking_error              roll / pitch error beyond tracking_error on      eve
                             every tick of the window                         window
 ==========================  ===============================================  =====================
 
+An oscillation detector also needs ``min_swings`` half-cycles of the band-passed signal, each
+peaking above half the amplitude of a sinusoid at the limit, within the last ``swing_window_s``:
+an oscillation, not the one-sided burst of a setpoint step (the baseline's tilt setpoint jumps
+at a velocity doublet's step). While an output-stage excitation (sweep, PRBS) moves the vehicle
+on purpose, the supervisor multiplies the oscillation limits by ``excitation_factor``.
+
 Window sums are divided by the full window length even before it has filled, so a detector can
 trip only once enough of the window shows the failure (never on a half-empty window's noise);
 the first ``arm_delay_s`` after a law takes over is not evaluated (bumpless switch transients).
@@ -35,11 +41,14 @@ Pure: no clock, no I/O; one :meth:`Guard.update` per tick (a few microseconds).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from ..config import GuardConfig
 
 __all__ = ["Guard", "GuardSample", "GuardTrip"]
+
+_HALF_SQRT2 = 0.5 * math.sqrt(2.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,6 +131,9 @@ class Guard:
         self._att_lim = math.radians(cfg.attitude_oscillation_deg)
         self._rate_lim = math.radians(cfg.rate_oscillation_deg_s)
         self._track_lim = math.radians(cfg.tracking_error_deg)
+        #: the largest value of each detector's statistic seen since construction (SI), to read
+        #: how far a flight stayed from each threshold
+        self.peaks = {"saturation": 0.0, "attitude_oscillation": 0.0, "rate_oscillation": 0.0, "tracking_error": 0.0}
         self.restart(-math.inf)
 
     def restart(self, t_s: float) -> None:
@@ -135,10 +147,17 @@ class Guard:
         self._beyond = [_Window(n), _Window(n)]
         self._dsq = [_Window(n), _Window(n)]
         self._prev: tuple[float, float] | None = None
+        # swings: per signal, the sign of the current half-cycle, its peak, and the end times
+        # of the recent half-cycles whose peak was large (an oscillation, not a transient)
+        self._sign = [0.0] * 4
+        self._peak = [0.0] * 4
+        self._swings: list[deque[float]] = [deque() for _ in range(4)]
         self.tripped: GuardTrip | None = None
 
-    def update(self, s: GuardSample) -> GuardTrip | None:
-        """Feed one tick; the trip (once, then latched) or None."""
+    def update(self, s: GuardSample, scale: float = 1.0) -> GuardTrip | None:
+        """Feed one tick; the trip (once, then latched) or None. ``scale`` multiplies the
+        oscillation limits (the supervisor passes ``excitation_factor`` while an output-stage
+        excitation moves the vehicle on purpose)."""
         if self.tripped is not None or not self.cfg.enabled:
             return None
         xs = (s.roll_err_rad, s.pitch_err_rad, s.p_rad_s, s.q_rad_s)
@@ -152,6 +171,7 @@ class Guard:
         ys = [filt(x) for filt, x in zip(f, xs)]
         for w, y in zip(self._sq, ys):
             w.push(y * y)
+        self._count_swings(s.t_s, ys, scale)
         self._sat.push(1.0 if s.saturated else 0.0)
         lim = self._track_lim
         self._beyond[0].push(1.0 if abs(s.roll_err_rad) > lim else 0.0)
@@ -165,9 +185,32 @@ class Guard:
         self._prev = (ys[0], ys[1])
         if s.t_s - self.t0 < self.cfg.arm_delay_s:
             return None
-        return self._verdict()
+        return self._verdict(s.t_s, scale)
 
-    def _verdict(self) -> GuardTrip | None:
+    def _count_swings(self, t: float, ys: list[float], scale: float) -> None:
+        # a half-cycle counts when its peak reaches half the amplitude of a sinusoid whose RMS
+        # is the limit (sqrt(2)/2 limit)
+        amp = (self._att_lim * scale * _HALF_SQRT2, self._att_lim * scale * _HALF_SQRT2,
+               self._rate_lim * scale * _HALF_SQRT2, self._rate_lim * scale * _HALF_SQRT2)
+        horizon = t - self.cfg.swing_window_s
+        for k, y in enumerate(ys):
+            sign = 1.0 if y > 0.0 else -1.0
+            if sign != self._sign[k]:
+                if self._peak[k] >= amp[k]:
+                    self._swings[k].append(t)
+                self._sign[k] = sign
+                self._peak[k] = 0.0
+            a = abs(y)
+            if a > self._peak[k]:
+                self._peak[k] = a
+            q = self._swings[k]
+            while q and q[0] < horizon:
+                q.popleft()
+
+    def _oscillating(self, k0: int, k1: int) -> int:
+        return max(len(self._swings[k0]), len(self._swings[k1]))
+
+    def _verdict(self, t: float, scale: float) -> GuardTrip | None:
         n, cfg = self.n, self.cfg
         window_s = n / self.rate_hz
         sat_frac = self._sat.sum / n
@@ -179,13 +222,22 @@ class Guard:
         y2 = self._sq[k].sum
         freq = math.sqrt(max(self._dsq[k].sum, 0.0) / y2) / (2.0 * math.pi) if y2 > 0.0 else 0.0
         sat_s = self._sat.sum / self.rate_hz
+        pk = self.peaks
+        if sat_frac > pk["saturation"]:
+            pk["saturation"] = sat_frac
+        if att_rms > pk["attitude_oscillation"]:
+            pk["attitude_oscillation"] = att_rms
+        if rate_rms > pk["rate_oscillation"]:
+            pk["rate_oscillation"] = rate_rms
+        if beyond > pk["tracking_error"]:
+            pk["tracking_error"] = beyond
         kind = ""
         if sat_frac > cfg.saturation_fraction:
             kind, value, limit = "saturation", sat_frac, cfg.saturation_fraction
-        elif att_rms > self._att_lim:
-            kind, value, limit = "attitude_oscillation", att_rms, self._att_lim
-        elif rate_rms > self._rate_lim:
-            kind, value, limit = "rate_oscillation", rate_rms, self._rate_lim
+        elif att_rms > self._att_lim * scale and self._oscillating(0, 1) >= cfg.min_swings:
+            kind, value, limit = "attitude_oscillation", att_rms, self._att_lim * scale
+        elif rate_rms > self._rate_lim * scale and self._oscillating(2, 3) >= cfg.min_swings:
+            kind, value, limit = "rate_oscillation", rate_rms, self._rate_lim * scale
         elif beyond >= 1.0 - 1e-9:
             kind, value, limit = "tracking_error", beyond, 1.0
         if not kind:

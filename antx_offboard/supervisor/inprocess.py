@@ -43,6 +43,7 @@ class InProcessResult:
     max_tilt_deg: float
     max_tilt_after_trip_deg: float
     tracking: dict[str, Any] = field(default_factory=dict)
+    guard_peaks: dict[str, float] = field(default_factory=dict)
     rec: dict[str, list[float]] = field(default_factory=dict)
 
 
@@ -83,7 +84,7 @@ def fly_in_process(cfg: Config, model: Model, exp: Experiment, *, vehicle: str =
                      cfg.guard, rate)
     vs = measure(plant.vehicle_state(), rng, noise_p)
     sup.set_hold(HoldPoint(vs.x_m, vs.y_m, vs.z_m, vs.yaw_rad))
-    laws = {Law.NDI: Controller(cfg.controller, model, ht), Law.BASELINE: BaselineController(cfg.controller, ht, {})}
+    laws = {Law.NDI: Controller(cfg.controller, model, ht), Law.BASELINE: BaselineController(cfg.controller, ht)}
     state: Any = None
     last: Any = None
     cmd: Any = RatesCommand(0.0, 0.0, 0.0, ht)
@@ -154,5 +155,6 @@ def fly_in_process(cfg: Config, model: Model, exp: Experiment, *, vehicle: str =
     if rec["t"]:
         tracking[exp.channel] = tracking_metrics(rec["t"], rec["cmd"], rec["filt"], rec["meas"], smooth_hz=2.0).as_dict()
     assert sup.outcome is not None, "the flight did not end within its time budget"
-    return InProcessResult(sup.outcome, list(sup.events), t_takeover, t_trip, max_tilt, max_tilt_after, tracking, rec)
+    return InProcessResult(sup.outcome, list(sup.events), t_takeover, t_trip, max_tilt, max_tilt_after, tracking,
+                           dict(sup.guard.peaks), rec)
 

@@ -303,7 +303,10 @@ class Supervisor:
         outcome unstable); the caller must not send this tick's command."""
         if self._final is not None or self.law not in (Law.BASELINE, Law.NDI):
             return None
-        trip = self.guard.update(sample)
+        # an output-stage excitation (sweep, PRBS) moves the vehicle on purpose
+        exciting = (self.phase == FlightPhase.EXPERIMENT and not self.cfg.reference_experiment
+                    and self.seq_state is not None and self.seq_state.phase == Phase.EXCITE)
+        trip = self.guard.update(sample, self.guard.cfg.excitation_factor if exciting else 1.0)
         if trip is None:
             return None
         ev = [SupervisorEvent(now, "loss_of_control", "handback", trip.value, trip.limit,
