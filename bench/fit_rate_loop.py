@@ -25,9 +25,9 @@ from scipy.optimize import least_squares
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from antx_offboard.model import load_model  # noqa: E402
-from antx_offboard.paths import default_model_path  # noqa: E402
-from antx_offboard.sim import Plant, QuadXPlant  # noqa: E402
+from antx_offboard.model import load_model
+from antx_offboard.paths import default_model_path
+from antx_offboard.sim import Plant, QuadXPlant
 
 AMPLITUDE_RAD_S = 0.3
 WINDOWS_S = {"roll": 0.6, "pitch": 0.6, "yaw": 1.5}
@@ -39,7 +39,7 @@ def step_response(plant: Plant, axis: str, amplitude: float, duration_s: float) 
     plant.set_hover(20.0)
     sp = [0.0, 0.0, 0.0]
     sp[AXES.index(axis)] = amplitude
-    n = int(round(duration_s / plant.params.dt_s))
+    n = round(duration_s / plant.params.dt_s)
     t, y = np.zeros(n), np.zeros(n)
     for k in range(n):
         plant.step_rates(sp[0], sp[1], sp[2], plant.hover_thrust)

@@ -143,7 +143,7 @@ def _rate_step(plant, axis, amp, dur):
     sp = [0.0, 0.0, 0.0]
     sp[i] = amp
     t, y = [], []
-    for _ in range(int(round(dur / DT))):
+    for _ in range(round(dur / DT)):
         plant.step_rates(sp[0], sp[1], sp[2], plant.hover_thrust)
         t.append(plant.state.t_s)
         y.append((plant.state.p, plant.state.q, plant.state.r)[i])

@@ -10,7 +10,7 @@ import math
 import struct
 from dataclasses import dataclass
 
-__all__ = ["Param", "ParamServer", "REAL32", "INT32", "default_params", "rotor_params", "sih_params"]
+__all__ = ["INT32", "REAL32", "Param", "ParamServer", "default_params", "rotor_params", "sih_params"]
 
 INT32 = 6    # MAV_PARAM_TYPE_INT32
 REAL32 = 9   # MAV_PARAM_TYPE_REAL32

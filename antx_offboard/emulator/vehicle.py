@@ -38,8 +38,8 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 from ..model import Model
 from ..sim import NoiseParams, Plant, PlantParams, RateGains, measure
@@ -49,7 +49,7 @@ from ..state import VehicleState
 from .modes import Mode
 from .params import ParamServer, default_params
 
-__all__ = ["KINDS", "Setpoint", "Vehicle", "VehicleConfig", "VehicleKind", "Result", "Severity"]
+__all__ = ["KINDS", "Result", "Setpoint", "Severity", "Vehicle", "VehicleConfig", "VehicleKind"]
 
 
 class Result:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Rotor", "QUADX_10040", "CA_ROTOR_CT", "allocation_matrix", "effectiveness_matrix",
+__all__ = ["CA_ROTOR_CT", "QUADX_10040", "Rotor", "allocation_matrix", "effectiveness_matrix",
            "mix", "rotor_params"]
 
 #: PX4's default CA_ROTORn_CT [N per unit command, nominal].
@@ -86,7 +86,7 @@ def mix(matrix: tuple[tuple[float, float, float, float], ...], roll: float, pitc
     out = []
     for a, b, c, d in matrix:
         u = a * roll + b * pitch + c * yaw + d * thrust
-        out.append(0.0 if u < 0.0 else (1.0 if u > 1.0 else u))
+        out.append(min(1.0, max(0.0, u)))
     return tuple(out)
 
 

@@ -76,7 +76,7 @@ class QuadXParams:
                 "SIH_L_PITCH": self.l_pitch_m, "SIH_T_TAU": self.t_tau_s, "SIH_KDV": self.kdv,
                 "SIH_KDW": self.kdw}
 
-    def perturbed(self, rng: np.random.Generator, sigmas: float) -> "QuadXParams":
+    def perturbed(self, rng: np.random.Generator, sigmas: float) -> QuadXParams:
         """Mass, Ixx, Iyy, Izz, T_MAX, T_TAU each times (1 + sigmas * 5 % * N(0, 1)), in that order."""
         k = sigmas * MISMATCH_SIGMA_PCT / 100.0
         f = [1.0 + k * float(rng.standard_normal()) for _ in range(6)]
@@ -91,7 +91,7 @@ class QuadXState(PlantState):
 
     motors: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
 
-    def copy(self) -> "QuadXState":
+    def copy(self) -> QuadXState:
         return replace(self, motors=list(self.motors))
 
 
