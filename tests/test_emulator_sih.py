@@ -229,3 +229,37 @@ def test_sih_lockstep_takeoff_and_hover_through_offboard_rates():
         emu.stop()
         off.close()
         gcs.close()
+
+
+# --------------------------------------------------------------------------- determinism, faults
+
+def _bytes_of_run(cfg, steps=400):
+    core = build_core(cfg)
+    _interval(core, 375, 250)
+    v = core.vehicle
+    v.plant.set_hover(5.0)
+    v.truth = v.plant.vehicle_state()
+    v.arm(forced=True)
+    out = []
+    for k in range(steps):
+        _send(core, M.MAVLink_set_attitude_target_message(k, 1, 1, 128, [1, 0, 0, 0], 0.1, 0, 0, 0.5))
+        if k == 1:
+            v.set_mode(Mode.OFFBOARD)
+        core.step()
+        out.extend(d for _, d, _, _ in core.drain())
+    return b"".join(out), core
+
+
+def test_sih_run_is_a_function_of_the_seed_with_turbulence_and_faults():
+    cfg = EmulatorConfig(vehicle="sih_quadx", seed=4, wind="3@90,turb=0.5", mismatch_sigmas=1.0,
+                         faults=("loss:10:all", "corrupt:5"), ekf_init_s=0.0)
+    a, ca = _bytes_of_run(cfg)
+    b, _ = _bytes_of_run(cfg)
+    assert a == b
+    st = ca.links["offboard"].stats
+    assert st.rx_fault_dropped > 0 and st.tx_fault_dropped > 0       # the faults did act
+    assert ca.vehicle.nav == Mode.OFFBOARD and not ca.vehicle.landed
+    c, _ = _bytes_of_run(EmulatorConfig(vehicle="sih_quadx", seed=5, wind="3@90,turb=0.5",
+                                        mismatch_sigmas=1.0, faults=("loss:10:all", "corrupt:5"),
+                                        ekf_init_s=0.0))
+    assert c != a

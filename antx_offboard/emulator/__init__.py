@@ -1,8 +1,8 @@
 """The bundled PX4-like vehicle: ``antx-offboard emulate``.
 
-Layers: ``vehicle`` (PX4 commander/navigator behaviour around ``sim.Plant``, stepped with
-simulated time), ``core`` (MAVLink links, streams, routing, faults, counters; no sockets),
-``server`` (asyncio UDP endpoints, real-time or lockstep clock, ready/stats lines).
+Layers: ``vehicle`` (PX4 commander/navigator behaviour around a plant: ``sim.Plant``, the
+identified ANT-X, or ``sim.QuadXPlant``, PX4 SIH's quadrotor; ``--vehicle antx|sih_quadx``),
+``core`` (MAVLink links, streams, routing, faults, counters; no sockets), ``server`` (asyncio UDP endpoints, real-time or lockstep clock, ready/stats lines).
 Shares ``model`` and ``sim`` with the rest of the package, nothing of the controller side.
 """
 

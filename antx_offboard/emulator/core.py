@@ -305,9 +305,13 @@ class EmulatorCore:
         self._process(link, data, addr, wall_ns)
 
     def _count_lockstep(self, data: bytes) -> None:
-        # a delayed setpoint still answers the frame (its effect comes later)
-        if len(data) > 9 and data[0] == 0xFD and (data[7] | data[8] << 8 | data[9] << 16) in _SETPOINT_IDS:
-            self.offboard_setpoints += 1
+        # a delayed setpoint still answers the frame (its effect comes later); one the vehicle
+        # ignores (SET_ACTUATOR_CONTROL_TARGET on sih_quadx) does not
+        if len(data) > 9 and data[0] == 0xFD:
+            mid = data[7] | data[8] << 8 | data[9] << 16
+            if mid in _SETPOINT_IDS and (self.vehicle.kind.actuator_control_target
+                                         or mid != M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET):
+                self.offboard_setpoints += 1
 
     def _process(self, link: Link, data: bytes, addr: tuple[str, int], wall_ns: int) -> None:
         st = link.stats
