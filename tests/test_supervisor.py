@@ -45,7 +45,8 @@ class Flight:
         self.sup = Supervisor(
             PolicyConfig(law=law, takeoff=takeoff, land=land, hold_s=max(exp.recover_s, 3.0),
                          reference_experiment=exp.injection == "reference"),
-            Sequencer(exp, "rates"), apply_overrides(SafetyLimits(), exp.limits), guard or GuardConfig(), RATE)
+            Sequencer(exp, "rates"), apply_overrides(SafetyLimits(), exp.limits), guard or GuardConfig(), RATE,
+            base_limits=SafetyLimits())
         self.sup.set_hold(HoldPoint(0.0, 0.0, HOLD_Z, 0.0))
         self.t = 0.0
         self.state = VehicleState(z_m=0.0 if takeoff else HOLD_Z)
@@ -322,3 +323,21 @@ def test_experiment_timeout_is_checked_against_the_policy_clock():
     f.sup.seq_state = f.sup.seq.start(0.0)
     d = f.tick()
     assert d.phase == FlightPhase.OVER
+
+
+def test_soft_limit_while_climbing_uses_the_base_limits_then_holds():
+    # GIVEN doublet_u (speed_soft 1.5 m/s in the experiment, 3.0 m/s in the config)
+    f = Flight()
+    f.to_climb()
+    # WHEN the climb goes at 2 m/s: beyond the experiment's limit, within the config's
+    f.state = replace(f.state, vz_m_s=-2.0)
+    d = f.tick()
+    assert d.phase == FlightPhase.CLIMB and not d.events
+    # WHEN it goes past the config's 3 m/s: a soft event, hold under the baseline
+    f.state = replace(f.state, vz_m_s=-3.1)
+    d = f.tick()
+    assert d.phase == FlightPhase.HOLD and d.law == Law.BASELINE
+    assert any(e.kind == "speed_soft" for e in d.events)
+    f.state = replace(f.state, vz_m_s=0.0)
+    d = f.run(10.0)
+    assert d.outcome == Outcome.ABORTED and d.handback

@@ -185,7 +185,7 @@ class Daemon:
             # the baseline only flies the rates stage: its injections are rate-setpoint ones
             Sequencer(self.exp, "rates" if opts.law == Law.BASELINE else self.cfg.controller.output),
             self.safety_limits, self.cfg.guard,
-            self.cfg.controller.rate_hz)
+            self.cfg.controller.rate_hz, base_limits=self.cfg.safety)
         # protocol state (I/O): what we stream and which mode we set
         self.streaming = False            # setpoints are being sent
         self.handed_back = False          # once True: never stream again in this run

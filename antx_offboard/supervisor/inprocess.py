@@ -81,7 +81,7 @@ def fly_in_process(cfg: Config, model: Model, exp: Experiment, *, vehicle: str =
     sup = Supervisor(PolicyConfig(law=law, takeoff=False, land=False, hold_s=max(exp.recover_s, 3.0),
                                   reference_experiment=exp.injection == "reference"),
                      Sequencer(exp, "rates" if law == Law.BASELINE else cfg.controller.output), limits,
-                     cfg.guard, rate)
+                     cfg.guard, rate, base_limits=cfg.safety)
     vs = measure(plant.vehicle_state(), rng, noise_p)
     sup.set_hold(HoldPoint(vs.x_m, vs.y_m, vs.z_m, vs.yaw_rad))
     laws = {Law.NDI: Controller(cfg.controller, model, ht), Law.BASELINE: BaselineController(cfg.controller, ht)}

@@ -172,12 +172,13 @@ class Supervisor:
     applied); ``guard``: the loss-of-control guard configuration; ``rate_hz``: control rate."""
 
     def __init__(self, cfg: PolicyConfig, sequencer: Sequencer, limits: SafetyLimits,
-                 guard: GuardConfig, rate_hz: float) -> None:
+                 guard: GuardConfig, rate_hz: float, base_limits: SafetyLimits | None = None) -> None:
         if cfg.law not in (Law.NDI, Law.BASELINE):
             raise ValueError(f"law must be 'ndi' or 'baseline', got {cfg.law!r}")
         self.cfg = cfg
         self.seq = sequencer
-        self.limits = limits
+        self.limits = limits                  # in force during the experiment (its overrides applied)
+        self.base_limits = base_limits or limits   # before it: engage and climb
         self.guard = Guard(guard, rate_hz)
         self.phase = FlightPhase.ENGAGE
         self.law: Law | None = None
@@ -221,7 +222,8 @@ class Supervisor:
             s = replace(s, climbing=climbing, experiment_elapsed_s=elapsed, armed=armed,
                         experiment_total_s=self.seq.total_s if elapsed is not None else None)
         prev = self.latch.action
-        self.latch = self.latch.update(evaluate(s, self.limits))
+        before = self.phase in (FlightPhase.ENGAGE, FlightPhase.CLIMB)
+        self.latch = self.latch.update(evaluate(s, self.base_limits if before else self.limits))
         for e in self.latch.new:
             ev.append(SupervisorEvent(now, e.kind, e.action.name.lower(), e.value, e.limit, e.message))
         a = self.latch.action
@@ -252,6 +254,8 @@ class Supervisor:
                     law = self._start_experiment(now, ev)
         elif self.phase == FlightPhase.CLIMB:
             law = Law.BASELINE
+            if a == Action.HOLD and prev < Action.HOLD:      # a soft limit while climbing
+                return self._enter_hold(now, ev, vs)
             h = self.hold
             if h is not None and abs(vs.z_m - h.z_m) < self.cfg.climb_tol_m and abs(vs.vz_m_s) < self.cfg.climb_vz_tol_m_s:
                 law = self._start_experiment(now, ev)
@@ -346,8 +350,8 @@ class Supervisor:
         return law
 
     def _enter_hold(self, now: float, ev: list[SupervisorEvent], vs) -> Decision:
-        assert self.t_exp0 is not None and self.seq_state is not None
-        self.seq_state = self.seq.abort(self.seq_state, now - self.t_exp0)
+        if self.t_exp0 is not None and self.seq_state is not None:
+            self.seq_state = self.seq.abort(self.seq_state, now - self.t_exp0)
         self.phase = FlightPhase.HOLD
         self.abort_t = now
         if self.hold is not None:
