@@ -338,8 +338,8 @@ class Controller:
         this ``vehicle``, ``hold``, ``ref`` (default zero) and ``excite``, equals ``command``
         (the other law's last command, without its injection).
 
-        :meth:`initial_state` with ``thrust=command.thrust`` (the w integrator carries the
-        thrust), then the attitude integrators solved so the body-rate setpoints match: rates
+        :meth:`initial_state`, the w integrator solved so the first thrust is
+        ``command.thrust``, then the attitude integrators solved so the body-rate setpoints match: rates
         stage ``inversion``: the PID integrators i_roll, i_pitch and the yaw-rate PI integrator
         i_yaw_rate; ``ideal``: z_roll, z_pitch and the yaw filter's rate (the ideal stage has no
         yaw integrator). The output is affine in them: three probes and a 3x3 solve. Exact
@@ -347,9 +347,13 @@ class Controller:
         clipped value). Torque stage: thrust only (a rates command has no torque equivalent).
         """
         st = self.initial_state(vehicle, hold, thrust=command.thrust)
+        ref = ref if ref is not None else Reference()
+        # thrust: affine in i_w with slope ki / Z_d (the first tick's filter and error terms too)
+        _, o0 = self._step(st, vehicle, ref, Injection(), 0.004, hold, excite)
+        if o0.finite and self._gw.ki > 0:
+            st = replace(st, i_w=st.i_w + (command.thrust - o0.command.thrust) * self._Z_d / self._gw.ki)
         if self._torque:
             return st
-        ref = ref if ref is not None else Reference()
         names = (
             ("i_roll", "i_pitch", "i_yaw_rate") if self._inversion
             else ("z_roll", "z_pitch", "yaw_f_dot_rad_s")
