@@ -144,7 +144,7 @@ class BaselineGains:
     }
 
     @classmethod
-    def from_params(cls, base: "BaselineGains", params: Mapping[str, float]) -> "BaselineGains":
+    def from_params(cls, base: BaselineGains, params: Mapping[str, float]) -> BaselineGains:
         """``base`` with every field the vehicle has a finite parameter for replaced by the
         vehicle's value (``params``: PX4 name -> value, e.g. from PARAM_VALUE). A value outside
         the field's declared range raises ConfigError naming the parameter."""

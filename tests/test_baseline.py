@@ -40,8 +40,9 @@ def hover(**kw):
     return VehicleState(**{"t_s": 0.0, "z_m": -10.0, **kw})
 
 
-def first(ctrl, vs, ref=Reference(), inj=Injection(), excite=True, hold=HOLD):
+def first(ctrl, vs, ref=None, inj=None, excite=True, hold=HOLD):
     st = ctrl.initial_state(vs, hold)
+    ref, inj = ref or Reference(), inj or Injection()
     return ctrl.step(st, vs, ref, inj, DT, hold, excite)[1]
 
 

@@ -181,8 +181,8 @@ class LinearRateLoopPlant:
 
 
 def test_inversion_closed_loop_poles_are_table5_roots_when_tau_matches(antx):
-    # GIVEN a first-order rate loop tau = 50 ms without delay, the model's tau the same
-    tau, dt = 0.05, 1.0 / 4000.0
+    # GIVEN a first-order rate loop tau = 20 ms without delay, the model's tau the same
+    tau, dt = 0.02, 1.0 / 4000.0
     model = with_rate_loop(antx, tau, 0.0)
     c = Controller(ControllerConfig(), model, model.hover_thrust)
     assert all(d.scale == 1.0 for d in c.rate_design.values())
@@ -336,7 +336,7 @@ def test_inversion_doublets_track_on_both_vehicles(antx, sih, vehicle, axis):
     rec = fly(pl, c, 17.0, lambda t: Reference(**{AXES[axis]: d(t)}), lambda t: 3.0 <= t < 13.0)
     t, y = rec["t"], rec[axis]
     over = overshoot(t, y, amp)
-    late = lambda a, b: np.abs(y[(t >= a) & (t < b)] - np.sign(d(a)) * amp).mean()  # noqa: E731
+    late = lambda a, b: np.abs(y[(t >= a) & (t < b)] - np.sign(d(a)) * amp).mean()
     print(f"\n{vehicle} {axis}: overshoot {over * 100:.1f} %, tilt max "
           f"{np.degrees(rec['tilt'].max()):.1f} deg")
     # THEN overshoot < 10 %, each level reached (mean error of the last 0.5 s < 5 %), no limit

@@ -6,6 +6,7 @@ replayed. Output stages ``rates`` (body rates + thrust) and ``torque`` (normaliz
 thrust).
 """
 
+from .baseline import BaselineController, BaselineState
 from .kinematics import (
     body_rates_to_euler_rates,
     euler_accel_to_body,
@@ -13,7 +14,6 @@ from .kinematics import (
     invert_rates_dynamics,
     invert_thrust,
 )
-from .baseline import BaselineController, BaselineState
 from .ndi import CONSERVATIVE_POLE_RAD_S, DT_MAX_S, DT_MIN_S, Controller
 from .rates_design import RateAxisDesign, design_axis
 from .types import (
@@ -30,12 +30,10 @@ from .types import (
 
 __all__ = [
     "CONSERVATIVE_POLE_RAD_S",
-    "BaselineController",
-    "BaselineState",
-    "RateAxisDesign",
-    "design_axis",
     "DT_MAX_S",
     "DT_MIN_S",
+    "BaselineController",
+    "BaselineState",
     "ControlOutput",
     "Controller",
     "ControllerState",
@@ -43,10 +41,12 @@ __all__ = [
     "HoldPoint",
     "HoldRef",
     "Injection",
+    "RateAxisDesign",
     "RatesCommand",
     "Reference",
     "TorqueCommand",
     "body_rates_to_euler_rates",
+    "design_axis",
     "euler_accel_to_body",
     "euler_rates_to_body",
     "invert_rates_dynamics",

@@ -27,9 +27,10 @@ On a fast loop (tau kd < 1) the measured rate enters the setpoint with the posit
 1 - tau kd (eq. 6 cancels PX4's strong rate damping 1/tau and puts back the weaker kd): small gain
 margin. On a slow loop the measured rate is negative feedback (1 - tau kd < 0) and the predicted
 one only adds the delay to a Table 5 crossover near 21 rad/s. So alpha is a design choice made
-per axis from the model: :func:`design_axis` searches alpha in {0, 0.2, ..., 1} and, for the
-delay, a bandwidth limit k (the error polynomial's roots scaled by k: kd k, kp k^2, ki k^3; yaw
-rate PI kp k, ki k^2) from 1 down to 0.2, and keeps the largest k at which some alpha gives
+per axis from the model: :func:`design_axis` searches alpha in {0, 0.2, ..., 1} with the
+high-frequency rate feedback |tau kd - alpha| <= 1 (``HF_GAIN_MAX``: the fit is blind above the
+rate loop's bandwidth) and, for the delay, a bandwidth limit k (the error polynomial's roots scaled by k: kd k, kp k^2, ki k^3; yaw
+rate PI kp k, ki k^2) from 1 down to 0.05, and keeps the largest k at which some alpha gives
 PM >= 45 deg and GM >= 6 dB at the model's nominal rate loop and at its 1-sigma corners (tau
 +- sigma, delay + sigma); among those alphas, the one with the largest phase margin. The
 margins are computed here on a frequency grid with the exact delay (tests recompute them with
@@ -49,8 +50,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 __all__ = [
-    "PM_MIN_DEG",
     "GM_MIN_DB",
+    "PM_MIN_DEG",
     "RateAxisDesign",
     "design_axis",
     "loop_gain",
@@ -60,9 +61,15 @@ __all__ = [
 #: Design targets of the rates stage [deg], [dB].
 PM_MIN_DEG = 45.0
 GM_MIN_DB = 6.0
+#: Bound on the high-frequency gain |K(inf)| = |tau kd - alpha| (yaw: |tau kp - alpha|) from the
+#: measured rate to the rate setpoint: the FOPDT fit says nothing above the rate loop's bandwidth
+#: (the ANT-X yaw loop, fitted tau 0.093 s, hides a 48 rad/s resonance of PX4's P loop and the
+#: 30 ms actuator), so the inversion may not feed the measured rate back harder than PX4's own
+#: loop does (unity).
+HF_GAIN_MAX = 1.0
 
 _ALPHAS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
-_SCALES = tuple(round(1.0 - 0.05 * i, 2) for i in range(17))  # 1.0 .. 0.2
+_SCALES = tuple(round(1.0 - 0.05 * i, 2) for i in range(20))  # 1.0 .. 0.05
 _W = tuple(10 ** (-1.0 + 4.0 * i / 599) for i in range(600))  # 0.1 .. 1000 rad/s
 
 
@@ -175,9 +182,14 @@ def design_axis(
     for k in _SCALES:
         g = _scaled(kind, gains, k)
         cands = []
+        hf_k = tau_s * (g[2] if kind == "attitude" else g[0])
         for a in _ALPHAS:
+            if abs(hf_k - a) > HF_GAIN_MAX + 1e-9:
+                continue
             pm, gm = _worst(kind, g, a, tau_s, delay_s, ts, ds, k_psi)
             cands.append((pm >= PM_MIN_DEG and gm >= GM_MIN_DB, pm, a, gm))
+        if not cands:
+            continue
         ok = [c for c in cands if c[0]]
         if ok:
             _, pm, a, gm = max(ok, key=lambda c: c[1])
@@ -187,7 +199,11 @@ def design_axis(
         score = min(c[1] / PM_MIN_DEG, c[3] / GM_MIN_DB)
         if best is None or score > min(best.pm_deg / PM_MIN_DEG, best.gm_db / GM_MIN_DB):
             best = RateAxisDesign(tau_s, delay_s, c[2], k, c[1], c[3], False)
-    assert best is not None
+    if best is None:  # no alpha meets the high-frequency bound even at the smallest scale
+        k = _SCALES[-1]
+        g = _scaled(kind, gains, k)
+        pm, gm = _worst(kind, g, 1.0, tau_s, delay_s, ts, ds, k_psi)
+        best = RateAxisDesign(tau_s, delay_s, 1.0, k, pm, gm, False)
     return best
 
 
