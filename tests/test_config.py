@@ -33,6 +33,12 @@ def test_partial_override_keeps_other_defaults():
         ({"safety": {"tilt_soft_deg": 50, "tilt_hard_deg": 40}}, "safety.tilt_hard_deg"),
         ({"vehicle": {"hover_thrust": "guess"}}, "vehicle.hover_thrust"),
         ({"link": {"sysid": 1.5}}, "link.sysid"),
+        ({"controller": {"law": "pid"}}, "controller.law"),
+        ({"controller": {"rates_stage": "fast"}}, "controller.rates_stage"),
+        ({"controller": {"baseline": {"roll_p": 20}}}, "controller.baseline.roll_p"),
+        ({"controller": {"baseline": {"xy_vel_p": "x"}}}, "controller.baseline.xy_vel_p"),
+        ({"controller": {"baseline": {"tilt_max_deg": 0.5}}}, "controller.baseline.tilt_max_deg"),
+        ({"controller": {"baseline": {"yaw_weightt": 0.5}}}, "controller.baseline.yaw_weightt"),
     ],
 )
 def test_bad_fields_give_one_line_errors(tmp_path: Path, data, field):
@@ -48,3 +54,11 @@ def test_bad_fields_give_one_line_errors(tmp_path: Path, data, field):
 def test_missing_config_file(tmp_path: Path):
     with pytest.raises(ConfigError, match="config file not found"):
         load_config(tmp_path / "missing.yaml")
+
+
+def test_law_rates_stage_and_baseline_defaults():
+    c = load_config().controller
+    assert (c.law, c.rates_stage) == ("ndi", "inversion")
+    assert (c.baseline.roll_p, c.baseline.pitch_p, c.baseline.yaw_p) == (6.5, 6.5, 2.8)
+    cfg = config_from_dict({"controller": {"baseline": {"roll_p": 5.0}}})
+    assert cfg.controller.baseline.roll_p == 5.0 and cfg.controller.baseline.pitch_p == 6.5

@@ -38,13 +38,37 @@ Output stages:
   ``torque`` (thesis-exact): Euler accelerations -> body accelerations (exact kinematics), then
   d = (CB)^-1 (nu - CA x) of p' = L_v v + L_p p + L_d d_roll, q' = M_u u + M_q q + M_d d_pitch,
   r' = N_r r + N_d d_yaw; saturated at ``max_torque``.
-  ``rates`` (PX4 >= 1.14 offboard): the attitude PID integrated once to an Euler-rate command
-  phi_cmd' = phi_f' + kd e + int(kp e + ki int e), so the error polynomial is the same
-  s^3 + kd s^2 + kp s + ki when the vehicle's rate loop is fast; mapped to body rates by the
-  inverse kinematics (p, q, r from phi', theta', psi'). Yaw: the yaw-angle loop's rate command
-  r_cmd is the psi' command, no yaw-rate PI: the vehicle's rate loop is the yaw-rate controller
-  there, and the 45/625 PI integrated once on top of PX4's yaw-rate loop (P 0.2, I 0.1, 30 ms
-  actuator lag) is unstable (phase margin about -24 deg), while the angle P alone has ~84 deg.
+  ``rates`` (PX4 >= 1.14 offboard), config ``controller.rates_stage``:
+
+  ``inversion`` (default): the inner plant is PX4's closed rate loop, per axis first order plus
+  delay p' = (p_sp(t - d) - p)/tau (``Model.rate_loop``). Eq. 6 applied to it:
+  p_sp = p_hat + tau nu, nu the body angular-acceleration pseudo-command of the Table 5 PID
+  (Euler accelerations -> body accelerations, exact kinematics, as the torque stage), yaw nu_r
+  from the yaw-rate PI 45/625; p_hat = (1 - alpha) p_cmd + alpha p: the rate-loop model's
+  prediction p_cmd = int(nu) dt (the Table 5 law integrated once, mapped to body rates) blended
+  with the measured rate. The delay is handled by a bandwidth limit: per axis, alpha and a scale
+  k of the error polynomial's roots are chosen at construction from margins computed on the
+  model's FOPDT rate loop and its 1-sigma corners (control/rates_design.py: PM >= 45 deg,
+  GM >= 6 dB, high-frequency rate feedback |tau kd - alpha| <= 1). With a matched tau and no
+  delay the closed loop holds the Table 5 roots (tests/test_rates_inversion.py). Designs for
+  the bundled model files (python-control, Pade): antx roll/pitch alpha 0, k 1, PM 63/62 deg,
+  GM 21/20 dB; antx yaw alpha 1, k 0.45; sih_quadx roll/pitch alpha 0, k 0.5, PM 53 deg,
+  GM 13.6 dB; sih_quadx yaw alpha 1, k 0.1. Sih-like 0.15 s / 30 ms: alpha 1, k 1, PM 53 deg,
+  GM 11.4 dB, where the ideal stage below has PM -22 deg (the limit cycle seen on PX4 SIH).
+
+  Without a ``rate_loop`` block the inversion is impossible: ``rates_mode`` is
+  "ideal-conservative", ``notes`` says so (the daemon prints it at start) and the ideal stage
+  below flies with the attitude error polynomial (s + 2)^3 (kp 12, ki 8, kd 6, the hand-tuned
+  fix that held +-3 deg on real PX4 SIH): its crossover near 5 rad/s leaves PM 34 deg on a
+  0.1 s / 20 ms rate loop and 61 deg on the ANT-X's, where Table 5 integrated once is unstable
+  on the former.
+
+  ``ideal`` (the old stage, kept to reproduce the limit cycle): the attitude PID integrated once
+  to an Euler-rate command phi_cmd' = phi_f' + kd e + int(kp e + ki int e), so the error
+  polynomial is the same s^3 + kd s^2 + kp s + ki when the vehicle's rate loop is ideal; mapped
+  to body rates by the inverse kinematics. Yaw: the yaw-angle loop's rate command r_cmd is the
+  psi' command, no yaw-rate PI (the 45/625 PI integrated once on top of PX4's yaw-rate loop is
+  unstable there, PM about -24 deg, while the angle P alone has ~84 deg).
   Saturated at ``max_rate_deg_s`` / ``max_yaw_rate_deg_s``.
 
 Anti-windup: conditional integration. An integrator holds while the limit downstream of it
@@ -62,7 +86,7 @@ trim yaw) from then on.
 Margins (linear, 30 ms actuator lag + 6 ms delay; python-control): torque stage attitude PID
 PM 34 deg at 18 rad/s, GM 17 dB; torque stage yaw-rate PI 45/625 only PM 10 deg, GM 6 dB (the
 yaw sensitivity the thesis found in SITL: keep actuator lag and link delay small in that stage);
-rates stage attitude PID over PX4's roll-rate loop PM 59 deg at 22 rad/s, GM 10 dB.
+rates stage ``ideal``: attitude PID over PX4's roll-rate loop PM 59 deg at 22 rad/s, GM 10 dB.
 
 Discretisation: first-order filters exact (exp), second-order filters by constant-acceleration
 steps (sub-stepped when wn*dt > 0.25), integrators forward Euler; the output uses the integrator
@@ -145,9 +169,15 @@ def _filter2(
 class Controller:
     """The NDI law, pure: ``step(state, vehicle, ref, inj, dt, hold, excite) -> (state, output)``.
 
-    ``config``: gains (Table 5), filters, limits and the output stage (``config.output``, or
-    ``output`` to override). ``model``: the identified model used for the inversion.
-    ``hover_thrust``: normalized hover trim (PX4 MPC_THR_HOVER or ``model.hover_thrust``).
+    ``config``: gains (Table 5), filters, limits, the output stage (``config.output``, or
+    ``output`` to override) and the rates stage (``config.rates_stage``, or ``rates_stage``).
+    ``model``: the identified model used for the inversion (its ``rate_loop`` for the rates
+    stage). ``hover_thrust``: normalized hover trim (PX4 MPC_THR_HOVER or
+    ``model.hover_thrust``).
+
+    After construction: ``notes`` (list of str): what the operator must be told at start (no
+    rate_loop -> conservative gains; a bandwidth-limited axis); ``rates_mode``: "inversion",
+    "ideal" or "ideal-conservative"; ``rate_design``: per axis :class:`RateAxisDesign` (inversion).
     """
 
     def __init__(
