@@ -251,10 +251,12 @@ class GuardConfig:
 
     enabled: bool = spec(True, doc="the guard watches every law that flies (turn off only to reproduce a limit cycle)")
     window_s: float = spec(0.4, 0.1, 2.0, "s", "sliding window of every detector")
-    saturation_fraction: float = spec(0.5, 0.05, 1.0, "", "rate (or torque) setpoint saturated this fraction of the window")
+    saturation_fraction: float = spec(0.1, 0.01, 1.0, "", "rate (or torque) setpoint saturated this fraction of the window")
     band_hz: list = spec([1.0, 8.0], unit="Hz", doc="oscillation band [low, high] of the band-pass")
     attitude_oscillation_deg: float = spec(4.0, 0.5, 90.0, "deg", "RMS of the band-passed roll/pitch error")
     rate_oscillation_deg_s: float = spec(60.0, 5.0, 2000.0, "deg/s", "RMS of the band-passed roll/pitch rate")
+    rate_error_oscillation_deg_s: float = spec(100.0, 5.0, 2000.0, "deg/s",
+                                               "RMS of the band-passed roll/pitch rate setpoint minus rate")
     tracking_error_deg: float = spec(15.0, 1.0, 90.0, "deg", "roll/pitch error beyond this for the whole window")
     arm_delay_s: float = spec(0.2, 0.0, 5.0, "s", "after a law takes over, detectors wait this long (filter start-up)")
     min_swings: int = spec(3, 1, 20, "", "half-cycles above half the limit amplitude an oscillation needs")

@@ -71,10 +71,11 @@ safety:                    # soft: abort excitation, hold under the baseline law
 guard:                     # loss of control: hand back to PX4 at once (outcome unstable)
   enabled: true
   window_s: 0.4            # sliding window of every detector [s]
-  saturation_fraction: 0.5 # roll/pitch rate (or torque) setpoint at its limit this fraction of the window
+  saturation_fraction: 0.1 # roll/pitch rate (or torque) setpoint at its limit this fraction of the window
   band_hz: [1.0, 8.0]      # oscillation band of the band-pass [Hz]
   attitude_oscillation_deg: 4.0   # RMS of the band-passed roll/pitch error (commanded - measured) [deg]
   rate_oscillation_deg_s: 60.0    # RMS of the band-passed roll/pitch rate [deg/s]
+  rate_error_oscillation_deg_s: 100.0 # RMS of the band-passed rate setpoint minus rate (rates stage) [deg/s]
   tracking_error_deg: 15.0 # roll/pitch error beyond this for the whole window [deg]
   arm_delay_s: 0.2         # detectors start this long after a law takes over [s]
   min_swings: 3            # an oscillation: this many half-cycles above half the limit amplitude...

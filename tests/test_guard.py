@@ -69,10 +69,11 @@ def test_rate_oscillation_at_its_limit(factor, trips):
         assert trip.kind == "rate_oscillation"
 
 
-@pytest.mark.parametrize("duty, trips", [(0.45, False), (0.55, True)])
-def test_saturation_fraction(duty, trips):
+@pytest.mark.parametrize("factor, trips", [(0.8, False), (1.2, True)])
+def test_saturation_fraction(factor, trips):
     cfg = GuardConfig()
-    period = 0.1      # saturated for duty * 100 ms of every 100 ms
+    period = cfg.window_s     # saturated for factor * saturation_fraction of every window
+    duty = factor * cfg.saturation_fraction
     t, trip = _feed(Guard(cfg, RATE), 3.0,
                     lambda t: GuardSample(t, 0.0, 0.0, 0.0, 0.0, (t % period) < duty * period - 1e-9))
     assert (trip is not None) == trips

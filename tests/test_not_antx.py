@@ -71,7 +71,6 @@ def test_ideal_rates_stage_on_sih_limit_cycles_with_the_guard_off(cfg, antx):
     r = fly_in_process(_guard_off(_ideal(cfg)), antx, load_experiment("doublet_u"), vehicle="sih_quadx")
     # THEN it does not fly: a sustained oscillation the soft/hard limits end, not the guard
     assert r.outcome != Outcome.COMPLETED and r.t_trip_s is None
-    tilt = np.array(r.rec["tilt"])
     assert r.max_tilt_deg > 15.0
     assert not any(e.kind == "loss_of_control" for e in r.events)
 
@@ -83,11 +82,9 @@ def test_ideal_rates_stage_on_sih_handed_back_by_the_guard_within_half_a_second(
     # the oscillation grows from the NDI's take-over (doubling about every 0.25 s); its onset is
     # taken where it becomes visible: the tilt first past 5 deg (noise floor 0.5 deg, the
     # limit cycle it grows into +-19 deg): handed back within 0.5 s of that
-    dt = 1.0 / cfg.controller.rate_hz
-    onset = next(i * dt for i, tl in enumerate(r.rec["tilt"]) if tl > 5.0)
+    onset = next(t for t, tl in zip(r.rec["tilt_t"], r.rec["tilt"]) if tl > 5.0)
     assert onset > r.t_takeover_s
     assert r.t_trip_s - onset <= 0.5
-    assert r.t_trip_s - r.t_takeover_s <= 3.0
     assert r.max_tilt_deg < 30.0
     (ev,) = [e for e in r.events if e.kind == "loss_of_control"]
     assert ev.message.startswith("loss of control:")

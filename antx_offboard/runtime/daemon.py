@@ -54,9 +54,8 @@ from ..link.vehicle_link import LinkTimeout, MavLink
 from ..metrics import axis_samples, tracking_metrics
 from ..model import Model, model_to_dict
 from ..safety import SafetyInput, apply_overrides
-from ..safety.guard import GuardSample
 from ..state import VehicleState
-from ..supervisor import OUTCOME_EXIT, Decision, Inputs, Law, Outcome, PolicyConfig, Supervisor
+from ..supervisor import OUTCOME_EXIT, Decision, Inputs, Law, Outcome, PolicyConfig, Supervisor, guard_sample
 from .embedded import EmbeddedEmulator
 from .stats import LoopStats
 
@@ -217,6 +216,9 @@ class Daemon:
         self._rx_prev: tuple[int, float] = (0, 0.0)
         self._last_tick_wall = time.monotonic()
         self._tick_pending = False
+        self._prev_tick_wall: float | None = None
+        self._tick_deferred = False           # a fresh sample waits for the datagrams queued after it
+        self.stats_skipped_stale = 0          # samples not answered because a newer one was queued
         self._intervals_set: list[int] = []
         self._wakers: set[asyncio.Event] = set()  # one per pending _wait    # message ids whose interval we changed
 
@@ -342,6 +344,10 @@ class Daemon:
             t.battery = msg
         elif isinstance(msg, ExtendedSysState):
             t.ext = msg
+        if self._tick_deferred and not self._tick_pending:
+            self._tick_deferred = False
+            self._tick_pending = True
+            asyncio.get_running_loop().call_soon(self._fresh_tick)
         if self._wakers:
             self._notify()
 
@@ -360,8 +366,15 @@ class Daemon:
 
     def _fresh_tick(self) -> None:
         self._tick_pending = False
-        if not self.done.is_set():
-            self._tick(True)
+        if self.done.is_set():
+            return
+        if self.link is not None and self.link.transport.pending():
+            # a newer datagram is already queued (we were stalled): answer the newest sample,
+            # not this one (a backlog answered sample by sample would stay a backlog in lockstep)
+            self._tick_deferred = True
+            self.stats_skipped_stale += 1
+            return
+        self._tick(True)
 
     def _battery_pct(self) -> float | None:
         if self.tel.battery is not None and getattr(self.tel.battery, "remaining_pct", -1) >= 0:
@@ -399,8 +412,20 @@ class Daemon:
         self._last_tick_wall = start
         att = self.tel.att
         vs = self._state()
+        # the law's dt: the spacing of the attitude samples on the vehicle's clock (PX4 SIH
+        # streams ATTITUDE at ~230 Hz when 250 Hz is asked for), the wall clock when no fresh
+        # sample came (watchdog tick); clamped to [0.25, 3] periods
+        dt = self.period_s
+        if fresh:
+            self._tick_deferred = False
         if att is not None and fresh:
+            if self.last_tick_att_time is not None and att.time_boot_s > self.last_tick_att_time:
+                dt = att.time_boot_s - self.last_tick_att_time
             self.last_tick_att_time = att.time_boot_s
+        elif self._prev_tick_wall is not None:
+            dt = start - self._prev_tick_wall
+        self._prev_tick_wall = start
+        dt = min(max(dt, 0.25 * self.period_s), 3.0 * self.period_s)
         now = self.now()
         if not self.streaming or self.link is None or vs is None or self.sup.over:
             self._after_tick(now)
@@ -416,13 +441,13 @@ class Daemon:
             law = self.laws[d.law]
             if d.takeover:
                 self.law_state = self._takeover(d.law, vs, d.hold)
-            self.law_state, out = law.step(self.law_state, vs, d.ref, d.inj, self.period_s, d.hold, d.excite)
+            self.law_state, out = law.step(self.law_state, vs, d.ref, d.inj, dt, d.hold, d.excite)
             if not out.finite:
                 self._last_finite = False
                 self._apply(now, self.sup.step(now, Inputs(self._safety_input(now, vs), finite=False)))
                 self._after_tick(now)
                 return
-            trip = self.sup.observe(now, self._guard_sample(now, vs, out))
+            trip = self.sup.observe(now, guard_sample(now, vs, out, self.cfg.controller.limits))
             if trip is not None:      # loss of control: this tick's command is not sent
                 self._apply(now, trip)
                 self._after_tick(now)
@@ -450,17 +475,6 @@ class Daemon:
         if law == Law.NDI and isinstance(last, RatesCommand):
             return ctl.initial_state_from(vs, hold, last)
         return ctl.initial_state(vs, hold, thrust=last.thrust if last is not None else None)
-
-    def _guard_sample(self, now: float, vs: VehicleState, out: Any) -> GuardSample:
-        ref = out.status.reference if out.status is not None else {}
-        cmd = out.command
-        lim = self.cfg.controller.limits
-        if isinstance(cmd, RatesCommand):
-            sat = max(abs(cmd.roll_rate_rad_s), abs(cmd.pitch_rate_rad_s)) >= 0.995 * lim.max_rate_rad_s
-        else:
-            sat = max(abs(cmd.roll), abs(cmd.pitch)) >= 0.995 * lim.max_torque
-        return GuardSample(now, vs.p_rad_s, vs.q_rad_s, ref.get("roll_f_rad", vs.roll_rad) - vs.roll_rad,
-                           ref.get("pitch_f_rad", vs.pitch_rad) - vs.pitch_rad, sat)
 
     def _apply(self, now: float, d: Decision) -> None:
         """Carry out a decision's I/O: tell and log its events and phase, hand back or stop."""

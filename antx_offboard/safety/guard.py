@@ -17,6 +17,8 @@ attitude_oscillation        RMS of the band-passed (band_hz) roll / pitch    > a
                             error, commanded minus measured [rad]
 rate_oscillation            RMS of the band-passed roll / pitch rate         > rate_oscillation
                             [rad/s]
+rate_error_oscillation      RMS of the band-passed rate setpoint minus rate  > rate_error_oscillation
+                            (rates stage) [rad/s]
 tracking_error              roll / pitch error beyond tracking_error on      every tick of the
                             every tick of the window                         window
 ==========================  ===============================================  =====================
@@ -61,6 +63,9 @@ class GuardSample:
     roll_err_rad: float
     pitch_err_rad: float
     saturated: bool
+    #: the roll/pitch rate setpoints sent [rad/s] (rates stage; NaN in the torque stage)
+    p_sp_rad_s: float = math.nan
+    q_sp_rad_s: float = math.nan
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,27 +136,30 @@ class Guard:
         self._att_lim = math.radians(cfg.attitude_oscillation_deg)
         self._rate_lim = math.radians(cfg.rate_oscillation_deg_s)
         self._track_lim = math.radians(cfg.tracking_error_deg)
+        self._rerr_lim = math.radians(cfg.rate_error_oscillation_deg_s)
         #: the largest value of each detector's statistic seen since construction (SI), to read
         #: how far a flight stayed from each threshold
-        self.peaks = {"saturation": 0.0, "attitude_oscillation": 0.0, "rate_oscillation": 0.0, "tracking_error": 0.0}
+        self.peaks = {"saturation": 0.0, "attitude_oscillation": 0.0, "rate_oscillation": 0.0,
+                      "rate_error_oscillation": 0.0, "tracking_error": 0.0}
         self.restart(-math.inf)
 
     def restart(self, t_s: float) -> None:
         """A law took over at ``t_s``: empty windows, filters restart on the next sample."""
         self.t0 = t_s
         self._fresh = True
-        self._f = [_Biquad(self._sos) for _ in range(4)]   # roll err, pitch err, p, q
+        # roll err, pitch err, p, q, p_sp - p, q_sp - q
+        self._f = [_Biquad(self._sos) for _ in range(6)]
         n = self.n
-        self._sq = [_Window(n) for _ in range(4)]
+        self._sq = [_Window(n) for _ in range(6)]
         self._sat = _Window(n)
         self._beyond = [_Window(n), _Window(n)]
         self._dsq = [_Window(n), _Window(n)]
         self._prev: tuple[float, float] | None = None
         # swings: per signal, the sign of the current half-cycle, its peak, and the end times
         # of the recent half-cycles whose peak was large (an oscillation, not a transient)
-        self._sign = [0.0] * 4
-        self._peak = [0.0] * 4
-        self._swings: list[deque[float]] = [deque() for _ in range(4)]
+        self._sign = [0.0] * 6
+        self._peak = [0.0] * 6
+        self._swings: list[deque[float]] = [deque() for _ in range(6)]
         self.tripped: GuardTrip | None = None
 
     def update(self, s: GuardSample, scale: float = 1.0) -> GuardTrip | None:
@@ -160,9 +168,12 @@ class Guard:
         excitation moves the vehicle on purpose)."""
         if self.tripped is not None or not self.cfg.enabled:
             return None
-        xs = (s.roll_err_rad, s.pitch_err_rad, s.p_rad_s, s.q_rad_s)
-        if not all(math.isfinite(x) for x in xs):
+        xs4 = (s.roll_err_rad, s.pitch_err_rad, s.p_rad_s, s.q_rad_s)
+        if not all(math.isfinite(x) for x in xs4):
             return None          # non-finite input is the interlocks' business (non_finite)
+        ep = s.p_sp_rad_s - s.p_rad_s
+        eq = s.q_sp_rad_s - s.q_rad_s
+        xs = (*xs4, ep if ep == ep else 0.0, eq if eq == eq else 0.0)   # NaN (torque stage): 0
         f = self._f
         if self._fresh:
             for filt, x in zip(f, xs):
@@ -190,8 +201,8 @@ class Guard:
     def _count_swings(self, t: float, ys: list[float], scale: float) -> None:
         # a half-cycle counts when its peak reaches half the amplitude of a sinusoid whose RMS
         # is the limit (sqrt(2)/2 limit)
-        amp = (self._att_lim * scale * _HALF_SQRT2, self._att_lim * scale * _HALF_SQRT2,
-               self._rate_lim * scale * _HALF_SQRT2, self._rate_lim * scale * _HALF_SQRT2)
+        a, r, e = (x * scale * _HALF_SQRT2 for x in (self._att_lim, self._rate_lim, self._rerr_lim))
+        amp = (a, a, r, r, e, e)
         horizon = t - self.cfg.swing_window_s
         for k, y in enumerate(ys):
             sign = 1.0 if y > 0.0 else -1.0
@@ -216,6 +227,7 @@ class Guard:
         sat_frac = self._sat.sum / n
         att_rms = math.sqrt(max(self._sq[0].sum, self._sq[1].sum, 0.0) / n)
         rate_rms = math.sqrt(max(self._sq[2].sum, self._sq[3].sum, 0.0) / n)
+        rerr_rms = math.sqrt(max(self._sq[4].sum, self._sq[5].sum, 0.0) / n)
         beyond = max(self._beyond[0].sum, self._beyond[1].sum) / n
         # dominant frequency of the larger attitude error: rms(y')/rms(y) = omega for a sinusoid
         k = 0 if self._sq[0].sum >= self._sq[1].sum else 1
@@ -229,6 +241,8 @@ class Guard:
             pk["attitude_oscillation"] = att_rms
         if rate_rms > pk["rate_oscillation"]:
             pk["rate_oscillation"] = rate_rms
+        if rerr_rms > pk["rate_error_oscillation"]:
+            pk["rate_error_oscillation"] = rerr_rms
         if beyond > pk["tracking_error"]:
             pk["tracking_error"] = beyond
         kind = ""
@@ -238,6 +252,8 @@ class Guard:
             kind, value, limit = "attitude_oscillation", att_rms, self._att_lim * scale
         elif rate_rms > self._rate_lim * scale and self._oscillating(2, 3) >= cfg.min_swings:
             kind, value, limit = "rate_oscillation", rate_rms, self._rate_lim * scale
+        elif rerr_rms > self._rerr_lim * scale and self._oscillating(4, 5) >= cfg.min_swings:
+            kind, value, limit = "rate_error_oscillation", rerr_rms, self._rerr_lim * scale
         elif beyond >= 1.0 - 1e-9:
             kind, value, limit = "tracking_error", beyond, 1.0
         if not kind:
@@ -249,6 +265,8 @@ class Guard:
             parts.append(f"attitude oscillating at {freq:.1f} Hz ({math.degrees(att_rms):.1f} deg rms)")
         if rate_rms > 0.5 * self._rate_lim:
             parts.append(f"rates {math.degrees(rate_rms):.0f} deg/s rms")
+        if rerr_rms > 0.5 * self._rerr_lim:
+            parts.append(f"rate setpoint not followed ({math.degrees(rerr_rms):.0f} deg/s rms error)")
         if beyond > 0.5:
             parts.append(f"attitude error > {cfg.tracking_error_deg:g} deg")
         self.tripped = GuardTrip(kind, value, limit, "loss of control: " + ", ".join(parts or [kind]),

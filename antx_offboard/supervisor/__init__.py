@@ -18,6 +18,7 @@ from .policy import (
     PolicyConfig,
     SupervisorEvent,
     Supervisor,
+    guard_sample,
 )
 
 __all__ = [
@@ -30,4 +31,5 @@ __all__ = [
     "PolicyConfig",
     "Supervisor",
     "SupervisorEvent",
+    "guard_sample",
 ]

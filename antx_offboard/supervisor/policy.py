@@ -39,14 +39,15 @@ import math
 from dataclasses import dataclass, replace
 from enum import StrEnum
 
-from ..config import GuardConfig, SafetyLimits
-from ..control.types import HoldPoint, Injection, Reference
+from ..config import ControllerLimits, GuardConfig, SafetyLimits
+from ..control.types import ControlOutput, HoldPoint, Injection, RatesCommand, Reference
 from ..experiments import Phase, Sequencer
 from ..safety import Action, Latch, SafetyInput, evaluate
 from ..safety.guard import Guard, GuardSample
 
 __all__ = [
     "OUTCOME_EXIT",
+    "guard_sample",
     "Decision",
     "FlightPhase",
     "Inputs",
@@ -395,3 +396,19 @@ def _soft_active(s: SafetyInput, lim: SafetyLimits) -> bool:
     rate = math.sqrt(vs.p_rad_s ** 2 + vs.q_rad_s ** 2 + vs.r_rad_s ** 2)
     speed = math.sqrt(vs.vx_m_s ** 2 + vs.vy_m_s ** 2 + vs.vz_m_s ** 2)
     return tilt > lim.tilt_soft_rad or rate > lim.rate_soft_rad_s or speed > lim.speed_soft_m_s
+
+
+def guard_sample(now: float, vs, out: ControlOutput, limits: ControllerLimits) -> GuardSample:
+    """What the guard sees of one tick: the measured rates, the attitude error (the law's
+    filtered attitude command minus the attitude), whether the roll/pitch output is at its
+    limit, and the rate setpoints (rates stage)."""
+    ref = out.status.reference if out.status is not None else {}
+    cmd = out.command
+    roll_err = ref.get("roll_f_rad", vs.roll_rad) - vs.roll_rad
+    pitch_err = ref.get("pitch_f_rad", vs.pitch_rad) - vs.pitch_rad
+    if isinstance(cmd, RatesCommand):
+        sat = max(abs(cmd.roll_rate_rad_s), abs(cmd.pitch_rate_rad_s)) >= 0.995 * limits.max_rate_rad_s
+        return GuardSample(now, vs.p_rad_s, vs.q_rad_s, roll_err, pitch_err, sat,
+                           cmd.roll_rate_rad_s, cmd.pitch_rate_rad_s)
+    sat = max(abs(cmd.roll), abs(cmd.pitch)) >= 0.995 * limits.max_torque
+    return GuardSample(now, vs.p_rad_s, vs.q_rad_s, roll_err, pitch_err, sat)
