@@ -29,6 +29,9 @@ def free_udp_port() -> int:
 
 
 def fly_cmd(*args: str) -> list[str]:
+    if "--connect" not in args and "--gcs-port" not in args:
+        # the bundled emulator's ground-station link: a free port, never a developer's 14550
+        args = (*args, "--gcs-port", str(free_udp_port()))
     return [sys.executable, "-m", "antx_offboard", "fly", *args]
 
 

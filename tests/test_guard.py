@@ -49,7 +49,7 @@ def test_attitude_oscillation_at_its_limit(factor, trips):
     f = 5.0   # two cycles per 0.4 s window
     # a sinusoid of amplitude A comes out of the band-pass with RMS |H(f)| A / sqrt(2)
     amp = factor * math.radians(cfg.attitude_oscillation_deg) * math.sqrt(2) / _band_gain(f, cfg)
-    t, trip = _feed(Guard(cfg, RATE), 3.0, _sine_err(amp, f))
+    _t, trip = _feed(Guard(cfg, RATE), 3.0, _sine_err(amp, f))
     assert (trip is not None) == trips
     if trips:
         assert trip.kind == "attitude_oscillation"
@@ -63,7 +63,7 @@ def test_rate_oscillation_at_its_limit(factor, trips):
     f = 2.5   # a whole number of cycles per 0.4 s window: its RMS is the steady-state one
     amp = factor * math.radians(cfg.rate_oscillation_deg_s) * math.sqrt(2) / _band_gain(f, cfg)
     w = 2 * math.pi * f
-    t, trip = _feed(Guard(cfg, RATE), 3.0, lambda t: GuardSample(t, 0.0, amp * math.sin(w * t), 0.0, 0.0, False))
+    _t, trip = _feed(Guard(cfg, RATE), 3.0, lambda t: GuardSample(t, 0.0, amp * math.sin(w * t), 0.0, 0.0, False))
     assert (trip is not None) == trips
     if trips:
         assert trip.kind == "rate_oscillation"
@@ -74,7 +74,7 @@ def test_saturation_fraction(factor, trips):
     cfg = GuardConfig()
     period = cfg.window_s     # saturated for factor * saturation_fraction of every window
     duty = factor * cfg.saturation_fraction
-    t, trip = _feed(Guard(cfg, RATE), 3.0,
+    _t, trip = _feed(Guard(cfg, RATE), 3.0,
                     lambda t: GuardSample(t, 0.0, 0.0, 0.0, 0.0, (t % period) < duty * period - 1e-9))
     assert (trip is not None) == trips
     if trips:
@@ -83,7 +83,7 @@ def test_saturation_fraction(factor, trips):
 
 def test_saturation_trips_within_the_window_fraction_after_onset():
     cfg = GuardConfig()
-    t, trip = _feed(Guard(cfg, RATE), 2.0, lambda t: GuardSample(t, 0.0, 0.0, 0.0, 0.0, t >= 1.0))
+    t, _trip = _feed(Guard(cfg, RATE), 2.0, lambda t: GuardSample(t, 0.0, 0.0, 0.0, 0.0, t >= 1.0))
     # more than half of a 0.4 s window saturated: 0.2 s after onset (plus one tick)
     assert t == pytest.approx(1.0 + cfg.window_s * cfg.saturation_fraction, abs=2 / RATE)
 
@@ -91,7 +91,7 @@ def test_saturation_trips_within_the_window_fraction_after_onset():
 @pytest.mark.parametrize("err_deg, trips", [(14.0, False), (16.0, True)])
 def test_tracking_error(err_deg, trips):
     cfg = GuardConfig()
-    t, trip = _feed(Guard(cfg, RATE), 2.0, lambda t: GuardSample(t, 0.0, 0.0, 0.0, math.radians(err_deg), False))
+    _t, trip = _feed(Guard(cfg, RATE), 2.0, lambda t: GuardSample(t, 0.0, 0.0, 0.0, math.radians(err_deg), False))
     assert (trip is not None) == trips
     if trips:
         assert trip.kind == "tracking_error"

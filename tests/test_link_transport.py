@@ -93,6 +93,34 @@ class Peer(asyncio.DatagramProtocol):
 # --- UDP in -------------------------------------------------------------------------------------
 
 @arun
+async def test_udp_pending_sees_a_queued_datagram_before_it_is_delivered() -> None:
+    # the daemon asks this before it answers a sample: a newer one may already be queued
+    import socket as _socket
+
+    inbox = Inbox()
+    tr = await open_transport("udpin://127.0.0.1:0", inbox)
+    raw = _socket.socket(_socket.AF_INET, _socket.SOCK_DGRAM)
+    try:
+        assert tr.pending() is False
+        port = tr.local_address[1]
+        raw.sendto(b"one", ("127.0.0.1", port))
+        raw.sendto(b"two", ("127.0.0.1", port))
+        # both are in the kernel's queue before the event loop has run: visible, not consumed
+        deadline = time.monotonic() + 2.0
+        while not tr.pending():
+            assert time.monotonic() < deadline, "datagram never queued"
+        assert tr.pending() is True
+        await inbox.wait(2)
+        assert [d for d, _t in inbox.items] == [b"one", b"two"]   # the peek consumed nothing
+        assert tr.pending() is False
+    finally:
+        raw.close()
+        tr.close()
+    assert tr.pending() is False
+
+
+
+@arun
 async def test_udpin_binds_free_port_and_replies_to_last_sender() -> None:
     inbox = Inbox()
     tr = await open_transport("udpin://127.0.0.1:0", inbox)

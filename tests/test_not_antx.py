@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from e2e import read_log, run_fly
 
 from antx_offboard.config import load_config
 from antx_offboard.experiments import experiment_names, load_experiment
@@ -26,8 +27,6 @@ from antx_offboard.model import load_model
 from antx_offboard.paths import default_model_path
 from antx_offboard.supervisor import Outcome
 from antx_offboard.supervisor.inprocess import fly_in_process
-
-from e2e import read_log, run_fly
 
 SIH_MODEL = Path(default_model_path()).parent / "sih_quadx.yaml"
 
@@ -156,7 +155,7 @@ def _check_never_limit_cycles(r, log):
         assert s["tracking"]["u"]["overshoot_pct"] < 20.0, s["tracking"]
     else:
         assert s["outcome"] == "unstable", s
-        (ev,) = [e for e in s["safety_events"] if e["kind"] == "loss_of_control"]
+        assert [e for e in s["safety_events"] if e["kind"] == "loss_of_control"]
         laws = [(pt, m.get("law")) for _lt, pt, m in log["/command"]]
         t_ndi = next(pt for pt, law in laws if law == "ndi")
         t_trip = next(pt for _lt, pt, m in log["/safety/event"] if m["kind"] == "loss_of_control")

@@ -51,6 +51,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--vehicle", choices=("antx", "sih_quadx"),
                    help="emulated vehicle (default antx; see `antx-offboard emulate --help`)")
     g.add_argument("--seed", type=int, default=1, help="emulator noise seed (default 1)")
+    g.add_argument("--gcs-port", type=int, metavar="PORT",
+                   help="UDP port the emulator's ground-station link sends to (default 14550, where "
+                        "QGroundControl listens)")
     g.add_argument("--mismatch", type=float, metavar="SIGMAS", help="fly a model perturbed by this many sigmas")
     g.add_argument("--truth", type=Path, metavar="PATH",
                    help="antx vehicle: the model YAML the emulator flies as its truth (default: --model)")
@@ -95,6 +98,10 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError(f"--altitude: {altitude:g} m is outside 0.5..50 m")
     log_dir = args.log_dir if args.log_dir is not None else Path(cfg.log.dir)
     emulator_args: list[str] = ["--seed", str(args.seed)]
+    if args.gcs_port is not None:
+        if not 1 <= args.gcs_port <= 65535:
+            raise UsageError(f"--gcs-port: {args.gcs_port} is not a UDP port (1..65535)")
+        emulator_args += ["--gcs-port", str(args.gcs_port)]
     if args.vehicle is not None:
         emulator_args += ["--vehicle", args.vehicle]
     if args.mismatch is not None:

@@ -336,32 +336,6 @@ class _TcpTransport(Transport):
     def _do_close(self) -> None:
         if self._tr is not None:
             self._tr.close()
-        if self._peek_sock is not None:
-            self._peek_sock.close()
-            self._peek_sock = None
-
-    def pending(self) -> bool:
-        """True if another datagram is already waiting in the socket (a non-blocking peek).
-
-        asyncio delivers one datagram per event-loop turn: after a stall, a burst of queued
-        samples would each be answered in turn, and in lockstep every stale answer steps the
-        simulator, so the loop would run that many frames behind for good. The daemon asks
-        this before it answers a sample, and answers the newest one instead."""
-        sock = self._peek_sock
-        if sock is None:
-            ts = None if self._tr is None or self._closed else self._tr.get_extra_info("socket")
-            if ts is None:
-                return False
-            # asyncio's socket wrapper refuses recv: peek on a duplicate of the descriptor
-            # (same socket, same receive queue), closed with the transport
-            sock = self._peek_sock = socket.socket(fileno=os.dup(ts.fileno()))
-        try:
-            sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT)
-        except (BlockingIOError, InterruptedError):
-            return False
-        except OSError:
-            return False
-        return True
 
     @property
     def local_address(self) -> Any:

@@ -28,14 +28,13 @@ import signal
 import sys
 import time
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from .. import __version__
-from ..config import Config
+from ..config import BaselineGains, Config
 from ..control import Controller, HoldPoint, Injection, RatesCommand, Reference
-from ..config import BaselineGains
 from ..control.baseline import BaselineController
 from ..errors import AntxError, LinkError
 from ..experiments import Experiment, Phase, Sequencer
@@ -55,11 +54,20 @@ from ..metrics import axis_samples, tracking_metrics
 from ..model import Model, model_to_dict
 from ..safety import SafetyInput, apply_overrides
 from ..state import VehicleState
-from ..supervisor import OUTCOME_EXIT, Decision, Inputs, Law, Outcome, PolicyConfig, Supervisor, guard_sample
+from ..supervisor import (
+    OUTCOME_EXIT,
+    Decision,
+    Inputs,
+    Law,
+    Outcome,
+    PolicyConfig,
+    Supervisor,
+    guard_sample,
+)
 from .embedded import EmbeddedEmulator
 from .stats import LoopStats
 
-__all__ = ["FlyOptions", "Daemon", "fly"]
+__all__ = ["Daemon", "FlyOptions", "fly"]
 
 #: Event kinds that are safety events (logged on /safety/event, listed in the summary); the
 #: supervisor's other events (takeover, hold, flight_over) are told to the operator only.
@@ -246,7 +254,7 @@ class Daemon:
                 pass
         connect = self.opts.connect or "udpin://127.0.0.1:0"   # bundled emulator: a free port of ours
         self.opts.log_dir.mkdir(parents=True, exist_ok=True)
-        self.log_path = flight_log_path(self.opts.log_dir, self.exp.name, datetime.now(timezone.utc))
+        self.log_path = flight_log_path(self.opts.log_dir, self.exp.name, datetime.now(UTC))
         self.log = FlightLog(self.log_path, metadata=self._metadata(), config=self.cfg.log)
         self.log.__enter__()
         lc = self.cfg.link
@@ -285,7 +293,7 @@ class Daemon:
                 "output": self.cfg.controller.output, "rate_hz": f"{self.cfg.controller.rate_hz:g}",
                 "law": self.opts.law,
                 "lockstep": str(self.opts.lockstep).lower(), "takeoff": str(self.opts.takeoff).lower(),
-                "land": str(self.opts.land).lower(), "start_utc": datetime.now(timezone.utc).isoformat(),
+                "land": str(self.opts.land).lower(), "start_utc": datetime.now(UTC).isoformat(),
             },
             "software": {"name": "antx-offboard", "version": __version__, "python": sys.version.split()[0],
                          "command_line": self.opts.command_line},
@@ -650,7 +658,7 @@ class Daemon:
         try:
             # woken by the next message or tick; the cap re-checks daemon-clock time-outs
             await asyncio.wait_for(ev.wait(), max(0.0, min(wall_left, 0.1)))
-        except asyncio.TimeoutError:
+        except TimeoutError:
             pass
 
     async def _wait_wall(self, cond, timeout_s: float, what: str) -> None:
@@ -799,7 +807,7 @@ class Daemon:
         return in_hold and airborne
 
     def _preflight_checks(self) -> None:
-        hb, ss = self.tel.hb, self.tel.sys_status
+        hb = self.tel.hb
         if hb is not None and hb.system_status >= 5:  # MAV_STATE_CRITICAL / EMERGENCY
             raise LinkError(f"pre-flight: the vehicle is in a failsafe (system_status {hb.system_status})")
         pct = self._battery_pct()
@@ -814,7 +822,7 @@ class Daemon:
             self.link.send_heartbeat()
             try:
                 await asyncio.wait_for(self.done.wait(), 1.0)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
 
     async def display_loop(self) -> None:
@@ -826,7 +834,7 @@ class Daemon:
             self.terminal.update(self.phase_name, min(el, self.exp.total_s), txt)
             try:
                 await asyncio.wait_for(self.done.wait(), 0.25)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
 
     # ------------------------------------------------------------------ main
@@ -864,10 +872,10 @@ class Daemon:
             self.streaming = False
             self.handed_back = True
             await self._handback()
-        elif self.handed_back and self.engaged and self.sup.outcome != Outcome.OVERRIDE:  # noqa: SIM114
+        elif self.handed_back and self.engaged and self.sup.outcome != Outcome.OVERRIDE:
             try:
                 await asyncio.wait_for(self.handback_done.wait(), 10.0)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
         # land-or-not is the supervisor's (--land, or the LAND action of a low battery)
         if self.sup.land and self.engaged:

@@ -84,7 +84,7 @@ class GuardTrip:
 class _Biquad:
     """Direct form II transposed, one second-order section."""
 
-    __slots__ = ("b0", "b1", "b2", "a1", "a2", "z1", "z2")
+    __slots__ = ("a1", "a2", "b0", "b1", "b2", "z1", "z2")
 
     def __init__(self, sos: tuple[float, ...]) -> None:
         self.b0, self.b1, self.b2, _a0, self.a1, self.a2 = sos
@@ -173,7 +173,7 @@ class Guard:
             return None          # non-finite input is the interlocks' business (non_finite)
         ep = s.p_sp_rad_s - s.p_rad_s
         eq = s.q_sp_rad_s - s.q_rad_s
-        xs = (*xs4, ep if ep == ep else 0.0, eq if eq == eq else 0.0)   # NaN (torque stage): 0
+        xs = (*xs4, ep if math.isfinite(ep) else 0.0, eq if math.isfinite(eq) else 0.0)   # NaN (torque stage): 0
         f = self._f
         if self._fresh:
             for filt, x in zip(f, xs):
@@ -212,8 +212,7 @@ class Guard:
                 self._sign[k] = sign
                 self._peak[k] = 0.0
             a = abs(y)
-            if a > self._peak[k]:
-                self._peak[k] = a
+            self._peak[k] = max(self._peak[k], a)
             q = self._swings[k]
             while q and q[0] < horizon:
                 q.popleft()
@@ -235,16 +234,11 @@ class Guard:
         freq = math.sqrt(max(self._dsq[k].sum, 0.0) / y2) / (2.0 * math.pi) if y2 > 0.0 else 0.0
         sat_s = self._sat.sum / self.rate_hz
         pk = self.peaks
-        if sat_frac > pk["saturation"]:
-            pk["saturation"] = sat_frac
-        if att_rms > pk["attitude_oscillation"]:
-            pk["attitude_oscillation"] = att_rms
-        if rate_rms > pk["rate_oscillation"]:
-            pk["rate_oscillation"] = rate_rms
-        if rerr_rms > pk["rate_error_oscillation"]:
-            pk["rate_error_oscillation"] = rerr_rms
-        if beyond > pk["tracking_error"]:
-            pk["tracking_error"] = beyond
+        pk["saturation"] = max(pk["saturation"], sat_frac)
+        pk["attitude_oscillation"] = max(pk["attitude_oscillation"], att_rms)
+        pk["rate_oscillation"] = max(pk["rate_oscillation"], rate_rms)
+        pk["rate_error_oscillation"] = max(pk["rate_error_oscillation"], rerr_rms)
+        pk["tracking_error"] = max(pk["tracking_error"], beyond)
         kind = ""
         if sat_frac > cfg.saturation_fraction:
             kind, value, limit = "saturation", sat_frac, cfg.saturation_fraction

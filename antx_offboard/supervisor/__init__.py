@@ -16,8 +16,8 @@ from .policy import (
     Law,
     Outcome,
     PolicyConfig,
-    SupervisorEvent,
     Supervisor,
+    SupervisorEvent,
     guard_sample,
 )
 

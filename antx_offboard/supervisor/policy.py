@@ -47,7 +47,6 @@ from ..safety.guard import Guard, GuardSample
 
 __all__ = [
     "OUTCOME_EXIT",
-    "guard_sample",
     "Decision",
     "FlightPhase",
     "Inputs",
@@ -56,6 +55,7 @@ __all__ = [
     "PolicyConfig",
     "Supervisor",
     "SupervisorEvent",
+    "guard_sample",
 ]
 
 
