@@ -342,3 +342,46 @@ def test_soft_limit_while_climbing_uses_the_base_limits_then_holds():
     f.state = replace(f.state, vz_m_s=0.0)
     d = f.run(10.0)
     assert d.outcome == Outcome.ABORTED and d.handback
+
+
+def test_guard_trip_under_ndi_holds_under_baseline_until_the_hand_back_is_sent():
+    f = Flight()
+    f.to_experiment()
+    d = None
+    while d is None:
+        f.tick()
+        d = f.sup.observe(f.t, f.guard_sample(True))
+    # THEN the baseline holds (from this tick) while the hand-back confirms the mode
+    assert d.outcome == Outcome.UNSTABLE and d.handback and d.law == Law.BASELINE and d.takeover
+    again = f.tick()
+    assert again.law == Law.BASELINE and not again.handback and not again.takeover
+    f.sup.released()
+    assert f.tick().law is None
+
+
+def test_guard_trip_while_the_operator_already_switched_is_an_override():
+    # GIVEN the guard tripped because the vehicle stopped following us: the operator had taken
+    # over and the 1 Hz HEARTBEAT had not told us yet
+    f = Flight(land=True)
+    f.to_experiment()
+    d = None
+    while d is None:
+        f.tick()
+        d = f.sup.observe(f.t, f.guard_sample(True))
+    # WHEN the fresh HEARTBEAT shows POSCTL
+    o = f.sup.operator_had_it(f.t, POSCTL, "POSCTL")
+    # THEN the operator wins: stop, no mode change, no landing, outcome override
+    assert o is not None and o.stop and not o.handback and o.outcome == Outcome.OVERRIDE and not o.land
+    assert f.sup.outcome == Outcome.OVERRIDE and not f.sup.land
+    assert f.tick().law is None
+
+
+def test_guard_trip_under_the_baseline_hands_back_without_a_hold_law():
+    f = Flight(law="baseline")
+    f.to_experiment()
+    d = None
+    while d is None:
+        f.tick()
+        d = f.sup.observe(f.t, f.guard_sample(True))
+    assert d.outcome == Outcome.UNSTABLE and d.handback and d.law is None
+    assert f.sup.operator_had_it(f.t, POSCTL) is not None   # still the operator's if it was

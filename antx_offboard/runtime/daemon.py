@@ -334,6 +334,9 @@ class Daemon:
             if self.streaming:
                 d = self.sup.mode_changed(self.now(), msg.custom_mode, self.engaged, self.expected_mode,
                                           self.pending_mode, msg.mode_name)
+                if d is None and self.sup.over and msg.custom_mode not in (self.expected_mode, self.pending_mode):
+                    # holding after a guard trip, before the hand-back: the operator switched
+                    d = self.sup.operator_had_it(self.now(), msg.custom_mode, msg.mode_name)
                 if d is not None:
                     self._apply(self.now(), d)
             self._log("/vehicle/status", {
@@ -435,7 +438,7 @@ class Daemon:
         self._prev_tick_wall = start
         dt = min(max(dt, 0.25 * self.period_s), 3.0 * self.period_s)
         now = self.now()
-        if not self.streaming or self.link is None or vs is None or self.sup.over:
+        if not self.streaming or self.link is None or vs is None:
             self._after_tick(now)
             return
         d = self.sup.step(now, Inputs(self._safety_input(now, vs), finite=self._last_finite))
@@ -456,10 +459,19 @@ class Daemon:
                 self._after_tick(now)
                 return
             trip = self.sup.observe(now, guard_sample(now, vs, out, self.cfg.controller.limits))
-            if trip is not None:      # loss of control: this tick's command is not sent
+            if trip is not None:      # loss of control: the failing law's command is not sent
                 self._apply(now, trip)
-                self._after_tick(now)
-                return
+                if trip.law is None or not self.streaming:
+                    self._after_tick(now)
+                    return
+                # the hold law (baseline) flies from this very tick while the hand-back confirms
+                d = trip
+                law = self.laws[d.law]
+                self.law_state = self._takeover(d.law, vs, d.hold)
+                self.law_state, out = law.step(self.law_state, vs, d.ref, d.inj, dt, d.hold, False)
+                if not out.finite:
+                    self._after_tick(now)
+                    return
             cmd = out.command
             self.last_cmd = cmd
             self._send(cmd)
@@ -568,24 +580,61 @@ class Daemon:
     # ------------------------------------------------------------------ actions
 
     def _act(self, d: Decision) -> None:
-        """Stop streaming for good; hand back to PX4 (unless the operator already has it)."""
+        """Stop streaming for good; hand back to PX4 (unless the operator already has it).
+        With a hold law (a guard trip under the NDI) the baseline keeps streaming until a fresh
+        HEARTBEAT has shown that the vehicle is still ours and the hand-back is sent."""
+        if d.stop:
+            self.streaming = False
+            if not self.handed_back:
+                self.terminal.event("operator mode change: stopped commanding, not re-engaging")
+            self.handed_back = True
+            self.flight_over.set()
+            self._notify()
+            return
         if self.handed_back:
             return
-        self.streaming = False
         self.handed_back = True
-        if d.stop:
-            self.terminal.event("operator mode change: stopped commanding, not re-engaging")
-        elif self.link is not None:
-            asyncio.get_running_loop().create_task(self._handback())
+        if d.law is None:
+            self.streaming = False
+        if self.link is not None:
+            asyncio.get_running_loop().create_task(self._handback(confirm=d.law is not None))
+        else:
+            self.streaming = False
         self.flight_over.set()
         self._notify()
 
-    async def _handback(self) -> None:
+    async def _fresh_heartbeat(self, timeout_s: float) -> Heartbeat | None:
+        """Ask for the vehicle's HEARTBEAT now (REQUEST_MESSAGE) and return it, or None."""
         assert self.link is not None
+        t0 = self.tel.hb_wall
+        try:
+            await self.link.request_message(0, timeout_s=timeout_s, retries=0)
+            await self._wait_wall(lambda: self.tel.hb_wall > t0, timeout_s, "a fresh HEARTBEAT")
+        except AntxError:
+            return None
+        return self.tel.hb
+
+    async def _handback(self, confirm: bool = False) -> None:
+        assert self.link is not None
+        if confirm:
+            # is the vehicle still ours? (its 1 Hz HEARTBEAT may not have told us yet that the
+            # operator switched: then the operator wins and we change nothing)
+            hb = await self._fresh_heartbeat(self.cfg.link.command_timeout_s / 4)
+            if hb is not None and hb.custom_mode not in (self.expected_mode, self.pending_mode):
+                d = self.sup.operator_had_it(self.now(), hb.custom_mode, hb.mode_name)
+                self.streaming = False
+                if d is not None:
+                    self._apply(self.now(), d)
+                self.handback_done.set()
+                return
         self.pending_mode = px4_mode.AUTO_LOITER
         self._statustext("antx: handing back to AUTO.LOITER", 5)
         try:
-            await self._set_mode(px4_mode.AUTO_LOITER)
+            ack = asyncio.ensure_future(self._set_mode(px4_mode.AUTO_LOITER))
+            await asyncio.sleep(0)          # the request is on the wire: stop streaming now
+            self.streaming = False
+            self.sup.released()
+            await ack
             self.expected_mode = px4_mode.AUTO_LOITER
             # confirmed by the vehicle's HEARTBEAT (1 Hz), not just the ACK
             await self._wait_wall(lambda: self.tel.hb is not None and self.tel.hb.custom_mode == px4_mode.AUTO_LOITER,
@@ -876,6 +925,14 @@ class Daemon:
             try:
                 await asyncio.wait_for(self.handback_done.wait(), 10.0)
             except TimeoutError:
+                pass
+        if self.sup.outcome == Outcome.OVERRIDE and self.engaged:
+            # record the vehicle's next HEARTBEAT: the log shows the operator's mode held after
+            # we stopped (we never switch back)
+            t0 = self.tel.hb_wall
+            try:
+                await self._wait_wall(lambda: self.tel.hb_wall > t0, 2.0, "the HEARTBEAT after the override")
+            except AntxError:
                 pass
         # land-or-not is the supervisor's (--land, or the LAND action of a low battery)
         if self.sup.land and self.engaged:

@@ -316,7 +316,11 @@ class Supervisor:
             return None
         ev = [SupervisorEvent(now, "loss_of_control", "handback", trip.value, trip.limit,
                               f"{trip.message} under the {self.law} law")]
-        return self._end(now, Outcome.UNSTABLE, ev)
+        # the vehicle not following our setpoints is also what an operator's mode change looks
+        # like until its HEARTBEAT (1 Hz) arrives: the hand-back first confirms that the vehicle
+        # is still ours; meanwhile the baseline holds (never the law that is failing)
+        hold = Law.BASELINE if self.law == Law.NDI else None
+        return self._end(now, Outcome.UNSTABLE, ev, hold_law=hold)
 
     def mode_changed(self, now: float, custom_mode: int, engaged: bool, expected: int | None,
                      pending: int | None, mode_name: str = "") -> Decision | None:
@@ -328,6 +332,26 @@ class Supervisor:
         ev = [SupervisorEvent(now, "mode_change", "stop", float(custom_mode), float(expected or 0),
                               f"mode {mode_name or custom_mode} by operator: stopped")]
         return self._end(now, Outcome.OVERRIDE, ev, stop=True)
+
+    def operator_had_it(self, now: float, custom_mode: int, mode_name: str = "") -> Decision | None:
+        """While a guard trip's hand-back confirms the mode: the vehicle is already in a mode
+        the operator chose. Then the operator wins: stop streaming, do not change the mode,
+        outcome override."""
+        if self._final is None or self.outcome != Outcome.UNSTABLE or self._after is None:
+            return None
+        self.outcome = Outcome.OVERRIDE
+        self.land = False
+        ev = [SupervisorEvent(now, "mode_change", "stop", float(custom_mode), 0.0,
+                              f"mode {mode_name or custom_mode} by operator: stopped")]
+        self.events.extend(ev)
+        self._after = replace(self._after, law=None, outcome=Outcome.OVERRIDE, land=False)
+        return Decision(FlightPhase.OVER, None, _NO_REF, _NO_INJ, self.hold, stop=True, outcome=Outcome.OVERRIDE,
+                        events=tuple(ev), experiment_elapsed_s=self.experiment_elapsed(now))
+
+    def released(self) -> None:
+        """The hand-back was sent: nothing is streamed any more."""
+        if self._after is not None:
+            self._after = replace(self._after, law=None)
 
     def interrupt(self, now: float) -> Decision:
         """SIGINT/SIGTERM outside a tick (e.g. before the link streams)."""
@@ -369,7 +393,8 @@ class Supervisor:
         return d
 
     def _end(self, now: float, outcome: Outcome, ev: list[SupervisorEvent], *, stop: bool = False,
-             land_now: bool = False, seq_phase: Phase | None = None, seq_changed: bool = False) -> Decision:
+             land_now: bool = False, seq_phase: Phase | None = None, seq_changed: bool = False,
+             hold_law: Law | None = None) -> Decision:
         self.phase = FlightPhase.OVER
         self.outcome = outcome
         self.law = None
@@ -378,11 +403,14 @@ class Supervisor:
         if outcome == Outcome.OVERRIDE:
             self.land = False
         self.events.extend(ev)
-        self._final = Decision(FlightPhase.OVER, None, _NO_REF, _NO_INJ, self.hold, handback=not stop, stop=stop,
+        self._final = Decision(FlightPhase.OVER, hold_law, _NO_REF, _NO_INJ, self.hold, takeover=hold_law is not None,
+                               handback=not stop, stop=stop,
                                land=self.land, outcome=outcome, events=tuple(ev), seq_phase=seq_phase,
                                seq_changed=seq_changed, experiment_elapsed_s=self.experiment_elapsed(now))
-        # later calls get the same decision without the events and actions (done once)
-        self._after = replace(self._final, events=(), seq_changed=False, handback=False, stop=False)
+        # later calls get the same decision without the events and actions (done once); a
+        # hold law keeps flying until the daemon says the hand-back was sent (released)
+        self._after = replace(self._final, events=(), seq_changed=False, handback=False, stop=False,
+                              takeover=False)
         return self._final
 
     def final(self) -> Decision | None:
