@@ -175,3 +175,19 @@ def test_rate_loop_errors_name_the_field(mutate, needle):
     mutate(rl)
     with pytest.raises(ConfigError, match=re.escape(needle)):
         model_from_dict(_with_rate_loop(rl), "m.yaml")
+
+
+def test_vehicle_mismatch_hover_thrust_and_rate_gains():
+    from antx_offboard.model import model_from_dict
+    from antx_offboard.model.vehicle_check import vehicle_mismatch
+
+    m = load_model(default_model_path())                       # g/|Z_d| = 9.80665/23.748 = 0.413
+    assert vehicle_mismatch(m, {"MPC_THR_HOVER": 0.42}) == []    # within 10 %
+    (line,) = vehicle_mismatch(m, {"MPC_THR_HOVER": 0.50})       # the SIH quad's
+    assert "MPC_THR_HOVER is 0.50" in line and "0.41" in line
+    d = _with_rate_loop(_RATE_LOOP)                               # identified with MC_ROLLRATE_P 0.15
+    mm = model_from_dict(d, "x.yaml")
+    assert vehicle_mismatch(mm, {"MC_ROLLRATE_P": 0.16}) == []
+    (line,) = vehicle_mismatch(mm, {"MC_ROLLRATE_P": 0.25})
+    assert "MC_ROLLRATE_P 0.25 (identified with 0.15)" in line
+    assert vehicle_mismatch(mm, {}) == []

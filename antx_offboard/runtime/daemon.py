@@ -52,6 +52,7 @@ from ..link.messages import (
 from ..link.vehicle_link import LinkTimeout, MavLink
 from ..metrics import axis_samples, tracking_metrics
 from ..model import Model, model_to_dict
+from ..model.vehicle_check import vehicle_mismatch
 from ..safety import SafetyInput, apply_overrides
 from ..state import VehicleState
 from ..supervisor import (
@@ -779,6 +780,17 @@ class Daemon:
             raise LinkError(f"vehicle hover thrust {self.hover_thrust} outside 0.05..0.95")
         self.vehicle_params = await self._read_params(_PARAMS_READ)
         self._log("/vehicle/params", {"t_s": self._vehicle_time, "params": self.vehicle_params}, self._vehicle_time)
+        if self.opts.law == Law.NDI:
+            for line in vehicle_mismatch(self.opts.model, self.vehicle_params):
+                msg = (f"warning: model probably not this vehicle: {line}; fly --controller baseline "
+                       "identification flights and identify it (README: Flying a vehicle that is not the ANT-X)")
+                self.terminal.event(msg)
+                self._statustext(f"antx: model not this vehicle? {line}"[:50], 4)
+            if self.opts.model.rate_loop is None and self.cfg.controller.output == "rates":
+                self.terminal.event(f"warning: model '{self.opts.model.name}' has no rate_loop block")
+            if all(p.sigma_pct == 0.0 for ax in ("longitudinal", "lateral", "directional", "vertical")
+                   for p in self.opts.model.axis(ax).params.values()):
+                self.terminal.event(f"warning: model '{self.opts.model.name}' has no sigmas (not identified?)")
         self._preflight_checks()
         vs = self._state()
         assert vs is not None
