@@ -101,19 +101,16 @@ def test_rates_stage_margins_recomputed_with_python_control(antx, sih, case):
     c = Controller(ControllerConfig(), model, 0.45)
     assert c.rates_mode == "inversion"
     rl = model.rate_loop
-    for ax in ("roll", "pitch", "yaw"):
+    assert set(c.rate_design) == {"roll", "pitch"}  # yaw: angle P on PX4's yaw-rate loop
+    for ax in ("roll", "pitch"):
         d = c.rate_design[ax]
         tau, delay = rl.axis(ax).tau_s.value, rl.axis(ax).delay_s.value
-        if ax == "yaw":
-            gains = (c._gr.kp, c._gr.ki)
-            kind = "yaw"
-        else:
-            g = c._groll if ax == "roll" else c._gpitch
-            gains = (g.kp, g.ki, g.kd)
-            kind = "attitude"
-            # the gains flown are Table 5 with the roots scaled by the design's k
-            k = d.scale
-            assert gains == pytest.approx((136 * k * k, 200 * k**3, 20 * k), rel=1e-12)
+        g = c._groll if ax == "roll" else c._gpitch
+        gains = (g.kp, g.ki, g.kd)
+        kind = "attitude"
+        # the gains flown are Table 5 with the roots scaled by the design's k
+        k = d.scale
+        assert gains == pytest.approx((136 * k * k, 200 * k**3, 20 * k), rel=1e-12)
         # WHEN the loop is rebuilt in python-control at the nominal rate loop
         pm, gm_db, stable = ct_margins(ct_loop(kind, gains, d.alpha, tau, delay))
         print(f"\n{case} {ax}: alpha {d.alpha:g} k {d.scale:g}: PM {pm:.1f} deg, GM {gm_db:.1f} dB")
@@ -204,18 +201,20 @@ def test_inversion_closed_loop_poles_are_table5_roots_when_tau_matches(antx):
     eps = 1e-6
     J = np.column_stack([(F(e * eps) - F(-e * eps)) / (2 * eps) for e in np.eye(n)])
     z = np.linalg.eigvals(J)
-    # an exact z = 1: the integrated rate command of an axis with alpha = 1 (not used by eq. 6)
-    n_unused = sum(d.alpha == 1.0 for d in c.rate_design.values())
+    # an exact z = 1: the integrated rate command of an axis with alpha = 1 (not used by eq. 6),
+    # and the rates stage's unused yaw-rate PI states (i_yaw_rate, z_yaw)
+    n_unused = sum(d.alpha == 1.0 for d in c.rate_design.values()) + 2
     assert np.sum(np.abs(z - 1.0) < 1e-12) == n_unused
     z = z[np.abs(z - 1.0) >= 1e-12]
     s = np.log(z.astype(complex)) / dt
-    # THEN every mode decays, and the Table 5 error polynomials' roots are there (roll, pitch:
-    # (s + 2)(s^2 + 18 s + 100); yaw rate: s^2 + 45 s + 625), within 3 %
+    # THEN every mode decays, and the Table 5 error polynomial's roots are there (roll, pitch:
+    # (s + 2)(s^2 + 18 s + 100)), within 3 %; yaw: the angle P pole -k_psi = -2.5 (the lead
+    # tau r_cmd' cancels the rate loop's lag, whose pole -1/tau stays)
     assert s.real.max() < 0.0
     t5 = np.roots([1, 20, 136, 200])
     assert np.allclose(np.sort_complex(t5), np.sort_complex([-2, -9 - 4.3589j, -9 + 4.3589j]),
                        atol=1e-3)
-    for lam in [*t5, *np.roots([1, 45, 625])]:
+    for lam in [*t5, -2.5, -1.0 / tau]:
         close = np.abs(s - lam) < 0.03 * abs(lam)
         assert close.any(), (lam, np.sort_complex(s))
     # AND with alpha < 1 the rate estimator adds its pole -(1 - alpha)/tau

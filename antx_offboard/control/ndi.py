@@ -106,7 +106,7 @@ from ..config import ControllerConfig, Gains
 from ..model import Model
 from ..state import VehicleState, wrap_pi
 from .kinematics import COS_MIN
-from .rates_design import RateAxisDesign, design_axis, scaled_gains
+from .rates_design import HF_GAIN_MAX, RateAxisDesign, design_axis, scaled_gains
 from .types import (
     ControllerState,
     ControllerStatus,
@@ -259,7 +259,6 @@ class Controller:
                 "assumed ideal rate loop; identify the rate loop for the Table 5 response"
             )
             return
-        k_psi = self._k_yaw
         designs: dict[str, RateAxisDesign] = {}
         for ax, g in (("roll", self._groll), ("pitch", self._gpitch)):
             a = rl.axis(ax)
@@ -267,24 +266,20 @@ class Controller:
                 "attitude", (g.kp, g.ki, g.kd), a.tau_s.value, a.delay_s.value,
                 a.tau_s.sigma_pct, a.delay_s.sigma_pct,
             )
-        a = rl.axis("yaw")
-        gy = self._gr
-        designs["yaw"] = design_axis(
-            "yaw", (gy.kp, gy.ki), a.tau_s.value, a.delay_s.value,
-            a.tau_s.sigma_pct, a.delay_s.sigma_pct, k_psi,
-        )
         self.rate_design = designs
         self._inversion = True
         sr = scaled_gains("attitude", (self._groll.kp, self._groll.ki, self._groll.kd),
                           designs["roll"].scale)
         sp = scaled_gains("attitude", (self._gpitch.kp, self._gpitch.ki, self._gpitch.kd),
                           designs["pitch"].scale)
-        sy = scaled_gains("yaw", (gy.kp, gy.ki), designs["yaw"].scale)
         self._groll = Gains(sr[0], sr[1], sr[2])
         self._gpitch = Gains(sp[0], sp[1], sp[2])
-        self._gr = Gains(sy[0], sy[1])
-        self._alpha = (designs["roll"].alpha, designs["pitch"].alpha, designs["yaw"].alpha)
-        self._tau_rl = (designs["roll"].tau_s, designs["pitch"].tau_s, designs["yaw"].tau_s)
+        self._alpha = (designs["roll"].alpha, designs["pitch"].alpha, 0.0)
+        # yaw: lead tau on the angle loop's rate command, capped so tau k_psi <= 1
+        tau_y = rl.axis("yaw").tau_s.value
+        if self._k_yaw > 0.0:
+            tau_y = min(tau_y, HF_GAIN_MAX / self._k_yaw)
+        self._tau_rl = (designs["roll"].tau_s, designs["pitch"].tau_s, tau_y)
         for ax, d in designs.items():
             if d.scale < 1.0:
                 self.notes.append(
@@ -369,10 +364,9 @@ class Controller:
         (the other law's last command, without its injection).
 
         :meth:`initial_state`, the w integrator solved so the first thrust is
-        ``command.thrust``, then the attitude integrators solved so the body-rate setpoints match: rates
-        stage ``inversion``: the PID integrators i_roll, i_pitch and the yaw-rate PI integrator
-        i_yaw_rate; ``ideal``: z_roll, z_pitch and the yaw filter's rate (the ideal stage has no
-        yaw integrator). The output is affine in them: three probes and a 3x3 solve. Exact
+        ``command.thrust``, then the attitude states solved so the body-rate setpoints match:
+        rates stage ``inversion``: the PID integrators i_roll, i_pitch; ``ideal``: z_roll,
+        z_pitch; both: the yaw filter's rate (no yaw integrator in the rates stage). The output is affine in them: three probes and a 3x3 solve. Exact
         unless ``command`` is beyond this law's rate limits (then the first output is the
         clipped value). Torque stage: thrust only (a rates command has no torque equivalent).
         """
@@ -385,7 +379,7 @@ class Controller:
         if self._torque:
             return st
         names = (
-            ("i_roll", "i_pitch", "i_yaw_rate") if self._inversion
+            ("i_roll", "i_pitch", "yaw_f_dot_rad_s") if self._inversion
             else ("z_roll", "z_pitch", "yaw_f_dot_rad_s")
         )
         base = [getattr(st, n) for n in names]
@@ -702,12 +696,11 @@ class Controller:
             slope_p = gpitch.kp * e_th + gpitch.ki * i_pitch
             rate_ph = phfd + groll.kd * e_ph + z_roll
             rate_th = thfd + gpitch.kd * e_th + z_pitch
-            if self._inversion:
-                slope_y = gr.kp * e_r + gr.ki * i_r
-                rate_ps = r_c + z_yaw
-            else:
-                slope_y = 0.0
-                rate_ps = r_c
+            # yaw (both rates stages): the yaw-angle P's rate command is the psi' command, PX4's
+            # yaw-rate loop is the yaw-rate controller (see the module docstring)
+            slope_y = 0.0
+            rate_ps = r_c
+            if not self._inversion:
                 nu_ph, nu_th, nu_r = rate_ph, rate_th, r_cd
             # exact inverse kinematics of the Euler-rate commands -> body-rate commands
             pc = rate_ph - sth * rate_ps
@@ -716,11 +709,11 @@ class Controller:
             if self._inversion:
                 # eq. 6 on PX4's rate loop p' = (p_sp - p)/tau: p_sp = p_hat + tau nu, with
                 # p_hat = (1 - alpha) p_cmd + alpha p_meas (rates_design)
-                a1, a2, a3 = self._alpha
+                a1, a2, _ = self._alpha
                 t1, t2, t3 = self._tau_rl
                 pc = pc + a1 * (p - pc) + t1 * pd
                 qc = qc + a2 * (q - qc) + t2 * qd
-                rc = rc + a3 * (r - rc) + t3 * nu_r
+                rc = rc + t3 * cphi * cth * r_cd  # yaw: r_sp = r_cmd + tau r_cmd_dot
             o1 = pc + inj.roll
             o2 = qc + inj.pitch
             o3 = rc + inj.yaw
@@ -750,9 +743,6 @@ class Controller:
             if not hold2:
                 z_pitch += slope_p * dt
                 i_pitch += e_th * dt
-            if self._inversion and not hold3:
-                z_yaw += slope_y * dt
-                i_r += e_r * dt
 
         if not math.isfinite(
             y1 + y2 + y3 + thrust + nu_u + nu_v + nu_w + i_roll + i_pitch + i_r + z_roll + z_pitch
