@@ -438,3 +438,19 @@ def test_bumpless_transfer_from_the_baseline(antx, sih, vehicle, stage):
         prev = o
         pl.step_rates(o.roll_rate_rad_s, o.pitch_rate_rad_s, o.yaw_rate_rad_s, o.thrust)
     assert pl.vehicle_state().tilt_rad < math.radians(20.0)
+
+
+@pytest.mark.parametrize("which", ["antx", "sih"])
+def test_yaw_rates_stage_margins(antx, sih, which):
+    # yaw: r_sp = r_cmd + tau_lead r_cmd', r_cmd = k_psi psi error, on the model's yaw rate loop
+    model = antx if which == "antx" else sih
+    c = Controller(ControllerConfig(), model, 0.45)
+    yaw = model.rate_loop.yaw
+    tau, delay, lead = yaw.tau_s.value, yaw.delay_s.value, c._tau_rl[2]
+    assert lead == pytest.approx(min(tau, 1.0 / 2.5))
+    s = ct.tf("s")
+    num, den = ct.pade(delay, 3) if delay > 0 else ([1.0], [1.0])
+    L = 2.5 * (lead * s + 1) / s * ct.tf(num, den) / (tau * s + 1)
+    pm, gm_db, stable = ct_margins(L)
+    print(f"\n{which} yaw: lead {lead:.3f} s: PM {pm:.1f} deg, GM {gm_db:.1f} dB")
+    assert stable and pm > 60.0 and gm_db > 6.0

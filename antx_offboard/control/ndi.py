@@ -43,8 +43,8 @@ Output stages:
   ``inversion`` (default): the inner plant is PX4's closed rate loop, per axis first order plus
   delay p' = (p_sp(t - d) - p)/tau (``Model.rate_loop``). Eq. 6 applied to it:
   p_sp = p_hat + tau nu, nu the body angular-acceleration pseudo-command of the Table 5 PID
-  (Euler accelerations -> body accelerations, exact kinematics, as the torque stage), yaw nu_r
-  from the yaw-rate PI 45/625; p_hat = (1 - alpha) p_cmd + alpha p: the rate-loop model's
+  (Euler accelerations -> body accelerations, exact kinematics, as the torque stage);
+  p_hat = (1 - alpha) p_cmd + alpha p: the rate-loop model's
   prediction p_cmd = int(nu) dt (the Table 5 law integrated once, mapped to body rates) blended
   with the measured rate. The delay is handled by a bandwidth limit: per axis, alpha and a scale
   k of the error polynomial's roots are chosen at construction from margins computed on the
@@ -52,9 +52,19 @@ Output stages:
   GM >= 6 dB, high-frequency rate feedback |tau kd - alpha| <= 1). With a matched tau and no
   delay the closed loop holds the Table 5 roots (tests/test_rates_inversion.py). Designs for
   the bundled model files (python-control, Pade): antx roll/pitch alpha 0, k 1, PM 63/62 deg,
-  GM 21/20 dB; antx yaw alpha 1, k 0.45; sih_quadx roll/pitch alpha 0, k 0.5, PM 53 deg,
-  GM 13.6 dB; sih_quadx yaw alpha 1, k 0.1. Sih-like 0.15 s / 30 ms: alpha 1, k 1, PM 53 deg,
-  GM 11.4 dB, where the ideal stage below has PM -22 deg (the limit cycle seen on PX4 SIH).
+  GM 21/20 dB; sih_quadx roll/pitch alpha 0, k 0.5, PM 53 deg, GM 13.6 dB. Sih-like 0.15 s /
+  30 ms: alpha 1, k 1, PM 53 deg, GM 11.4 dB, where the ideal stage below has PM -22 deg (the
+  limit cycle seen on PX4 SIH).
+
+  Yaw (the justified choice): r_sp = r_cmd + tau_yaw r_cmd', r_cmd the yaw-angle P's psi'
+  command: eq. 6 with the predicted rate on the angle loop, no yaw-rate PI. PX4's yaw-rate loop
+  is the yaw-rate controller; the 45/625 PI on top asks for a ~45 rad/s yaw-rate loop from a
+  first-order fit that is poor on yaw (ANT-X: rms 18 %, a 48 rad/s resonance of PX4's P loop
+  with the 30 ms actuator hidden under a 0.093 s fit): flown in the emulator it limit-cycled at
+  2.5 Hz. The lead cancels the fitted lag (matched: psi error pole -k_psi exactly; sih_quadx's
+  0.43 s yaw loop with the angle P alone overshoots 17 %), capped at tau_yaw k_psi <= 1 (the
+  high-frequency bound of rates_design); loop kpsi (tau s + 1)/(s (tau s + 1)) e^(-d s): PM
+  about 90 deg.
 
   Without a ``rate_loop`` block the inversion is impossible: ``rates_mode`` is
   "ideal-conservative", ``notes`` says so (the daemon prints it at start) and the ideal stage

@@ -34,9 +34,8 @@ rate PI kp k, ki k^2) from 1 down to 0.05, and keeps the largest k at which some
 PM >= 45 deg and GM >= 6 dB at the model's nominal rate loop and at its 1-sigma corners (tau
 +- sigma, delay + sigma); among those alphas, the one with the largest phase margin. The
 margins are computed here on a frequency grid with the exact delay (tests recompute them with
-python-control and a Pade delay). Yaw: nu_r from the yaw-rate PI 45/625 on the yaw-angle P, the
-same structure; the ANT-X keeps k = 1, a 30 ms delay needs about k = 0.35 (45/625 at 30 ms has
-PM -10 deg).
+python-control and a Pade delay). ``kind="yaw"`` (the yaw-rate PI 45/625 on the yaw-angle P)
+is kept for analysis; the rates stage flies yaw without that PI (ndi.py module docstring).
 
 Hand-written (no library call): a few hundred complex evaluations at start-up, no numpy in the
 control package.
