@@ -98,7 +98,7 @@ def test_rates_stage_margins_recomputed_with_python_control(antx, sih, case):
     # GIVEN the rate loop of a model file or a sih-like FOPDT
     spec = RATE_LOOPS[case]
     model = antx if spec is None else sih if spec == "sih" else with_rate_loop(antx, *spec)
-    c = Controller(ControllerConfig(), model, 0.45)
+    c = Controller(ControllerConfig(), model, 0.45, force_inversion=True)
     assert c.rates_mode == "inversion"
     rl = model.rate_loop
     assert set(c.rate_design) == {"roll", "pitch"}  # yaw: angle P on PX4's yaw-rate loop
@@ -181,7 +181,7 @@ def test_inversion_closed_loop_poles_are_table5_roots_when_tau_matches(antx):
     # GIVEN a first-order rate loop tau = 20 ms without delay, the model's tau the same
     tau, dt = 0.02, 1.0 / 4000.0
     model = with_rate_loop(antx, tau, 0.0)
-    c = Controller(ControllerConfig(), model, model.hover_thrust)
+    c = Controller(ControllerConfig(), model, model.hover_thrust, force_inversion=True)
     assert all(d.scale == 1.0 for d in c.rate_design.values())
     plant = LinearRateLoopPlant(model.values(), tau, dt)
     cs_names = [f.name for f in fields(ControllerState) if f.name not in ("ticks", "last_thrust")]
@@ -328,7 +328,8 @@ AXES = {"u": "u_m_s", "v": "v_m_s", "w": "w_m_s", "yaw": "yaw_offset_rad"}
 def test_inversion_doublets_track_on_both_vehicles(antx, sih, vehicle, axis):
     # GIVEN each vehicle with its own model file (rate_loop included), noisy telemetry
     pl, hover = make_plant(vehicle, antx_model=antx)
-    c = Controller(ControllerConfig(), antx if vehicle == "antx" else sih, hover)
+    c = Controller(ControllerConfig(), antx if vehicle == "antx" else sih, hover,
+                   force_inversion=True)
     assert c.rates_mode == "inversion"
     amp = math.radians(30.0) if axis == "yaw" else 0.5
     d = doublet(amp)
@@ -350,7 +351,8 @@ def test_inversion_doublets_track_on_both_vehicles(antx, sih, vehicle, axis):
 @pytest.mark.parametrize("seed", [1, 2])
 def test_inversion_with_one_sigma_mismatch_stays_stable(antx, sih, vehicle, seed):
     pl, hover = make_plant(vehicle, mismatch_seed=seed, antx_model=antx)
-    c = Controller(ControllerConfig(), antx if vehicle == "antx" else sih, hover)
+    c = Controller(ControllerConfig(), antx if vehicle == "antx" else sih, hover,
+                   force_inversion=True)
     du, dyaw = doublet(0.5, 3.0), doublet(math.radians(30.0), 12.0)
     rec = fly(pl, c, 22.0, lambda t: Reference(u_m_s=du(t), yaw_offset_rad=dyaw(t)),
               lambda t: 3.0 <= t < 20.0, seed=seed)
@@ -365,7 +367,7 @@ def test_ideal_stage_limit_cycles_on_sih_and_the_inversion_does_not(antx):
     # GIVEN the ANT-X model file (Table 5) on the SIH quad, hover hold, no guard
     for stage, expect_cycle in (("ideal", True), ("inversion", False)):
         pl, hover = make_plant("sih")
-        c = Controller(ControllerConfig(), antx, hover, rates_stage=stage)
+        c = Controller(ControllerConfig(), antx, hover, rates_stage=stage, force_inversion=True)
         rec = fly(pl, c, 8.0, lambda t: Reference(), lambda t: False)
         late_tilt = np.degrees(rec["tilt"][rec["t"] > 4.0]).max()
         print(f"\n{stage}: late tilt max {late_tilt:.1f} deg")
@@ -416,7 +418,7 @@ def test_bumpless_transfer_from_the_baseline(antx, sih, vehicle, stage):
     cmd = last.command
     assert isinstance(cmd, RatesCommand) and abs(cmd.pitch_rate_rad_s) + abs(cmd.yaw_rate_rad_s) > 0.01
     # WHEN the NDI starts from the baseline's last command at the same vehicle state
-    ndi = Controller(ControllerConfig(), model, hover, rates_stage=stage)
+    ndi = Controller(ControllerConfig(), model, hover, rates_stage=stage, force_inversion=True)
     st = ndi.initial_state_from(vs, hold, cmd, ref=ref, excite=True)
     st, out = ndi.step(st, vs, ref, Injection(), dt, hold, True)
     # THEN its first output is the baseline's command
@@ -444,7 +446,7 @@ def test_bumpless_transfer_from_the_baseline(antx, sih, vehicle, stage):
 def test_yaw_rates_stage_margins(antx, sih, which):
     # yaw: r_sp = r_cmd + tau_lead r_cmd', r_cmd = k_psi psi error, on the model's yaw rate loop
     model = antx if which == "antx" else sih
-    c = Controller(ControllerConfig(), model, 0.45)
+    c = Controller(ControllerConfig(), model, 0.45, force_inversion=True)
     yaw = model.rate_loop.yaw
     tau, delay, lead = yaw.tau_s.value, yaw.delay_s.value, c._tau_rl[2]
     assert lead == pytest.approx(min(tau, 1.0 / 2.5))
@@ -454,3 +456,19 @@ def test_yaw_rates_stage_margins(antx, sih, which):
     pm, gm_db, stable = ct_margins(L)
     print(f"\n{which} yaw: lead {lead:.3f} s: PM {pm:.1f} deg, GM {gm_db:.1f} dB")
     assert stable and pm > 60.0 and gm_db > 6.0
+
+
+def test_the_inversion_is_used_where_the_rate_loop_needs_it(antx, sih):
+    # ANT-X (20 ms rate loop): Table 5 integrated once keeps PM > 35 deg on it -> ideal stage;
+    # SIH quad (51 ms + 31 ms): the ideal stage is unstable there -> inversion (python-control)
+    s = ct.tf("s")
+    kp, ki, kd = TABLE5
+    for model, expect in ((antx, "ideal"), (sih, "inversion")):
+        c = Controller(ControllerConfig(), model, 0.45)
+        assert c.rates_mode == expect
+        a = model.rate_loop.roll
+        num, den = ct.pade(a.delay_s.value, 3)
+        L = (kd * s**2 + kp * s + ki) / s**3 * ct.tf(num, den) / (a.tau_s.value * s + 1)
+        pm, gm_db, stable = ct_margins(L)
+        print(f"\n{model.name}: ideal stage PM {pm:.1f} deg, GM {gm_db:.1f} dB -> {expect}")
+        assert (stable and pm > 35.0) == (expect == "ideal")

@@ -116,7 +116,15 @@ from ..config import ControllerConfig, Gains
 from ..model import Model
 from ..state import VehicleState, wrap_pi
 from .kinematics import COS_MIN
-from .rates_design import HF_GAIN_MAX, RateAxisDesign, design_axis, scaled_gains
+from .rates_design import (
+    GM_MIN_DB,
+    HF_GAIN_MAX,
+    IDEAL_PM_MIN_DEG,
+    RateAxisDesign,
+    design_axis,
+    ideal_margins,
+    scaled_gains,
+)
 from .types import (
     ControllerState,
     ControllerStatus,
@@ -197,6 +205,7 @@ class Controller:
         hover_thrust: float,
         output: str | None = None,
         rates_stage: str | None = None,
+        force_inversion: bool = False,
     ) -> None:
         stage = output if output is not None else config.output
         if stage not in ("rates", "torque"):
@@ -248,12 +257,15 @@ class Controller:
         self._alpha = (1.0, 1.0, 1.0)
         self._tau_rl = (0.0, 0.0, 0.0)
         self._inversion = False
+        #: worst-corner (PM [deg], GM [dB]) of the ideal stage on the model's rate loop, per
+        #: roll/pitch axis (None without rate_loop)
+        self.ideal_margins: dict[str, tuple[float, float]] | None = None
         if not self._torque:
-            self._setup_rates_stage(rstage)
+            self._setup_rates_stage(rstage, force_inversion)
         # dt -> (dt, exp(-dt/tau), attitude filter sub-steps, yaw filter sub-steps)
         self._exp_cache: tuple[float, float, int, int] = (math.nan, 0.0, 1, 1)
 
-    def _setup_rates_stage(self, rstage: str) -> None:
+    def _setup_rates_stage(self, rstage: str, force_inversion: bool = False) -> None:
         rl = self.model.rate_loop
         if rstage == "ideal":
             return
@@ -268,6 +280,18 @@ class Controller:
                 f"(error polynomial (s+{a:g})^3: kp {g.kp:g}, ki {g.ki:g}, kd {g.kd:g}) on an "
                 "assumed ideal rate loop; identify the rate loop for the Table 5 response"
             )
+            return
+        im = {}
+        for ax, g in (("roll", self._groll), ("pitch", self._gpitch)):
+            a = rl.axis(ax)
+            im[ax] = ideal_margins((g.kp, g.ki, g.kd), a.tau_s.value, a.delay_s.value,
+                                   a.tau_s.sigma_pct, a.delay_s.sigma_pct)
+        self.ideal_margins = im
+        if not force_inversion and all(
+            pm >= IDEAL_PM_MIN_DEG and gm >= GM_MIN_DB for pm, gm in im.values()
+        ):
+            # the rate loop is fast enough to be taken as ideal: no inversion needed
+            self.rates_mode = "ideal"
             return
         designs: dict[str, RateAxisDesign] = {}
         for ax, g in (("roll", self._groll), ("pitch", self._gpitch)):

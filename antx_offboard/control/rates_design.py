@@ -50,9 +50,11 @@ from functools import lru_cache
 
 __all__ = [
     "GM_MIN_DB",
+    "IDEAL_PM_MIN_DEG",
     "PM_MIN_DEG",
     "RateAxisDesign",
     "design_axis",
+    "ideal_margins",
     "loop_gain",
     "margins",
 ]
@@ -146,6 +148,29 @@ def margins(values: list[complex], w: tuple[float, ...] = _W) -> tuple[float, fl
             m = math.exp(math.log(m0) + t * (math.log(m1) - math.log(m0)))
             if m < 1.0:
                 gm = min(gm, -20.0 * math.log10(m))
+    return pm, gm
+
+
+#: The ideal stage (no inversion) is kept when it has at least this phase margin [deg] (and
+#: GM_MIN_DB) on the model's rate loop and its 1-sigma corners: inverting a fast rate loop only
+#: adds high-frequency gain that the first-order fit cannot vouch for.
+IDEAL_PM_MIN_DEG = 35.0
+
+
+def ideal_margins(
+    gains: tuple[float, float, float], tau_s: float, delay_s: float,
+    tau_sigma_pct: float = 0.0, delay_sigma_pct: float = 0.0,
+) -> tuple[float, float]:
+    """Worst (PM [deg], GM [dB]) of the ideal stage (Table 5 integrated once, rate loop
+    assumed ideal) on the FOPDT rate loop and its 1-sigma corners."""
+    corners = [(tau_s, delay_s)]
+    ts, ds = tau_sigma_pct / 100.0, delay_sigma_pct / 100.0
+    if ts > 0.0 or ds > 0.0:
+        corners += [(tau_s * (1 + ts), delay_s * (1 + ds)), (tau_s * (1 - ts), delay_s * (1 + ds))]
+    pm, gm = math.inf, math.inf
+    for tt, dd in corners:
+        p, g = margins([loop_gain(w, "attitude", gains, 0.0, 0.0, tt, dd) for w in _W])
+        pm, gm = min(pm, p), min(gm, g)
     return pm, gm
 
 
