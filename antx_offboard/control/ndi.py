@@ -41,7 +41,13 @@ Output stages:
   ``rates`` (PX4 >= 1.14 offboard), config ``controller.rates_stage``:
 
   ``inversion`` (default): the inner plant is PX4's closed rate loop, per axis first order plus
-  delay p' = (p_sp(t - d) - p)/tau (``Model.rate_loop``). Eq. 6 applied to it:
+  delay p' = (p_sp(t - d) - p)/tau (``Model.rate_loop``). It is inverted where it must be: if
+  the ideal stage below keeps PM >= 35 deg and GM >= 6 dB on the model's rate loop and its
+  1-sigma corners (``ideal_margins``; ANT-X: PM 38/36 deg), the rate loop is fast enough to be
+  taken as ideal and ``rates_mode`` is "ideal" (the lead term tau nu only adds high-frequency
+  gain that the fit cannot vouch for: on the ANT-X it destabilised lockstep emulator flights
+  on a loaded machine, cause not found; in process it is stable with up to 8 ticks of
+  telemetry lag); otherwise (sih_quadx: ideal PM -9.5 deg) eq. 6 applied to it:
   p_sp = p_hat + tau nu, nu the body angular-acceleration pseudo-command of the Table 5 PID
   (Euler accelerations -> body accelerations, exact kinematics, as the torque stage);
   p_hat = (1 - alpha) p_cmd + alpha p: the rate-loop model's
