@@ -41,10 +41,16 @@ Output stages:
   ``rates`` (PX4 >= 1.14 offboard), config ``controller.rates_stage``:
 
   ``inversion`` (default): the inner plant is PX4's closed rate loop, per axis first order plus
-  delay p' = (p_sp(t - d) - p)/tau (``Model.rate_loop``). Eq. 6 applied to it:
+  delay p' = (p_sp(t - d) - p)/tau (``Model.rate_loop``). It is inverted where it must be: if
+  the ideal stage below keeps PM >= 35 deg and GM >= 6 dB on the model's rate loop and its
+  1-sigma corners (``ideal_margins``; ANT-X: PM 38/36 deg), the rate loop is fast enough to be
+  taken as ideal and ``rates_mode`` is "ideal" (the lead term tau nu only adds high-frequency
+  gain that the fit cannot vouch for: on the ANT-X it destabilised lockstep emulator flights
+  on a loaded machine, cause not found; in process it is stable with up to 8 ticks of
+  telemetry lag); otherwise (sih_quadx: ideal PM -9.5 deg) eq. 6 applied to it:
   p_sp = p_hat + tau nu, nu the body angular-acceleration pseudo-command of the Table 5 PID
-  (Euler accelerations -> body accelerations, exact kinematics, as the torque stage), yaw nu_r
-  from the yaw-rate PI 45/625; p_hat = (1 - alpha) p_cmd + alpha p: the rate-loop model's
+  (Euler accelerations -> body accelerations, exact kinematics, as the torque stage);
+  p_hat = (1 - alpha) p_cmd + alpha p: the rate-loop model's
   prediction p_cmd = int(nu) dt (the Table 5 law integrated once, mapped to body rates) blended
   with the measured rate. The delay is handled by a bandwidth limit: per axis, alpha and a scale
   k of the error polynomial's roots are chosen at construction from margins computed on the
@@ -52,9 +58,19 @@ Output stages:
   GM >= 6 dB, high-frequency rate feedback |tau kd - alpha| <= 1). With a matched tau and no
   delay the closed loop holds the Table 5 roots (tests/test_rates_inversion.py). Designs for
   the bundled model files (python-control, Pade): antx roll/pitch alpha 0, k 1, PM 63/62 deg,
-  GM 21/20 dB; antx yaw alpha 1, k 0.45; sih_quadx roll/pitch alpha 0, k 0.5, PM 53 deg,
-  GM 13.6 dB; sih_quadx yaw alpha 1, k 0.1. Sih-like 0.15 s / 30 ms: alpha 1, k 1, PM 53 deg,
-  GM 11.4 dB, where the ideal stage below has PM -22 deg (the limit cycle seen on PX4 SIH).
+  GM 21/20 dB; sih_quadx roll/pitch alpha 0, k 0.5, PM 53 deg, GM 13.6 dB. Sih-like 0.15 s /
+  30 ms: alpha 1, k 1, PM 53 deg, GM 11.4 dB, where the ideal stage below has PM -22 deg (the
+  limit cycle seen on PX4 SIH).
+
+  Yaw (the justified choice): r_sp = r_cmd + tau_yaw r_cmd', r_cmd the yaw-angle P's psi'
+  command: eq. 6 with the predicted rate on the angle loop, no yaw-rate PI. PX4's yaw-rate loop
+  is the yaw-rate controller; the 45/625 PI on top asks for a ~45 rad/s yaw-rate loop from a
+  first-order fit that is poor on yaw (ANT-X: rms 18 %, a 48 rad/s resonance of PX4's P loop
+  with the 30 ms actuator hidden under a 0.093 s fit): flown in the emulator it limit-cycled at
+  2.5 Hz. The lead cancels the fitted lag (matched: psi error pole -k_psi exactly; sih_quadx's
+  0.43 s yaw loop with the angle P alone overshoots 17 %), capped at tau_yaw k_psi <= 1 (the
+  high-frequency bound of rates_design); loop kpsi (tau s + 1)/(s (tau s + 1)) e^(-d s): PM
+  about 90 deg.
 
   Without a ``rate_loop`` block the inversion is impossible: ``rates_mode`` is
   "ideal-conservative", ``notes`` says so (the daemon prints it at start) and the ideal stage
@@ -106,7 +122,15 @@ from ..config import ControllerConfig, Gains
 from ..model import Model
 from ..state import VehicleState, wrap_pi
 from .kinematics import COS_MIN
-from .rates_design import RateAxisDesign, design_axis, scaled_gains
+from .rates_design import (
+    GM_MIN_DB,
+    HF_GAIN_MAX,
+    IDEAL_PM_MIN_DEG,
+    RateAxisDesign,
+    design_axis,
+    ideal_margins,
+    scaled_gains,
+)
 from .types import (
     ControllerState,
     ControllerStatus,
@@ -187,6 +211,7 @@ class Controller:
         hover_thrust: float,
         output: str | None = None,
         rates_stage: str | None = None,
+        force_inversion: bool = False,
     ) -> None:
         stage = output if output is not None else config.output
         if stage not in ("rates", "torque"):
@@ -238,12 +263,15 @@ class Controller:
         self._alpha = (1.0, 1.0, 1.0)
         self._tau_rl = (0.0, 0.0, 0.0)
         self._inversion = False
+        #: worst-corner (PM [deg], GM [dB]) of the ideal stage on the model's rate loop, per
+        #: roll/pitch axis (None without rate_loop)
+        self.ideal_margins: dict[str, tuple[float, float]] | None = None
         if not self._torque:
-            self._setup_rates_stage(rstage)
+            self._setup_rates_stage(rstage, force_inversion)
         # dt -> (dt, exp(-dt/tau), attitude filter sub-steps, yaw filter sub-steps)
         self._exp_cache: tuple[float, float, int, int] = (math.nan, 0.0, 1, 1)
 
-    def _setup_rates_stage(self, rstage: str) -> None:
+    def _setup_rates_stage(self, rstage: str, force_inversion: bool = False) -> None:
         rl = self.model.rate_loop
         if rstage == "ideal":
             return
@@ -259,7 +287,18 @@ class Controller:
                 "assumed ideal rate loop; identify the rate loop for the Table 5 response"
             )
             return
-        k_psi = self._k_yaw
+        im = {}
+        for ax, g in (("roll", self._groll), ("pitch", self._gpitch)):
+            a = rl.axis(ax)
+            im[ax] = ideal_margins((g.kp, g.ki, g.kd), a.tau_s.value, a.delay_s.value,
+                                   a.tau_s.sigma_pct, a.delay_s.sigma_pct)
+        self.ideal_margins = im
+        if not force_inversion and all(
+            pm >= IDEAL_PM_MIN_DEG and gm >= GM_MIN_DB for pm, gm in im.values()
+        ):
+            # the rate loop is fast enough to be taken as ideal: no inversion needed
+            self.rates_mode = "ideal"
+            return
         designs: dict[str, RateAxisDesign] = {}
         for ax, g in (("roll", self._groll), ("pitch", self._gpitch)):
             a = rl.axis(ax)
@@ -267,24 +306,20 @@ class Controller:
                 "attitude", (g.kp, g.ki, g.kd), a.tau_s.value, a.delay_s.value,
                 a.tau_s.sigma_pct, a.delay_s.sigma_pct,
             )
-        a = rl.axis("yaw")
-        gy = self._gr
-        designs["yaw"] = design_axis(
-            "yaw", (gy.kp, gy.ki), a.tau_s.value, a.delay_s.value,
-            a.tau_s.sigma_pct, a.delay_s.sigma_pct, k_psi,
-        )
         self.rate_design = designs
         self._inversion = True
         sr = scaled_gains("attitude", (self._groll.kp, self._groll.ki, self._groll.kd),
                           designs["roll"].scale)
         sp = scaled_gains("attitude", (self._gpitch.kp, self._gpitch.ki, self._gpitch.kd),
                           designs["pitch"].scale)
-        sy = scaled_gains("yaw", (gy.kp, gy.ki), designs["yaw"].scale)
         self._groll = Gains(sr[0], sr[1], sr[2])
         self._gpitch = Gains(sp[0], sp[1], sp[2])
-        self._gr = Gains(sy[0], sy[1])
-        self._alpha = (designs["roll"].alpha, designs["pitch"].alpha, designs["yaw"].alpha)
-        self._tau_rl = (designs["roll"].tau_s, designs["pitch"].tau_s, designs["yaw"].tau_s)
+        self._alpha = (designs["roll"].alpha, designs["pitch"].alpha, 0.0)
+        # yaw: lead tau on the angle loop's rate command, capped so tau k_psi <= 1
+        tau_y = rl.axis("yaw").tau_s.value
+        if self._k_yaw > 0.0:
+            tau_y = min(tau_y, HF_GAIN_MAX / self._k_yaw)
+        self._tau_rl = (designs["roll"].tau_s, designs["pitch"].tau_s, tau_y)
         for ax, d in designs.items():
             if d.scale < 1.0:
                 self.notes.append(
@@ -369,10 +404,9 @@ class Controller:
         (the other law's last command, without its injection).
 
         :meth:`initial_state`, the w integrator solved so the first thrust is
-        ``command.thrust``, then the attitude integrators solved so the body-rate setpoints match: rates
-        stage ``inversion``: the PID integrators i_roll, i_pitch and the yaw-rate PI integrator
-        i_yaw_rate; ``ideal``: z_roll, z_pitch and the yaw filter's rate (the ideal stage has no
-        yaw integrator). The output is affine in them: three probes and a 3x3 solve. Exact
+        ``command.thrust``, then the attitude states solved so the body-rate setpoints match:
+        rates stage ``inversion``: the PID integrators i_roll, i_pitch; ``ideal``: z_roll,
+        z_pitch; both: the yaw filter's rate (no yaw integrator in the rates stage). The output is affine in them: three probes and a 3x3 solve. Exact
         unless ``command`` is beyond this law's rate limits (then the first output is the
         clipped value). Torque stage: thrust only (a rates command has no torque equivalent).
         """
@@ -385,7 +419,7 @@ class Controller:
         if self._torque:
             return st
         names = (
-            ("i_roll", "i_pitch", "i_yaw_rate") if self._inversion
+            ("i_roll", "i_pitch", "yaw_f_dot_rad_s") if self._inversion
             else ("z_roll", "z_pitch", "yaw_f_dot_rad_s")
         )
         base = [getattr(st, n) for n in names]
@@ -702,12 +736,11 @@ class Controller:
             slope_p = gpitch.kp * e_th + gpitch.ki * i_pitch
             rate_ph = phfd + groll.kd * e_ph + z_roll
             rate_th = thfd + gpitch.kd * e_th + z_pitch
-            if self._inversion:
-                slope_y = gr.kp * e_r + gr.ki * i_r
-                rate_ps = r_c + z_yaw
-            else:
-                slope_y = 0.0
-                rate_ps = r_c
+            # yaw (both rates stages): the yaw-angle P's rate command is the psi' command, PX4's
+            # yaw-rate loop is the yaw-rate controller (see the module docstring)
+            slope_y = 0.0
+            rate_ps = r_c
+            if not self._inversion:
                 nu_ph, nu_th, nu_r = rate_ph, rate_th, r_cd
             # exact inverse kinematics of the Euler-rate commands -> body-rate commands
             pc = rate_ph - sth * rate_ps
@@ -716,11 +749,11 @@ class Controller:
             if self._inversion:
                 # eq. 6 on PX4's rate loop p' = (p_sp - p)/tau: p_sp = p_hat + tau nu, with
                 # p_hat = (1 - alpha) p_cmd + alpha p_meas (rates_design)
-                a1, a2, a3 = self._alpha
+                a1, a2, _ = self._alpha
                 t1, t2, t3 = self._tau_rl
                 pc = pc + a1 * (p - pc) + t1 * pd
                 qc = qc + a2 * (q - qc) + t2 * qd
-                rc = rc + a3 * (r - rc) + t3 * nu_r
+                rc = rc + t3 * cphi * cth * r_cd  # yaw: r_sp = r_cmd + tau r_cmd_dot
             o1 = pc + inj.roll
             o2 = qc + inj.pitch
             o3 = rc + inj.yaw
@@ -750,9 +783,6 @@ class Controller:
             if not hold2:
                 z_pitch += slope_p * dt
                 i_pitch += e_th * dt
-            if self._inversion and not hold3:
-                z_yaw += slope_y * dt
-                i_r += e_r * dt
 
         if not math.isfinite(
             y1 + y2 + y3 + thrust + nu_u + nu_v + nu_w + i_roll + i_pitch + i_r + z_roll + z_pitch

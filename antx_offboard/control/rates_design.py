@@ -34,9 +34,8 @@ rate PI kp k, ki k^2) from 1 down to 0.05, and keeps the largest k at which some
 PM >= 45 deg and GM >= 6 dB at the model's nominal rate loop and at its 1-sigma corners (tau
 +- sigma, delay + sigma); among those alphas, the one with the largest phase margin. The
 margins are computed here on a frequency grid with the exact delay (tests recompute them with
-python-control and a Pade delay). Yaw: nu_r from the yaw-rate PI 45/625 on the yaw-angle P, the
-same structure; the ANT-X keeps k = 1, a 30 ms delay needs about k = 0.35 (45/625 at 30 ms has
-PM -10 deg).
+python-control and a Pade delay). ``kind="yaw"`` (the yaw-rate PI 45/625 on the yaw-angle P)
+is kept for analysis; the rates stage flies yaw without that PI (ndi.py module docstring).
 
 Hand-written (no library call): a few hundred complex evaluations at start-up, no numpy in the
 control package.
@@ -51,9 +50,11 @@ from functools import lru_cache
 
 __all__ = [
     "GM_MIN_DB",
+    "IDEAL_PM_MIN_DEG",
     "PM_MIN_DEG",
     "RateAxisDesign",
     "design_axis",
+    "ideal_margins",
     "loop_gain",
     "margins",
 ]
@@ -147,6 +148,29 @@ def margins(values: list[complex], w: tuple[float, ...] = _W) -> tuple[float, fl
             m = math.exp(math.log(m0) + t * (math.log(m1) - math.log(m0)))
             if m < 1.0:
                 gm = min(gm, -20.0 * math.log10(m))
+    return pm, gm
+
+
+#: The ideal stage (no inversion) is kept when it has at least this phase margin [deg] (and
+#: GM_MIN_DB) on the model's rate loop and its 1-sigma corners: inverting a fast rate loop only
+#: adds high-frequency gain that the first-order fit cannot vouch for.
+IDEAL_PM_MIN_DEG = 35.0
+
+
+def ideal_margins(
+    gains: tuple[float, float, float], tau_s: float, delay_s: float,
+    tau_sigma_pct: float = 0.0, delay_sigma_pct: float = 0.0,
+) -> tuple[float, float]:
+    """Worst (PM [deg], GM [dB]) of the ideal stage (Table 5 integrated once, rate loop
+    assumed ideal) on the FOPDT rate loop and its 1-sigma corners."""
+    corners = [(tau_s, delay_s)]
+    ts, ds = tau_sigma_pct / 100.0, delay_sigma_pct / 100.0
+    if ts > 0.0 or ds > 0.0:
+        corners += [(tau_s * (1 + ts), delay_s * (1 + ds)), (tau_s * (1 - ts), delay_s * (1 + ds))]
+    pm, gm = math.inf, math.inf
+    for tt, dd in corners:
+        p, g = margins([loop_gain(w, "attitude", gains, 0.0, 0.0, tt, dd) for w in _W])
+        pm, gm = min(pm, p), min(gm, g)
     return pm, gm
 
 
