@@ -1,0 +1,148 @@
+"""Frequency-domain output error for the longitudinal and lateral 3-state models (thesis 3.1-3.2).
+
+The finite Fourier transforms of input and outputs over the excitation window are taken at the
+DFT frequencies k/T inside the band (numpy rfft: bins 1/T apart are uncorrelated for white
+noise, which keeps the Cramér-Rao bound honest). The model frequency response of the thesis
+structure (``antx_offboard.model.statespace``) times the input dynamics
+exp(-j w d) / (j w tau_act + 1) predicts Y(f) = H(j 2 pi f) U(f); the complex output error is
+weighted per output by the inverse of its residual standard deviation and minimized with
+scipy.optimize.least_squares (two passes: magnitude-normalized, then noise-weighted). Bins where
+the squared coherence of the measured response (Welch, scipy.signal.coherence) is below the
+threshold are left out, per output.
+
+Written by hand because no library does grey-box frequency-domain output error (Morelli & Klein,
+*Aircraft System Identification*, 2nd ed., ch. 7).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+from scipy.optimize import least_squares
+
+from ..errors import AntxError
+from .stats import cramer_rao
+
+__all__ = ["FreqData", "IdentError", "fourier_data", "frequency_response", "fit_frequency"]
+
+
+class IdentError(AntxError):
+    """The data cannot be identified as asked (no excitation, window too short, ...)."""
+
+
+@dataclass(frozen=True)
+class FreqData:
+    """Fourier transforms over the band at the DFT bins, and spectral estimates for coherence."""
+
+    f_hz: np.ndarray
+    U: np.ndarray  #: complex (F,)
+    Y: Mapping[str, np.ndarray]  #: complex (F,) per output
+    coherence: Mapping[str, np.ndarray]  #: squared coherence at f_hz
+    H_measured: Mapping[str, np.ndarray]  #: Welch estimate Puy/Puu at f_hz
+    band_hz: tuple[float, float]
+
+
+def _welch_nperseg(n: int, Ts: float) -> int:
+    # ~0.1 Hz resolution, at least 4 segments of the window
+    return int(max(16, min(n // 4, round(10.0 / Ts))))
+
+
+def excited_band(u: np.ndarray, Ts: float, floor_db: float = -20.0) -> tuple[float, float]:
+    """Band where the input auto-spectrum is within ``floor_db`` of its peak [Hz]."""
+    f, puu = signal.welch(u, fs=1.0 / Ts, nperseg=_welch_nperseg(len(u), Ts))
+    keep = (f > 0) & (f <= 0.4 / Ts)
+    if not np.any(keep) or not np.any(puu[keep] > 0):
+        raise IdentError("the input has no excitation (flat zero)")
+    f, puu = f[keep], puu[keep]
+    ok = np.flatnonzero(puu >= puu.max() * 10 ** (floor_db / 10.0))
+    return float(f[ok[0]]), float(f[ok[-1]])
+
+
+def fourier_data(t: np.ndarray, u: np.ndarray, y: Mapping[str, np.ndarray], Ts: float,
+                 band_hz: tuple[float, float]) -> FreqData:
+    """Fourier transforms (rfft x Ts, the continuous-time transform approximation) at the
+    DFT bins inside ``band_hz``, with Welch coherence and frequency response estimates."""
+    n = len(u)
+    fs = 1.0 / Ts
+    f_all = np.fft.rfftfreq(n, Ts)
+    sel = (f_all >= band_hz[0]) & (f_all <= band_hz[1]) & (f_all > 0)
+    if np.count_nonzero(sel) < 8:
+        raise IdentError(
+            f"window of {n * Ts:.1f} s gives {np.count_nonzero(sel)} frequencies in "
+            f"{band_hz[0]:g}-{band_hz[1]:g} Hz (need >= 8): window too short or band too narrow")
+    U = np.fft.rfft(u)[sel] * Ts
+    Y = {k: np.fft.rfft(v)[sel] * Ts for k, v in y.items()}
+    f = f_all[sel]
+    nps = _welch_nperseg(n, Ts)
+    fw, puu = signal.welch(u, fs=fs, nperseg=nps)
+    coh, hm = {}, {}
+    for k, v in y.items():
+        _, c = signal.coherence(u, v, fs=fs, nperseg=nps)
+        _, puy = signal.csd(u, v, fs=fs, nperseg=nps)
+        coh[k] = np.interp(f, fw, np.nan_to_num(c))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            h = puy / puu
+        hm[k] = np.interp(f, fw, h.real) + 1j * np.interp(f, fw, h.imag)
+    return FreqData(f, U, Y, coh, hm, (float(f[0]), float(f[-1])))
+
+
+def frequency_response(A: np.ndarray, B: np.ndarray, rows: Sequence[int], f_hz: np.ndarray,
+                       delay_s: float = 0.0, tau_act_s: float = 0.0) -> np.ndarray:
+    """Model response (F, len(rows)) of C (j w I - A)^-1 B exp(-j w d) / (j w tau + 1)."""
+    s = 2j * np.pi * np.asarray(f_hz)
+    n = A.shape[0]
+    M = s[:, None, None] * np.eye(n)[None] - A[None]
+    X = np.linalg.solve(M, np.broadcast_to(B.reshape(1, n, 1), (len(s), n, 1)).astype(complex))
+    G = np.exp(-s * delay_s) / (s * tau_act_s + 1.0)
+    return X[:, list(rows), 0] * G[:, None]
+
+
+@dataclass(frozen=True)
+class FreqFit:
+    theta: np.ndarray  #: all free parameters, physical units
+    sigma: np.ndarray
+    residual_var: float
+    yhat: dict[str, np.ndarray]  #: model Y at the bins (complex)
+    used: dict[str, np.ndarray]
+    sigma_out: dict[str, float]
+
+
+def fit_frequency(fd: FreqData, outputs: Sequence[str],
+                  model_fn: Callable[[np.ndarray], np.ndarray], theta0: np.ndarray,
+                  scale: np.ndarray, coherence_min: float = 0.6) -> FreqFit:
+    """Weighted complex output error. ``model_fn(theta) -> H`` (F, len(outputs))."""
+    used = {k: fd.coherence[k] >= coherence_min for k in outputs}
+    for k in outputs:
+        if np.count_nonzero(used[k]) < 4:
+            raise IdentError(
+                f"output {k}: coherence >= {coherence_min:g} at only {np.count_nonzero(used[k])} "
+                f"frequencies in {fd.band_hz[0]:.2f}-{fd.band_hz[1]:.2f} Hz: not excited")
+    Ymat = np.column_stack([fd.Y[k] for k in outputs])
+    mask = np.column_stack([used[k] for k in outputs])
+    w = np.array([1.0 / max(np.sqrt(np.mean(np.abs(fd.Y[k][used[k]]) ** 2)), 1e-300)
+                  for k in outputs])
+
+    def resid(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        H = model_fn(x * scale)
+        E = (Ymat - H * fd.U[:, None]) * w[None, :]
+        e = E[mask]
+        return np.concatenate([e.real, e.imag])
+
+    x0 = theta0 / scale
+    r1 = least_squares(resid, x0, args=(w,), method="lm", xtol=1e-12, ftol=1e-12)
+    # second pass: weights = 1 / residual standard deviation per output
+    H = model_fn(r1.x * scale)
+    E = Ymat - H * fd.U[:, None]
+    sig_out = np.array([max(np.sqrt(np.mean(np.abs(E[mask[:, j], j]) ** 2)), 1e-300)
+                        for j in range(len(outputs))])
+    w2 = 1.0 / sig_out
+    r2 = least_squares(resid, r1.x, args=(w2,), method="lm", xtol=1e-12, ftol=1e-12)
+    sig_x, s2 = cramer_rao(r2.jac, r2.fun)
+    theta = r2.x * scale
+    H = model_fn(theta)
+    yhat = {k: H[:, j] * fd.U for j, k in enumerate(outputs)}
+    return FreqFit(theta, sig_x * np.abs(scale), s2, yhat, used,
+                   {k: float(sig_out[j]) for j, k in enumerate(outputs)})

@@ -1,0 +1,66 @@
+"""Time-domain output error for first-order axes (thesis 3.3: directional r, vertical w) and the
+rate loop (first order plus delay, rate setpoint -> rate).
+
+Model: x' = a x + b (u(t - d) + u_bias) filtered by the input lag 1/(tau_act s + 1), y = x, from
+the free initial state x0. Simulated exactly for a zero-order-held input: the continuous
+transfer function is discretized with scipy.signal.cont2discrete ('zoh') and run with
+scipy.signal.lfilter; the fractional delay is a linear interpolation of the input. The output
+error is minimized with scipy.optimize.least_squares; the Cramér-Rao bound comes from its
+Jacobian (``stats.cramer_rao``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+from scipy.optimize import least_squares
+
+from .stats import cramer_rao
+
+__all__ = ["TimeFit", "delayed", "fit_time", "simulate_first_order"]
+
+
+def delayed(t: np.ndarray, u: np.ndarray, d: float) -> np.ndarray:
+    """u(t - d) by linear interpolation, held at u[0] before the start [same unit as u]."""
+    if d == 0.0:
+        return u
+    return np.interp(t - d, t, u, left=u[0], right=u[-1])
+
+
+def simulate_first_order(t: np.ndarray, u: np.ndarray, Ts: float, a: float, b: float,
+                         x0: float = 0.0, delay_s: float = 0.0, tau_act_s: float = 0.0,
+                         u_bias: float = 0.0) -> np.ndarray:
+    """Response of b / ((s - a)(tau_act s + 1)) exp(-s d) to the ZOH input u + u_bias, plus the
+    free response x0 exp(a t) of the plant state."""
+    ud = delayed(t, u, delay_s) + u_bias
+    if tau_act_s > 0.0:
+        num, den = [b], np.polymul([1.0, -a], [tau_act_s, 1.0])
+    else:
+        num, den = [b], [1.0, -a]
+    numd, dend, _ = signal.cont2discrete((num, den), Ts, method="zoh")
+    y = signal.lfilter(np.ravel(numd), dend, ud)
+    return y + x0 * np.exp(a * t)
+
+
+@dataclass(frozen=True)
+class TimeFit:
+    theta: np.ndarray
+    sigma: np.ndarray
+    residual_var: float
+    yhat: np.ndarray
+
+
+def fit_time(y: np.ndarray, model_fn: Callable[[np.ndarray], np.ndarray], theta0: np.ndarray,
+             scale: np.ndarray) -> TimeFit:
+    """Least-squares output error ||y - model_fn(theta)||², Cramér-Rao sigmas."""
+
+    def resid(x: np.ndarray) -> np.ndarray:
+        return y - model_fn(x * scale)
+
+    r = least_squares(resid, theta0 / scale, method="lm", xtol=1e-12, ftol=1e-12)
+    sig, s2 = cramer_rao(-r.jac, r.fun)
+    theta = r.x * scale
+    return TimeFit(theta, sig * np.abs(scale), s2, model_fn(theta))
