@@ -28,14 +28,16 @@ def _sweep(T: float = 60.0, f0: float = 0.3, f1: float = 15.0) -> np.ndarray:
 
 
 def _closed_loop_sweep(axis: str, model=MODEL, noise: float = 0.0, seed: int = 0) -> AxisData:
-    """The unstable 3-state axis held by a state feedback, sweep injected at its input
-    (closed-loop injection, as flown); continuous simulation by scipy.signal.lsim."""
+    """The unstable 3-state axis held by a state feedback on the sampled states, sweep injected
+    at its input (closed-loop injection, as flown); the plant discretized for the held input
+    (scipy.signal.cont2discrete, zoh) and the closed loop run by scipy.signal.dlsim."""
     sys_ = ss.longitudinal(model) if axis == "longitudinal" else ss.lateral(model)
     A, B = sys_.A, sys_.B
     K = signal.place_poles(A, B, [-3.0, -4.0, -5.0]).gain_matrix
+    Phi, Gam, *_ = signal.cont2discrete((A, B, np.eye(3), np.zeros((3, 1))), TS, method="zoh")
     inj = 0.015 * _sweep()
     t = np.arange(len(inj)) * TS
-    _, _, x = signal.lsim((A - B @ K, B, np.eye(3), np.zeros((3, 1))), inj, t)
+    _, _, x = signal.dlsim((Phi - Gam @ K, Gam, np.eye(3), np.zeros((3, 1)), TS), inj, t)
     u = (-(K @ x.T)).ravel() + inj
     rng = np.random.default_rng(seed)
     y = {n: x[:, i] + noise * np.std(x[:, i]) * rng.standard_normal(len(t))
@@ -45,11 +47,23 @@ def _closed_loop_sweep(axis: str, model=MODEL, noise: float = 0.0, seed: int = 0
 
 def _prbs_first_order(axis: str, a: float, b: float, out: str, amp: float = 0.04,
                       noise: float = 0.0, seed: int = 0, lag: float = 0.0) -> AxisData:
+    """x' = a x + b act, held PRBS input. With ``lag``: the actuator as a digital first-order
+    filter act += (u - act) (1 - exp(-Ts/lag)) updated each sample before the plant step (the
+    bundled emulator's scheme), the plant stepped exactly (cont2discrete, zoh)."""
     seq = signal.max_len_seq(9)[0] * 2.0 - 1.0
     u = amp * np.repeat(np.tile(seq, 2), int(round(0.05 / TS)))
     t = np.arange(len(u)) * TS
-    den = np.polymul([1.0, -a], [lag, 1.0]) if lag else [1.0, -a]
-    _, y, _ = signal.lsim(signal.lti([b], den), u, t, interp=False)
+    if not lag:
+        _, y, _ = signal.lsim(signal.lti([b], [1.0, -a]), u, t, interp=False)
+    else:
+        phi, gam, *_ = signal.cont2discrete((np.array([[a]]), np.array([[b]]), np.eye(1), np.zeros((1, 1))),
+                                            TS, method="zoh")
+        k = 1.0 - np.exp(-TS / lag)
+        act, x, y = 0.0, 0.0, np.zeros(len(u))
+        for i in range(len(u)):
+            y[i] = x
+            act += (u[i] - act) * k
+            x = float(phi[0, 0] * x + gam[0, 0] * act)
     y = y + noise * np.random.default_rng(seed).standard_normal(len(t))
     return AxisData(axis, t, u, {out: y}, TS)
 

@@ -197,7 +197,7 @@ def _fit_freq_axis(data: AxisData, start: Model, outs: tuple[str, ...],
     def model_fn(theta: np.ndarray) -> np.ndarray:
         vals, dv = split(theta)
         A, B = _ab(axis, start, vals)
-        return frequency_response(A, B, rows, fd.f_hz, dv.get("delay_s", 0.0),
+        return frequency_response(A, B, rows, fd.f_hz, data.Ts, dv.get("delay_s", 0.0),
                                   dv.get("tau_act_s", 0.0))
 
     ff = fit_frequency(fd, outs, model_fn, theta0, scale, coherence_min)
@@ -358,7 +358,7 @@ def validate_axis(res: AxisResult, data: AxisData, start: Model,
                           res.band_hz)
         A, B = _ab(res.axis, start, vals)
         rows = [_STATES[res.axis].index(k) for k in res.outputs]
-        H = frequency_response(A, B, rows, fd.f_hz, ex.get("delay_s", 0.0),
+        H = frequency_response(A, B, rows, fd.f_hz, data.Ts, ex.get("delay_s", 0.0),
                                ex.get("tau_act_s", 0.0))
         out = {}
         for j, k in enumerate(res.outputs):

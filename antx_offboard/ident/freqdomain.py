@@ -3,8 +3,8 @@
 The finite Fourier transforms of input and outputs over the excitation window are taken at the
 DFT frequencies k/T inside the band (numpy rfft: bins 1/T apart are uncorrelated for white
 noise, which keeps the Cramér-Rao bound honest). The model frequency response of the thesis
-structure (``antx_offboard.model.statespace``) times the input dynamics
-exp(-j w d) / (j w tau_act + 1) predicts Y(f) = H(j 2 pi f) U(f); the complex output error is
+structure (``antx_offboard.model.statespace``), sampled exactly for the held input, times the
+input dynamics (delay, actuator lag: ``input_dynamics``) predicts Y(f) = H(f) U(f); the complex output error is
 weighted per output by the inverse of its residual standard deviation and minimized with
 scipy.optimize.least_squares (two passes: magnitude-normalized, then noise-weighted). Bins where
 the squared coherence of the measured response (Welch, scipy.signal.coherence) is below the
@@ -21,12 +21,14 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
+from scipy.linalg import expm
 from scipy.optimize import least_squares
 
 from ..errors import AntxError
 from .stats import cramer_rao
 
-__all__ = ["FreqData", "IdentError", "fourier_data", "frequency_response", "fit_frequency"]
+__all__ = ["FreqData", "IdentError", "excited_band", "fit_frequency", "fourier_data",
+           "frequency_response", "input_dynamics", "zoh"]
 
 
 class IdentError(AntxError):
@@ -89,14 +91,41 @@ def fourier_data(t: np.ndarray, u: np.ndarray, y: Mapping[str, np.ndarray], Ts: 
     return FreqData(f, U, Y, coh, hm, (float(f[0]), float(f[-1])))
 
 
+def zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretization (Phi, Gamma) by one matrix exponential."""
+    n, m = A.shape[0], B.shape[1]
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = expm(M * Ts)
+    return E[:n, :n], E[:n, n:]
+
+
+def input_dynamics(f_hz: np.ndarray, Ts: float, delay_s: float = 0.0,
+                   tau_act_s: float = 0.0) -> np.ndarray:
+    """Frequency response of the input path: exp(-j w d) times the sampled actuator lag
+    L(z) = k z / (z - (1 - k)), k = 1 - exp(-Ts / tau): the lag updated once per sample and its
+    new value held over the sample (as a digital motor model or the bundled emulator does; for
+    a continuous lag it is Ts/2 early, which the delay absorbs)."""
+    w = 2 * np.pi * np.asarray(f_hz)
+    G = np.exp(-1j * w * delay_s)
+    if tau_act_s > 0.0:
+        k = 1.0 - np.exp(-Ts / tau_act_s)
+        z = np.exp(1j * w * Ts)
+        G = G * k * z / (z - (1.0 - k))
+    return G
+
+
 def frequency_response(A: np.ndarray, B: np.ndarray, rows: Sequence[int], f_hz: np.ndarray,
-                       delay_s: float = 0.0, tau_act_s: float = 0.0) -> np.ndarray:
-    """Model response (F, len(rows)) of C (j w I - A)^-1 B exp(-j w d) / (j w tau + 1)."""
-    s = 2j * np.pi * np.asarray(f_hz)
+                       Ts: float, delay_s: float = 0.0, tau_act_s: float = 0.0) -> np.ndarray:
+    """Model response (F, len(rows)) of the sampled system: the plant (A, B) discretized
+    exactly for the zero-order-held input, (zI - Phi)^-1 Gamma at z = exp(j w Ts), times
+    ``input_dynamics``. (The measured input is the command held over each control period.)"""
+    Phi, Gam = zoh(A, B.reshape(A.shape[0], -1), Ts)
+    z = np.exp(2j * np.pi * np.asarray(f_hz) * Ts)
     n = A.shape[0]
-    M = s[:, None, None] * np.eye(n)[None] - A[None]
-    X = np.linalg.solve(M, np.broadcast_to(B.reshape(1, n, 1), (len(s), n, 1)).astype(complex))
-    G = np.exp(-s * delay_s) / (s * tau_act_s + 1.0)
+    M = z[:, None, None] * np.eye(n)[None] - Phi[None]
+    X = np.linalg.solve(M, np.broadcast_to(Gam.reshape(1, n, 1), (len(z), n, 1)).astype(complex))
+    G = input_dynamics(f_hz, Ts, delay_s, tau_act_s)
     return X[:, list(rows), 0] * G[:, None]
 
 

@@ -1,10 +1,11 @@
 """Time-domain output error for first-order axes (thesis 3.3: directional r, vertical w) and the
 rate loop (first order plus delay, rate setpoint -> rate).
 
-Model: x' = a x + b (u(t - d) + u_bias) filtered by the input lag 1/(tau_act s + 1), y = x, from
-the free initial state x0. Simulated exactly for a zero-order-held input: the continuous
-transfer function is discretized with scipy.signal.cont2discrete ('zoh') and run with
-scipy.signal.lfilter; the fractional delay is a linear interpolation of the input. The output
+Model: x' = a x + b act, act the input u(t - d) + u_bias through the sampled actuator lag
+(``freqdomain.input_dynamics``), y = x, from the free initial state x0. Simulated exactly for a
+zero-order-held input: the plant is discretized with scipy.signal.cont2discrete ('zoh'),
+cascaded with the lag and run with scipy.signal.lfilter; the fractional delay is a linear
+interpolation of the input. The output
 error is minimized with scipy.optimize.least_squares; the Cramér-Rao bound comes from its
 Jacobian (``stats.cramer_rao``).
 """
@@ -33,15 +34,18 @@ def delayed(t: np.ndarray, u: np.ndarray, d: float) -> np.ndarray:
 def simulate_first_order(t: np.ndarray, u: np.ndarray, Ts: float, a: float, b: float,
                          x0: float = 0.0, delay_s: float = 0.0, tau_act_s: float = 0.0,
                          u_bias: float = 0.0) -> np.ndarray:
-    """Response of b / ((s - a)(tau_act s + 1)) exp(-s d) to the ZOH input u + u_bias, plus the
-    free response x0 exp(a t) of the plant state."""
+    """Response of x' = a x + b act to the held input u + u_bias delayed by d, through the
+    sampled actuator lag act_k = (1 - k) act_(k-1) + k u_(k-1) held over the sample
+    (``freqdomain.input_dynamics``), plus the free response x0 exp(a t) of the plant state."""
     ud = delayed(t, u, delay_s) + u_bias
+    numd, dend, _ = signal.cont2discrete(([b], [1.0, -a]), Ts, method="zoh")
+    numd, dend = np.ravel(numd), np.ravel(dend)
     if tau_act_s > 0.0:
-        num, den = [b], np.polymul([1.0, -a], [tau_act_s, 1.0])
-    else:
-        num, den = [b], [1.0, -a]
-    numd, dend, _ = signal.cont2discrete((num, den), Ts, method="zoh")
-    y = signal.lfilter(np.ravel(numd), dend, ud)
+        k = 1.0 - np.exp(-Ts / tau_act_s)
+        # L(z) = k z / (z - (1 - k)) = k / (1 - (1 - k) z^-1)
+        numd = k * numd
+        dend = np.polymul(dend, [1.0, -(1.0 - k)])
+    y = signal.lfilter(numd, dend, ud)
     return y + x0 * np.exp(a * t)
 
 
