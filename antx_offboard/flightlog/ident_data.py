@@ -206,7 +206,8 @@ def read_ident_data(path: str | os.PathLike[str], axes: Sequence[str] | None = N
                 did = ", ".join(excited) or "no axis"
                 raise LogError(f"{p}: the log did not excite the {a} axis "
                                f"(experiment {experiment or '?'} excited {did})")
-        arrays = identification_arrays(tables, axes=want, metadata=metadata, resample_hz=rate_hz)
+        arrays = {k: _uniform(v, rate_hz) for k, v in
+                  identification_arrays(tables, axes=want, metadata=metadata).items()}
         band = _band_hint(metadata)
         torques = None
         if stage == "rates" and any(a != "vertical" for a in want):
@@ -249,6 +250,30 @@ def read_ident_data(path: str | os.PathLike[str], axes: Sequence[str] | None = N
     return out
 
 
+def _uniform(arr: Any, rate_hz: float) -> Any:
+    """The arrays on a uniform grid of the controller clock: as they are when the ticks already
+    are (lockstep: every tick one period), else the nearest tick to each grid point for the
+    input and phase (held commands) and linear interpolation for the outputs. (Nearest, not
+    latest-at-or-before: float round-off in the tick times would shift the input by one
+    sample at random ticks, a fraction-of-a-sample delay error.)"""
+    t = arr.t
+    if len(t) < 3:
+        return arr
+    dt = np.diff(t)
+    ts = 1.0 / rate_hz
+    if np.all(np.abs(dt - ts) < 0.01 * ts):
+        arr.Ts = ts
+        return arr
+    tg = np.arange(0.0, t[-1] + 0.5 * ts, ts)
+    near = np.clip(np.searchsorted(t, tg - 0.5 * ts, side="left"), 0, len(t) - 1)
+    y = np.column_stack([np.interp(tg, t, arr.y[:, j]) for j in range(arr.y.shape[1])])
+    arr.u, arr.injection, arr.phase = arr.u[near], arr.injection[near], arr.phase[near]
+    arr.log_time_ns, arr.time_s = arr.log_time_ns[near], arr.time_s[near]
+    arr.y, arr.t, arr.Ts = y, tg, ts
+    arr.excite = arr.phase == "excite"
+    return arr
+
+
 def _trim(v: np.ndarray, phase: np.ndarray) -> float:
     m = phase == "settle"
     x = v[m] if m.any() else v
@@ -268,8 +293,8 @@ def _window(phase: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def _rate_data(out: LogIdentData, tables: Any, metadata: Mapping[str, Mapping[str, str]],
                has_excite: bool) -> LogIdentData:
-    arrays = identification_arrays(tables, axes=[s[0] for s in _RATE_SRC.values()],
-                                   metadata=metadata, resample_hz=out.rate_hz)
+    arrays = {k: _uniform(v, out.rate_hz) for k, v in identification_arrays(
+        tables, axes=[s[0] for s in _RATE_SRC.values()], metadata=metadata).items()}
     for ax, (src, yname, state) in _RATE_SRC.items():
         arr = arrays.get(src)
         if arr is None:

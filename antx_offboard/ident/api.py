@@ -27,7 +27,14 @@ from ..model.params import (
     RateLoopAxis,
     RateLoopModel,
 )
-from .freqdomain import IdentError, excited_band, fit_frequency, fourier_data, frequency_response
+from .freqdomain import (
+    IdentError,
+    excited_band,
+    fit_frequency,
+    fourier_data,
+    frequency_response,
+    model_and_transient,
+)
 from .stats import nrmse, vaf_pct
 from .timedomain import fit_time, simulate_first_order
 from .types import AxisData, AxisResult, Estimate, FreqResponse, OutputFit, TimeHistory
@@ -194,24 +201,24 @@ def _fit_freq_axis(data: AxisData, start: Model, outs: tuple[str, ...],
     fd = fourier_data(data.t, data.u, {k: data.y[k] for k in outs}, data.Ts, band)
     rows = [_STATES[axis].index(k) for k in outs]
 
-    def model_fn(theta: np.ndarray) -> np.ndarray:
+    def model_fn(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         vals, dv = split(theta)
         A, B = _ab(axis, start, vals)
-        return frequency_response(A, B, rows, fd.f_hz, data.Ts, dv.get("delay_s", 0.0),
-                                  dv.get("tau_act_s", 0.0))
+        return model_and_transient(A, B, rows, fd.f_hz, data.Ts, dv.get("delay_s", 0.0),
+                                   dv.get("tau_act_s"))
 
     ff = fit_frequency(fd, outs, model_fn, theta0, scale, coherence_min)
+    H_fit = model_fn(ff.theta)[0]
     vals, dv = split(ff.theta)
     params, extra = _estimates(axis, free, ff.theta, ff.sigma, vals, dv, fixed, dyn, threshold)
     fit, freq = {}, {}
     for k in outs:
         m = ff.used[k]
         fit[k] = _freq_fit(fd.Y[k][m], ff.yhat[k][m])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            hmod = ff.yhat[k] / fd.U
-        freq[k] = FreqResponse(fd.f_hz, fd.H_measured[k], hmod, fd.coherence[k], m)
+        freq[k] = FreqResponse(fd.f_hz, fd.H_measured[k], H_fit[:, outs.index(k)],
+                               fd.coherence[k], m)
     used_f = np.concatenate([fd.f_hz[ff.used[k]] for k in outs])
-    th = _band_limited_history(data, outs, fd.band_hz, model_fn(ff.theta), fd.f_hz)
+    th = _band_limited_history(data, outs, fd.band_hz, H_fit, fd.f_hz)
     return AxisResult(
         axis=axis, method="frequency", parameters=params, extra=extra, fit=fit,
         band_hz=(float(used_f.min()), float(used_f.max())), outputs=outs,
@@ -359,7 +366,7 @@ def validate_axis(res: AxisResult, data: AxisData, start: Model,
         A, B = _ab(res.axis, start, vals)
         rows = [_STATES[res.axis].index(k) for k in res.outputs]
         H = frequency_response(A, B, rows, fd.f_hz, data.Ts, ex.get("delay_s", 0.0),
-                               ex.get("tau_act_s", 0.0))
+                               ex.get("tau_act_s"))
         out = {}
         for j, k in enumerate(res.outputs):
             m = fd.coherence[k] >= coherence_min

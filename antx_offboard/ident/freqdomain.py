@@ -28,7 +28,8 @@ from ..errors import AntxError
 from .stats import cramer_rao
 
 __all__ = ["FreqData", "IdentError", "excited_band", "fit_frequency", "fourier_data",
-           "frequency_response", "input_dynamics", "zoh"]
+           "frequency_response", "input_dynamics", "model_and_transient", "sampled_system",
+           "zoh"]
 
 
 class IdentError(AntxError):
@@ -115,18 +116,58 @@ def input_dynamics(f_hz: np.ndarray, Ts: float, delay_s: float = 0.0,
     return G
 
 
-def frequency_response(A: np.ndarray, B: np.ndarray, rows: Sequence[int], f_hz: np.ndarray,
-                       Ts: float, delay_s: float = 0.0, tau_act_s: float = 0.0) -> np.ndarray:
-    """Model response (F, len(rows)) of the sampled system: the plant (A, B) discretized
-    exactly for the zero-order-held input, (zI - Phi)^-1 Gamma at z = exp(j w Ts), times
-    ``input_dynamics``. (The measured input is the command held over each control period.)"""
-    Phi, Gam = zoh(A, B.reshape(A.shape[0], -1), Ts)
-    z = np.exp(2j * np.pi * np.asarray(f_hz) * Ts)
+def sampled_system(A: np.ndarray, B: np.ndarray, Ts: float,
+                   tau_act_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(F, G) of x_(k+1) = F x_k + G u_k: the plant (A, B) discretized exactly for the held
+    input, with the sampled actuator lag as an extra last state unless ``tau_act_s`` is None
+    (a_(k+1) = (1 - k) a_k + k u_k drives the plant over the next sample; k = 1 for
+    tau <= 0, no lag)."""
     n = A.shape[0]
-    M = z[:, None, None] * np.eye(n)[None] - Phi[None]
-    X = np.linalg.solve(M, np.broadcast_to(Gam.reshape(1, n, 1), (len(z), n, 1)).astype(complex))
-    G = input_dynamics(f_hz, Ts, delay_s, tau_act_s)
+    Phi, Gam = zoh(A, B.reshape(n, -1), Ts)
+    Gam = Gam[:, 0]
+    if tau_act_s is None:
+        return Phi, Gam.reshape(n, 1)
+    k = 1.0 - np.exp(-Ts / tau_act_s) if tau_act_s > 0.0 else 1.0
+    F = np.zeros((n + 1, n + 1))
+    F[:n, :n], F[:n, n], F[n, n] = Phi, Gam * (1.0 - k), 1.0 - k
+    G = np.concatenate([Gam * k, [k]]).reshape(n + 1, 1)
+    return F, G
+
+
+def _solve(A: np.ndarray, B: np.ndarray, f_hz: np.ndarray, Ts: float,
+           tau_act_s: float | None) -> tuple[np.ndarray, np.ndarray]:
+    F, G = sampled_system(A, B, Ts, tau_act_s)
+    m = F.shape[0]
+    z = np.exp(2j * np.pi * np.asarray(f_hz) * Ts)
+    M = z[:, None, None] * np.eye(m)[None] - F[None]
+    rhs = np.concatenate([G, np.eye(m)], axis=1).astype(complex)
+    X = np.linalg.solve(M, np.broadcast_to(rhs[None], (len(z), m, m + 1)))
+    return X, z
+
+
+def frequency_response(A: np.ndarray, B: np.ndarray, rows: Sequence[int], f_hz: np.ndarray,
+                       Ts: float, delay_s: float = 0.0, tau_act_s: float | None = None
+                       ) -> np.ndarray:
+    """Model response (F, len(rows)) of the sampled system (``sampled_system``) at
+    z = exp(j w Ts), times exp(-j w delay). (The measured input is the command held over each
+    control period.)"""
+    X, _ = _solve(A, B, f_hz, Ts, tau_act_s)
+    G = np.exp(-2j * np.pi * np.asarray(f_hz) * delay_s)
     return X[:, list(rows), 0] * G[:, None]
+
+
+def model_and_transient(A: np.ndarray, B: np.ndarray, rows: Sequence[int], f_hz: np.ndarray,
+                        Ts: float, delay_s: float = 0.0, tau_act_s: float | None = None
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """``frequency_response`` and the transient term of a finite record: the DFT of
+    x_(k+1) = F x_k + G u_k over N samples is X = (zI - F)^-1 (G U + z (x_0 - x_N)) at the
+    DFT bins (Pintelon & Schoukens, *System Identification: a Frequency Domain Approach*,
+    ch. 6), so the output gets T (x_0 - x_N) Ts with T = C (zI - F)^-1 z: (F, len(rows), m)."""
+    X, z = _solve(A, B, f_hz, Ts, tau_act_s)
+    G = np.exp(-2j * np.pi * np.asarray(f_hz) * delay_s)
+    H = X[:, list(rows), 0] * G[:, None]
+    T = X[:, list(rows), 1:] * (z * Ts)[:, None, None]
+    return H, T
 
 
 @dataclass(frozen=True)
@@ -140,9 +181,11 @@ class FreqFit:
 
 
 def fit_frequency(fd: FreqData, outputs: Sequence[str],
-                  model_fn: Callable[[np.ndarray], np.ndarray], theta0: np.ndarray,
-                  scale: np.ndarray, coherence_min: float = 0.6) -> FreqFit:
-    """Weighted complex output error. ``model_fn(theta) -> H`` (F, len(outputs))."""
+                  model_fn: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                  theta0: np.ndarray, scale: np.ndarray, coherence_min: float = 0.6) -> FreqFit:
+    """Weighted complex output error. ``model_fn(theta) -> (H, T)``: H (F, n_out) the model
+    response, T (F, n_out, m) the transient term whose m coefficients (x_0 - x_N) are
+    estimated with the parameters (nuisance; their sigmas are dropped)."""
     used = {k: fd.coherence[k] >= coherence_min for k in outputs}
     for k in outputs:
         if np.count_nonzero(used[k]) < 4:
@@ -153,25 +196,35 @@ def fit_frequency(fd: FreqData, outputs: Sequence[str],
     mask = np.column_stack([used[k] for k in outputs])
     w = np.array([1.0 / max(np.sqrt(np.mean(np.abs(fd.Y[k][used[k]]) ** 2)), 1e-300)
                   for k in outputs])
+    p = len(theta0)
+    m = model_fn(theta0)[1].shape[2]
+
+    def predict(x: np.ndarray) -> np.ndarray:
+        H, T = model_fn(x[:p] * scale)
+        return H * fd.U[:, None] + T @ (x[p:] * 1e-2)
 
     def resid(x: np.ndarray, w: np.ndarray) -> np.ndarray:
-        H = model_fn(x * scale)
-        E = (Ymat - H * fd.U[:, None]) * w[None, :]
+        E = (Ymat - predict(x)) * w[None, :]
         e = E[mask]
         return np.concatenate([e.real, e.imag])
 
-    x0 = theta0 / scale
-    r1 = least_squares(resid, x0, args=(w,), method="lm", xtol=1e-12, ftol=1e-12)
+    x0 = np.concatenate([theta0 / scale, np.zeros(m)])
+    r1 = least_squares(resid, x0, args=(w,), method="lm", x_scale="jac", xtol=1e-12,
+                       ftol=1e-12)
     # second pass: weights = 1 / residual standard deviation per output
-    H = model_fn(r1.x * scale)
-    E = Ymat - H * fd.U[:, None]
+    E = Ymat - predict(r1.x)
     sig_out = np.array([max(np.sqrt(np.mean(np.abs(E[mask[:, j], j]) ** 2)), 1e-300)
                         for j in range(len(outputs))])
     w2 = 1.0 / sig_out
-    r2 = least_squares(resid, r1.x, args=(w2,), method="lm", xtol=1e-12, ftol=1e-12)
-    sig_x, s2 = cramer_rao(r2.jac, r2.fun)
-    theta = r2.x * scale
-    H = model_fn(theta)
-    yhat = {k: H[:, j] * fd.U for j, k in enumerate(outputs)}
-    return FreqFit(theta, sig_x * np.abs(scale), s2, yhat, used,
+    r2 = least_squares(resid, r1.x, args=(w2,), method="lm", x_scale="jac", xtol=1e-12,
+                       ftol=1e-12)
+    # residual sequences in frequency order: per output, real and imaginary parts
+    cols = np.broadcast_to(np.arange(len(outputs))[None, :], mask.shape)[mask]
+    nm = len(cols)
+    segs = [np.flatnonzero(cols == j) + off for off in (0, nm) for j in range(len(outputs))]
+    sig_x, s2 = cramer_rao(r2.jac, r2.fun, segs)
+    theta = r2.x[:p] * scale
+    Yh = predict(r2.x)
+    yhat = {k: Yh[:, j] for j, k in enumerate(outputs)}
+    return FreqFit(theta, sig_x[:p] * np.abs(scale), s2, yhat, used,
                    {k: float(sig_out[j]) for j, k in enumerate(outputs)})
