@@ -164,15 +164,14 @@ def test_input_reconstructed_from_actuator_outputs(tmp_path):
     p = _write(tmp_path / "rates_ao.mcap", events, meta, extra)
     # WHEN its longitudinal window is read
     d = read_ident_data(p)
-    # THEN the input is the applied pitch torque (trim and linear trend removed), not the
-    # rate setpoint on /command
+    # THEN the input is the applied pitch torque (trim removed), not the rate setpoint on
+    # /command
     assert d.input_source == "actuator_outputs"
     data = d.data["longitudinal"]
     pitch = np.array(applied)[:, 1]
     t_cmd = np.arange(len(pitch)) / 250.0
     ref = np.interp(data.t + 3.0, t_cmd, pitch)  # the window starts at the excite phase (3 s)
-    from scipy.signal import detrend
-    ref = detrend(ref - np.median(pitch[: 3 * 250]))
+    ref = ref - np.median(pitch[: 3 * 250])
     np.testing.assert_allclose(data.u, ref, atol=2e-4)
 
 

@@ -10,7 +10,8 @@
   torques reconstructed from ``/vehicle/actuator_outputs`` (ACTUATOR_OUTPUT_STATUS motor
   commands) by inverting the quad-X allocation of the CA_ROTOR* parameters in the log metadata.
   Rate-loop data (``axis="rate"``): the rate setpoints on ``/command`` -> p, q, r.
-- Trim (median over ``settle``) removed; frequency-domain axes also linearly detrended.
+- Trim (median over ``settle``) removed. The window ends are handled by the fit (the transient
+  term of the finite Fourier transform, ``ident.freqdomain``), not by a separate detrend.
 """
 
 from __future__ import annotations
@@ -41,6 +42,9 @@ __all__ = ["ACTUATOR_OUTPUTS", "LogIdentData", "read_ident_data", "rotor_paramet
 ACTUATOR_OUTPUTS = "/vehicle/actuator_outputs"
 #: seconds of the recover phase kept after the excitation
 TAIL_S = 1.0
+#: linear detrend of the frequency-domain windows (off: the fit estimates the transient term
+#: of the finite record, which a separate detrend of input and outputs would distort)
+DETREND = False
 _MODEL_AXES = ("longitudinal", "lateral", "directional", "vertical")
 _FREQ_AXES = ("longitudinal", "lateral")
 #: rate-loop axis -> (identification_arrays axis whose /command channel is its setpoint, output)
@@ -240,7 +244,7 @@ def read_ident_data(path: str | os.PathLike[str], axes: Sequence[str] | None = N
             if not ok.any():
                 raise LogError(f"{p}: no telemetry for output {k} in the excitation window")
             y_w[k] = np.interp(np.arange(len(v)), np.flatnonzero(ok), v[ok])
-        if a in _FREQ_AXES:
+        if a in _FREQ_AXES and DETREND:
             u_w = detrend(u_w)
             y_w = {k: detrend(v) for k, v in y_w.items()}
         t_w = arr.t[win] - arr.t[win][0]

@@ -180,6 +180,27 @@ class FreqFit:
     sigma_out: dict[str, float]
 
 
+#: width of the running mean that estimates the residual spectrum [Hz]
+SMOOTH_HZ = 0.5
+
+
+def _local_sigma(E: np.ndarray, mask: np.ndarray, f_hz: np.ndarray,
+                 floor: np.ndarray) -> np.ndarray:
+    """(F, n_out) residual standard deviation around each frequency (used bins only)."""
+    df = float(f_hz[1] - f_hz[0]) if len(f_hz) > 1 else 1.0
+    half = max(1, int(round(0.5 * SMOOTH_HZ / df)))
+    ker = np.ones(2 * half + 1)
+    out = np.empty(E.shape)
+    for j in range(E.shape[1]):
+        p = np.where(mask[:, j], np.abs(E[:, j]) ** 2, 0.0)
+        n = np.convolve(mask[:, j].astype(float), ker, mode="same")
+        s = np.convolve(p, ker, mode="same")
+        with np.errstate(invalid="ignore", divide="ignore"):
+            v = np.where(n > 0, s / n, floor[j] ** 2)
+        out[:, j] = np.sqrt(np.maximum(v, 1e-6 * floor[j] ** 2))
+    return out
+
+
 def fit_frequency(fd: FreqData, outputs: Sequence[str],
                   model_fn: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
                   theta0: np.ndarray, scale: np.ndarray, coherence_min: float = 0.6) -> FreqFit:
@@ -204,18 +225,19 @@ def fit_frequency(fd: FreqData, outputs: Sequence[str],
         return H * fd.U[:, None] + T @ (x[p:] * 1e-2)
 
     def resid(x: np.ndarray, w: np.ndarray) -> np.ndarray:
-        E = (Ymat - predict(x)) * w[None, :]
+        E = (Ymat - predict(x)) * (w if w.ndim == 2 else w[None, :])
         e = E[mask]
         return np.concatenate([e.real, e.imag])
 
     x0 = np.concatenate([theta0 / scale, np.zeros(m)])
     r1 = least_squares(resid, x0, args=(w,), method="lm", x_scale="jac", xtol=1e-12,
                        ftol=1e-12)
-    # second pass: weights = 1 / residual standard deviation per output
+    # second pass: weights = 1 / residual standard deviation per output, as a function of
+    # frequency (running mean of |E|^2 over SMOOTH_HZ: the noise spectrum is not flat)
     E = Ymat - predict(r1.x)
     sig_out = np.array([max(np.sqrt(np.mean(np.abs(E[mask[:, j], j]) ** 2)), 1e-300)
                         for j in range(len(outputs))])
-    w2 = 1.0 / sig_out
+    w2 = 1.0 / _local_sigma(E, mask, fd.f_hz, sig_out)
     r2 = least_squares(resid, r1.x, args=(w2,), method="lm", x_scale="jac", xtol=1e-12,
                        ftol=1e-12)
     # residual sequences in frequency order: per output, real and imaginary parts
