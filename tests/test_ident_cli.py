@@ -183,3 +183,36 @@ def test_rates_log_without_rotor_parameters_is_a_one_line_error(tmp_path):
     p = _write(tmp_path / "rates_noparams.mcap", events, METADATA, extra)
     with pytest.raises(LogError, match="no CA_ROTOR"):
         read_ident_data(p)
+
+
+def test_identify_writes_json_model_and_report(tmp_path, capsys):
+    # GIVEN a torque-stage longitudinal sweep log (synthetic plant, not the thesis structure)
+    p = _write(tmp_path / "20251213T115640Z_long_sweep.mcap",
+               _torque_stage(flight_events(raw=False)), METADATA)
+    out, rep = tmp_path / "m" / "ident.yaml", tmp_path / "rep"
+    # WHEN identified into a model file, a report and JSON
+    rc = main(["identify", str(p), "--out", str(out), "--report", str(rep), "--json"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)
+    # THEN the JSON has the documented keys, with the names of the model file
+    assert res["axis"] == "longitudinal" and res["model_file"] == str(out)
+    assert set(res["parameters"]) == {"X_u", "X_q", "X_d", "M_u", "M_q", "M_d"}
+    assert set(res["parameters"]["M_d"]) >= {"value", "unit", "sigma_pct"}
+    assert set(res["fit"]) == {"q", "u"} and set(res["fit"]["q"]) == {"vaf_pct", "nrmse"}
+    assert len(res["band_hz"]) == 2
+    # AND the model file loads unchanged, other axes from the start model, provenance in meta
+    import yaml
+
+    from antx_offboard.model import load_model
+    from antx_offboard.model.params import model_to_dict
+    from antx_offboard.paths import default_model_path
+
+    m = load_model(out)
+    assert model_to_dict(m) == yaml.safe_load(out.read_text())
+    assert m.value("M_d") == res["parameters"]["M_d"]["value"]
+    assert m.value("N_r") == load_model(default_model_path()).value("N_r")
+    assert m.meta["identification"]["axes"]["longitudinal"]["log"] == str(p)
+    # AND the report has the frequency response, the time history and the summary
+    names = {f.name for f in rep.iterdir()}
+    assert {"longitudinal_frequency.png", "longitudinal_time.png", "identification.md"} <= names
+    assert "| M_d" in (rep / "identification.md").read_text()

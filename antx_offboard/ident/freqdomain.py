@@ -224,22 +224,39 @@ def fit_frequency(fd: FreqData, outputs: Sequence[str],
         H, T = model_fn(x[:p] * scale)
         return H * fd.U[:, None] + T @ (x[p:] * 1e-2)
 
-    def resid(x: np.ndarray, w: np.ndarray) -> np.ndarray:
-        E = (Ymat - predict(x)) * (w if w.ndim == 2 else w[None, :])
-        e = E[mask]
+    def stack(E: np.ndarray, w: np.ndarray) -> np.ndarray:
+        e = (E * (w if w.ndim == 2 else w[None, :]))[mask]
         return np.concatenate([e.real, e.imag])
 
+    def resid(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return stack(Ymat - predict(x), w)
+
+    def jac(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        # forward differences on the model parameters; the transient coefficients enter
+        # linearly, their columns are exact (and cost no model evaluation)
+        H, T = model_fn(x[:p] * scale)
+        r0 = stack(Ymat - H * fd.U[:, None] - T @ (x[p:] * 1e-2), w)
+        J = np.empty((len(r0), p + m))
+        for i in range(p):
+            h = 1.5e-8 * max(1.0, abs(x[i]))
+            xi = x.copy()
+            xi[i] += h
+            J[:, i] = (resid(xi, w) - r0) / h
+        for i in range(m):
+            J[:, p + i] = -stack(T[:, :, i] * 1e-2, w)
+        return J
+
     x0 = np.concatenate([theta0 / scale, np.zeros(m)])
-    r1 = least_squares(resid, x0, args=(w,), method="lm", x_scale="jac", xtol=1e-12,
-                       ftol=1e-12)
+    r1 = least_squares(resid, x0, jac=jac, args=(w,), method="lm", x_scale="jac", xtol=1e-10,
+                       ftol=1e-10)
     # second pass: weights = 1 / residual standard deviation per output, as a function of
     # frequency (running mean of |E|^2 over SMOOTH_HZ: the noise spectrum is not flat)
     E = Ymat - predict(r1.x)
     sig_out = np.array([max(np.sqrt(np.mean(np.abs(E[mask[:, j], j]) ** 2)), 1e-300)
                         for j in range(len(outputs))])
     w2 = 1.0 / _local_sigma(E, mask, fd.f_hz, sig_out)
-    r2 = least_squares(resid, r1.x, args=(w2,), method="lm", x_scale="jac", xtol=1e-12,
-                       ftol=1e-12)
+    r2 = least_squares(resid, r1.x, jac=jac, args=(w2,), method="lm", x_scale="jac",
+                       xtol=1e-10, ftol=1e-10)
     # residual sequences in frequency order: per output, real and imaginary parts
     cols = np.broadcast_to(np.arange(len(outputs))[None, :], mask.shape)[mask]
     nm = len(cols)
