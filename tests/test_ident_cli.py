@@ -216,3 +216,22 @@ def test_identify_writes_json_model_and_report(tmp_path, capsys):
     names = {f.name for f in rep.iterdir()}
     assert {"longitudinal_frequency.png", "longitudinal_time.png", "identification.md"} <= names
     assert "| M_d" in (rep / "identification.md").read_text()
+
+
+def test_rate_loop_from_a_rates_stage_log_into_the_rate_loop_block(tmp_path, capsys):
+    # GIVEN the synthetic rates-stage flight: pitch rate follows its setpoint through
+    # q += (q_sp - q) dt / 0.04 each 4 ms tick, i.e. a discrete pole 0.9 = exp(-dt / tau) with
+    # tau = -0.004 / ln(0.9) = 0.038 s (and the new value logged with the setpoint: no delay)
+    p = _write(tmp_path / "rates.mcap", flight_events(raw=False), METADATA)
+    out = tmp_path / "rl.yaml"
+    rc = main(["identify", str(p), "--axis", "rate", "--out", str(out), "--json"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["axis"] == ["roll", "pitch", "yaw"]
+    tau = res["parameters"]["rate_loop.pitch.tau_s"]["value"]
+    assert 0.030 < tau < 0.046, tau
+    assert res["parameters"]["rate_loop.pitch.delay_s"]["value"] < 0.004
+    from antx_offboard.model import load_model
+
+    m = load_model(out)
+    assert m.rate_loop is not None and m.rate_loop.pitch.tau_s.value == tau
