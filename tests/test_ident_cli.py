@@ -84,7 +84,7 @@ def _write(path: Path, events, metadata: dict, extra: list | None = None) -> Pat
             w.add_message(ch[name], lt, json.dumps(msg).encode(), pt, seq[name])
         for k, v in metadata.items():
             w.add_metadata(k, {a: (b if isinstance(b, str) else json.dumps(b))
-                               for a, b in (v.items() if isinstance(v, dict) else {"yaml": v}.items())})
+                               for a, b in (v if isinstance(v, dict) else {"yaml": v}).items()})
         w.finish()
     return path
 

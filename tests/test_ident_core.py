@@ -56,7 +56,8 @@ def _prbs_first_order(axis: str, a: float, b: float, out: str, amp: float = 0.04
     if not lag:
         _, y, _ = signal.lsim(signal.lti([b], [1.0, -a]), u, t, interp=False)
     else:
-        phi, gam, *_ = signal.cont2discrete((np.array([[a]]), np.array([[b]]), np.eye(1), np.zeros((1, 1))),
+        phi, gam, *_ = signal.cont2discrete((np.array([[a]]), np.array([[b]]), np.eye(1),
+                                             np.zeros((1, 1))),
                                             TS, method="zoh")
         k = 1.0 - np.exp(-TS / lag)
         act, x, y = 0.0, 0.0, np.zeros(len(u))

@@ -28,6 +28,9 @@ EXPERIMENTS = ("long_sweep", "lat_sweep", "dir_prbs", "vert_prbs")
 FACTORS = {"X_u": 1.2, "X_q": 0.8, "X_d": 1.15, "M_u": 0.85, "M_q": 1.25, "M_d": 1.2,
            "Y_v": 1.2, "Y_p": 1.0, "Y_d": 0.85, "L_v": 1.15, "L_p": 0.8, "L_d": 0.85,
            "N_r": 1.2, "N_d": 0.8, "Z_w": 1.25, "Z_d": 1.1}
+#: eight flights in the module fixture: more than the default per-test time-out
+pytestmark = pytest.mark.timeout(1500)
+
 WITHIN_10_PCT = ("M_d", "L_d", "N_d", "Z_d", "N_r", "Z_w", "M_q", "L_p")
 
 

@@ -144,7 +144,8 @@ def _run(args: argparse.Namespace) -> int:
         meta = _provenance(results, validation, logs, val_logs, str(start_path), __version__,
                            args)
         model = to_model(start, list(results.values()), name=args.out.stem,
-                         source=f"antx-offboard identify {' '.join(Path(f).name for f in args.files)}",
+                         source="antx-offboard identify "
+                                + " ".join(Path(f).name for f in args.files),
                          meta=meta)
         try:
             args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -133,7 +133,8 @@ def _actuator_torques(log: Any, path: Path, metadata: Mapping[str, Mapping[str, 
     """(k, 4) roll, pitch, yaw, thrust reconstructed from the motor commands at ``times_ns``."""
     msgs = log.messages(ACTUATOR_OUTPUTS) if ACTUATOR_OUTPUTS in log.topics else []
     if not msgs:
-        raise LogError(f"{path}: rates-stage log without {ACTUATOR_OUTPUTS} (ACTUATOR_OUTPUT_STATUS)"
+        raise LogError(f"{path}: rates-stage log without {ACTUATOR_OUTPUTS} "
+                       "(ACTUATOR_OUTPUT_STATUS)"
                        ": the applied torques cannot be reconstructed")
     params = rotor_parameters(metadata)
     if params is None:

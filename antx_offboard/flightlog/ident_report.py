@@ -15,7 +15,8 @@ from ..ident import AxisResult, OutputFit
 
 __all__ = ["fit_dict", "format_tables", "result_json", "write_report"]
 
-_TITLES = {"longitudinal": "Longitudinal (frequency domain)", "lateral": "Lateral (frequency domain)",
+_TITLES = {"longitudinal": "Longitudinal (frequency domain)",
+           "lateral": "Lateral (frequency domain)",
            "directional": "Directional (time domain)", "vertical": "Vertical (time domain)",
            "roll": "Rate loop roll", "pitch": "Rate loop pitch", "yaw": "Rate loop yaw"}
 
@@ -33,7 +34,8 @@ def _param_name(res: AxisResult, k: str) -> str:
     return f"rate_loop.{res.axis}.{k}" if res.axis in ("roll", "pitch", "yaw") else k
 
 
-def result_json(results: Mapping[str, AxisResult], validation: Mapping[str, Mapping[str, OutputFit]],
+def result_json(results: Mapping[str, AxisResult],
+                validation: Mapping[str, Mapping[str, OutputFit]],
                 model_file: str | None) -> dict[str, Any]:
     """``axis``, ``parameters`` {name: {value, unit, sigma_pct}}, ``fit`` {output: {vaf_pct,
     nrmse}}, ``validation`` (when given), ``band_hz``, ``model_file``; one axis: ``axis`` is
@@ -101,8 +103,10 @@ def format_tables(results: Mapping[str, AxisResult],
         for k, e in r.extra.items():
             if k in ("delay_s", "tau_act_s"):
                 s = "fixed" if e.fixed else f"{e.sigma_pct:9.3f}"
-                lines.append(f"  {k:<10} {_fmt(e.value):>12}  {e.unit:<12} {s:>9}  (input dynamics)")
-        fits = ", ".join(f"{o}: VAF {f.vaf_pct:.2f} %, NRMSE {f.nrmse:.4f}" for o, f in r.fit.items())
+                lines.append(f"  {k:<10} {_fmt(e.value):>12}  {e.unit:<12} {s:>9}"
+                             "  (input dynamics)")
+        fits = ", ".join(f"{o}: VAF {f.vaf_pct:.2f} %, NRMSE {f.nrmse:.4f}"
+                         for o, f in r.fit.items())
         lines.append(f"  fit        {fits}")
         if ax in validation:
             v = ", ".join(f"{o}: VAF {f.vaf_pct:.2f} %, NRMSE {f.nrmse:.4f}"

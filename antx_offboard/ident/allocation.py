@@ -36,7 +36,8 @@ class RotorGeometry:
     ct: float = 6.5
 
 
-def rotors_from_params(params: Mapping[str, float], where: str = "log") -> tuple[RotorGeometry, ...]:
+def rotors_from_params(params: Mapping[str, float],
+                       where: str = "log") -> tuple[RotorGeometry, ...]:
     """Rotor geometry from PX4's CA_ROTOR_COUNT and CA_ROTORn_PX/PY/KM[/CT] parameters."""
     if "CA_ROTOR_COUNT" not in params:
         raise IdentError(f"{where}: no CA_ROTOR_COUNT parameter (rotor geometry not logged)")

@@ -4,7 +4,8 @@ The finite Fourier transforms of input and outputs over the excitation window ar
 DFT frequencies k/T inside the band (numpy rfft: bins 1/T apart are uncorrelated for white
 noise, which keeps the Cramér-Rao bound honest). The model frequency response of the thesis
 structure (``antx_offboard.model.statespace``), sampled exactly for the held input, times the
-input dynamics (delay, actuator lag: ``input_dynamics``) predicts Y(f) = H(f) U(f); the complex output error is
+input dynamics (delay, actuator lag: ``input_dynamics``) predicts Y(f) = H(f) U(f); the
+complex output error is
 weighted per output by the inverse of its residual standard deviation and minimized with
 scipy.optimize.least_squares (two passes: magnitude-normalized, then noise-weighted). Bins where
 the squared coherence of the measured response (Welch, scipy.signal.coherence) is below the
