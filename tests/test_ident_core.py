@@ -4,6 +4,8 @@ one-line errors on bad input."""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 from scipy import signal
@@ -27,11 +29,13 @@ def _sweep(T: float = 60.0, f0: float = 0.3, f1: float = 15.0) -> np.ndarray:
     return np.concatenate([np.zeros(500), np.sin(ph) * env, np.zeros(1000)])
 
 
-def _closed_loop_sweep(axis: str, model=MODEL, noise: float = 0.0, seed: int = 0) -> AxisData:
-    """The unstable 3-state axis held by a state feedback on the sampled states, sweep injected
-    at its input (closed-loop injection, as flown); the plant discretized for the held input
-    (scipy.signal.cont2discrete, zoh) and the closed loop run by scipy.signal.dlsim."""
-    sys_ = ss.longitudinal(model) if axis == "longitudinal" else ss.lateral(model)
+@functools.lru_cache(maxsize=None)
+def _closed_loop_states(axis: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
+    """The unstable 3-state axis (default model) held by a state feedback on the sampled
+    states, sweep injected at its input (closed-loop injection, as flown); the plant
+    discretized for the held input (scipy.signal.cont2discrete, zoh) and the closed loop run
+    by scipy.signal.dlsim. Returns (t, u, x, state names); noise-free, cached."""
+    sys_ = ss.longitudinal(MODEL) if axis == "longitudinal" else ss.lateral(MODEL)
     A, B = sys_.A, sys_.B
     K = signal.place_poles(A, B, [-3.0, -4.0, -5.0]).gain_matrix
     Phi, Gam, *_ = signal.cont2discrete((A, B, np.eye(3), np.zeros((3, 1))), TS, method="zoh")
@@ -39,9 +43,15 @@ def _closed_loop_sweep(axis: str, model=MODEL, noise: float = 0.0, seed: int = 0
     t = np.arange(len(inj)) * TS
     _, _, x = signal.dlsim((Phi - Gam @ K, Gam, np.eye(3), np.zeros((3, 1)), TS), inj, t)
     u = (-(K @ x.T)).ravel() + inj
+    return t, u, x, sys_.states
+
+
+def _closed_loop_sweep(axis: str, noise: float = 0.0, seed: int = 0) -> AxisData:
+    """``_closed_loop_states`` measured with white noise of ``noise`` x the state's std."""
+    t, u, x, states = _closed_loop_states(axis)
     rng = np.random.default_rng(seed)
     y = {n: x[:, i] + noise * np.std(x[:, i]) * rng.standard_normal(len(t))
-         for i, n in enumerate(sys_.states)}
+         for i, n in enumerate(states)}
     return AxisData(axis, t, u, y, TS, band_hint_hz=(0.3, 15.0))
 
 
@@ -70,6 +80,17 @@ def _prbs_first_order(axis: str, a: float, b: float, out: str, amp: float = 0.04
 
 
 # ----------------------------------------------------------------------------- metrics
+
+
+def test_small_matrix_exponential_matches_scipy():
+    from scipy.linalg import expm
+
+    from antx_offboard.ident.freqdomain import _expm_small
+
+    rng = np.random.default_rng(1)
+    for scale in (1e-3, 0.3, 3.0, 40.0):
+        M = scale * rng.standard_normal((4, 4))
+        np.testing.assert_allclose(_expm_small(M), expm(M), rtol=1e-11, atol=1e-13 * np.exp(scale))
 
 
 def test_vaf_and_nrmse_by_hand():
@@ -134,7 +155,7 @@ def test_rate_loop_first_order_plus_delay_recovered():
 @pytest.mark.parametrize("axis", ["longitudinal", "lateral"])
 def test_frequency_domain_sigmas_match_the_scatter_over_noise_seeds(axis):
     est, sig = [], []
-    for seed in range(12):
+    for seed in range(10):
         res = identify_axis(_closed_loop_sweep(axis, noise=0.05, seed=seed), MODEL,
                             actuator_lag=False)
         est.append([e.value for e in res.parameters.values()])

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
-from scipy.linalg import expm
 from scipy.optimize import least_squares
 
 from ..errors import AntxError
@@ -93,12 +92,30 @@ def fourier_data(t: np.ndarray, u: np.ndarray, y: Mapping[str, np.ndarray], Ts: 
     return FreqData(f, U, Y, coh, hm, (float(f[0]), float(f[-1])))
 
 
+def _expm_small(M: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a small matrix: scaling and squaring with an order-16 Taylor
+    polynomial (error < 1e-16 relative once scaled to norm <= 0.5). By hand instead of
+    scipy.linalg.expm only for speed: for these 3x3-5x5 matrices, called hundreds of times per
+    fit, expm's BLAS calls cost ~10 ms each on a loaded multi-threaded OpenBLAS (0.02 ms
+    here); ``tests/test_ident_core.py`` checks it against expm."""
+    norm = float(np.max(np.sum(np.abs(M), axis=1)))
+    sq = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    X = M / (2.0 ** sq)
+    n = M.shape[0]
+    E = np.eye(n)
+    for k in range(16, 0, -1):  # Horner: I + X/1 (I + X/2 (I + ...))
+        E = np.eye(n) + (X @ E) / k
+    for _ in range(sq):
+        E = E @ E
+    return E
+
+
 def zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretization (Phi, Gamma) by one matrix exponential."""
     n, m = A.shape[0], B.shape[1]
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = A, B
-    E = expm(M * Ts)
+    E = _expm_small(M * Ts)
     return E[:n, :n], E[:n, n:]
 
 
@@ -248,8 +265,8 @@ def fit_frequency(fd: FreqData, outputs: Sequence[str],
         return J
 
     x0 = np.concatenate([theta0 / scale, np.zeros(m)])
-    r1 = least_squares(resid, x0, jac=jac, args=(w,), method="lm", x_scale="jac", xtol=1e-10,
-                       ftol=1e-10)
+    r1 = least_squares(resid, x0, jac=jac, args=(w,), method="lm", x_scale="jac", xtol=1e-6,
+                       ftol=1e-6)
     # second pass: weights = 1 / residual standard deviation per output, as a function of
     # frequency (running mean of |E|^2 over SMOOTH_HZ: the noise spectrum is not flat)
     E = Ymat - predict(r1.x)

@@ -3,8 +3,8 @@ rate loop (first order plus delay, rate setpoint -> rate).
 
 Model: x' = a x + b act, act the input u(t - d) + u_bias through the sampled actuator lag
 (``freqdomain.input_dynamics``), y = x, from the free initial state x0. Simulated exactly for a
-zero-order-held input: the plant is discretized with scipy.signal.cont2discrete ('zoh'),
-cascaded with the lag and run with scipy.signal.lfilter; the fractional delay is a linear
+zero-order-held input: the plant is discretized exactly (ZOH of a first-order system, in
+closed form), cascaded with the lag and run with scipy.signal.lfilter; the fractional delay is a linear
 interpolation of the input. The output
 error is minimized with scipy.optimize.least_squares; the Cramér-Rao bound comes from its
 Jacobian (``stats.cramer_rao``).
@@ -38,8 +38,10 @@ def simulate_first_order(t: np.ndarray, u: np.ndarray, Ts: float, a: float, b: f
     sampled actuator lag act_k = (1 - k) act_(k-1) + k u_(k-1) held over the sample
     (``freqdomain.input_dynamics``), plus the free response x0 exp(a t) of the plant state."""
     ud = delayed(t, u, delay_s) + u_bias
-    numd, dend, _ = signal.cont2discrete(([b], [1.0, -a]), Ts, method="zoh")
-    numd, dend = np.ravel(numd), np.ravel(dend)
+    # exact ZOH of b / (s - a): x_(k+1) = e^(a Ts) x_k + b (e^(a Ts) - 1) / a u_k
+    phi = float(np.exp(a * Ts))
+    gam = b * (phi - 1.0) / a if abs(a * Ts) > 1e-12 else b * Ts
+    numd, dend = np.array([0.0, gam]), np.array([1.0, -phi])
     if tau_act_s > 0.0:
         k = 1.0 - np.exp(-Ts / tau_act_s)
         # L(z) = k z / (z - (1 - k)) = k / (1 - (1 - k) z^-1)
@@ -64,7 +66,7 @@ def fit_time(y: np.ndarray, model_fn: Callable[[np.ndarray], np.ndarray], theta0
     def resid(x: np.ndarray) -> np.ndarray:
         return y - model_fn(x * scale)
 
-    r = least_squares(resid, theta0 / scale, method="lm", xtol=1e-12, ftol=1e-12)
+    r = least_squares(resid, theta0 / scale, method="lm", xtol=1e-10, ftol=1e-10)
     sig, s2 = cramer_rao(-r.jac, r.fun)
     theta = r.x * scale
     return TimeFit(theta, sig * np.abs(scale), s2, model_fn(theta))
