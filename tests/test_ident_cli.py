@@ -235,3 +235,11 @@ def test_rate_loop_from_a_rates_stage_log_into_the_rate_loop_block(tmp_path, cap
 
     m = load_model(out)
     assert m.rate_loop is not None and m.rate_loop.pitch.tau_s.value == tau
+
+
+def test_skip_drops_the_start_of_the_excitation_window(tmp_path):
+    p = _write(tmp_path / "long.mcap", _torque_stage(flight_events(raw=False)), METADATA)
+    full = read_ident_data(p).data["longitudinal"]
+    cut = read_ident_data(p, skip_s=2.0).data["longitudinal"]
+    assert len(full.u) - len(cut.u) == 500  # 2 s of 250 Hz ticks
+    np.testing.assert_allclose(cut.u, full.u[500:])

@@ -77,10 +77,11 @@ def identified(flights, tmp_path_factory) -> tuple[dict, Path]:
     out = tmp_path_factory.mktemp("model") / "identified.yaml"
     est = [str(flights[(e, 1)]) for e in EXPERIMENTS]
     val = [a for e in EXPERIMENTS for a in ("--validate", str(flights[(e, 2)]))]
-    # --band 1,15: the sweeps start at 0.5 Hz, but below 1 Hz the lateral fit on the emulator is
-    # biased (Y_v -5 %, 3.5 sigma; cause not found) while 1-15 Hz leaves every parameter in 2 sigma
+    # --skip 5: the first seconds of the excitation still carry the end of the take-off (w and
+    # z settling); with them the lateral fit is biased (Y_v -5 %, 3.5 sigma), without them every
+    # parameter is within 1.2 sigma over the whole 0.5-15 Hz sweep
     p = subprocess.run([sys.executable, "-m", "antx_offboard", "identify", *est, *val,
-                        "--band", "1,15", "--out", str(out), "--json"],
+                        "--skip", "5", "--out", str(out), "--json"],
                        capture_output=True, text=True, env=ENV, timeout=300)
     assert p.returncode == 0, p.stderr
     return json.loads(p.stdout), out
@@ -123,4 +124,5 @@ def test_model_file_loads_unchanged_with_every_axis_and_provenance(identified, f
     assert set(ident["axes"]) == set(AXES)
     assert ident["axes"]["longitudinal"]["log"] == str(flights[("long_sweep", 1)])
     assert ident["axes"]["longitudinal"]["band_hz"][1] <= 15.0
+    assert ident["skip_s"] == 5.0
     assert res["band_hz"]["directional"] is None

@@ -42,6 +42,16 @@ def _pct(text: str) -> float:
     return v
 
 
+def _seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (v >= 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"must be >= 0 s, got {text}")
+    return v
+
+
 def _unit_interval(text: str) -> float:
     try:
         v = float(text)
@@ -86,6 +96,9 @@ def register(sub: Any) -> None:
                         "derivatives)")
     g.add_argument("--coherence", type=_unit_interval, default=0.6, metavar="MIN",
                    help="squared coherence below which a frequency is not used (default 0.6)")
+    g.add_argument("--skip", type=_seconds, default=0.0, metavar="S",
+                   help="seconds dropped at the start of each excitation window (transients "
+                        "of the take-off or settle; default 0)")
     g.add_argument("--no-delay", action="store_true", help="no equivalent time delay")
     g.add_argument("--no-lag", action="store_true",
                    help="no actuator lag in the model input (the thesis structures as printed)")
@@ -111,7 +124,7 @@ def _run(args: argparse.Namespace) -> int:
     datasets: dict[str, Any] = {}
     logs: dict[str, str] = {}
     for f in args.files:
-        d = read_ident_data(f, axes=want, rate=rate)
+        d = read_ident_data(f, axes=want, rate=rate, skip_s=args.skip)
         if not d.data:
             raise UsageError(f"{f}: nothing to identify")
         for ax, data in d.data.items():
@@ -129,7 +142,7 @@ def _run(args: argparse.Namespace) -> int:
     validation: dict[str, dict[str, Any]] = {}
     val_logs: dict[str, str] = {}
     for f in args.validate:
-        d = read_ident_data(f, axes=None, rate=rate)
+        d = read_ident_data(f, axes=None, rate=rate, skip_s=args.skip)
         hit = [ax for ax in d.data if ax in results]
         if not hit:
             raise UsageError(f"--validate {f}: it excited {', '.join(d.data) or 'nothing'}, "
@@ -207,6 +220,7 @@ def _provenance(results: dict[str, Any], validation: dict[str, Any], logs: dict[
         "start_model": start_path,
         "sigma_threshold_pct": float(args.sigma_threshold),
         "coherence_min": float(args.coherence),
+        "skip_s": float(args.skip),
         "axes": axes,
     }}
 

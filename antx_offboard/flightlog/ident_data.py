@@ -165,11 +165,13 @@ def _actuator_torques(log: Any, path: Path, metadata: Mapping[str, Mapping[str, 
 
 
 def read_ident_data(path: str | os.PathLike[str], axes: Sequence[str] | None = None,
-                    rate: bool = False) -> LogIdentData:
+                    rate: bool = False, skip_s: float = 0.0) -> LogIdentData:
     """The identification windows of ``path``.
 
     ``axes``: model axes wanted (default: the excited ones). ``rate``: rate-loop data for
-    roll, pitch and yaw instead (rates-stage logs). One-line ``LogError`` when the log has no
+    roll, pitch and yaw instead (rates-stage logs). ``skip_s``: seconds dropped at the start of
+    each window (transients of the take-off or settle still dying out). One-line ``LogError``
+    when the log has no
     excitation window, did not excite a requested axis, or is a rates-stage log without
     actuator outputs.
     """
@@ -199,7 +201,7 @@ def read_ident_data(path: str | os.PathLike[str], axes: Sequence[str] | None = N
             if stage != "rates":
                 raise LogError(f"{p}: --axis rate needs a rates-stage flight (rate setpoints); "
                                f"this one flew the {stage} stage")
-            return _rate_data(out, tables, metadata, bool(has_excite))
+            return _rate_data(out, tables, metadata, bool(has_excite), skip_s)
         if not has_excite:
             raise LogError(f"{p}: no excitation window (no 'excite' phase in {PHASE})")
         want = list(axes) if axes else excited
@@ -225,9 +227,10 @@ def read_ident_data(path: str | os.PathLike[str], axes: Sequence[str] | None = N
         arr = arrays.get(a)
         if arr is None:
             raise LogError(f"{p}: no /command.{a} input column")
-        win = _window(arr.phase, arr.t)
+        win = _window(arr.phase, arr.t, skip_s)
         if not np.any(win):
-            raise LogError(f"{p}: no excitation window for {a}")
+            raise LogError(f"{p}: no excitation window for {a}"
+                           + (f" after skipping {skip_s:g} s" if skip_s else ""))
         if torques is not None:
             u_full = torques[:, _ALLOC_COL[arr.input_name]]
         else:
@@ -286,18 +289,21 @@ def _trim(v: np.ndarray, phase: np.ndarray) -> float:
     return float(np.median(x)) if x.size else 0.0
 
 
-def _window(phase: np.ndarray, t: np.ndarray) -> np.ndarray:
+def _window(phase: np.ndarray, t: np.ndarray, skip_s: float = 0.0) -> np.ndarray:
     exc = phase == "excite"
     if not exc.any():
         return exc
-    last = np.flatnonzero(exc)[-1]
+    first, last = np.flatnonzero(exc)[[0, -1]]
     win = exc.copy()
     tail = (t > t[last]) & (t <= t[last] + TAIL_S) & (phase == "recover")
-    return win | tail
+    win |= tail
+    if skip_s > 0.0:
+        win &= t >= t[first] + skip_s
+    return win
 
 
 def _rate_data(out: LogIdentData, tables: Any, metadata: Mapping[str, Mapping[str, str]],
-               has_excite: bool) -> LogIdentData:
+               has_excite: bool, skip_s: float = 0.0) -> LogIdentData:
     arrays = {k: _uniform(v, out.rate_hz) for k, v in identification_arrays(
         tables, axes=[s[0] for s in _RATE_SRC.values()], metadata=metadata).items()}
     for ax, (src, yname, state) in _RATE_SRC.items():
@@ -305,7 +311,7 @@ def _rate_data(out: LogIdentData, tables: Any, metadata: Mapping[str, Mapping[st
         if arr is None:
             continue
         if has_excite:
-            win = _window(arr.phase, arr.t)
+            win = _window(arr.phase, arr.t, skip_s)
         else:  # any flight that streamed rate setpoints: the whole experiment
             win = np.isin(arr.phase, ["settle", "excite", "recover"])
         if not np.any(win):
