@@ -46,18 +46,27 @@ def truth(tmp_path_factory) -> Path:
     return p
 
 
-def _fly(experiment: str, seed: int, truth: Path, log_dir: Path) -> Path:
-    """One lockstep flight of the daemon (default model) against an emulator flying ``truth``."""
+def _fly_once(experiment: str, seed: int, truth: Path, log_dir: Path
+              ) -> subprocess.CompletedProcess:
     ours, gcs = free_udp_port(), free_udp_port()
     emu = Emulator(ours, gcs, ("--lockstep", "--seed", str(seed), "--model", str(truth))).start()
     try:
-        p = subprocess.run(
+        return subprocess.run(
             fly_cmd("--experiment", experiment, "--connect", f"udpin://127.0.0.1:{ours}",
                     "--takeoff", "--lockstep", "--no-land", "--output", "torque",
                     "--log-dir", str(log_dir), "--json"),
             capture_output=True, text=True, env=ENV, stdin=subprocess.DEVNULL, timeout=600)
     finally:
         emu.stop()
+
+
+def _fly(experiment: str, seed: int, truth: Path, log_dir: Path) -> Path:
+    """One lockstep flight of the daemon (default model) against an emulator flying ``truth``.
+    A link that never came up (no HEARTBEAT: the free port was taken by another process on this
+    shared machine before the daemon bound it) is retried once on new ports."""
+    p = _fly_once(experiment, seed, truth, log_dir)
+    if p.returncode == 3 and "no HEARTBEAT" in p.stderr:
+        p = _fly_once(experiment, seed, truth, log_dir)
     assert p.returncode == 0, p.stderr[-2000:]
     (log,) = log_dir.glob(f"*_{experiment}.mcap")
     return log
