@@ -165,7 +165,7 @@ class BaselineGains:
 class ControllerConfig:
     law: str = spec("ndi", choices=("ndi", "baseline"), doc="ndi: the thesis's inversion; baseline: PX4-like cascade, no model (take-off, holds, identification)")
     output: str = spec("rates", choices=("rates", "torque"), doc="rates: SET_ATTITUDE_TARGET body rates + thrust; torque: SET_ACTUATOR_CONTROL_TARGET")
-    rates_stage: str = spec("inversion", choices=("inversion", "ideal"), doc="NDI rates stage: inversion of the model's rate_loop (PX4's closed rate loop); ideal: Table 5 integrated once, rate loop assumed ideal (limit-cycles on slow rate loops)")
+    rates_stage: str = spec("inversion", choices=("inversion", "auto", "ideal"), doc="NDI rates stage: inversion of the model's rate_loop (PX4's closed rate loop); auto: inversion only where the ideal stage lacks margin on the model's rate loop; ideal: Table 5 integrated once, rate loop assumed ideal (limit-cycles on slow rate loops)")
     rate_hz: float = spec(250.0, 10.0, 2000.0, "Hz", "control loop rate")
     baseline: BaselineGains = spec(BaselineGains())
     gains: ControllerGains = spec(ControllerGains())

@@ -3,7 +3,7 @@
 
 controller:
   law: ndi                 # ndi (thesis inversion) | baseline (PX4-like cascade, needs no model)
-  rates_stage: inversion   # inversion (of the model's rate_loop) | ideal (rate loop assumed ideal)
+  rates_stage: inversion   # inversion (of the model's rate_loop) | auto (only where needed) | ideal (assumed ideal)
   output: rates            # rates (SET_ATTITUDE_TARGET body rates + thrust) | torque (SET_ACTUATOR_CONTROL_TARGET)
   rate_hz: 250             # control loop rate [Hz]
   gains:                   # thesis Table 5

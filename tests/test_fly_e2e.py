@@ -41,7 +41,11 @@ def test_catalogue_experiment_completes_in_lockstep(tmp_path: Path, experiment: 
     phases = [m[2]["phase"] for m in log["/experiment/phase"]]
     assert phases[-1] == "done" and {"settle", "excite", "recover"} <= set(phases)
     cmds = log["/command"]
-    assert all(m[2]["output"] == output for m in cmds)
+    # take-off and climb under the baseline (rates), then the NDI in the stage asked for
+    laws = [m[2]["law"] for m in cmds]
+    assert laws[0] == "baseline" and "ndi" in laws and laws[laws.index("ndi"):].count("baseline") == 0
+    assert all(m[2]["output"] == output for m in cmds if m[2]["law"] == "ndi")
+    assert all(m[2]["output"] == "rates" for m in cmds if m[2]["law"] == "baseline")
     # the vehicle was flown in OFFBOARD, handed back to hold (and landed: disarmed)
     status = log["/vehicle/status"]
     modes = [m[2]["mode"] for m in status]

@@ -458,13 +458,14 @@ def test_yaw_rates_stage_margins(antx, sih, which):
     assert stable and pm > 60.0 and gm_db > 6.0
 
 
-def test_the_inversion_is_used_where_the_rate_loop_needs_it(antx, sih):
+def test_auto_uses_the_inversion_where_the_rate_loop_needs_it(antx, sih):
     # ANT-X (20 ms rate loop): Table 5 integrated once keeps PM > 35 deg on it -> ideal stage;
     # SIH quad (51 ms + 31 ms): the ideal stage is unstable there -> inversion (python-control)
     s = ct.tf("s")
     kp, ki, kd = TABLE5
     for model, expect in ((antx, "ideal"), (sih, "inversion")):
-        c = Controller(ControllerConfig(), model, 0.45)
+        c = Controller(ControllerConfig(), model, 0.45, rates_stage="auto")
+        assert Controller(ControllerConfig(), model, 0.45).rates_mode == "inversion"   # the default
         assert c.rates_mode == expect
         a = model.rate_loop.roll
         num, den = ct.pade(a.delay_s.value, 3)

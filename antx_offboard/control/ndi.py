@@ -41,13 +41,13 @@ Output stages:
   ``rates`` (PX4 >= 1.14 offboard), config ``controller.rates_stage``:
 
   ``inversion`` (default): the inner plant is PX4's closed rate loop, per axis first order plus
-  delay p' = (p_sp(t - d) - p)/tau (``Model.rate_loop``). It is inverted where it must be: if
-  the ideal stage below keeps PM >= 35 deg and GM >= 6 dB on the model's rate loop and its
-  1-sigma corners (``ideal_margins``; ANT-X: PM 38/36 deg), the rate loop is fast enough to be
-  taken as ideal and ``rates_mode`` is "ideal" (the lead term tau nu only adds high-frequency
-  gain that the fit cannot vouch for: on the ANT-X it destabilised lockstep emulator flights
-  on a loaded machine, cause not found; in process it is stable with up to 8 ticks of
-  telemetry lag); otherwise (sih_quadx: ideal PM -9.5 deg) eq. 6 applied to it:
+  delay p' = (p_sp(t - d) - p)/tau (``Model.rate_loop``), and it is inverted. (``auto``
+  inverts it only where it must be: if the ideal stage below keeps PM >= 35 deg and GM >= 6 dB
+  on the model's rate loop and its 1-sigma corners (``ideal_margins``; ANT-X: PM 38/36 deg),
+  the rate loop is taken as ideal and ``rates_mode`` is "ideal". That was the default while
+  lockstep emulator flights of the inversion on the ANT-X went unstable on a loaded machine;
+  the cause was the daemon answering a backlog of stale samples, a fixed delay of many frames,
+  since fixed: the daemon answers the newest sample.) Eq. 6 applied to it:
   p_sp = p_hat + tau nu, nu the body angular-acceleration pseudo-command of the Table 5 PID
   (Euler accelerations -> body accelerations, exact kinematics, as the torque stage);
   p_hat = (1 - alpha) p_cmd + alpha p: the rate-loop model's
@@ -217,8 +217,8 @@ class Controller:
         if stage not in ("rates", "torque"):
             raise ValueError(f"output stage must be 'rates' or 'torque', got {stage!r}")
         rstage = rates_stage if rates_stage is not None else config.rates_stage
-        if rstage not in ("inversion", "ideal"):
-            raise ValueError(f"rates stage must be 'inversion' or 'ideal', got {rstage!r}")
+        if rstage not in ("inversion", "auto", "ideal"):
+            raise ValueError(f"rates stage must be 'inversion', 'auto' or 'ideal', got {rstage!r}")
         if not (math.isfinite(hover_thrust) and 0.0 < hover_thrust < 1.0):
             raise ValueError(f"hover_thrust must be in (0, 1), got {hover_thrust!r}")
         self.config = config
@@ -256,7 +256,7 @@ class Controller:
         #: what the operator must be told at start (printed by the daemon, logged)
         self.notes: list[str] = []
         #: rates stage actually flown: "inversion", "ideal" or "ideal-conservative"
-        self.rates_mode = rstage
+        self.rates_mode = "inversion" if rstage == "auto" else rstage
         #: per axis (roll, pitch, yaw) design of the inversion (None unless rates_mode inversion)
         self.rate_design: dict[str, RateAxisDesign] | None = None
         # inversion: per-axis weight of the measured rate and rate-loop time constant
@@ -293,7 +293,7 @@ class Controller:
             im[ax] = ideal_margins((g.kp, g.ki, g.kd), a.tau_s.value, a.delay_s.value,
                                    a.tau_s.sigma_pct, a.delay_s.sigma_pct)
         self.ideal_margins = im
-        if not force_inversion and all(
+        if rstage == "auto" and not force_inversion and all(
             pm >= IDEAL_PM_MIN_DEG and gm >= GM_MIN_DB for pm, gm in im.values()
         ):
             # the rate loop is fast enough to be taken as ideal: no inversion needed

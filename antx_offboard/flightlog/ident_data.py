@@ -38,6 +38,9 @@ from .tables import read_tables
 
 __all__ = ["ACTUATOR_OUTPUTS", "LogIdentData", "read_ident_data", "rotor_parameters"]
 
+#: the vehicle parameters the daemon reads at start (flightlog/schemas.py PARAMS)
+VEHICLE_PARAMS = "/vehicle/params"
+
 #: the channel of ACTUATOR_OUTPUT_STATUS (motor commands), logged by the daemon
 ACTUATOR_OUTPUTS = "/vehicle/actuator_outputs"
 #: seconds of the recover phase kept after the excitation
@@ -137,9 +140,16 @@ def _actuator_torques(log: Any, path: Path, metadata: Mapping[str, Mapping[str, 
                        "(ACTUATOR_OUTPUT_STATUS)"
                        ": the applied torques cannot be reconstructed")
     params = rotor_parameters(metadata)
+    if params is None and VEHICLE_PARAMS in log.topics:
+        # the daemon logs the vehicle's parameters, CA_ROTOR* among them, on /vehicle/params
+        for m in log.messages(VEHICLE_PARAMS):
+            d = m.data.get("params") if isinstance(m.data, Mapping) else None
+            if isinstance(d, Mapping) and "CA_ROTOR_COUNT" in d:
+                params = {str(k): float(v) for k, v in d.items() if str(k).startswith("CA_ROTOR")}
+                break
     if params is None:
-        raise LogError(f"{path}: no CA_ROTOR* parameters in the log metadata: the motor "
-                       "commands cannot be mapped to torques")
+        raise LogError(f"{path}: no CA_ROTOR* parameters in the log (metadata or /vehicle/params): "
+                       "the motor commands cannot be mapped to torques")
     try:
         mix = allocation_matrix(rotors_from_params(params, str(path)))
     except IdentError as exc:

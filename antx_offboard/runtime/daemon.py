@@ -572,7 +572,8 @@ class Daemon:
             vals = (cmd.roll_rate_rad_s, cmd.pitch_rate_rad_s, cmd.yaw_rate_rad_s, cmd.thrust)
         else:
             vals = (cmd.roll, cmd.pitch, cmd.yaw, cmd.thrust)
-        self._log("/command", {"t_s": now, "output": self.cfg.controller.output, "law": str(law),
+        stage = "rates" if isinstance(cmd, RatesCommand) else "torque"   # the baseline only flies rates
+        self._log("/command", {"t_s": now, "output": stage, "law": str(law),
                                "roll": vals[0], "pitch": vals[1],
                                "yaw": vals[2], "thrust": vals[3], "injection_roll": inj.roll,
                                "injection_pitch": inj.pitch, "injection_yaw": inj.yaw,
