@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 import json
 import math
 import sys
@@ -19,6 +20,9 @@ from ..errors import UsageError
 __all__ = ["register"]
 
 AXIS_CHOICES = ("long", "lat", "dir", "vert", "rate", "auto")
+
+#: the rate-loop axis a model-axis experiment excites (long_sweep -> pitch, ...)
+_RATE_OF_AXIS = {"longitudinal": "pitch", "lateral": "roll", "directional": "yaw"}
 
 
 def _band(text: str) -> tuple[float, float]:
@@ -123,16 +127,42 @@ def _run(args: argparse.Namespace) -> int:
 
     datasets: dict[str, Any] = {}
     logs: dict[str, str] = {}
+    rate_sets: dict[str, tuple[bool, Any, str]] = {}   # rate axis -> (its log excited it, data, log)
+    rate_gains: dict[str, float] = {}     # the vehicle's MC_*RATE_* in the logs the rate loop came from
     for f in args.files:
         d = read_ident_data(f, axes=want, rate=rate, skip_s=args.skip)
+        if rate or d.output_stage == "rates":
+            rate_gains.update({k: v for k, v in d.vehicle_params.items()
+                               if k.startswith(("MC_ROLLRATE_", "MC_PITCHRATE_", "MC_YAWRATE_"))
+                               and k.rsplit("_", 1)[-1] in ("P", "I", "D", "K")})
         if not d.data:
             raise UsageError(f"{f}: nothing to identify")
+        if rate:
+            # one rate axis per log where several logs have it: the log that excited it
+            excited_rate = {_RATE_OF_AXIS[a] for a in d.excited if a in _RATE_OF_AXIS}
+            for ax, data in d.data.items():
+                own = ax in excited_rate
+                if ax not in rate_sets or (own and not rate_sets[ax][0]):
+                    rate_sets[ax] = (own, data, str(f))
+            continue
         for ax, data in d.data.items():
             if ax in datasets:
                 raise UsageError(f"{f}: the {ax} axis is also in {logs[ax]}: give one log per "
                                  "axis (use the other with --validate)")
             datasets[ax] = data
             logs[ax] = str(f)
+        if args.axis == "auto" and d.output_stage == "rates":
+            # a rates-stage flight also measured PX4's closed rate loop (rate setpoint -> rate):
+            # the rate_loop block comes from it, never from the start model (another vehicle)
+            r = read_ident_data(f, axes=None, rate=True, skip_s=args.skip)
+            excited_rate = {_RATE_OF_AXIS[a] for a in d.excited if a in _RATE_OF_AXIS}
+            for ax, data in r.data.items():
+                own = ax in excited_rate
+                if ax not in rate_sets or (own and not rate_sets[ax][0]):
+                    rate_sets[ax] = (own, data, str(f))
+    for ax, (_own, data, f) in rate_sets.items():
+        datasets[ax] = data
+        logs[ax] = f
     results = {}
     for ax, data in datasets.items():
         results[ax] = identify_axis(
@@ -160,6 +190,10 @@ def _run(args: argparse.Namespace) -> int:
                          source="antx-offboard identify "
                                 + " ".join(Path(f).name for f in args.files),
                          meta=meta)
+        if rate_sets and rate_gains and model.rate_loop is not None:
+            # the rate loop was identified with the vehicle's own rate-loop gains
+            gains = {k: float(f"{v:.6g}") for k, v in sorted(rate_gains.items())}   # float32 on the wire
+            model = replace(model, rate_loop=replace(model.rate_loop, gains=gains))
         try:
             args.out.parent.mkdir(parents=True, exist_ok=True)
             save_model(model, args.out)

@@ -70,6 +70,8 @@ class LogIdentData:
     rate_hz: float
     data: dict[str, AxisData] = field(default_factory=dict)
     input_source: str = ""  #: "command" | "actuator_outputs"
+    #: the vehicle's parameters the daemon logged at start (/vehicle/params), empty if none
+    vehicle_params: dict[str, float] = field(default_factory=dict)
 
 
 def rotor_parameters(metadata: Mapping[str, Mapping[str, str]]) -> dict[str, float] | None:
@@ -204,6 +206,13 @@ def read_ident_data(path: str | os.PathLike[str], axes: Sequence[str] | None = N
         experiment = str(experiment_record(metadata).get("name") or "")
         excited = _excited(tables, metadata)
         out = LogIdentData(p, experiment, stage, excited, rate_hz)
+        if VEHICLE_PARAMS in present:
+            for m in log.messages(VEHICLE_PARAMS):
+                d = m.data.get("params") if isinstance(m.data, Mapping) else None
+                if isinstance(d, Mapping):
+                    out.vehicle_params = {str(k): float(v) for k, v in d.items()
+                                          if isinstance(v, (int, float)) and not isinstance(v, bool)}
+                    break
         ph = tables.get(PHASE)
         has_excite = ph is not None and len(ph) and any(
             str(x).lower() == "excite" for x in ph.columns.get("phase", []))

@@ -1,0 +1,99 @@
+"""The loop fly -> identify -> fly on a vehicle whose truth is physics (sih_quadx: PX4 SIH's
+default quadrotor), the real daemon against the emulator in lockstep with sensor noise on:
+
+1. the four identification experiments flown under the baseline law (rates stage; the input
+   rebuilt from the motor outputs and the CA_ROTOR* geometry the daemon logs);
+2. `antx-offboard identify` on the four logs into one model file (with its rate_loop block);
+3. the NDI doublets flown with that model.
+
+Independent reference: the control derivatives computed by hand from the SIH physics and PX4's
+allocation (configs/models/sih_quadx.yaml comments): L_d = M_d = 4 (1/sqrt 2) l T / I =
+113.137 rad/s^2, N_d = 4 Q / Izz = 13.333 rad/s^2, Z_d = -4 T / m = -20 m/s^2.
+Flights run two at a time (two cores)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from e2e import ENV, fly_cmd  # noqa: E402
+
+from antx_offboard.model import load_model  # noqa: E402
+
+pytestmark = pytest.mark.timeout(1800)
+
+L_T = 0.2 * 5.0
+PHYSICS = {"M_d": 4 * L_T / math.sqrt(2) / 0.025, "L_d": 4 * L_T / math.sqrt(2) / 0.025,
+           "N_d": 4 * 0.1 / 0.030, "Z_d": -4 * 5.0 / 1.0}
+IDENT = ("long_sweep", "lat_sweep", "dir_prbs", "vert_prbs")
+DOUBLETS = ("doublet_u", "doublet_v", "doublet_w", "yaw_doublet")
+
+
+def _fly_pairs(runs: list[list[str]], log_dir: Path) -> list[dict]:
+    """Fly ``runs`` (fly arguments each), two processes at a time; their JSON summaries."""
+    out: list[dict] = []
+    for i in range(0, len(runs), 2):
+        procs = [subprocess.Popen(fly_cmd(*a, "--lockstep", "--no-land", "--json", "--log-dir", str(log_dir)),
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                                  stdin=subprocess.DEVNULL) for a in runs[i:i + 2]]
+        for p in procs:
+            so, se = p.communicate(timeout=900)
+            s = json.loads(so) if so.strip() else {}
+            s["_stderr"] = se[-2000:]
+            out.append(s)
+    return out
+
+
+@pytest.fixture(scope="module")
+def identified(tmp_path_factory) -> tuple[Path, list[dict]]:
+    logs = tmp_path_factory.mktemp("sih_ident")
+    flights = _fly_pairs([["--experiment", e, "--vehicle", "sih_quadx", "--controller", "baseline"]
+                          for e in IDENT], logs)
+    for e, s in zip(IDENT, flights):
+        assert s.get("outcome") == "completed", (e, s)
+    model = logs / "sih_identified.yaml"
+    p = subprocess.run([sys.executable, "-m", "antx_offboard", "identify", *(s["log"] for s in flights),
+                        "--skip", "5", "--out", str(model), "--json"],
+                       capture_output=True, text=True, env=ENV, timeout=600, stdin=subprocess.DEVNULL)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return model, flights
+
+
+def test_baseline_identification_flights_log_what_identify_needs(identified):
+    _model, flights = identified
+    for s in flights:
+        assert s["law"] == "baseline" and not s["safety_events"]
+
+
+def test_identified_control_derivatives_within_10_pct_of_the_physics(identified):
+    model_path, _ = identified
+    m = load_model(model_path)
+    for k, truth in PHYSICS.items():
+        got = m.value(k)
+        assert got == pytest.approx(truth, rel=0.10), (k, got, truth)
+    # and the rate loop was identified on this vehicle, not carried over from the start model
+    # (the ANT-X's 20 ms roll loop): SIH's is a ~0.05 s lag plus ~0.03 s delay
+    rl = m.rate_loop
+    assert rl is not None
+    assert 0.05 < rl.roll.tau_s.value + rl.roll.delay_s.value < 0.15
+    assert 0.05 < rl.pitch.tau_s.value + rl.pitch.delay_s.value < 0.15
+    assert m.meta["identification"]["axes"]["roll"]["log"].endswith("lat_sweep.mcap")
+
+
+def test_ndi_on_the_identified_model_flies_the_doublets(identified, tmp_path):
+    model_path, _ = identified
+    flights = _fly_pairs([["--experiment", e, "--vehicle", "sih_quadx", "--model", str(model_path)]
+                          for e in DOUBLETS], tmp_path)
+    for e, s in zip(DOUBLETS, flights):
+        assert s.get("outcome") == "completed", (e, s)
+        assert not [x for x in s["safety_events"] if x["kind"] == "loss_of_control"]
+        (m,) = s["tracking"].values()
+        assert m["overshoot_pct"] < 10.0, (e, m)
+        # identified on this vehicle: no "model probably not this vehicle" warning
+        assert "probably not this vehicle" not in s["_stderr"]
