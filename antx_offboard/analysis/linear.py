@@ -103,7 +103,8 @@ def make_controller(config: ControllerConfig, model: Model, output: str | None =
 
 @dataclass(frozen=True)
 class LinearController:
-    """x[k+1] = A x + B y, c = C x + D y; y in :data:`MEAS` order, c in :data:`CMDS` order."""
+    """x[k+1] = A x + B y + Br r, c = C x + D y + Dr r; y in :data:`MEAS` order, c in
+    :data:`CMDS` order, r the reference (u, v, w [m/s], yaw offset [rad])."""
 
     A: np.ndarray
     B: np.ndarray
@@ -111,6 +112,15 @@ class LinearController:
     D: np.ndarray
     states: tuple[str, ...]
     dt: float
+    Br: np.ndarray | None = None
+    Dr: np.ndarray | None = None
+
+    def response(self, z: np.ndarray) -> np.ndarray:
+        """Frequency response (nw, 4, 9) at points ``z``."""
+        n = self.A.shape[0]
+        Z = np.asarray(z, complex)[:, None, None]
+        X = np.linalg.solve(Z * np.eye(n) - self.A, np.broadcast_to(self.B, (Z.shape[0],) + self.B.shape))
+        return self.C @ X + self.D
 
 
 def linearize_controller(controller: Any, dt: float, eps: float = 1e-6) -> LinearController:
@@ -126,11 +136,12 @@ def linearize_controller(controller: Any, dt: float, eps: float = 1e-6) -> Linea
     names = [n for n in _CTRL_FIELDS if hasattr(x0, n)]
     base = np.array([float(getattr(x0, n)) for n in names])
 
-    def f(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def f(x: np.ndarray, y: np.ndarray, r: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         st = _replace(x0, dict(zip(names, x)))
         kw = {fn: float(v) for fn, v in zip(_MEAS_FIELDS, y)}
         veh = VehicleState(z_m=-5.0, **kw)
-        new, out = controller.step(st, veh, ref, inj, dt, hold, True)
+        rf = ref if r is None else Reference(*(float(v) for v in r))
+        new, out = controller.step(st, veh, rf, inj, dt, hold, True)
         if not out.finite:
             raise ValueError(f"controller not finite at hover: {out.fault}")
         c = out.command
@@ -151,16 +162,23 @@ def linearize_controller(controller: Any, dt: float, eps: float = 1e-6) -> Linea
         yp[j] += eps; ym[j] -= eps
         (a1, c1), (a2, c2) = f(base, yp), f(base, ym)
         B[:, j] = (a1 - a2) / (2 * eps); D[:, j] = (c1 - c2) / (2 * eps)
+    Br = np.zeros((nx, 4)); Dr = np.zeros((4, 4))
+    for j in range(4):
+        rp, rm = np.zeros(4), np.zeros(4)
+        rp[j] += eps; rm[j] -= eps
+        (a1, c1), (a2, c2) = f(base, y0, rp), f(base, y0, rm)
+        Br[:, j] = (a1 - a2) / (2 * eps); Dr[:, j] = (c1 - c2) / (2 * eps)
     # drop inert states: row = identity, no input, no output, no effect on others
     keep = []
     for j in range(nx):
         inert = (abs(A[j, j] - 1.0) < 1e-12 and np.allclose(np.delete(A[j], j), 0.0)
-                 and np.allclose(B[j], 0.0) and np.allclose(C[:, j], 0.0)
+                 and np.allclose(B[j], 0.0) and np.allclose(C[:, j], 0.0) and np.allclose(Br[j], 0.0)
                  and np.allclose(np.delete(A[:, j], j), 0.0))
         if not inert:
             keep.append(j)
     k = np.array(keep, dtype=int)
-    return LinearController(A[np.ix_(k, k)], B[k], C[:, k], D, tuple(names[i] for i in k), dt)
+    return LinearController(A[np.ix_(k, k)], B[k], C[:, k], D, tuple(names[i] for i in k), dt,
+                            Br[k], Dr)
 
 
 def _cmd(c: Any, i: int) -> float:
@@ -311,7 +329,7 @@ def build_plant(spec: PlantSpec, dt: float, chain: int | None = None) -> Discret
     total = [1.0, 1.0, 1.0, 1.0]
     if spec.output == "rates" and spec.tau_s is not None:
         total = [1.0 + max(0.0, d) / dt for d in spec.delay_s] + [1.0]
-    need = max(int(math.floor(t)) + 1 for t in total)
+    need = max(_slots(t) for t in total)
     L = need if chain is None else max(chain, need)
     nc, m = Ad.shape[0], 4
     ns = L * m
@@ -324,7 +342,7 @@ def build_plant(spec: PlantSpec, dt: float, chain: int | None = None) -> Discret
             S[base + j, base + j - 1] = 1.0
         nfl = int(math.floor(total[i])); f = total[i] - nfl
         E[i, base + nfl - 1] += 1.0 - f
-        if f > 0.0:
+        if f > 1e-12:
             E[i, base + nfl] += f
     A = np.zeros((nc + ns, nc + ns))
     A[:nc, :nc] = Ad
@@ -337,13 +355,20 @@ def build_plant(spec: PlantSpec, dt: float, chain: int | None = None) -> Discret
     return DiscretePlant(A, B, C, dt, nc)
 
 
+def _slots(total: float) -> int:
+    """Delay-line slots for a delay of ``total`` samples (no unused slot: it would be an
+    unobservable Jordan block at z = 0)."""
+    n = int(math.floor(total))
+    return n + (1 if total - n > 1e-12 else 0)
+
+
 def delay_chain_length(specs: list[PlantSpec], dt: float) -> int:
     """Delay-line length that fits every spec (for stacked Monte Carlo matrices)."""
     worst = 1.0
     for s in specs:
         if s.output == "rates" and s.tau_s is not None:
             worst = max(worst, 1.0 + max(0.0, max(s.delay_s)) / dt)
-    return int(math.floor(worst)) + 1
+    return _slots(worst)
 
 
 # --------------------------------------------------------------------------- closed loop

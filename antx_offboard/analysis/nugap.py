@@ -25,16 +25,18 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
 __all__ = [
     "Graph",
     "b_margin",
     "chordal_distance",
+    "dare",
     "graph",
+    "graphs",
     "nugap",
     "nugap_graphs",
     "unit_circle_grid",
+    "winding_ok",
 ]
 
 
@@ -66,23 +68,65 @@ class Graph:
         return np.linalg.solve(np.swapaxes(self.M, 1, 2), np.swapaxes(self.N, 1, 2)).swapaxes(1, 2)
 
 
+def dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, iters: int = 60) -> np.ndarray:
+    """Stabilizing solution of X = A'XA - A'XB(I + B'XB)^-1 B'XA + Q for stacked (..., n, n)
+    problems at once, by the structure-preserving doubling algorithm (Chu, Fan, Lin 2005):
+    A_{k+1} = A_k W A_k, G_{k+1} = G_k + A_k W G_k A_k', H_{k+1} = H_k + A_k' H_k W A_k with
+    W = (I + G_k H_k)^-1, G_0 = B B', H_0 = Q; H_k -> X quadratically. Written by hand: scipy's
+    solve_discrete_are solves one problem per call (ms each), this one all samples together."""
+    Ak = np.array(A, float)
+    G = B @ np.swapaxes(B, -1, -2)
+    H = np.array(Q, float)
+    eye = np.eye(A.shape[-1])
+    for _ in range(iters):
+        W = np.linalg.inv(eye + G @ H)
+        AW = Ak @ W
+        Gn = G + AW @ G @ np.swapaxes(Ak, -1, -2)
+        Hn = H + np.swapaxes(Ak, -1, -2) @ H @ W @ Ak
+        Ak = AW @ Ak
+        done = np.max(np.abs(Hn - H)) <= 1e-12 * max(1.0, float(np.max(np.abs(Hn))))
+        G, H = 0.5 * (Gn + np.swapaxes(Gn, -1, -2)), 0.5 * (Hn + np.swapaxes(Hn, -1, -2))
+        if done:
+            break
+    return H
+
+
+def graphs(A: np.ndarray, B: np.ndarray, C: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Normalized right graph symbols [N; M] of stacked plants (S, n, n), (S, n, m), C (p, n)
+    or (S, p, n) at points ``z``: (S, nw, p + m, m)."""
+    A = np.asarray(A, float); B = np.asarray(B, float); C = np.asarray(C, float)
+    S, n, m = B.shape
+    Cs = np.broadcast_to(C, (S,) + C.shape[-2:])
+    p = Cs.shape[1]
+    X = dare(A, B, np.swapaxes(Cs, 1, 2) @ Cs)
+    Bt = np.swapaxes(B, 1, 2)
+    R = np.eye(m) + Bt @ X @ B
+    F = -np.linalg.solve(R, Bt @ X @ A)
+    w, V = np.linalg.eigh(R)
+    Rm12 = (V * w[:, None, :] ** -0.5) @ np.swapaxes(V, 1, 2)
+    AF = A + B @ F
+    BR = B @ Rm12
+    Cg = np.concatenate([Cs, F], axis=1)  # (S, p+m, n)
+    Dg = np.concatenate([np.zeros((S, p, m)), Rm12], axis=1)
+    Z = np.asarray(z, complex)
+    M = Z[None, :, None, None] * np.eye(n) - AF[:, None]  # (S, nw, n, n)
+    Xs = np.linalg.solve(M, np.broadcast_to(BR[:, None], (S, len(Z), n, m)).astype(complex))
+    return Cg[:, None] @ Xs + Dg[:, None]
+
+
 def graph(A: np.ndarray, B: np.ndarray, C: np.ndarray, z: np.ndarray) -> Graph:
     """Normalized right coprime factors of the discrete plant (A, B, C, 0) at points ``z``."""
     A = np.asarray(A, float); B = np.asarray(B, float); C = np.asarray(C, float)
-    n, m = B.shape
-    p = C.shape[0]
-    X = solve_discrete_are(A, B, C.T @ C, np.eye(m))
-    R = np.eye(m) + B.T @ X @ B
-    F = -np.linalg.solve(R, B.T @ X @ A)
-    w, V = np.linalg.eigh(R)
-    Rm12 = V @ np.diag(w ** -0.5) @ V.T
-    AF = A + B @ F
-    BR = B @ Rm12
-    Cg = np.vstack([C, F])
-    Dg = np.vstack([np.zeros((p, m)), Rm12])
-    Z = np.asarray(z, complex)
-    X_ = np.linalg.solve(Z[:, None, None] * np.eye(n) - AF, np.broadcast_to(BR, (len(Z), n, m)))
-    return Graph(Cg @ X_ + Dg, p, m)
+    G = graphs(A[None], B[None], C, z)[0]
+    return Graph(G, C.shape[0], B.shape[1])
+
+
+def winding_ok(det: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """det(G2~ G1) on the half circle (..., nw): nonzero and winding number 0."""
+    nz = np.all(np.abs(det) > tol, axis=-1)
+    ph = np.unwrap(np.angle(det), axis=-1)
+    wno = 2.0 * (ph[..., -1] - ph[..., 0]) / (2.0 * math.pi)
+    return nz & (np.abs(wno) < 0.5)
 
 
 def nugap_graphs(G1: Graph, G2: Graph, tol: float = 1e-9) -> tuple[float, np.ndarray, bool]:
@@ -92,13 +136,8 @@ def nugap_graphs(G1: Graph, G2: Graph, tol: float = 1e-9) -> tuple[float, np.nda
     s = np.linalg.svd(K, compute_uv=False)
     smin = np.clip(s[:, -1], 0.0, 1.0)
     kappa = np.sqrt(np.clip(1.0 - smin**2, 0.0, 1.0))
-    det = np.linalg.det(K)
-    ok = bool(np.all(np.abs(det) > tol))
-    if ok:
-        ph = np.unwrap(np.angle(det))
-        # full circle = twice the half circle for real systems (conjugate symmetry)
-        wno = 2.0 * (ph[-1] - ph[0]) / (2.0 * math.pi)
-        ok = abs(wno) < 0.5
+    # full circle = twice the half circle for real systems (conjugate symmetry)
+    ok = bool(winding_ok(np.linalg.det(K), tol))
     return (float(np.max(kappa)) if ok else 1.0), kappa, ok
 
 
