@@ -40,7 +40,7 @@ from scipy.linalg import expm
 
 from ..config import ControllerConfig
 from ..control.ndi import Controller
-from ..control.types import ControllerState, HoldPoint, Injection, Reference
+from ..control.types import HoldPoint, Injection, Reference
 from ..model import Model
 from ..model.statespace import complete
 from ..state import VehicleState
@@ -84,20 +84,23 @@ CHANNELS: dict[str, tuple[str, int]] = {
 _U, _Q, _TH, _V, _P, _PH, _R, _PS, _W = range(9)
 #: airframe states -> measurement rows
 _MEAS_OF_STATE = (_PH, _TH, _PS, _P, _Q, _R, _U, _V, _W)
-_CTRL_FIELDS = tuple(f.name for f in fields(ControllerState) if f.name not in ("last_thrust", "ticks"))
 
 
 # --------------------------------------------------------------------------- controller
 
-def make_controller(config: ControllerConfig, model: Model, output: str | None = None) -> Any:
-    """The controller that ``fly`` would build for ``config`` (NDI; the baseline law if the
-    config has ``law: baseline`` and the control package provides it), hover trim g/|Z_d|."""
+def make_controller(config: ControllerConfig, model: Model, output: str | None = None,
+                    rates_stage: str | None = None) -> Any:
+    """The controller that ``fly`` would build for ``config``: the NDI (``law: ndi``) inverting
+    ``model`` in stage ``output`` (rates stage ``rates_stage``: inversion | ideal, default the
+    config's), or the baseline cascade (``law: baseline``, rates only, no model), hover trim
+    g/|Z_d| of ``model``."""
     law = getattr(config, "law", "ndi")
     if law == "baseline":
-        from ..control import baseline  # type: ignore[attr-defined]  # optional (control branch)
+        from ..control.baseline import BaselineController
 
-        cls = getattr(baseline, "BaselineController", None) or getattr(baseline, "Baseline")
-        return cls(config, model, model.hover_thrust, output)
+        return BaselineController(config, model.hover_thrust)
+    if rates_stage is not None:
+        return Controller(config, model, model.hover_thrust, output, rates_stage)
     return Controller(config, model, model.hover_thrust, output)
 
 
@@ -114,6 +117,8 @@ class LinearController:
     dt: float
     Br: np.ndarray | None = None
     Dr: np.ndarray | None = None
+    #: controller states that never reach the command at hover (dropped: unobservable)
+    dropped: tuple[str, ...] = ()
 
     def response(self, z: np.ndarray) -> np.ndarray:
         """Frequency response (nw, 4, 9) at points ``z``."""
@@ -126,14 +131,15 @@ class LinearController:
 def linearize_controller(controller: Any, dt: float, eps: float = 1e-6) -> LinearController:
     """Central finite differences of ``controller.step`` around hover (zero reference).
 
-    States that the map never changes and that never reach the output (e.g. the yaw-rate
-    integrator in the rates stage) are dropped.
+    States that never reach the command (the unobservable part, e.g. the yaw-rate integrator
+    of the rates stage) are dropped and listed in ``dropped``.
     """
     veh0 = VehicleState(z_m=-5.0)
     hold = HoldPoint(0.0, 0.0, -5.0, 0.0)
     ref, inj = Reference(), Injection()
     x0 = controller.initial_state(veh0, hold)
-    names = [n for n in _CTRL_FIELDS if hasattr(x0, n)]
+    names = [f.name for f in fields(x0) if f.name not in ("last_thrust", "ticks")
+             and isinstance(getattr(x0, f.name), float)]
     base = np.array([float(getattr(x0, n)) for n in names])
 
     def f(x: np.ndarray, y: np.ndarray, r: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -168,17 +174,43 @@ def linearize_controller(controller: Any, dt: float, eps: float = 1e-6) -> Linea
         rp[j] += eps; rm[j] -= eps
         (a1, c1), (a2, c2) = f(base, y0, rp), f(base, y0, rm)
         Br[:, j] = (a1 - a2) / (2 * eps); Dr[:, j] = (c1 - c2) / (2 * eps)
-    # drop inert states: row = identity, no input, no output, no effect on others
-    keep = []
-    for j in range(nx):
-        inert = (abs(A[j, j] - 1.0) < 1e-12 and np.allclose(np.delete(A[j], j), 0.0)
-                 and np.allclose(B[j], 0.0) and np.allclose(C[:, j], 0.0) and np.allclose(Br[j], 0.0)
-                 and np.allclose(np.delete(A[:, j], j), 0.0))
-        if not inert:
-            keep.append(j)
-    k = np.array(keep, dtype=int)
-    return LinearController(A[np.ix_(k, k)], B[k], C[:, k], D, tuple(names[i] for i in k), dt,
-                            Br[k], Dr)
+    A, B, C, Br, kept = _observable_part(A, B, C, Br)
+    states = tuple(names[i] for i in kept) if kept is not None else tuple(
+        f"z{i}" for i in range(A.shape[0]))
+    dropped = () if kept is None or len(kept) == nx else tuple(
+        n for i, n in enumerate(names) if i not in kept)
+    return LinearController(A, B, C, D, states, dt, Br, Dr, dropped)
+
+
+def _observable_part(A: np.ndarray, B: np.ndarray, C: np.ndarray, Br: np.ndarray,
+                     tol: float = 1e-9) -> tuple[np.ndarray, ...]:
+    """Drop the controller states that can never reach the command: the unobservable subspace
+    of (A, C), the largest A-invariant subspace in ker C (N_0 = ker C, N_k+1 = {x in N_k :
+    A x in N_k}; written by hand, robust where the observability matrix of A ~ I is not).
+    In the new coordinates x_o = Q' x the rest is exact: Q' A N = 0, C N = 0. Returns the
+    reduced (A, B, C, Br) and the kept state indices when the reduction only drops states
+    (axis-aligned), else None."""
+    n = A.shape[0]
+    _, s, vt = np.linalg.svd(C)
+    rank = int(np.sum(s > tol * max(1.0, s[0] if s.size else 1.0)))
+    N = vt[rank:].T  # basis of ker C
+    while N.shape[1] > 0:
+        R = A @ N - N @ (N.T @ A @ N)
+        _, s2, vt2 = np.linalg.svd(R)
+        r2 = int(np.sum(s2 > tol * max(1.0, np.max(np.abs(A)))))
+        if r2 == 0:
+            break
+        N = N @ vt2[r2:].T
+    if N.shape[1] == 0:
+        return A, B, C, Br, tuple(range(n))
+    # axis-aligned: every unobservable direction is a set of whole states
+    support = np.nonzero(np.max(np.abs(N), axis=1) > 1e-6)[0]
+    if len(support) == N.shape[1]:
+        keep = np.array([i for i in range(n) if i not in set(support)], dtype=int)
+        return A[np.ix_(keep, keep)], B[keep], C[:, keep], Br[keep], tuple(int(i) for i in keep)
+    u, _s, _vt = np.linalg.svd(N, full_matrices=True)
+    Q = u[:, N.shape[1]:]  # orthonormal complement: the observable coordinates
+    return Q.T @ A @ Q, Q.T @ B, C @ Q, Q.T @ Br, None
 
 
 def _cmd(c: Any, i: int) -> float:
@@ -555,13 +587,16 @@ def analyze_nominal(
     rate_hz: float | None = None,
     omega: np.ndarray | None = None,
     channels: tuple[str, ...] = tuple(CHANNELS),
+    rates_stage: str | None = None,
 ) -> tuple[Nominal, ClosedLoop]:
     """Item 1: the nominal linear closed loop of ``config``'s controller inverting ``model`` and
     flying ``plant`` (default ``model``), its poles and loop-at-a-time margins."""
     stage = output or config.output
     hz = float(rate_hz or config.rate_hz)
     dt = 1.0 / hz
-    ctrl = linearize_controller(make_controller(config, model, stage), dt)
+    if getattr(config, "law", "ndi") == "baseline":
+        stage = "rates"
+    ctrl = linearize_controller(make_controller(config, model, stage, rates_stage), dt)
     spec = plant_spec(plant or model, stage)
     cl = closed_loop(build_plant(spec, dt), ctrl)
     poles = cl.poles

@@ -109,12 +109,15 @@ def monte_carlo(
     step_samples: int = 100,
     step_horizon_s: float = 4.0,
     chunk: int = 50,
+    rates_stage: str | None = None,
 ) -> MonteCarloResult:
     """Monte Carlo of the linear closed loop over ``samples`` plants drawn from ``plant``."""
     stage = output or config.output
     dt = 1.0 / float(rate_hz or config.rate_hz)
     pl = plant or model
-    ctrl = linearize_controller(make_controller(config, model, stage), dt)
+    if getattr(config, "law", "ndi") == "baseline":
+        stage = "rates"
+    ctrl = linearize_controller(make_controller(config, model, stage, rates_stage), dt)
     nominal = plant_spec(pl, stage)
     specs = draw_specs(pl, stage, samples, seed)
     chain = delay_chain_length([nominal] + specs, dt)

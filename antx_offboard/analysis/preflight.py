@@ -46,6 +46,7 @@ def preflight(
     rate_hz: float | None = None,
     plant: Model | None = None,
     min_disk_margin: float = 0.1,
+    rates_stage: str | None = None,
 ) -> PreflightResult:
     """Nominal linear analysis of ``controller_config`` inverting ``model`` (flying ``plant``,
     default the same) in output stage ``output`` (default the config's) at ``rate_hz`` (default
@@ -53,7 +54,8 @@ def preflight(
     stage = output or controller_config.output
     hz = float(rate_hz or controller_config.rate_hz)
     w = frequency_grid(1.0 / hz, n=300)
-    nom, _cl = analyze_nominal(model, controller_config, plant, stage, hz, omega=w)
+    nom, _cl = analyze_nominal(model, controller_config, plant, stage, hz, omega=w,
+                               rates_stage=rates_stage)
     if not nom.stable:
         ch = nom.weakest_channel or "?"
         return PreflightResult(
