@@ -187,7 +187,7 @@ def test_preflight_ok_for_thesis_model_and_unstable_for_bad_gains(setup):
     r = preflight(model, cfg.controller, output="torque")
     assert r.ok and r.stable and r.channel == "yaw" and r.disk_margin > 0.3
     gains = dataclasses.replace(cfg.controller.gains,
-                                roll=dataclasses.replace(cfg.controller.gains.roll, kd=-5.0))
+                                roll=dataclasses.replace(cfg.controller.gains.roll, ki=5000.0))
     bad = dataclasses.replace(cfg.controller, gains=gains)
     r2 = preflight(model, bad, output="torque")
     assert not r2.ok and not r2.stable and r2.channel == "roll"
