@@ -73,3 +73,19 @@ def test_inverted_open_loop_pole_moves_by_the_hand_formula(setup):
     assert ol.one_sigma["yaw"]["N_d"] == pytest.approx(-nd.sigma / nd.value * nr.value)
     # yaw is the most uncertain inverted axis of the ANT-X (the thesis's finding)
     assert max(ol.spread, key=lambda a: ol.spread[a]["std"]) == "yaw"
+
+
+def test_structured_graphs_equal_the_generic_factorization(setup):
+    from antx_offboard.analysis.linear import build_plant, delay_chain_length
+    from antx_offboard.analysis.montecarlo import _graphs_structured
+    from antx_offboard.analysis.nugap import graphs, unit_circle_grid
+
+    _cfg, model = setup
+    specs = draw_specs(model, "rates", 4, seed=2)  # rate_loop delays: a delay line of 3-4 slots
+    L = delay_chain_length(specs, 0.004)
+    ps = [build_plant(s, 0.004, L) for s in specs]
+    A = np.stack([p.A for p in ps]); B = np.stack([p.B for p in ps])
+    z = np.exp(1j * unit_circle_grid(0.004, 120) * 0.004)
+    g1 = graphs(A, B, ps[0].C, z)
+    g2 = _graphs_structured(A, B, ps[0].C, z, ps[0].n_airframe, L)
+    np.testing.assert_allclose(g2, g1, atol=1e-10)

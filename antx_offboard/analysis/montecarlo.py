@@ -31,7 +31,7 @@ from .linear import (
     make_controller,
     plant_spec,
 )
-from .nugap import b_margin, graphs, unit_circle_grid, winding_ok
+from .nugap import b_margin, dare, graphs, unit_circle_grid, winding_ok
 
 __all__ = ["MonteCarloResult", "OpenLoopUncertainty", "draw_specs", "inverted_open_loop",
            "monte_carlo"]
@@ -149,7 +149,7 @@ def monte_carlo(
     G0h = np.conj(np.swapaxes(G0, -1, -2))
     for lo in range(0, samples, chunk):
         hi = min(samples, lo + chunk)
-        G = graphs(Ap[lo:hi], Bp[lo:hi], Cp, z)  # (c, nw, 13, 4)
+        G = _graphs_structured(Ap[lo:hi], Bp[lo:hi], Cp, z, P0.n_airframe, chain)
         if with_nugap:
             KK = G0h[None] @ G
             smin = np.clip(np.linalg.svd(KK, compute_uv=False)[..., -1], 0.0, 1.0)
@@ -162,6 +162,43 @@ def monte_carlo(
                    step_horizon_s, dt)
     return MonteCarloResult(samples, seed, dt, stable, rho, zeta, poles, nom_poles, dm, pm, gap,
                             b_pc, nominal_stable, steps)
+
+
+def _graphs_structured(A: np.ndarray, B: np.ndarray, C: np.ndarray, z: np.ndarray, nc: int,
+                       L: int) -> np.ndarray:
+    """``nugap.graphs`` for plants built by ``build_plant`` (continuous part of ``nc`` states,
+    then a delay line of ``L`` slots per input), without solving the delay line: its states are
+    z^-j times the command. With T = F (zI - A)^-1 B: M = (I - T)^-1 R^-1/2, N = P M
+    (the identity (zI - A - BF)^-1 B = (zI - A)^-1 B (I - T)^-1). The point z = 1 (integrators)
+    goes through the full solve. Same result as ``graphs`` (a test checks it), a fraction of the
+    cost when the delay line is long."""
+    S, n, m = B.shape
+    X = dare(A, B, C.T @ C)
+    Bt = np.swapaxes(B, 1, 2)
+    R = np.eye(m) + Bt @ X @ B
+    F = -np.linalg.solve(R, Bt @ X @ A)
+    wv, V = np.linalg.eigh(R)
+    Rm12 = (V * wv[:, None, :] ** -0.5) @ np.swapaxes(V, 1, 2)
+    Ad, BdE = A[:, :nc, :nc], A[:, :nc, nc:]
+    Z = np.asarray(z, complex)
+    rest = np.abs(Z - 1.0) > 1e-12
+    Zr = Z[rest]
+    nw = len(Zr)
+    # delay-line states per unit command: slot j (1..L) of input i holds z^-j
+    Xch = np.zeros((nw, n - nc, m), complex)
+    for i in range(m):
+        for j in range(L):
+            Xch[:, i * L + j, i] = Zr ** -(j + 1)
+    rhs = BdE[:, None] @ Xch[None]  # (S, nw, nc, m)
+    Xc = np.linalg.solve(Zr[None, :, None, None] * np.eye(nc) - Ad[:, None], rhs)
+    T = F[:, None, :, :nc] @ Xc + F[:, None, :, nc:] @ Xch[None]
+    Minv = np.linalg.solve(np.eye(m) - T, np.broadcast_to(Rm12[:, None], T.shape).astype(complex))
+    P = C[None, None, :, :nc] @ Xc
+    out = np.empty((S, len(Z), C.shape[0] + m, m), complex)
+    out[:, rest] = np.concatenate([P @ Minv, Minv], axis=2)
+    if np.any(~rest):
+        out[:, ~rest] = graphs(A, B, C, Z[~rest])
+    return out
 
 
 def _plant_of(G: np.ndarray, p: int) -> np.ndarray:
