@@ -154,13 +154,15 @@ def test_disk_margin_matches_python_control(setup):
     w = np.logspace(-2, np.log10(780.0), 800)
     L = loop_at(cl, "roll")
     mine = margins_of(L, "roll", w)
+    L = L.to_control()
     dm, dgm_db, dpm = control.disk_margins(L, w, skew=0.0)
     assert mine.disk_margin == pytest.approx(float(dm), rel=1e-6)
     assert 20 * np.log10(mine.disk_gain_margin) == pytest.approx(float(dgm_db), rel=1e-6)
     assert mine.disk_phase_margin_deg == pytest.approx(float(dpm), rel=1e-6)
     gm, pm, _sm, _wpc, wgc, _wms = control.stability_margins(control.frd(L, w))
-    assert mine.phase_margin_deg == pytest.approx(pm)
-    assert mine.delay_margin_s == pytest.approx(np.radians(pm) / wgc)
+    assert mine.phase_margin_deg == pytest.approx(pm, rel=1e-3)
+    assert mine.gain_margin == pytest.approx(gm, rel=1e-3)
+    assert mine.delay_margin_s == pytest.approx(np.radians(pm) / wgc, rel=2e-3)
 
 
 def test_loop_cut_at_roll_input_matches_hand_loop_gain(setup):
@@ -178,7 +180,7 @@ def test_loop_cut_at_roll_input_matches_hand_loop_gain(setup):
     Ld = loop_at(cl, "roll")
     for w in (5.0, 18.0, 40.0):
         h = complex(Lh(1j * w))  # the cut is at the command, before the actuator lag
-        dd = complex(np.ravel(Ld(np.exp(1j * w / 2000.0)))[0])
+        dd = complex(Ld.response(np.array([w]))[0])
         assert abs(dd - h) <= 0.03 * abs(h), (w, dd, h)
 
 

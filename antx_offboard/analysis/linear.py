@@ -350,6 +350,8 @@ class DiscretePlant:
     C: np.ndarray
     dt: float
     n_airframe: int  # number of continuous-part states (they come first)
+    Bd: np.ndarray | None = None  # ZOH input matrix of the continuous part (applied inputs)
+    E: np.ndarray | None = None   # applied inputs = E @ delay-line states
 
 
 def build_plant(spec: PlantSpec, dt: float, chain: int | None = None) -> DiscretePlant:
@@ -384,7 +386,7 @@ def build_plant(spec: PlantSpec, dt: float, chain: int | None = None) -> Discret
     C = np.zeros((9, nc + ns))
     for r, s in enumerate(_MEAS_OF_STATE):
         C[r, s] = 1.0
-    return DiscretePlant(A, B, C, dt, nc)
+    return DiscretePlant(A, B, C, dt, nc, Bd, E)
 
 
 def _slots(total: float) -> int:
@@ -432,10 +434,33 @@ def _acl(Ap: np.ndarray, Bp: np.ndarray, Cp: np.ndarray, k: LinearController) ->
     return A
 
 
-def loop_at(cl: ClosedLoop, channel: str) -> Any:
-    """Loop transfer L (discrete ``control.StateSpace``) with the loop cut at ``channel``."""
-    import control
+@dataclass(frozen=True)
+class LoopSS:
+    """A discrete SISO loop transfer L = C (zI - A)^-1 B + D, sample time ``dt``."""
 
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    dt: float
+
+    def response(self, omega: np.ndarray) -> np.ndarray:
+        """L(e^(j w dt)) for w [rad/s]."""
+        z = np.exp(1j * np.asarray(omega, float) * self.dt)
+        n = self.A.shape[0]
+        X = np.linalg.solve(z[:, None, None] * np.eye(n) - self.A,
+                            np.broadcast_to(self.B, (len(z),) + self.B.shape))
+        return (self.C @ X)[:, 0, 0] + self.D[0, 0]
+
+    def to_control(self) -> Any:
+        """As a ``control.StateSpace`` (python-control imported only here: it costs seconds)."""
+        import control
+
+        return control.ss(self.A, self.B, self.C, self.D, self.dt)
+
+
+def loop_at(cl: ClosedLoop, channel: str) -> LoopSS:
+    """Loop transfer L with the loop cut at ``channel`` (closes as 1 + L)."""
     where, i = CHANNELS[channel]
     p, k = cl.plant, cl.ctrl
     n, nk = p.A.shape[0], k.A.shape[0]
@@ -452,7 +477,7 @@ def loop_at(cl: ClosedLoop, channel: str) -> Any:
         Bw = np.concatenate([p.B @ k.D[:, i], k.B[:, i]])[:, None]
         Cz = np.concatenate([p.C[i], np.zeros(nk)])[None, :]
         Dz = np.zeros((1, 1))
-    return control.ss(A, Bw, -Cz, -Dz, p.dt)
+    return LoopSS(A, Bw, -Cz, -Dz, p.dt)
 
 
 def damping(z: np.ndarray, dt: float) -> np.ndarray:
@@ -498,26 +523,43 @@ def _finite(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
 
 
-def margins_of(L: Any, channel: str, omega: np.ndarray) -> ChannelMargins:
-    """Margins of the loop ``L`` on the grid ``omega`` [rad/s].
+def margins_of(L: LoopSS, channel: str, omega: np.ndarray) -> ChannelMargins:
+    """Margins of the loop ``L`` on the grid ``omega`` [rad/s], from its frequency response.
 
-    Gain/phase margins: ``control.stability_margins`` on the frequency response (the FRD
-    method: the polynomial one is ill-conditioned at this order). Disk margin (skew 0):
-    alpha = 1 / max |S - 1/2|, S = 1/(1 + L), the definition ``control.disk_margins`` uses
-    (it is computed from the same response here; a test checks it against control's).
+    Written by hand (python-control's stability_margins and disk_margins give the same numbers,
+    a test checks it, but importing python-control costs seconds, too slow for ``fly``'s
+    pre-flight check). Gain margin: at the phase crossovers (Im L = 0, Re L < 0, linear
+    interpolation), the one closest to 0 dB; phase margin: at the gain crossovers (|L| = 1,
+    interpolated in log |L|), the smallest; delay margin PM / w_gc; disk margin (skew 0):
+    alpha = 1 / max |S - 1/2|, S = 1/(1 + L).
     """
-    import control
-
-    resp = control.frd(L, omega)
-    gm, pm, _sm, wpc, wgc, _wms = control.stability_margins(resp)
-    gm = float(gm) if gm is not None and np.isfinite(gm) else math.inf
-    pm = float(pm) if pm is not None and np.isfinite(pm) else math.inf
-    wgc = float(wgc) if wgc is not None and np.isfinite(wgc) else math.nan
-    wpc = float(wpc) if wpc is not None and np.isfinite(wpc) else math.nan
+    w = np.asarray(omega, float)
+    Lw = L.response(w)
+    mag = np.abs(Lw)
+    gm, wpc = math.inf, math.nan
+    im, re = Lw.imag, Lw.real
+    for k in np.nonzero(im[:-1] * im[1:] <= 0.0)[0]:
+        t = im[k] / (im[k] - im[k + 1]) if im[k] != im[k + 1] else 0.0
+        x = re[k] + t * (re[k + 1] - re[k])
+        if x < 0.0:
+            g = 1.0 / -x
+            if abs(math.log(g)) < abs(math.log(gm)) if math.isfinite(gm) else True:
+                gm, wpc = g, w[k] + t * (w[k + 1] - w[k])
+    pm, wgc = math.inf, math.nan
+    lm = np.log(np.maximum(mag, 1e-300))
+    for k in np.nonzero(lm[:-1] * lm[1:] <= 0.0)[0]:
+        t = lm[k] / (lm[k] - lm[k + 1]) if lm[k] != lm[k + 1] else 0.0
+        ph0, ph1 = np.angle(Lw[k]), np.angle(Lw[k + 1])
+        d = (ph1 - ph0 + math.pi) % (2 * math.pi) - math.pi
+        ph = math.degrees(ph0 + t * d)
+        p = (ph + 180.0) % 360.0
+        p = p - 360.0 if p > 180.0 else p
+        if abs(p) < abs(pm):
+            pm, wgc = p, w[k] + t * (w[k + 1] - w[k])
     dm = math.inf
     if math.isfinite(pm) and math.isfinite(wgc) and wgc > 0:
         dm = math.radians(pm) / wgc if pm > 0 else 0.0
-    S = 1.0 / (1.0 + np.ravel(resp.fresp[0, 0]))
+    S = 1.0 / (1.0 + Lw)
     alpha = float(1.0 / np.max(np.abs(S - 0.5)))
     dgm, dpm = disk_gain_phase(alpha)
     return ChannelMargins(channel, gm, pm, dm, wgc, wpc, alpha, dgm, dpm)
