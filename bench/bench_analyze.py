@@ -32,9 +32,10 @@ def run(sizes: tuple[int, ...] = (100, 1000, 10000)) -> dict:
     for stage in ("torque", "rates"):
         for n in sizes:
             out[f"mc_nugap_{stage}_{n}_s"] = _t(
-                lambda: monte_carlo(model, cfg, output=stage, samples=n, seed=0))
-        out[f"mu_{stage}_s"] = _t(lambda: loop_mu(model, cfg, output=stage))
-        out[f"analyze_{stage}_1000_s"] = _t(lambda: analyze(model, cfg, output=stage, samples=1000))
+                lambda s=stage, k=n: monte_carlo(model, cfg, output=s, samples=k, seed=0))
+        out[f"mu_{stage}_s"] = _t(lambda s=stage: loop_mu(model, cfg, output=s))
+        out[f"analyze_{stage}_1000_s"] = _t(
+            lambda s=stage: analyze(model, cfg, output=s, samples=1000))
     return out
 
 

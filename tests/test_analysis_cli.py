@@ -55,12 +55,12 @@ def test_unstable_gains_and_no_sigmas_are_results(tmp_path, capsys):
 
 def test_antx_model_ideal_rates_on_sih_is_unstable_and_sih_model_is_stable(tmp_path, capsys):
     sih = str(default_model_path().parent / "sih_quadx.yaml")
-    rc, out = _run(tmp_path, "--rates-stage", "ideal", "--plant", sih, "--samples", "10",
+    rc, _out = _run(tmp_path, "--rates-stage", "ideal", "--plant", sih, "--samples", "10",
                    "--no-plots", "--json")
     assert rc == 0
     r = json.loads(capsys.readouterr().out)
     assert not r["nominal"]["stable"] and r["weakest_channel"] in ("roll", "pitch")
-    rc, out = _run(tmp_path, "--model", sih, "--samples", "10", "--no-plots", "--json")
+    rc, _out = _run(tmp_path, "--model", sih, "--samples", "10", "--no-plots", "--json")
     r = json.loads(capsys.readouterr().out)
     assert r["nominal"]["stable"] and r["monte_carlo"]["fraction_stable"] == 1.0
 

@@ -17,9 +17,9 @@ from antx_offboard.paths import default_model_path
 
 G = 9.80665
 # thesis Tables 1-4 (Y_p excluded, as in the model file)
-TH = dict(X_u=-0.1015, X_q=-0.043954, X_d=6.8626, M_u=3.191, M_q=0.72024, M_d=574.61,
-          Y_v=-0.27567, Y_p=0.0, Y_d=-2.645, L_v=3.7846, L_p=1.1364, L_d=686.6,
-          N_r=-17.981, N_d=257.06, Z_w=-0.615141, Z_d=-23.748)
+TH = {"X_u": -0.1015, "X_q": -0.043954, "X_d": 6.8626, "M_u": 3.191, "M_q": 0.72024, "M_d": 574.61,
+          "Y_v": -0.27567, "Y_p": 0.0, "Y_d": -2.645, "L_v": 3.7846, "L_p": 1.1364, "L_d": 686.6,
+          "N_r": -17.981, "N_d": 257.06, "Z_w": -0.615141, "Z_d": -23.748}
 # Table 5 gains; filters and the yaw-angle gain of configs/default.yaml
 KP_A, KI_A, KD_A = 136.0, 200.0, 20.0
 KP_V, KI_V = 1.8, 1.0
@@ -50,9 +50,9 @@ class _Lin:
 def _horizontal(lateral: bool) -> np.ndarray:
     """Roll (+v) or pitch (+u) axis: NDI attitude PID under the velocity PI, torque stage."""
     if lateral:
-        F, D, R, Kf, Kv, Kr, Kd, Kfd, sg = "Y_v", "L_v", "L_p", "Y_p", None, None, "L_d", "Y_d", 1.0
+        F, D, R, Kf, _Kv, _Kr, Kd, Kfd, sg = "Y_v", "L_v", "L_p", "Y_p", None, None, "L_d", "Y_d", 1.0
     else:
-        F, D, R, Kf, Kv, Kr, Kd, Kfd, sg = "X_u", "M_u", "M_q", "X_q", None, None, "M_d", "X_d", -1.0
+        F, D, R, Kf, _Kv, _Kr, Kd, Kfd, sg = "X_u", "M_u", "M_q", "X_q", None, None, "M_d", "X_d", -1.0
     L = _Lin(["vel", "rate", "ang", "act", "vf", "vr", "vrd", "iv", "af", "afd", "ia"])
     t = TH
     v = L.vec

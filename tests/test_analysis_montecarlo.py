@@ -37,7 +37,7 @@ def test_zero_sigmas_give_identical_stable_samples(setup):
     assert r.fraction_guaranteed == 1.0
     nom, _ = analyze_nominal(m0, cfg, output="torque", channels=())
     np.testing.assert_allclose(np.sort_complex(r.poles[0]), np.sort_complex(nom.poles), atol=1e-9)
-    for ch, v in r.disk_margin.items():
+    for v in r.disk_margin.values():
         np.testing.assert_allclose(v, v[0], rtol=1e-12)
         assert v[0] > 0.3
 

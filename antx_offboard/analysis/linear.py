@@ -42,7 +42,6 @@ from ..config import ControllerConfig
 from ..control.ndi import Controller
 from ..control.types import HoldPoint, Injection, Reference
 from ..model import Model
-from ..model.statespace import complete
 from ..state import VehicleState
 
 __all__ = [
@@ -374,7 +373,7 @@ def build_plant(spec: PlantSpec, dt: float, chain: int | None = None) -> Discret
         Sin[base, i] = 1.0
         for j in range(1, L):
             S[base + j, base + j - 1] = 1.0
-        nfl = int(math.floor(total[i])); f = total[i] - nfl
+        nfl = math.floor(total[i]); f = total[i] - nfl
         E[i, base + nfl - 1] += 1.0 - f
         if f > 1e-12:
             E[i, base + nfl] += f
@@ -392,7 +391,7 @@ def build_plant(spec: PlantSpec, dt: float, chain: int | None = None) -> Discret
 def _slots(total: float) -> int:
     """Delay-line slots for a delay of ``total`` samples (no unused slot: it would be an
     unobservable Jordan block at z = 0)."""
-    n = int(math.floor(total))
+    n = math.floor(total)
     return n + (1 if total - n > 1e-12 else 0)
 
 
@@ -463,7 +462,7 @@ def loop_at(cl: ClosedLoop, channel: str) -> LoopSS:
     """Loop transfer L with the loop cut at ``channel`` (closes as 1 + L)."""
     where, i = CHANNELS[channel]
     p, k = cl.plant, cl.ctrl
-    n, nk = p.A.shape[0], k.A.shape[0]
+    nk = k.A.shape[0]
     if where == "input":
         # cut the command of axis i: w replaces it into the plant, z = what the controller sends
         Bp_cut = p.B.copy(); Bp_cut[:, i] = 0.0

@@ -237,7 +237,7 @@ def _steps(Acl: np.ndarray, Bp: np.ndarray, P0, ctrl, horizon: float, dt: float)
     Br[:, n:] = ctrl.Br
     A0 = _acl(P0.A, P0.B, P0.C, ctrl)
     B0 = np.zeros((A0.shape[0], 4)); B0[:n] = P0.B @ ctrl.Dr; B0[n:] = ctrl.Br
-    k = int(round(horizon / dt))
+    k = round(horizon / dt)
     x = np.zeros((ns, Acl.shape[1], 4)); x0 = np.zeros((A0.shape[0], 4))
     out = np.zeros((k, ns, 4)); nom = np.zeros((k, 4))
     Cp = P0.C

@@ -167,8 +167,8 @@ def nugap(A1, B1, C1, A2, B2, C2, dt: float, n: int = 400) -> float:
 def b_margin(P: np.ndarray, K: np.ndarray, stable: bool) -> tuple[float, np.ndarray]:
     """b(P, C) from frequency responses P (nw, p, m) and C = K (nw, m, p), u = K y.
     ``stable``: the closed loop [P, K] is internally stable (else b = 0)."""
-    nw, p, m = P.shape
-    Ip, Im = np.eye(p), np.eye(m)
+    nw, _p, m = P.shape
+    Im = np.eye(m)
     Sinv = np.linalg.inv(Im - K @ P)  # (nw, m, m)
     left = np.concatenate([P @ Sinv, Sinv], axis=1)  # [P; I](I - CP)^-1  (nw, p+m, m)
     right = np.concatenate([-K, np.broadcast_to(Im, (nw, m, m))], axis=2)  # [-C, I] (m, p+m)

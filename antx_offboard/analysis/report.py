@@ -138,10 +138,10 @@ def to_markdown(a: Analysis, figures: list[str] | None = None) -> str:
              f"Law {st['law']}, {stage} stage at {st['rate_hz']:g} Hz; rate loop: {st['rate_loop']}.",
              ""]
     verdict = "STABLE" if nom.stable else "UNSTABLE"
-    lines += [f"**Nominal loop: {verdict}** (spectral radius {nom.spectral_radius:.4f}, worst "
-              f"damping {nom.worst_damping:.2f}). **Weakest channel: {a.weakest_channel}.**", ""]
-    lines += ["| channel | disk margin | disk GM | disk PM [deg] | GM [dB] | PM [deg] | "
-              "delay margin [ms] | crossover [rad/s] |", "|---|---|---|---|---|---|---|---|"]
+    lines += [(f"**Nominal loop: {verdict}** (spectral radius {nom.spectral_radius:.4f}, worst "
+              f"damping {nom.worst_damping:.2f}). **Weakest channel: {a.weakest_channel}.**"), ""]
+    lines += [("| channel | disk margin | disk GM | disk PM [deg] | GM [dB] | PM [deg] | "
+              "delay margin [ms] | crossover [rad/s] |"), "|---|---|---|---|---|---|---|---|"]
     for c, m in nom.margins.items():
         lines.append(f"| {c} | {m.disk_margin:.2f} | {m.disk_gain_margin:.2f} | "
                      f"{m.disk_phase_margin_deg:.0f} | {m.gain_margin_db:.1f} | "
@@ -150,11 +150,11 @@ def to_markdown(a: Analysis, figures: list[str] | None = None) -> str:
     lines.append("")
     if a.has_sigmas:
         n = j["nu_gap"]
-        lines += [f"Monte Carlo ({mc.samples} plants, seed {mc.seed}): **{mc.fraction_stable:.1%} "
-                  f"stable**, worst damping {j['monte_carlo']['worst_damping']}.", "",
-                  f"nu-gap: max {n['max']:.4f}, median {n['median']:.4f} vs b(P, C) = "
+        lines += [(f"Monte Carlo ({mc.samples} plants, seed {mc.seed}): **{mc.fraction_stable:.1%} "
+                  f"stable**, worst damping {j['monte_carlo']['worst_damping']}."), "",
+                  (f"nu-gap: max {n['max']:.4f}, median {n['median']:.4f} vs b(P, C) = "
                   f"{n['b_pc']:.4f}: {n['fraction_guaranteed']:.1%} of the draws guaranteed "
-                  f"stable by the gap.", ""]
+                  f"stable by the gap."), ""]
     if mu.available:
         lines += [f"mu over the sigma box: peak upper {mu.peak_upper:.4f}, lower "
                   f"{mu.peak_lower:.4f} at {mu.peak_freq_rad_s:.2f} rad/s -> "
