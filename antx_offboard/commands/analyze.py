@@ -144,8 +144,8 @@ def _plots(a: Any, out: Path) -> list[str]:
     mu, mc = a.mu, a.monte_carlo
     if mu.available:
         fig, ax = plt.subplots(figsize=(7, 4))
-        ax.semilogx(mu.omega, mu.upper, label="upper bound (AB13MD)")
-        pos = mu.lower > 0
+        ax.semilogx(mu.omega, mu.upper, label="upper bound (AB13MD at the peaks)")
+        pos = mu.lower > 1e-3 * max(mu.peak_upper, 1e-300)
         ax.semilogx(mu.omega[pos], mu.lower[pos], "o", ms=3, label="lower bound")
         ax.set_xlabel("frequency [rad/s]"); ax.set_ylabel("mu"); ax.grid(True, which="both")
         ax.set_title(f"mu over the sigma box: peak {mu.peak_upper:.3f} at {mu.peak_freq_rad_s:.2f} rad/s")
