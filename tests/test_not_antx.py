@@ -191,3 +191,19 @@ def test_fly_baseline_on_sih_quadx_completes(tmp_path: Path):
     assert log["/vehicle/actuator_outputs"] and len(log["/vehicle/actuator_outputs"][0][2]["outputs"]) == 4
     params = log["/vehicle/params"][0][2]["params"]
     assert params["MPC_THR_HOVER"] == pytest.approx(0.5) and "CA_ROTOR0_PX" in params
+
+
+def test_fly_refuses_the_ndi_when_the_preflight_analysis_finds_it_unstable(tmp_path: Path):
+    # GIVEN gains that make the nominal torque-stage loop unstable (yaw angle P 40 on the
+    # yaw-rate PI: the analysis's spectral radius 1.011)
+    d = yaml.safe_load(Path(default_model_path()).parent.parent.joinpath("default.yaml").read_text())
+    d["controller"]["output"] = "torque"
+    d["controller"]["gains"]["yaw"] = {"kp": 40.0}
+    cfg_path = tmp_path / "bad.yaml"
+    cfg_path.write_text(yaml.safe_dump(d))
+    r = run_fly("--experiment", "doublet_w", "--lockstep", "--no-land", "--config", str(cfg_path), log_dir=tmp_path)
+    # THEN one line naming the channel, exit non-zero, nothing armed or engaged
+    assert r.returncode == 1
+    (line,) = [x for x in r.stderr.splitlines() if x.startswith("antx-offboard: error:")]
+    assert "UNSTABLE (channel yaw" in line and "--controller baseline" in line
+    assert "armed" not in r.stderr and "OFFBOARD engaged" not in r.stderr and "handed back" not in r.stderr

@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the law that flies the experiment (default from config controller.law: ndi); "
                         "take-off and climb always fly under the baseline")
     p.add_argument("--rate", type=float, metavar="HZ", help="control rate [Hz] (default from config: 250)")
+    p.add_argument("--force", action="store_true",
+                   help="fly the NDI even when the pre-flight analysis of the model and gains finds the "
+                        "loop unstable or without margin (the loss-of-control guard stays on)")
     p.add_argument("--takeoff", action=argparse.BooleanOptionalAction, default=None,
                    help="arm and climb under the controller (default: on for the bundled emulator, "
                         "off with --connect: then wait for the operator to have it airborne in POSCTL/LOITER)")
@@ -125,6 +128,7 @@ def _run(args: argparse.Namespace) -> int:
         emulator_args=tuple(emulator_args),
         command_line=" ".join(["antx-offboard", *sys.argv[1:]]),
         law=args.controller or cfg.controller.law,
+        force=args.force,
         # the antx vehicle flies a model as its truth; sih_quadx is physics (no --model)
         emulator_model=None if args.vehicle == "sih_quadx" else str(args.truth or args.model or default_model_path()),
     )

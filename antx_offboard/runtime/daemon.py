@@ -105,6 +105,7 @@ class FlyOptions:
     display: bool = True
     law: str = "ndi"                 # the law that flies the experiment: ndi | baseline
     emulator_model: str | None = None  # bundled emulator, antx vehicle: its truth (model YAML)
+    force: bool = False                # fly the NDI although the pre-flight analysis refuses it
 
 
 @dataclass
@@ -598,10 +599,12 @@ class Daemon:
         self.handed_back = True
         if d.law is None:
             self.streaming = False
-        if self.link is not None:
+        if self.link is not None and (self.engaged or self.pending_mode == px4_mode.OFFBOARD):
             asyncio.get_running_loop().create_task(self._handback(confirm=d.law is not None))
         else:
+            # never engaged: the vehicle is not ours, nothing to hand back (its mode is untouched)
             self.streaming = False
+            self.handback_done.set()
         self.flight_over.set()
         self._notify()
 
@@ -810,7 +813,10 @@ class Daemon:
         self.ground_z = vs.z_m if on_ground else vs.z_m + max(0.0, -(vs.z_m - self._ground_guess()))
         alt = self.opts.altitude_m if self.opts.takeoff else -(vs.z_m - self.ground_z)
         self.sup.set_hold(HoldPoint(vs.x_m, vs.y_m, self.ground_z - alt if self.opts.takeoff else vs.z_m, vs.yaw_rad))
-        self._build_laws()
+        # the rates-stage design and the pre-flight analysis take 0.1-0.5 s: off the loop
+        await asyncio.to_thread(self._build_laws)
+        if self.opts.law == Law.NDI:
+            await self._preflight_analysis()
         # stream (idle on the ground, the baseline holding in the air), then OFFBOARD
         self.streaming = True
         t0 = self.now()
@@ -831,6 +837,23 @@ class Daemon:
             self.terminal.event(f"armed, climbing to {alt:.1f} m")
         # from here the supervisor flies the flight (climb, experiment, hold, hand-back)
         await self.flight_over.wait()
+
+    async def _preflight_analysis(self) -> None:
+        """Before the NDI may take over: the nominal linear loop of the loaded model and gains
+        (analysis.preflight) must be stable with positive margins. Otherwise refuse, in one
+        line naming the channel and margin (``--force`` flies it anyway, guard on)."""
+        from ..analysis import preflight
+
+        cfg = self.cfg
+        res = await asyncio.to_thread(preflight, self.opts.model, cfg.controller, cfg.controller.output,
+                                      cfg.controller.rate_hz)
+        if res.ok:
+            self.terminal.event(f"pre-flight analysis: {res.message}")
+            return
+        if self.opts.force:
+            self.terminal.event(f"{res.message} (--force: flying the NDI anyway, the guard is on)")
+            return
+        raise PreflightRefused(res.message)
 
     def _build_laws(self) -> None:
         cfg = self.cfg
@@ -1040,6 +1063,12 @@ class Daemon:
         if error is not None and not self.engaged:
             raise error
         return summary
+
+
+class PreflightRefused(AntxError):
+    """The pre-flight analysis refuses the NDI (one line; nothing was armed)."""
+
+    exit_code = 1
 
 
 class _Interrupted(Exception):
