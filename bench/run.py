@@ -988,6 +988,10 @@ def table(res: dict) -> str:
     for k, v in (res.get("safety") or {}).items():
         if isinstance(v, float):
             L.append(f"| safety {k} | {v:.2f} |")
+    for key in ("bench_ident", "bench_analyze", "bench_campaign"):
+        row = res.get(key)
+        if isinstance(row, dict) and row:
+            L.append(f"| {key[6:]} | " + json.dumps(_clean(row), separators=(", ", ": "))[:600] + " |")
     rt = res.get("realtime") or {}
     for row in rt.get("fly") or []:
         L.append(f"| real-time deadlines, fly doublet_w at {row['target_hz']} Hz (< 1 % misses, rate within 3 %) | "
@@ -1060,7 +1064,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="real-time flight for the memory row [s] (default 60; --full: 600)")
     p.add_argument("--full", action="store_true", help="the issue's full runs: 10-minute memory flight")
     p.add_argument("--skip", default="", help="comma list of sections to skip: control,closed_loop,mavsdk,"
-                                              "mavsdk_grpc,emulator,realtime,long_sweep,flightlog,post_flight,long_flight")
+                                              "mavsdk_grpc,emulator,realtime,ident,analyze,campaign,long_sweep,flightlog,post_flight,long_flight")
     p.add_argument("--quiet-wait", type=float, default=30.0, metavar="S",
                    help="before each real-time run, wait up to S s for the rest of the machine to be idle "
                         "(< 25 %% of a core; default 30, 0 = don't wait)")
@@ -1121,6 +1125,10 @@ def main(argv: list[str] | None = None) -> int:
     res["emulator"] = section("emulator", lambda: _module_row("bench_emulator"))
     # the real-time deadline checks that used to be tests (bench/bench_realtime.py)
     res["realtime"] = section("realtime", lambda: _module_row("bench_realtime"))
+    # identification time vs log length, analysis time vs samples, closed-loop campaigns
+    for key in ("ident", "analyze", "campaign"):
+        if (BENCH / f"bench_{key}.py").exists():
+            res[f"bench_{key}"] = section(key, lambda key=key: _module_row(f"bench_{key}"))
     ls = section("long_sweep", lockstep_long_sweep)
     res["long_sweep_lockstep"] = {k: v for k, v in ls.items() if not k.startswith("_")}
     res["flightlog"] = section("flightlog", lambda: _flightlog_row(10.0 if args.full else 2.0))

@@ -97,3 +97,18 @@ def test_ndi_on_the_identified_model_flies_the_doublets(identified, tmp_path):
         assert m["overshoot_pct"] < 10.0, (e, m)
         # identified on this vehicle: no "model probably not this vehicle" warning
         assert "probably not this vehicle" not in s["_stderr"]
+
+
+def test_the_identified_model_loads_unchanged_in_emulate_and_analyze(identified):
+    from e2e import Emulator, free_udp_port
+
+    model_path, _ = identified
+    p = subprocess.run([sys.executable, "-m", "antx_offboard", "analyze", "--model", str(model_path),
+                        "--samples", "20", "--json", "--no-plots"],
+                       capture_output=True, text=True, env=ENV, timeout=300, stdin=subprocess.DEVNULL)
+    assert p.returncode == 0, p.stderr[-2000:]
+    rep = json.loads(p.stdout)
+    assert rep["nominal"]["stable"] is True and rep["monte_carlo"]["samples"] == 20
+    # the antx vehicle of the emulator flies it as its truth: it starts and reports ready
+    emu = Emulator(free_udp_port(), free_udp_port(), ("--lockstep", "--model", str(model_path))).start()
+    emu.stop()
