@@ -116,7 +116,14 @@ def flight_events(seconds: float = SETTLE_S + EXCITE_S + RECOVER_S + 1.0, rate_h
             "t_s": t, "x_m": 0.01 * k * dt, "y_m": 0.0, "z_m": -2.5 + 0.001 * noise[k, 0],
             "vx_m_s": u * cy, "vy_m_s": u * sy, "vz_m_s": w,
             "u_m_s": u, "v_m_s": 0.0, "w_m_s": w}, rx_ns, pub_ns)
+        if k == 0:
+            yield ("msg", "/vehicle/params", {
+                "t_s": t, "params": {"MPC_THR_HOVER": 0.41, "CA_ROTOR_COUNT": 4.0, "CA_ROTOR0_PX": 1.0}},
+                rx_ns, pub_ns)
         if k % 25 == 0:
+            yield ("msg", "/vehicle/actuator_outputs", {
+                "t_s": t, "time_usec": int(t * 1e6), "active": 4, "outputs": [0.41, 0.41, 0.41, 0.41]},
+                rx_ns, pub_ns)
             yield ("msg", "/vehicle/status", {
                 "t_s": t, "armed": True, "custom_mode": 6 << 16, "mode": "OFFBOARD",
                 "system_status": 4, "battery_pct": round(battery, 3), "landed_state": 2},

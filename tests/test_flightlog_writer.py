@@ -61,7 +61,8 @@ def test_every_topic_has_a_foxglove_readable_json_schema():
     expected = {
         "/vehicle/attitude", "/vehicle/local_position", "/vehicle/status", "/reference",
         "/controller", "/command", "/excitation", "/experiment/phase", "/safety/event",
-        "/stats/loop", "/stats/link", "/flight/summary", "/mavlink/rx", "/mavlink/tx"}
+        "/stats/loop", "/stats/link", "/flight/summary", "/mavlink/rx", "/mavlink/tx",
+        "/vehicle/params", "/vehicle/actuator_outputs"}
     assert set(SCHEMAS) == expected
     for topic, s in SCHEMAS.items():
         doc = json.loads(s.data)  # stored bytes are the schema, valid JSON
