@@ -176,6 +176,11 @@ def test_fly_doublet_u_on_sih_quadx_with_the_antx_model(tmp_path: Path, variant)
         args += ["--config", str(cfg_path)]
     r = run_fly(*args, log_dir=tmp_path)
     assert r.summary.get("outcome") in ("completed", "unstable"), (r.summary, r.stderr[-2000:])
+    # warned before take-off: the ANT-X model is probably not this vehicle (hover 0.50 vs 0.41)
+    lines = r.stderr.splitlines()
+    (warn,) = [x for x in lines if "model probably not this vehicle" in x]
+    assert "MPC_THR_HOVER is 0.50" in warn and "g/|Z_d| = 0.41" in warn
+    assert lines.index(warn) < next(i for i, x in enumerate(lines) if "armed" in x)
     _check_never_limit_cycles(r, read_log(r.summary["log"]))
     if r.summary["outcome"] == "unstable":
         assert r.returncode == 1 and "loss of control" in r.stderr
