@@ -1,5 +1,7 @@
 """``antx-offboard analyze``: robust stability of the loop (thesis section 5) as a report.
 
+``antx-offboard analyze campaign ...``: nonlinear closed-loop campaigns (analyze_campaign.py).
+
 The shell: reads the model/plant/config files, runs ``analysis.analyze`` (pure), writes
 report.json, report.md and PNG figures to ``--out``, prints the summary (or the JSON).
 """
@@ -65,6 +67,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--json", action="store_true", help="print the JSON report on stdout")
     p.add_argument("--no-plots", action="store_true", dest="no_plots", help="skip the PNG figures")
     p.set_defaults(func=_run)
+    # `analyze campaign ...`: an optional sub-command; without it `analyze [options]` is the
+    # linear analysis above, unchanged (the sub-command's func overrides _run when present)
+    from . import analyze_campaign
+
+    sub = p.add_subparsers(dest="analyze_command", metavar="campaign", title="sub-commands")
+    analyze_campaign.add_parser(sub)
 
 
 def _run(args: argparse.Namespace) -> int:
