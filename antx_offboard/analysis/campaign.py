@@ -25,17 +25,18 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
 from ..config import Config
 from ..model import Model
 
-__all__ = ["CampaignCase", "VEHICLES", "campaign_cases", "run_case", "summarize"]
+__all__ = ["VEHICLES", "CampaignCase", "campaign_cases", "run_case", "summarize"]
 
 VEHICLES = ("antx", "sih_quadx")
 
@@ -236,8 +237,8 @@ def to_markdown(summary: dict[str, dict[str, Any]], setup: dict[str, Any]) -> st
     """The Markdown summary of a campaign: setup line, then one table row per experiment."""
     lines = ["# Closed-loop campaign", "",
              ", ".join(f"{k}: {v}" for k, v in setup.items()), "",
-             "| experiment | runs | completed | outcomes | worst tilt [deg] | loss of control "
-             "| overshoot p50/p95 [%] | rms error p50/p95 |",
+             ("| experiment | runs | completed | outcomes | worst tilt [deg] | loss of control "
+             "| overshoot p50/p95 [%] | rms error p50/p95 |"),
              "|---|---|---|---|---|---|---|---|"]
 
     def f(v: float | None, nd: int = 2) -> str:

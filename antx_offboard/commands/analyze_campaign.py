@@ -19,8 +19,9 @@ import os
 import socket
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from ..errors import UsageError
 
@@ -132,9 +133,12 @@ def _run_local(cases: Sequence[Any], config: Any, model: Any, workers: int,
 def check_scheduler(address: str) -> None:
     """One-line UsageError for a malformed or unreachable scheduler address (before a Client)."""
     from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.comm.registry import backends
 
     try:
         scheme, loc = parse_address(address, strict=True)
+        if scheme not in backends:
+            raise ValueError(f"unknown scheme {scheme!r}, known: {', '.join(sorted(backends))}")
         if scheme in ("tcp", "tls"):
             host, port = parse_host_port(loc)
     except (ValueError, TypeError) as exc:
