@@ -209,3 +209,11 @@ def test_sih_quadx_cases_draw_the_quadx_physics(cfg):
     assert r["vehicle"] == "sih_quadx" and r["outcome"] == ref.outcome.value
     assert r["max_tilt_deg"] == pytest.approx(ref.max_tilt_deg, abs=0)
     assert replace(case, sigma_scale=0.0) != case
+
+
+def test_a_flight_that_raises_is_an_error_result_not_a_crash(cfg, model):
+    (case,) = campaign_cases(["no_such_experiment"], samples=1)
+    r = run_case(case, cfg, model)
+    assert r["outcome"] == "error" and "no_such_experiment" in r["error"]
+    s = summarize([r])["no_such_experiment"]
+    assert s["errors"] == 1 and s["fraction_completed"] == 0.0 and s["worst_max_tilt_deg"] is None
