@@ -118,7 +118,7 @@ def flight_events(seconds: float = SETTLE_S + EXCITE_S + RECOVER_S + 1.0, rate_h
             "u_m_s": u, "v_m_s": 0.0, "w_m_s": w}, rx_ns, pub_ns)
         if k == 0:
             yield ("msg", "/vehicle/params", {
-                "t_s": t, "params": {"MPC_THR_HOVER": 0.41, "CA_ROTOR_COUNT": 4.0, "CA_ROTOR0_PX": 1.0}},
+                "t_s": t, "params": {"MPC_THR_HOVER": 0.41, "MC_ROLLRATE_P": 0.15}},
                 rx_ns, pub_ns)
         if k % 25 == 0:
             yield ("msg", "/vehicle/actuator_outputs", {

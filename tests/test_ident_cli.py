@@ -115,7 +115,8 @@ def _errors(capsys, argv: list[str]) -> str:
 
 
 def test_rates_stage_log_without_actuator_outputs_is_a_one_line_error(tmp_path, capsys):
-    p = _write(tmp_path / "rates.mcap", flight_events(raw=False), METADATA)
+    events = [e for e in flight_events(raw=False) if e[1] != "/vehicle/actuator_outputs"]
+    p = _write(tmp_path / "rates.mcap", events, METADATA)
     line = _errors(capsys, [str(p)])
     assert "rates-stage log without /vehicle/actuator_outputs" in line and str(p) in line
 
