@@ -202,7 +202,16 @@ def read_ident_data(path: str | os.PathLike[str], axes: Sequence[str] | None = N
             rate_hz = 250.0
         cmd = tables[COMMAND]
         stage_col = cmd.get("output")
-        stage = str(stage_col[0]) if stage_col is not None and len(stage_col) else "rates"
+        stage = "rates"
+        if stage_col is not None and len(stage_col):
+            # the stage the experiment's law flew (take-off and climb fly the baseline, rates)
+            law_col = cmd.get("law")
+            law = flight.get("law")
+            flown: list[str] = []
+            if law_col is not None and law:
+                flown = [str(st) for st, lw in zip(stage_col, law_col) if str(lw) == law]
+            flown = flown or [str(st) for st in stage_col]
+            stage = max(set(flown), key=flown.count)
         experiment = str(experiment_record(metadata).get("name") or "")
         excited = _excited(tables, metadata)
         out = LogIdentData(p, experiment, stage, excited, rate_hz)
