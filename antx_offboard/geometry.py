@@ -1,0 +1,206 @@
+"""Rotation maths, once: quaternions, ZYX Euler angles, DCMs, NED <-> body, angle wrapping.
+
+Conventions (DESIGN.md): NED world frame, FRD body frame, ZYX Euler angles (roll phi, pitch
+theta, yaw psi), Hamilton unit quaternions ``(w, x, y, z)`` rotating body -> NED, as PX4's
+``matrix::Quatf``. ``R`` is the body-to-NED DCM: ``v_ned = R v_body``.
+
+Pure and scalar on purpose: the control loop and the simulator call these per tick on plain
+floats, where numpy's per-call overhead (or ``scipy.spatial.transform.Rotation``'s) costs more
+than the arithmetic. ``tests/test_geometry.py`` checks every function against scipy's Rotation.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = [
+    "Quat",
+    "Vec3",
+    "body_to_ned",
+    "cross",
+    "dot",
+    "euler_to_dcm",
+    "euler_to_quat",
+    "gravity_body",
+    "ned_to_body",
+    "norm",
+    "qcanon",
+    "qconj",
+    "qmul",
+    "quat_between",
+    "quat_body_z",
+    "quat_derivative",
+    "quat_rotate",
+    "quat_rotate_inv",
+    "quat_to_dcm",
+    "quat_to_euler",
+    "unit",
+    "wrap_pi",
+]
+
+Quat = tuple[float, float, float, float]
+Vec3 = tuple[float, float, float]
+
+
+# --------------------------------------------------------------------------- angles and vectors
+
+def wrap_pi(a: float) -> float:
+    """Wrap an angle to [-pi, pi) [rad]."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def cross(a: Vec3, b: Vec3) -> Vec3:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def dot(a: Vec3, b: Vec3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def norm(a: Vec3) -> float:
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+def unit(a: Vec3, fallback: Vec3 = (0.0, 0.0, 1.0)) -> Vec3:
+    """``a / |a|``; ``fallback`` for a (near) zero vector."""
+    n = norm(a)
+    return (a[0] / n, a[1] / n, a[2] / n) if n > 1e-12 else fallback
+
+
+# --------------------------------------------------------------------------- Euler angles
+
+def euler_to_quat(roll: float, pitch: float, yaw: float) -> Quat:
+    """ZYX (roll, pitch, yaw) [rad] -> unit quaternion (w, x, y, z), body -> NED."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+def quat_to_euler(w: float, x: float, y: float, z: float) -> Vec3:
+    """Unit quaternion (body -> NED) -> ZYX (roll, pitch, yaw) [rad]; pitch clamped at +-90 deg."""
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def euler_to_dcm(roll: float, pitch: float, yaw: float) -> tuple[Vec3, Vec3, Vec3]:
+    """Body-to-NED rotation matrix R (``v_ned = R v_body``), rows as tuples."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return (
+        (cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy),
+        (cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy),
+        (-sp, sr * cp, cr * cp),
+    )
+
+
+def ned_to_body(roll: float, pitch: float, yaw: float, n: float, e: float, d: float) -> Vec3:
+    """``R^T (n, e, d)``: a NED vector in the body frame of attitude (roll, pitch, yaw)."""
+    R = euler_to_dcm(roll, pitch, yaw)
+    return (
+        R[0][0] * n + R[1][0] * e + R[2][0] * d,
+        R[0][1] * n + R[1][1] * e + R[2][1] * d,
+        R[0][2] * n + R[1][2] * e + R[2][2] * d,
+    )
+
+
+def body_to_ned(roll: float, pitch: float, yaw: float, u: float, v: float, w: float) -> Vec3:
+    """``R (u, v, w)``: a body vector in NED."""
+    R = euler_to_dcm(roll, pitch, yaw)
+    return (
+        R[0][0] * u + R[0][1] * v + R[0][2] * w,
+        R[1][0] * u + R[1][1] * v + R[1][2] * w,
+        R[2][0] * u + R[2][1] * v + R[2][2] * w,
+    )
+
+
+# --------------------------------------------------------------------------- quaternions
+
+def qmul(a: Quat, b: Quat) -> Quat:
+    """Hamilton product ``a (x) b``."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def qconj(q: Quat) -> Quat:
+    """Conjugate: the inverse of a unit quaternion."""
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def qcanon(q: Quat) -> Quat:
+    """The same rotation with ``w >= 0``."""
+    return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
+
+
+def quat_to_dcm(q: Quat) -> tuple[Vec3, Vec3, Vec3]:
+    """Body-to-NED DCM of a unit quaternion."""
+    w, x, y, z = q
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return (
+        (1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)),
+        (2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)),
+        (2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)),
+    )
+
+
+def quat_rotate(q: Quat, v: Vec3) -> Vec3:
+    """``R(q) v``: body -> NED."""
+    w, x, y, z = q
+    a, b, c = v
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return ((1 - 2 * (yy + zz)) * a + 2 * (xy - wz) * b + 2 * (xz + wy) * c,
+            2 * (xy + wz) * a + (1 - 2 * (xx + zz)) * b + 2 * (yz - wx) * c,
+            2 * (xz - wy) * a + 2 * (yz + wx) * b + (1 - 2 * (xx + yy)) * c)
+
+
+def quat_rotate_inv(q: Quat, v: Vec3) -> Vec3:
+    """``R(q)^T v``: NED -> body."""
+    return quat_rotate(qconj(q), v)
+
+
+def quat_body_z(q: Quat) -> Vec3:
+    """Third column of R(q): the body z (down) axis expressed in NED."""
+    w, x, y, z = q
+    return (2 * (w * y + x * z), 2 * (y * z - w * x), w * w - x * x - y * y + z * z)
+
+
+def gravity_body(q: Quat, g: float) -> Vec3:
+    """``R(q)^T (0, 0, g)``: gravity [m/s^2] in the body frame."""
+    w, x, y, z = q
+    return (g * 2.0 * (x * z - w * y), g * 2.0 * (y * z + w * x), g * (w * w - x * x - y * y + z * z))
+
+
+def quat_derivative(q: Quat, rates: Vec3) -> Quat:
+    """Kinematics ``q' = 0.5 q (x) (0, p, q, r)`` for body rates (p, q, r) [rad/s]."""
+    w, x, y, z = q
+    p, qr, r = rates
+    return (0.5 * (-x * p - y * qr - z * r),
+            0.5 * (w * p + y * r - z * qr),
+            0.5 * (w * qr + z * p - x * r),
+            0.5 * (w * r + x * qr - y * p))
+
+
+def quat_between(src: Vec3, dst: Vec3) -> Quat:
+    """Shortest rotation taking ``src`` to ``dst`` (PX4 ``matrix::Quatf(src, dst)``)."""
+    cr = cross(src, dst)
+    d = dot(src, dst)
+    if d < -1.0 + 1e-5:
+        # 180 degrees: any axis orthogonal to src
+        ax = cross(src, (1.0, 0.0, 0.0)) if abs(src[0]) < 0.9 else cross(src, (0.0, 1.0, 0.0))
+        ax = unit(ax)
+        return (0.0, ax[0], ax[1], ax[2])
+    w = d + math.sqrt(dot(src, src) * dot(dst, dst))
+    n = math.sqrt(w * w + dot(cr, cr))
+    return (w / n, cr[0] / n, cr[1] / n, cr[2] / n)
