@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -80,7 +81,7 @@ def test_quat_derivative_integrates_to_scipy_rotation():
 
 
 def test_quat_between_maps_src_to_dst():
-    for v, u in zip(VECS, VECS[1:]):
+    for v, u in itertools.pairwise(VECS):
         s, d = G.unit(v), G.unit(u)
         q = G.quat_between(s, d)
         assert np.allclose(G.quat_rotate(q, s), d, atol=1e-9)
