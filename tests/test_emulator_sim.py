@@ -168,26 +168,3 @@ def test_loiter_holds_position_in_steady_wind_and_a_gust_pushes_it():
         core.step()
     assert math.hypot(v.truth.x_m, v.truth.y_m) < 0.3
 
-
-def test_fast_packer_is_byte_identical_to_pymavlink():
-    import types
-
-    from pymavlink.dialects.v20 import common as M
-
-    from antx_offboard.emulator import EmulatorConfig, build_core
-    from antx_offboard.emulator.core import _fast_pack
-    from antx_offboard.emulator.streams import BUILDERS, statustext
-
-    core = build_core(EmulatorConfig())
-    core.start()
-    for _ in range(300):
-        core.step()
-    mav = M.MAVLink(None, 1, 1)
-    mav.seq = 200
-    msgs = [b(core.vehicle, core.geo) for b in BUILDERS.values()] + [statustext(4, "x" * 60)]
-    for m in msgs:
-        if m is None:
-            continue
-        ref = m.pack(mav)
-        m._pack = types.MethodType(_fast_pack, m)
-        assert m.pack(mav) == ref, m.get_type()

@@ -25,20 +25,19 @@ from __future__ import annotations
 
 import math
 import random
-import struct
-import types
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from ..link.framing import encode, first_frame
 from .faults import Fault, LinkFaults, gust_of
 from .modes import CUSTOM_MODE_ENABLED, Mode, mode_from_custom
 from .streams import BUILDERS, DEFAULT_RATES, MSG_IDS, GeoRef, statustext
 from .vehicle import Result, Setpoint, Severity, Vehicle
 
-__all__ = ["EmulatorCore", "Link", "LinkStats"]
+__all__ = ["EmulatorCore", "EmulatorLinkStats", "Link"]
 
 M = mavlink2
 SYSID, COMPID = 1, 1
@@ -47,33 +46,10 @@ _STATE_STREAMS = frozenset({"ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "L
 _SETPOINT_IDS = (M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
                  M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET)
 _LAT_KEEP = 20000
-_HDR = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
-_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)
-
-
-def _fast_pack(msg: Any, mav: Any, crc_extra: int, payload: bytes, force_mavlink1: bool = False) -> bytes:
-    """MAVLink 2 framing of ``payload`` (unsigned), byte-identical to pymavlink's _pack.
-
-    Installed per message instance by ``EmulatorCore._send`` (never on the class, so other
-    pymavlink users in the process are untouched); about 4x cheaper than the generic path.
-    """
-    plen = len(payload)
-    while plen > 1 and payload[plen - 1] == 0:
-        plen -= 1
-    body = payload[:plen]
-    mid = msg._header.msgId
-    hdr = _HDR.pack(253, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, mid & 0xFFFF, mid >> 16)
-    data = hdr[1:] + body + bytes((crc_extra,))
-    if _MCRF4XX is not None:
-        crc = _MCRF4XX(data, 0xFFFF)
-    else:                                  # pragma: no cover - fastcrc missing
-        crc = mavlink2.x25crc(data).crc
-    return hdr + body + _CRC.pack(crc)
-
-
 @dataclass
-class LinkStats:
+class EmulatorLinkStats:
+    """Counters of one emulator link (the vehicle's side; ``link.LinkStats`` is the daemon's)."""
+
     rx_datagrams: int = 0
     rx_bytes: int = 0
     rx_messages: int = 0
@@ -128,7 +104,7 @@ class Link:
         self.rx = M.MAVLink(None, 0, 0)
         self.rx.robust_parsing = True
         self.faults = LinkFaults()
-        self.stats = LinkStats()
+        self.stats = EmulatorLinkStats()
         self.streams: dict[str, list[float]] = {}
         self.sent_wall: dict[int, int] = {}
         self._sent_keys: deque = deque()
@@ -307,8 +283,9 @@ class EmulatorCore:
     def _count_lockstep(self, data: bytes) -> None:
         # a delayed setpoint still answers the frame (its effect comes later); one the vehicle
         # ignores (SET_ACTUATOR_CONTROL_TARGET on sih_quadx) does not
-        if len(data) > 9 and data[0] == 0xFD:
-            mid = data[7] | data[8] << 8 | data[9] << 16
+        f = first_frame(data, check=False)
+        if f is not None:
+            mid = f.msgid
             if mid in _SETPOINT_IDS and (self.vehicle.kind.actuator_control_target
                                          or mid != M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET):
                 self.offboard_setpoints += 1
@@ -561,9 +538,7 @@ class EmulatorCore:
         """Pack and queue ``msg``; False if a fault dropped or corrupted it."""
         tx = link.tx
         try:
-            if not tx.signing.sign_outgoing:
-                msg._pack = types.MethodType(_fast_pack, msg)
-            buf = msg.pack(tx)
+            buf = msg.pack(tx) if tx.signing.sign_outgoing else encode(msg, tx.seq, tx.srcSystem, tx.srcComponent)
         except Exception:     # noqa: BLE001 - a builder bug must not stop the vehicle
             link.stats.tx_errors += 1
             return False

@@ -458,24 +458,10 @@ def channel_name(topic: str) -> str:
 
 
 def _mavlink_msgids(data: bytes) -> list[int]:
-    """Message ids of the MAVLink v1/v2 frames in ``data`` (framing only; stops at garbage)."""
-    ids: list[int] = []
-    i, n = 0, len(data)
-    while i + 8 <= n:
-        stx = data[i]
-        if stx == 0xFD:  # v2: stx len incompat compat seq sys comp msgid(3) payload crc(2) [sig 13]
-            if i + 12 > n:
-                break
-            plen = data[i + 1]
-            ids.append(data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16)
-            i += 12 + plen + (13 if data[i + 2] & 0x01 else 0)
-        elif stx == 0xFE:  # v1: stx len seq sys comp msgid payload crc(2)
-            plen = data[i + 1]
-            ids.append(data[i + 5])
-            i += 8 + plen
-        else:
-            break
-    return ids
+    """Message ids of the MAVLink v1/v2 frames in ``data`` (framing only, no CRC check)."""
+    from ..link.framing import iter_frames  # here: readers of logs need not import pymavlink
+
+    return [f.msgid for f in iter_frames(data, check=False)]
 
 
 def raw_message(data: bytes) -> dict[str, Any]:
