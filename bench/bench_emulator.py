@@ -9,7 +9,7 @@ flying vehicle (full physics, rate loop, all default streams on both links). Cas
 default ATTITUDE rate (100 Hz) and at the physics rate, physics 1000 Hz likewise.
 RTF = simulated seconds per wall second. Prints a table; ``run() -> dict``.
 
-    python bench/bench_emulator.py [--sim-s 20] [--json out.json]
+    python -m bench.bench_emulator [--sim-s 20] [--json out.json]
 """
 
 from __future__ import annotations
@@ -18,50 +18,29 @@ import argparse
 import json
 import os
 import socket
-import subprocess
 import sys
 import time
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from antx_offboard.link.framing import iter_frames
+from bench.emulator import BenchEmulator
+from bench.procstats import cpu_s
+
 CASES = ((250.0, 100.0), (250.0, 250.0), (1000.0, 100.0), (1000.0, 1000.0))
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 _WANTED = (mavlink2.MAVLINK_MSG_ID_ATTITUDE, mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 
 
 def _wanted(mav: mavlink2.MAVLink, data: bytes) -> list:
-    """Decode only ATTITUDE and LOCAL_POSITION_NED of a datagram (MAVLink 2 frames, as the
-    emulator sends them): a lean controller, so the benchmark measures the emulator."""
+    """Decode only ATTITUDE and LOCAL_POSITION_NED of a datagram: a lean controller, so the
+    benchmark measures the emulator."""
     out = []
-    i, n = 0, len(data)
-    while i + 12 <= n:
-        if data[i] != 0xFD:
-            break
-        size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
-        msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
-        if msgid in _WANTED:
-            out.extend(mav.parse_buffer(data[i:i + size]) or [])
-        i += size
+    for f in iter_frames(data, check=False):
+        if f.msgid in _WANTED:
+            out.extend(mav.parse_buffer(data[f.offset:f.offset + f.length]) or [])
     return out
-
-
-def _cpu_s(pid: int) -> float:
-    """utime + stime of a process [s] (Linux /proc), nan elsewhere."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            fields = fh.read().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
-        return float("nan")
 
 
 def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: float = 120.0) -> dict:
@@ -70,15 +49,11 @@ def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: flo
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
     sock.settimeout(2.0)
     port = sock.getsockname()[1]
-    cmd = [sys.executable, "-m", "antx_offboard", "emulate", "--lockstep", "--rate", str(rate_hz),
-           "--offboard-port", str(port), "--gcs-port", str(_free_udp_port()),
-           "--bind-offboard-port", "0", "--bind-gcs-port", "0", "--seed", "1"]
     result: dict = {}
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+    emulator = BenchEmulator(rate_hz, lockstep=True, client_port=port)
     try:
-        ready = json.loads(proc.stdout.readline())
-        assert ready["event"] == "ready", ready
-        emu = ("127.0.0.1", ready["offboard"]["bind"][1])
+        emulator.start()
+        emu = ("127.0.0.1", emulator.port)
         mav = mavlink2.MAVLink(None, 1, 191)
         mav.robust_parsing = True
         hover = 0.41
@@ -115,7 +90,7 @@ def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: flo
                         mav.seq = (mav.seq + 1) % 256
                 if t_start is None and t_sim >= 2.0:       # skip start-up and take-off
                     t_start, t_sim0 = time.monotonic(), t_sim
-                    cpu0, my0 = _cpu_s(proc.pid), time.process_time()
+                    cpu0, my0 = cpu_s(emulator.pid, tree=False), time.process_time()
                 thrust = min(0.8, max(0.0, hover + 0.08 * (z + 2.0) + 0.1 * vz))
                 sp = mavlink2.MAVLink_set_attitude_target_message(
                     m.time_boot_ms, 1, 1, 128, [1, 0, 0, 0], -0.5 * m.rollspeed, -0.5 * m.pitchspeed,
@@ -126,7 +101,7 @@ def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: flo
             if t_start is not None and t_sim - t_sim0 >= sim_s:
                 break
         wall = time.monotonic() - t_start
-        emu_cpu = _cpu_s(proc.pid) - cpu0
+        emu_cpu = cpu_s(emulator.pid, tree=False) - cpu0
         client_cpu = time.process_time() - my0
         if abs(z + 2.0) > 1.0:
             raise RuntimeError(f"benchmark vehicle not hovering at 2 m (z = {z:.2f})")
@@ -137,16 +112,10 @@ def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: flo
                        "load_avg_1min": os.getloadavg()[0]})
         return result
     finally:
-        proc.terminate()
-        try:
-            tail = proc.communicate(timeout=10)[0]
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            tail = ""
+        emulator.stop()
         sock.close()
-        for line in tail.splitlines():
-            if '"stats"' in line:
-                st = json.loads(line)
+        for st in emulator.lines():
+            if st.get("event") == "stats":
                 result["lockstep_timeouts"] = st["lockstep"]["timeouts"]
 
 

@@ -20,6 +20,8 @@ import sys
 import tempfile
 import time
 
+from bench.emulator import BenchEmulator
+
 #: (target rate Hz) -> verdict bounds, the ones the suite asserted before they moved here
 RATES = (100, 250)
 RATE_TOL = 0.03
@@ -45,13 +47,7 @@ def _emulator_clock(seconds: float = 3.0) -> dict:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(0.5)
-    port = sock.getsockname()[1]
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as g:   # a GCS port nobody listens on
-        g.bind(("127.0.0.1", 0))
-        gcs_port = g.getsockname()[1]
-    emu = subprocess.Popen([sys.executable, "-m", "antx_offboard", "emulate", "--offboard-port", str(port),
-                            "--bind-offboard-port", "0", "--bind-gcs-port", "0", "--gcs-port", str(gcs_port)],
-                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, stdin=subprocess.PIPE)
+    emu = BenchEmulator(250.0, client_port=sock.getsockname()[1], seed=0).start()
     mav = mavlink2.MAVLink(None)
     mav.robust_parsing = True
     first: tuple[float, float] | None = None
@@ -74,8 +70,7 @@ def _emulator_clock(seconds: float = 3.0) -> dict:
             if first and last and last[0] - first[0] >= seconds:
                 break
     finally:
-        emu.terminate()
-        emu.wait(10)
+        emu.stop()
         sock.close()
     if not (first and last) or last[0] == first[0]:
         return {"sim_per_wall": None, "heartbeats": hb, "verdict": "MISS"}
