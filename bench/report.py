@@ -97,6 +97,26 @@ def verdicts(res: dict) -> list[tuple[str, str, str]]:
     return out
 
 
+def _not_run(label: str, row: dict, failed_label: str | None = None) -> str | None:
+    """The table line of a row that was skipped (``note``) or failed (``error``), else None."""
+    if row.get("note"):
+        return f"| {label} | {row['note']} |"
+    if row.get("error"):
+        return f"| {failed_label or label} | failed: {row['error']} |"
+    return None
+
+
+def _scalars(name: str, row: dict) -> list[str]:
+    """One table line per number of a module's row, and its note or error."""
+    out = []
+    for k, v in row.items():
+        if isinstance(v, (int, float)):
+            out.append(f"| {name} {k} | {fmt(float(v), 2)} |")
+        elif k in ("note", "error"):
+            out.append(f"| {name} | {v} |")
+    return out
+
+
 def table(res: dict) -> str:
     """The Markdown table printed at the end of ``python -m bench`` (from the cleaned results)."""
     m = res["machine"]
@@ -165,17 +185,11 @@ def table(res: dict) -> str:
         if isinstance(c, dict) and c.get("rtf") is not None:
             L.append(f"| emulator real-time factor in lockstep, physics {c.get('rate_hz', 0):g} Hz, controller "
                      f"{c.get('ctrl_hz', 0):g} Hz | x{fmt(c['rtf'])} ({fmt(c.get('sim_s'))} s simulated in {fmt(c.get('wall_s'), 2)} s) |")
-    for k, v in em.items():
-        if isinstance(v, (int, float)):
-            L.append(f"| emulator {k} | {fmt(float(v), 2)} |")
-        elif k in ("note", "error"):
-            L.append(f"| emulator | {v} |")
+    L += _scalars("emulator", em)
     ls = res.get("long_sweep_lockstep") or {}
     if ls:
-        if ls.get("note"):
-            L.append(f"| long_sweep in lockstep | {ls['note']} |")
-        elif ls.get("error"):
-            L.append(f"| long_sweep in lockstep | failed: {ls['error']} |")
+        if (line := _not_run("long_sweep in lockstep", ls)) is not None:
+            L.append(line)
         else:
             L.append(f"| long_sweep in lockstep: wall time | {fmt(ls.get('wall_s'))} s for {fmt(ls.get('flight_s'))} s "
                      f"flown (x{fmt(ls.get('realtime_factor'))}), outcome {ls.get('outcome')}, log {fmt(ls.get('log_mb'), 2)} MB |")
@@ -184,11 +198,7 @@ def table(res: dict) -> str:
                     L.append(f"| `log export --format {kind}` of that log | {fmt(ls[f'export_{kind}_s'], 2)} s |")
                 elif ls.get(f"export_{kind}_error"):
                     L.append(f"| `log export --format {kind}` | failed: {ls[f'export_{kind}_error']} |")
-    for k, v in (res.get("flightlog") or {}).items():
-        if isinstance(v, (int, float)):
-            L.append(f"| flight log {k} | {fmt(float(v), 2)} |")
-        elif k in ("note", "error"):
-            L.append(f"| flight log | {v} |")
+    L += _scalars("flight log", res.get("flightlog") or {})
     for k, v in (res.get("post_flight") or {}).items():
         if not isinstance(v, dict):
             L.append(f"| post-flight | {v} |")
@@ -200,10 +210,9 @@ def table(res: dict) -> str:
             f"{x['target_hz']:g} Hz: {fmt(x['cpu_pct'])} % ({fmt(x['cpu_us_per_tick'], 0)} us)" for x in sc["loop_cpu"]) + " |")
     lf = sc.get("long_flight") or {}
     if lf:
-        if lf.get("note"):
-            L.append(f"| memory over a long real-time flight | {lf['note']} |")
-        elif lf.get("error"):
-            L.append(f"| memory, {lf['duration_s']:g} s real-time flight | failed: {lf['error']} |")
+        if (line := _not_run("memory over a long real-time flight", lf,
+                             f"memory, {lf.get('duration_s', 0):g} s real-time flight")) is not None:
+            L.append(line)
         else:
             L.append(f"| memory, {lf['duration_s']:g} s real-time flight at {lf['rate_hz']:g} Hz | RSS {fmt(lf.get('rss_mb_start'))} MB"
                      f" -> {fmt(lf.get('rss_mb_end'))} MB (growth {fmt(lf.get('rss_growth_mb'), 1)} MB), CPU {fmt(lf.get('cpu_pct'))} %,"

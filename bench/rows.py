@@ -25,7 +25,7 @@ from .procstats import Sampler, json_objects, log, stop_process, wait_quiet
 from .tap import Capture, Tap, analyse, pct
 
 __all__ = ["closed_loop_run", "controller_step", "flightlog_row", "grpc_python", "lockstep_long_sweep",
-           "long_flight", "module_row", "post_flight"]
+           "long_flight", "module_row", "post_flight", "run_sampled"]
 
 BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
@@ -33,6 +33,25 @@ ROOT = BENCH.parent
 
 # ---------------------------------------------------------------------------------------------
 # closed loop: one client against a fresh emulator
+
+
+def run_sampled(cmd: list[str], timeout_s: float, every_s: float = 0.25,
+                others: tuple[int, ...] = ()) -> tuple[subprocess.Popen, str, str, Sampler]:
+    """Run ``cmd`` (in ROOT, its own session) to its end while a :class:`Sampler` polls it.
+
+    Past ``timeout_s`` [s] it is stopped (SIGINT, then SIGKILL). Returns (process, stdout,
+    stderr, sampler).
+    """
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                            cwd=ROOT, text=True, start_new_session=True)
+    sampler = Sampler(proc.pid, every_s=every_s, others=others)
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        stop_process(proc)
+        out, err = proc.communicate()
+    sampler.stop()
+    return proc, out, err, sampler
 
 
 def client_command(client: str, target_hz: float, duration_s: float, url: str, workdir: Path,
@@ -77,15 +96,7 @@ def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_pytho
         url = f"udpin://0.0.0.0:{emu.client_port}"
         cmd = client_command(client, target_hz, duration_s, url, work, grpc_python)
         t_start = time.time_ns()
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
-                                cwd=ROOT, text=True, start_new_session=True)
-        sampler = Sampler(proc.pid, others=(emu.pid, os.getpid()))
-        try:
-            out, err = proc.communicate(timeout=duration_s + 90.0)
-        except subprocess.TimeoutExpired:
-            stop_process(proc)
-            out, err = proc.communicate()
-        sampler.stop()
+        proc, out, err, sampler = run_sampled(cmd, duration_s + 90.0, others=(emu.pid, os.getpid()))
         t_end = time.time_ns()
         cap = tap.stop() if tap else Capture()
     emu_lines = emu.lines()
@@ -244,10 +255,7 @@ def lockstep_long_sweep() -> dict:
         t0 = time.monotonic()
         cmd = [sys.executable, "-m", "antx_offboard", "fly", "--experiment", "long_sweep", "--lockstep", "--json",
                "--log-dir", td]
-        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-        sampler = Sampler(p.pid)
-        out, err = p.communicate(timeout=900)
-        sampler.stop()
+        p, out, err, sampler = run_sampled(cmd, 900.0)
         wall = time.monotonic() - t0
         objs = json_objects(out)
         summary: dict = objs[-1] if objs else {}
@@ -306,14 +314,7 @@ def long_flight(duration_s: float, rate_hz: float = 250.0, quiet_wait_s: float =
         exp = hover_experiment(work, settle_s=max(1.0, duration_s - 2.0))
         cmd = [sys.executable, "-m", "antx_offboard", "fly", "--connect", url, "--takeoff", "--no-land",
                "--rate", f"{rate_hz:g}", "--experiment", str(exp), "--json", "--log-dir", str(work / "logs")]
-        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-        sampler = Sampler(p.pid, every_s=1.0)
-        try:
-            out, err = p.communicate(timeout=duration_s + 120)
-        except subprocess.TimeoutExpired:
-            stop_process(p)
-            out, err = p.communicate()
-        sampler.stop()
+        p, out, err, sampler = run_sampled(cmd, duration_s + 120.0, every_s=1.0)
         logs = sorted((work / "logs").glob("*.mcap"))
         size = logs[-1].stat().st_size if logs else 0
     s = sampler.samples
