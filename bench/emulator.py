@@ -14,7 +14,7 @@ import os
 import socket
 import threading
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 from antx_offboard.runtime.embedded import EmbeddedEmulator
 
@@ -82,7 +82,7 @@ class BenchEmulator:
 
     # ------------------------------------------------------------------ lifecycle
 
-    def start(self) -> "BenchEmulator":
+    def start(self) -> Self:
         """Launch and wait for the ready line (raises ``LinkError`` if it never comes)."""
         _this_checkout_first()
         self._thread.start()
@@ -103,7 +103,7 @@ class BenchEmulator:
             self._close_loop()
         return self.returncode
 
-    def __enter__(self) -> "BenchEmulator":
+    def __enter__(self) -> Self:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

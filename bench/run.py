@@ -43,9 +43,9 @@ ROOT = BENCH.parent
 if str(ROOT) not in sys.path:          # ``python bench/run.py``
     sys.path.insert(0, str(ROOT))
 
-from bench.procstats import log, machine  # noqa: E402
-from bench.report import clean, fmt, ratios, table  # noqa: E402
-from bench.rows import (  # noqa: E402
+from bench.procstats import log, machine
+from bench.report import clean, fmt, ratios, table
+from bench.rows import (
     closed_loop_run,
     controller_step,
     flightlog_row,
@@ -55,7 +55,7 @@ from bench.rows import (  # noqa: E402
     module_row,
     post_flight,
 )
-from bench.tap import tap_available  # noqa: E402
+from bench.tap import tap_available
 
 RATES = (100.0, 250.0, 500.0, 1000.0)
 
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.monotonic()
         try:
             return fn(*a)
-        except Exception as e:  # one failing row never loses the others
+        except Exception as e:  # noqa: BLE001 - one failing row never loses the others
             log(f"{name} failed: {type(e).__name__}: {e}")
             return {"error": f"{type(e).__name__}: {e}"}
         finally:

@@ -9,6 +9,7 @@ turns that into a row (achieved rate, deadline misses, latency, jitter). Frames 
 
 from __future__ import annotations
 
+import itertools
 import math
 import socket
 import struct
@@ -84,7 +85,7 @@ class Tap:
         self._sock = s
         self._thread = threading.Thread(target=self._run, name="wire-tap", daemon=True)
 
-    def start(self) -> "Tap":
+    def start(self) -> Tap:
         self._thread.start()
         return self
 
@@ -103,7 +104,7 @@ class Tap:
         while not self._stop.is_set():
             try:
                 data, anc, _flags, addr = recvmsg(65535, 64)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             except OSError:
                 break
@@ -173,9 +174,9 @@ def analyse(cap: Capture, target_hz: float, t0_ns: int, t1_ns: int) -> dict:
         return out
     missed = 0
     edges = [t0_ns] + sp + [t1_ns]
-    for a, b in zip(edges, edges[1:]):
+    for a, b in itertools.pairwise(edges):
         missed += max(0, round((b - a) * 1e-9 / T) - 1)
-    jit = sorted(abs((b - a) * 1e-9 - T) for a, b in zip(sp, sp[1:]))
+    jit = sorted(abs((b - a) * 1e-9 - T) for a, b in itertools.pairwise(sp))
     lat: list[float] = []
     unanswered = 0
     j = 0
