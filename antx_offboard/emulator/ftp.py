@@ -2,7 +2,7 @@
 
 Pure: no sockets, no files, no clock. ``FtpServer.handle(payload)`` takes the 251-byte ``payload``
 field of one FILE_TRANSFER_PROTOCOL (#110) request and returns the payloads of the replies, in
-order (none, one, or - for BurstReadFile - the whole burst). The caller sends each one back as a
+order (one, or for a BurstReadFile the whole burst). The caller sends each one back as a
 FILE_TRANSFER_PROTOCOL from the autopilot's own system/component id with ``target_network = 0``
 and ``target_system``/``target_component`` = the requester's ``srcSystem``/``srcComponent``, and
 only hands over requests for which ``addressed_to_us`` holds.
@@ -10,7 +10,9 @@ only hands over requests for which ``addressed_to_us`` holds.
 Written by hand: no maintained Python package implements the server side of MAVLink FTP
 (pymavlink's ``mavftp`` is a client; the tests drive this server with it).
 
-Followed, function by function (PX4-Autopilot ``src/modules/mavlink/mavlink_ftp.cpp`` and ``.h``):
+Followed, function by function (PX4-Autopilot ``src/modules/mavlink/mavlink_ftp.cpp`` and ``.h``,
+read at PX4/PX4-Autopilot@85e60904e810939752623b4c9c2fa305504a73e4 and in the v1.14-line copy;
+``PX4_ROOTFSDIR`` from ``px4_platform_common/defines.h``; ``crc32part`` from NuttX ``crc32``):
 
 - ``handle_message``: a request is processed iff ``target_system`` is ours or 0 and
   ``target_component`` is ours or 0; the reply goes to ``msg->sysid``/``msg->compid``.
