@@ -392,3 +392,40 @@ def test_pymavlink_crc_rm_and_mkdir(clock):
     ret = ftp.cmd_rm(["/etc/c.txt"])
     assert (ret.error_code, ret.system_error) == (FtpError.FailErrno, 30)
     assert ftp.cmd_mkdir(["/log"]).error_code == FtpError.FileExists
+
+
+# ---------------------------------------------------------------------- over UDP, the real emulator
+
+def test_the_emulator_answers_ftp_on_its_gcs_port():
+    """MAVProxy's first request, through the running emulator: pymavlink's MAVFTP on a real UDP
+    connection gets "file not found" for @PARAM/param.pck (so it falls back to
+    PARAM_REQUEST_LIST at once) and lists the SITL root."""
+    import socket
+
+    from pymavlink import mavutil
+
+    from antx_offboard.emulator import EmulatorConfig, EmulatorThread
+
+    def free_port() -> int:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            return s.getsockname()[1]
+
+    gcs_port, off_port = free_port(), free_port()
+    master = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255,
+                                        source_component=190)
+    emu = EmulatorThread(EmulatorConfig(lockstep=False, offboard_port=off_port, gcs_port=gcs_port,
+                                        bind_offboard_port=0, bind_gcs_port=0, seed=3)).start()
+    try:
+        assert master.wait_heartbeat(timeout=10) is not None
+        ftp = mavftp.MAVFTP(master, SYSID, COMPID)
+        got: list = []
+        ftp.cmd_get(["@PARAM/param.pck?withdefaults=1"], callback=got.append)
+        ret = ftp.process_ftp_reply("OpenFileRO", timeout=5)
+        assert ret.error_code == FtpError.FileNotFound
+        assert got == [None]
+        assert ftp.cmd_list(["/"]).error_code == FtpError.Success
+        assert [e.name for e in ftp.list_result if e.name not in (".", "..")] == ["log"]
+    finally:
+        emu.stop()
+        master.close()

@@ -34,6 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from ..link.framing import encode, first_frame
 from .faults import Fault, LinkFaults, gust_of
+from .ftp import FtpServer
 from .modes import CUSTOM_MODE_ENABLED, Mode, mode_from_custom
 from .streams import BUILDERS, DEFAULT_RATES, MSG_IDS, GeoRef, statustext
 from .vehicle import Result, Setpoint, Severity, Vehicle
@@ -163,6 +164,7 @@ class EmulatorCore:
                       "gcs": Link("gcs", "normal", gcs_remote, dt, caps)}
         self.forwarding = forwarding
         self.fault_rng = random.Random(seed * 7919 + 17)
+        self.ftp = FtpServer()
         self.outbox: list[tuple[str, bytes, tuple[str, int], bool]] = []
         self._solo = False
         self._frame_msg = False
@@ -379,6 +381,12 @@ class EmulatorCore:
         elif mid == M.MAVLINK_MSG_ID_TIMESYNC:
             if msg.tc1 == 0:
                 self._send(link, M.MAVLink_timesync_message(self.vehicle.t_us * 1000, msg.ts1))
+        elif mid == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
+            # PX4's MAVLink FTP (emulator/ftp.py): the reply goes to the requester, from us
+            if _for_us(msg):
+                for out in self.ftp.handle(msg.payload, self.vehicle.t_s):
+                    self._send(link, M.MAVLink_file_transfer_protocol_message(
+                        0, msg.get_srcSystem(), msg.get_srcComponent(), list(out)))
 
     def _param_value(self, index: int, p: Any) -> Any:
         return M.MAVLink_param_value_message(p.name.encode(), p.wire_value(), p.type, len(self.vehicle.params), index)

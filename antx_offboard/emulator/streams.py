@@ -32,9 +32,10 @@ AHRS, LOGGING, BATTERY, PREARM = 0x200000, 0x1000000, 0x2000000, 0x10000000
 SENSORS_PRESENT = (GYRO | ACCEL | MAG | BARO | GPS | RATE_CTRL | ATT_STAB | YAW_POS | Z_CTRL | XY_CTRL
                    | MOTORS | RC | AHRS | LOGGING | BATTERY | PREARM)
 
-# PX4 capability bits (mavlink_main.cpp send_autopilot_capabilities), without FTP: the emulator
-# has no MAVLink FTP server, and advertising one makes clients try it and time out.
+# PX4 capability bits (mavlink_main.cpp send_autopilot_capabilities), FTP included: the
+# emulator answers MAVLink FTP as PX4 SITL does (emulator/ftp.py).
 CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | M.MAV_PROTOCOL_CAPABILITY_FTP
                 | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
