@@ -1,10 +1,10 @@
 """Typed, validated configuration (``configs/default.yaml``).
 
 Every field is declared once with its default, range and unit (PX4's params.yaml idea):
-``spec(default, lo, hi, unit, doc)``. ``load_config`` merges a user file over the defaults and
-reports the first bad field as ``<file>: <section.field>: <problem>``. Degrees only at this edge
-(``*_deg``); the dataclasses expose radians through properties where the core needs them.
-Pure apart from ``load_config`` reading the file it is given.
+``spec(default, lo, hi, unit, doc)``. :func:`config_from_dict` merges a parsed file over the
+defaults and reports the first bad field as ``<file>: <section.field>: <problem>``. Degrees only at
+this edge (``*_deg``); the dataclasses expose radians through properties where the core needs
+them. Pure: the file is read by :func:`antx_offboard.files.load_config`.
 """
 
 from __future__ import annotations
@@ -14,10 +14,7 @@ import math
 import types
 import typing
 from dataclasses import dataclass, field, fields, is_dataclass
-from pathlib import Path
 from typing import Any, Mapping
-
-import yaml
 
 from .errors import ConfigError
 
@@ -33,8 +30,6 @@ __all__ = [
     "SafetyLimits",
     "VehicleConfig",
     "config_from_dict",
-    "load_config",
-    "load_yaml",
     "spec",
 ]
 
@@ -278,25 +273,6 @@ class Config:
 # --------------------------------------------------------------------------- loading
 
 
-def load_yaml(path: str | Path, what: str = "file") -> Any:
-    """Read a YAML file; missing/unreadable/invalid -> ConfigError naming the file."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: {what} not found") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{p}: is a directory, expected a {what}") from None
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read {what} ({exc.strerror})") from None
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{p}: not valid YAML{where}") from None
-
-
 def _convert(value: Any, ftype: Any, meta: Mapping[str, Any], file: object, path: str) -> Any:
     if isinstance(ftype, str):  # postponed annotations
         ftype = eval(ftype, vars(typing) | globals())  # noqa: S307 - our own annotation strings
@@ -392,11 +368,3 @@ def config_from_dict(data: Any, file: object = "<config>") -> Config:
     cfg = _build(Config, data, file, "")
     _check(cfg, file)
     return cfg
-
-
-def load_config(path: str | Path | None = None) -> Config:
-    """Load ``path`` (default: the bundled ``configs/default.yaml``)."""
-    from .paths import default_config_path
-
-    p = Path(path) if path is not None else default_config_path()
-    return config_from_dict(load_yaml(p, "config file"), p)

@@ -10,8 +10,7 @@ from antx_offboard.analysis.montecarlo import monte_carlo
 from antx_offboard.analysis.mu import loop_mu
 from antx_offboard.analysis.preflight import preflight
 from antx_offboard.analysis.report import analyze
-from antx_offboard.config import load_config
-from antx_offboard.model import load_model
+from antx_offboard.files import load_config, load_model
 from antx_offboard.paths import default_model_path
 
 

@@ -19,8 +19,7 @@ if __name__ == "__main__":
 
 from antx_offboard.analysis.campaign import campaign_cases, run_case, summarize
 from antx_offboard.commands.analyze_campaign import execute
-from antx_offboard.config import load_config
-from antx_offboard.model import load_model
+from antx_offboard.files import load_config, load_experiment, load_model
 from antx_offboard.paths import default_model_path
 
 
@@ -31,14 +30,15 @@ def run(flights: int = 100, experiment: str = "doublet_w", workers: int | None =
     cfg = load_config()
     model = load_model(default_model_path())
     cases = campaign_cases([experiment], samples=flights, wind_m_s=2.0, seed=0)
+    exps = {experiment: load_experiment(experiment)}
     out: dict = {"flights": flights, "experiment": experiment, "workers": workers}
-    run_case(cases[0], cfg, model)            # warm-up: imports, experiment and filter caches
+    run_case(cases[0], cfg, model, exps)            # warm-up: imports, experiment and filter caches
     t = time.perf_counter()
-    run_case(cases[0], cfg, model)
+    run_case(cases[0], cfg, model, exps)
     out["one_flight_in_process_s"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    local = execute(cases, cfg, model, workers=workers, progress=False)
+    local = execute(cases, cfg, model, exps, workers=workers, progress=False)
     wall = time.perf_counter() - t
     out["local_wall_s"], out["local_flights_per_s"] = wall, flights / wall
 
@@ -47,7 +47,7 @@ def run(flights: int = 100, experiment: str = "doublet_w", workers: int | None =
                       dashboard_address=None) as cluster:
         out["dask_cluster_start_s"] = time.perf_counter() - t
         t = time.perf_counter()
-        dask = execute(cases, cfg, model, scheduler=cluster.scheduler_address, progress=False)
+        dask = execute(cases, cfg, model, exps, scheduler=cluster.scheduler_address, progress=False)
         wall = time.perf_counter() - t
     out["dask_wall_s"], out["dask_flights_per_s"] = wall, flights / wall
     s = summarize(local)[experiment]

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from antx_offboard.config import ControllerConfig
 from antx_offboard.control import Controller, HoldPoint, Injection, Reference
-from antx_offboard.model import load_model
+from antx_offboard.files import load_model
 from antx_offboard.paths import default_model_path
 from antx_offboard.sim import NoiseParams, Plant, measure
 

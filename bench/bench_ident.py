@@ -10,8 +10,8 @@ import time
 import numpy as np
 from scipy import signal
 
+from antx_offboard.files import load_model
 from antx_offboard.ident import AxisData, identify_axis
-from antx_offboard.model import load_model
 from antx_offboard.model import statespace as ss
 from antx_offboard.paths import default_model_path
 

@@ -25,7 +25,7 @@ from scipy.optimize import least_squares
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from antx_offboard.model import load_model
+from antx_offboard.files import load_model
 from antx_offboard.paths import default_model_path
 from antx_offboard.sim import Plant, QuadXPlant
 

@@ -659,8 +659,8 @@ def _time_chain(stage: str, n: int, repeats: int) -> dict:
 
     import bench.bench_control as bc
     from antx_offboard.config import SafetyLimits
-    from antx_offboard.experiments import Sequencer, load_experiment
-    from antx_offboard.model import load_model
+    from antx_offboard.experiments import Sequencer
+    from antx_offboard.files import load_experiment, load_model
     from antx_offboard.paths import default_model_path
     from antx_offboard.safety import Latch, SafetyInput, apply_overrides, evaluate
 

@@ -21,9 +21,7 @@ from antx_offboard.analysis.campaign import campaign_cases, run_case, summarize,
 from antx_offboard.cli import build_parser, main
 from antx_offboard.commands import analyze, analyze_campaign
 from antx_offboard.commands.analyze_campaign import execute
-from antx_offboard.config import load_config
-from antx_offboard.experiments import load_experiment
-from antx_offboard.model import load_model
+from antx_offboard.files import load_config, load_experiment, load_model
 from antx_offboard.paths import default_model_path
 from antx_offboard.supervisor.inprocess import fly_in_process
 
@@ -76,7 +74,7 @@ def test_cases_reject_bad_input(kwargs):
 def test_a_case_is_the_building_blocks_flight_on_its_draw(cfg, model):
     # GIVEN a case with mismatch and wind; WHEN run_case flies it
     (case,) = campaign_cases([EXP], samples=1, wind_m_s=3.0, seed=2)
-    r = run_case(case, cfg, model)
+    r = run_case(case, cfg, model, {EXP: load_experiment(EXP)})
     # THEN it is fly_in_process on Model.perturbed(default_rng(mismatch_seed)) with its wind seed
     truth = model.perturbed(np.random.default_rng(case.mismatch_seed), 1.0)
     ref = fly_in_process(cfg, model, load_experiment(EXP), truth=truth, seed=case.wind_seed,
@@ -200,7 +198,7 @@ def test_sih_quadx_cases_draw_the_quadx_physics(cfg):
     # the NDI with the sih_quadx model on PX4 SIH's quad, 5 % mass/inertia/thrust mismatch
     sih = load_model(default_model_path().parent / "sih_quadx.yaml")
     (case,) = campaign_cases([EXP], vehicle="sih_quadx", samples=1, seed=1)
-    r = run_case(case, cfg, sih)
+    r = run_case(case, cfg, sih, {EXP: load_experiment(EXP)})
     from antx_offboard.sim import QuadXParams
 
     q = QuadXParams().perturbed(np.random.default_rng(case.mismatch_seed), 1.0)
@@ -213,7 +211,7 @@ def test_sih_quadx_cases_draw_the_quadx_physics(cfg):
 
 def test_a_flight_that_raises_is_an_error_result_not_a_crash(cfg, model):
     (case,) = campaign_cases(["no_such_experiment"], samples=1)
-    r = run_case(case, cfg, model)
+    r = run_case(case, cfg, model, {EXP: load_experiment(EXP)})
     assert r["outcome"] == "error" and "no_such_experiment" in r["error"]
     s = summarize([r])["no_such_experiment"]
     assert s["errors"] == 1 and s["fraction_completed"] == 0.0 and s["worst_max_tilt_deg"] is None

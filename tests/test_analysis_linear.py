@@ -11,8 +11,7 @@ import pytest
 
 from antx_offboard.analysis.linear import analyze_nominal, loop_at, margins_of
 from antx_offboard.analysis.preflight import preflight
-from antx_offboard.config import load_config
-from antx_offboard.model import load_model
+from antx_offboard.files import load_config, load_model
 from antx_offboard.paths import default_model_path
 
 G = 9.80665

@@ -9,8 +9,7 @@ import pytest
 
 from antx_offboard.analysis.linear import analyze_nominal
 from antx_offboard.analysis.montecarlo import draw_specs, inverted_open_loop, monte_carlo
-from antx_offboard.config import load_config
-from antx_offboard.model import load_model
+from antx_offboard.files import load_config, load_model
 from antx_offboard.model.params import AXES, AxisModel
 from antx_offboard.paths import default_model_path
 

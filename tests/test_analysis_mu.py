@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from antx_offboard.analysis.mu import loop_mu, mu_bounds
-from antx_offboard.config import load_config
-from antx_offboard.model import load_model
+from antx_offboard.files import load_config, load_model
 from antx_offboard.model.params import AXES, AxisModel
 from antx_offboard.paths import default_model_path
 

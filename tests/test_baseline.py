@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from antx_offboard.config import BaselineGains, ControllerConfig, ControllerLimits, load_config
+from antx_offboard.config import BaselineGains, ControllerConfig, ControllerLimits
 from antx_offboard.control import (
     BaselineController,
     Controller,
@@ -24,7 +24,7 @@ from antx_offboard.control import (
     Reference,
 )
 from antx_offboard.errors import ConfigError
-from antx_offboard.model import load_model
+from antx_offboard.files import load_config, load_model
 from antx_offboard.paths import default_model_path
 from antx_offboard.sim import NoiseParams, Plant, PlantParams, measure
 from antx_offboard.sim.quadx import QuadXParams, QuadXPlant

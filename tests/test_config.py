@@ -4,8 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from antx_offboard.config import Config, config_from_dict, load_config
+from antx_offboard.config import Config, config_from_dict
 from antx_offboard.errors import ConfigError
+from antx_offboard.files import load_config
 
 
 def test_default_yaml_equals_declared_defaults_and_table5():

@@ -29,7 +29,8 @@ from antx_offboard.control import (
     euler_rates_to_body,
     invert_rates_dynamics,
 )
-from antx_offboard.model import complete, load_model
+from antx_offboard.files import load_model
+from antx_offboard.model import complete
 from antx_offboard.paths import default_model_path
 from antx_offboard.state import VehicleState
 

@@ -19,7 +19,7 @@ from scipy import signal
 
 from antx_offboard.config import ControllerConfig, ControllerLimits
 from antx_offboard.control import Controller, ControllerState, HoldPoint, Injection, Reference
-from antx_offboard.model import load_model
+from antx_offboard.files import load_model
 from antx_offboard.paths import default_model_path
 from antx_offboard.sim import NoiseParams, Plant, PlantParams, measure
 

@@ -12,10 +12,9 @@ import time
 from pathlib import Path
 
 import pytest
-
-from antx_offboard.experiments import experiment_names
-
 from e2e import ENV, Emulator, Gcs, LineReader, fly_cmd, free_udp_port, read_log, run_fly
+
+from antx_offboard.files import experiment_names
 
 #: Channels DESIGN.md's flight log lists (telemetry, reference, controller internals, commands,
 #: excitation, phase, safety events (only when one happened), statistics, raw MAVLink).

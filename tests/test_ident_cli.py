@@ -204,7 +204,7 @@ def test_identify_writes_json_model_and_report(tmp_path, capsys):
     # AND the model file loads unchanged, other axes from the start model, provenance in meta
     import yaml
 
-    from antx_offboard.model import load_model
+    from antx_offboard.files import load_model
     from antx_offboard.model.params import model_to_dict
     from antx_offboard.paths import default_model_path
 
@@ -232,7 +232,7 @@ def test_rate_loop_from_a_rates_stage_log_into_the_rate_loop_block(tmp_path, cap
     tau = res["parameters"]["rate_loop.pitch.tau_s"]["value"]
     assert 0.030 < tau < 0.046, tau
     assert res["parameters"]["rate_loop.pitch.delay_s"]["value"] < 0.004
-    from antx_offboard.model import load_model
+    from antx_offboard.files import load_model
 
     m = load_model(out)
     assert m.rate_loop is not None and m.rate_loop.pitch.tau_s.value == tau

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from antx_offboard.files import load_model
 from antx_offboard.ident import AxisData, IdentError, identify_axis, to_model, validate_axis
 from antx_offboard.ident.stats import nrmse, vaf_pct
-from antx_offboard.model import load_model
 from antx_offboard.model import statespace as ss
 from antx_offboard.paths import default_model_path
 

@@ -18,7 +18,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).parent))
 from e2e import ENV, Emulator, fly_cmd, free_udp_port  # noqa: E402
 
-from antx_offboard.model import load_model  # noqa: E402
+from antx_offboard.files import load_model  # noqa: E402
 from antx_offboard.model.params import AXES, model_to_dict  # noqa: E402
 from antx_offboard.paths import default_model_path  # noqa: E402
 

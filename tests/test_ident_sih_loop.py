@@ -24,7 +24,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from e2e import ENV, fly_cmd  # noqa: E402
 
-from antx_offboard.model import load_model  # noqa: E402
+from antx_offboard.files import load_model  # noqa: E402
 
 pytestmark = pytest.mark.timeout(1800)
 

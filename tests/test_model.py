@@ -9,7 +9,8 @@ import yaml
 from numpy.testing import assert_allclose
 
 from antx_offboard.errors import ConfigError
-from antx_offboard.model import complete, directional, lateral, load_model, longitudinal, vertical
+from antx_offboard.files import load_model
+from antx_offboard.model import complete, directional, lateral, longitudinal, vertical
 from antx_offboard.paths import default_model_path
 
 G = 9.80665

@@ -21,9 +21,7 @@ import pytest
 import yaml
 from e2e import read_log, run_fly
 
-from antx_offboard.config import load_config
-from antx_offboard.experiments import experiment_names, load_experiment
-from antx_offboard.model import load_model
+from antx_offboard.files import experiment_names, load_config, load_experiment, load_model
 from antx_offboard.paths import default_model_path
 from antx_offboard.supervisor import Outcome
 from antx_offboard.supervisor.inprocess import fly_in_process

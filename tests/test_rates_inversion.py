@@ -25,7 +25,7 @@ from antx_offboard.control import (
     RatesCommand,
     Reference,
 )
-from antx_offboard.model import load_model
+from antx_offboard.files import load_model
 from antx_offboard.model.params import Parameter, RateLoopAxis, RateLoopModel
 from antx_offboard.paths import default_model_path
 from antx_offboard.sim import NoiseParams, Plant, measure

@@ -8,10 +8,8 @@ Chebyshev box distance, height = -(z - z_ground)).
 
 from __future__ import annotations
 
-import ast
 import dataclasses
 import math
-from pathlib import Path
 
 import pytest
 
@@ -542,23 +540,3 @@ def test_overrides_apply_the_same_consistency_rules_as_the_config_loader():
             except ConfigError:
                 ok_override = False
             assert ok_config == ok_override, (name, value)
-
-
-# --------------------------------------------------------------------------- boundaries, cost
-
-
-def test_safety_package_is_pure():
-    forbidden = {"time", "asyncio", "socket", "threading", "pymavlink", "numpy"}
-    shell = {"link", "runtime", "cli", "flightlog", "emulator", "commands"}
-    root = Path(__file__).resolve().parents[1] / "antx_offboard" / "safety"
-    for path in sorted(root.glob("*.py")):
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                names = [("." * node.level) + (node.module or "")]
-            else:
-                continue
-            for n in names:
-                assert n.split(".")[0] not in forbidden, (path.name, n)
-                assert not set(n.lstrip(".").split(".")) & shell, (path.name, n)

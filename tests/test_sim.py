@@ -7,7 +7,8 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy import signal
 
-from antx_offboard.model import lateral, load_model, longitudinal, vertical
+from antx_offboard.files import load_model
+from antx_offboard.model import lateral, longitudinal, vertical
 from antx_offboard.paths import default_model_path
 from antx_offboard.sim import Plant, PlantParams
 

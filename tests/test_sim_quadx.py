@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from antx_offboard.model import load_model
+from antx_offboard.files import load_model
 from antx_offboard.paths import config_dir, default_model_path
 from antx_offboard.sim import Plant, QuadXParams, QuadXPlant
 from antx_offboard.sim.allocation import QUADX_10040, allocation_matrix, effectiveness_matrix, mix

@@ -14,7 +14,8 @@ import pytest
 
 from antx_offboard.config import GuardConfig, SafetyLimits
 from antx_offboard.control.types import HoldPoint
-from antx_offboard.experiments import Phase, Sequencer, load_experiment
+from antx_offboard.experiments import Phase, Sequencer
+from antx_offboard.files import load_experiment
 from antx_offboard.safety import SafetyInput, apply_overrides
 from antx_offboard.safety.guard import GuardSample
 from antx_offboard.state import VehicleState

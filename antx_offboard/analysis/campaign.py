@@ -11,8 +11,8 @@ experiment x N perturbed plants x K wind seeds, and summarizes tracking and safe
 - :func:`summarize` reduces the results per experiment.
 
 The executors (local processes, a Dask cluster) live in the shell
-(``antx_offboard.commands.analyze_campaign``). Pure: no clock, no I/O, apart from
-:func:`run_case` loading a config/model file when it is given a path instead of the object.
+(``antx_offboard.commands.analyze_campaign``), and so does the reading of the config, model and
+experiment files: pure, no clock, no I/O.
 
 Randomness: case ``sample`` i draws its plant from ``numpy.random.default_rng(mismatch_seed)``
 (``Model.perturbed`` for the ``antx`` truth, ``QuadXParams.perturbed`` for the ``sih_quadx``
@@ -25,15 +25,14 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from functools import lru_cache
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..config import Config
+from ..experiments import Experiment
 from ..model import Model
 
 __all__ = ["VEHICLES", "CampaignCase", "campaign_cases", "run_case", "summarize"]
@@ -111,27 +110,6 @@ def campaign_cases(experiments: Sequence[str], *, vehicle: str = "antx", samples
     return cases
 
 
-@lru_cache(maxsize=8)
-def _load_config(path: str) -> Config:
-    from ..config import load_config
-
-    return load_config(path)
-
-
-@lru_cache(maxsize=8)
-def _load_model(path: str) -> Model:
-    from ..model import load_model
-
-    return load_model(path)
-
-
-@lru_cache(maxsize=32)
-def _experiment(name: str) -> Any:
-    from ..experiments import load_experiment
-
-    return load_experiment(name)
-
-
 def _num(v: Any) -> float | None:
     """Plain float for JSON; NaN/inf (an undefined figure) -> None."""
     if v is None:
@@ -140,13 +118,13 @@ def _num(v: Any) -> float | None:
     return f if math.isfinite(f) else None
 
 
-def run_case(case: CampaignCase, config: Config | str | Path | None = None,
-             model: Model | str | Path | None = None) -> dict[str, Any]:
+def run_case(case: CampaignCase, config: Config, model: Model,
+             experiments: Mapping[str, Experiment]) -> dict[str, Any]:
     """Fly ``case`` in process and return its figures as a plain (JSON-able) dict.
 
-    ``config``/``model``: the objects (what the shell passes, loaded and checked once) or file
-    paths (loaded, cached per process); ``None``: the defaults. ``model`` is the model the NDI
+    ``config``/``model``: loaded and checked once by the shell. ``model`` is the model the NDI
     inverts and, on ``antx``, the nominal plant the case's perturbed truth is drawn from.
+    ``experiments``: the loaded experiments by the names the cases carry (``case.experiment``).
 
     Returns ``{index, experiment, vehicle, sample, wind_seed, wind_m_s, wind_from_deg, outcome,
     completed, trip, t_takeover_s, t_trip_s, max_tilt_deg, max_tilt_after_trip_deg, tracking:
@@ -157,14 +135,6 @@ def run_case(case: CampaignCase, config: Config | str | Path | None = None,
     from ..sim import QuadXParams
     from ..supervisor.inprocess import fly_in_process
 
-    if config is None or isinstance(config, (str, Path)):
-        from ..paths import default_config_path
-
-        config = _load_config(str(config or default_config_path()))
-    if model is None or isinstance(model, (str, Path)):
-        from ..paths import default_model_path
-
-        model = _load_model(str(model or default_model_path()))
     base = {"index": case.index, "experiment": case.experiment, "vehicle": case.vehicle,
             "sample": case.sample, "wind_seed": case.wind_seed, "wind_m_s": case.wind_m_s,
             "wind_from_deg": case.wind_from_deg}
@@ -175,7 +145,10 @@ def run_case(case: CampaignCase, config: Config | str | Path | None = None,
     else:
         quadx = QuadXParams().perturbed(rng, case.sigma_scale)
     try:
-        r = fly_in_process(config, model, _experiment(case.experiment), vehicle=case.vehicle,
+        if case.experiment not in experiments:
+            raise ValueError(f"experiment {case.experiment!r} not given (given: "
+                           f"{', '.join(sorted(experiments)) or 'none'})")
+        r = fly_in_process(config, model, experiments[case.experiment], vehicle=case.vehicle,
                            truth=truth, quadx=quadx, law=case.law, seed=case.wind_seed,
                            wind_m_s=case.wind_m_s, wind_from_deg=case.wind_from_deg)
     except Exception as exc:  # noqa: BLE001 - one bad draw must not lose the campaign

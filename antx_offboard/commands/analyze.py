@@ -77,8 +77,7 @@ def register(subparsers: Any) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from ..analysis.report import analyze, to_json, to_markdown
-    from ..config import load_config
-    from ..model import load_model
+    from ..files import load_config, load_model
     from ..paths import default_model_path
 
     cfg = load_config(args.config)

@@ -19,7 +19,7 @@ import os
 import socket
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -111,8 +111,8 @@ def _progress(total: int) -> tuple[Callable[[], None], Callable[[], None]]:
     return (lambda: prog.advance(task)), prog.stop
 
 
-def _run_local(cases: Sequence[Any], config: Any, model: Any, workers: int,
-               advance: Callable[[], None]) -> list[dict]:
+def _run_local(cases: Sequence[Any], config: Any, model: Any, experiments: Mapping[str, Any],
+               workers: int, advance: Callable[[], None]) -> list[dict]:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from ..analysis.campaign import run_case
@@ -120,11 +120,11 @@ def _run_local(cases: Sequence[Any], config: Any, model: Any, workers: int,
     if workers == 1:
         out = []
         for c in cases:
-            out.append(run_case(c, config, model))
+            out.append(run_case(c, config, model, experiments))
             advance()
         return out
     with ProcessPoolExecutor(max_workers=workers) as ex:
-        futs = [ex.submit(run_case, c, config, model) for c in cases]
+        futs = [ex.submit(run_case, c, config, model, experiments) for c in cases]
         for _ in as_completed(futs):
             advance()
         return [f.result() for f in futs]
@@ -150,8 +150,8 @@ def check_scheduler(address: str) -> None:
             raise UsageError(f"--scheduler {address}: cannot connect ({exc.strerror or exc})") from None
 
 
-def _run_dask(cases: Sequence[Any], config: Any, model: Any, address: str,
-              advance: Callable[[], None]) -> list[dict]:
+def _run_dask(cases: Sequence[Any], config: Any, model: Any, experiments: Mapping[str, Any],
+              address: str, advance: Callable[[], None]) -> list[dict]:
     from distributed import Client, as_completed
 
     from ..analysis.campaign import run_case
@@ -162,8 +162,10 @@ def _run_dask(cases: Sequence[Any], config: Any, model: Any, address: str,
     except (OSError, ValueError) as exc:
         raise UsageError(f"--scheduler {address}: {exc}") from None
     try:
-        cfg_f, model_f = client.scatter([config, model], broadcast=True)
-        futs = client.map(run_case, list(cases), config=cfg_f, model=model_f, pure=False)
+        cfg_f, model_f, exps_f = client.scatter([config, model, dict(experiments)],
+                                                broadcast=True)
+        futs = client.map(run_case, list(cases), config=cfg_f, model=model_f,
+                          experiments=exps_f, pure=False)
         for _ in as_completed(futs):
             advance()
         try:
@@ -175,19 +177,27 @@ def _run_dask(cases: Sequence[Any], config: Any, model: Any, address: str,
         client.close()
 
 
-def execute(cases: Sequence[Any], config: Any, model: Any, *, workers: int | None = None,
+def execute(cases: Sequence[Any], config: Any, model: Any,
+            experiments: Mapping[str, Any] | None = None, *, workers: int | None = None,
             scheduler: str | None = None, progress: bool = True) -> list[dict]:
     """Run :func:`antx_offboard.analysis.campaign.run_case` over ``cases``; results in case order.
 
     ``scheduler``: a Dask scheduler address (tcp://HOST:PORT); else ``workers`` local processes
-    (default ``os.cpu_count()``; 1 runs in this process). ``config``/``model``: the objects (or
-    paths, loaded by each worker). ``progress``: a rich bar on stderr when it is a terminal.
+    (default ``os.cpu_count()``; 1 runs in this process). ``config``/``model``: the loaded
+    objects. ``experiments``: the cases' experiments by name (default: each name the cases carry,
+    loaded here by :func:`antx_offboard.files.load_experiment`). ``progress``: a rich bar on
+    stderr when it is a terminal.
     """
+    if experiments is None:
+        from ..files import load_experiment
+
+        experiments = {n: load_experiment(n) for n in dict.fromkeys(c.experiment for c in cases)}
     advance, close = _progress(len(cases)) if progress else ((lambda: None), (lambda: None))
     try:
         if scheduler:
-            return _run_dask(cases, config, model, scheduler, advance)
-        return _run_local(cases, config, model, workers or os.cpu_count() or 1, advance)
+            return _run_dask(cases, config, model, experiments, scheduler, advance)
+        return _run_local(cases, config, model, experiments, workers or os.cpu_count() or 1,
+                          advance)
     finally:
         close()
 
@@ -197,16 +207,13 @@ def execute(cases: Sequence[Any], config: Any, model: Any, *, workers: int | Non
 
 def _run(args: argparse.Namespace) -> int:
     from ..analysis.campaign import campaign_cases, summarize, to_markdown
-    from ..config import load_config
-    from ..experiments import load_experiment
-    from ..model import load_model
+    from ..files import load_config, load_experiment, load_model
     from ..paths import default_model_path
 
     names = [n.strip() for n in args.experiments.split(",") if n.strip()]
     if not names:
         raise UsageError("--experiments: empty list")
-    for n in names:
-        load_experiment(n)                       # ConfigError naming the known ones
+    experiments = {n: load_experiment(n) for n in names}   # ConfigError naming the known ones
     cfg = load_config(args.config)
     model_path = args.model or str(default_model_path())
     model = load_model(model_path)
@@ -217,7 +224,7 @@ def _run(args: argparse.Namespace) -> int:
                            sigma_scale=args.sigma_scale, law=args.law)
     workers = args.workers or os.cpu_count() or 1
     t0 = time.monotonic()
-    results = execute(cases, cfg, model, workers=workers, scheduler=args.scheduler)
+    results = execute(cases, cfg, model, experiments, workers=workers, scheduler=args.scheduler)
     wall = time.monotonic() - t0
     summary = summarize(results)
     setup = {"vehicle": args.vehicle, "model": model.name, "law": args.law,

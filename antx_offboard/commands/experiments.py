@@ -48,7 +48,7 @@ def _rows(experiments: list[Any]) -> list[tuple[str, ...]]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..experiments import catalogue, load_experiment
+    from ..files import catalogue, load_experiment
 
     exps = [load_experiment(n) for n in args.names] if args.names else catalogue()
     out = sys.stdout

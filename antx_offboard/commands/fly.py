@@ -67,9 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..config import load_config
-    from ..experiments import load_experiment
-    from ..model import load_model
+    from ..files import load_config, load_experiment, load_model
     from ..paths import default_model_path
     from ..runtime.daemon import FlyOptions, fly
 

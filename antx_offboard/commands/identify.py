@@ -8,10 +8,10 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 import json
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -111,10 +111,10 @@ def register(sub: Any) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from .. import __version__
+    from ..files import load_model, save_model
     from ..flightlog.ident_data import read_ident_data
     from ..flightlog.ident_report import format_tables, result_json, write_report
     from ..ident import AXIS_ALIASES, identify_axis, to_model, validate_axis
-    from ..model import load_model, save_model
     from ..model.params import model_to_dict
     from ..paths import default_model_path
 

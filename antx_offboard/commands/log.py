@@ -110,7 +110,7 @@ def _list(args: argparse.Namespace) -> int:
 
     d = args.dir
     if d is None:
-        from ..config import load_config
+        from ..files import load_config
 
         d = load_config(args.config).log.dir
         if not Path(d).is_absolute() and not Path(d).exists():

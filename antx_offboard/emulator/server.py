@@ -38,7 +38,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..errors import ConfigError, LinkError, UsageError
-from ..model import Model, load_model
+from ..files import load_model
+from ..model import Model
 from ..paths import default_model_path
 from ..sim import Plant, QuadXParams, QuadXPlant
 from ..sim.allocation import rotor_params

@@ -90,7 +90,7 @@ def experiment_record(metadata: Mapping[str, Mapping[str, str]] | None) -> dict[
         rec["name"] = ((metadata or {}).get("flight") or {}).get("experiment", "")
     if rec.get("name") and not all(rec.get(k) for k in ("axis", "kind", "channel")):
         try:
-            from ..experiments import load_experiment
+            from ..files import load_experiment
 
             exp = load_experiment(str(rec["name"]))
         except Exception:  # noqa: BLE001 - unknown / changed experiment: keep what the log has

@@ -122,7 +122,7 @@ def _band_hint(metadata: Mapping[str, Mapping[str, str]]) -> tuple[float, float]
     if not name:
         return None
     try:
-        from ..experiments import load_experiment
+        from ..files import load_experiment
 
         sig = load_experiment(str(name)).signal
     except Exception:  # noqa: BLE001 - experiment no longer in the catalogue: band from spectrum

@@ -1,23 +1,22 @@
 """Identified ANT-X model: parameters (value + sigma %), per-axis state space, YAML I/O.
 
 Thesis section 3, equations of the longitudinal, lateral, directional (1) and vertical (2)
-models; Tables 1-4. Pure: no I/O except the explicit ``load_model`` / ``save_model``.
+models; Tables 1-4. Pure: no I/O (the
+file is read and written by :mod:`antx_offboard.files`).
 """
 
 from .params import (
     AXES,
     AXIS_PARAMS,
-    G,
+    RATE_AXES,
     AxisModel,
+    G,
     Model,
     Parameter,
-    RATE_AXES,
     RateLoopAxis,
     RateLoopModel,
-    load_model,
     model_from_dict,
     model_to_dict,
-    save_model,
 )
 from .statespace import StateSpace, complete, directional, lateral, longitudinal, vertical
 
@@ -35,10 +34,8 @@ __all__ = [
     "complete",
     "directional",
     "lateral",
-    "load_model",
     "longitudinal",
     "model_from_dict",
     "model_to_dict",
-    "save_model",
     "vertical",
 ]

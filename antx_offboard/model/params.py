@@ -1,4 +1,4 @@
-"""Model parameters and the model YAML file.
+"""Model parameters and the shape of the model YAML file (read by :mod:`antx_offboard.files`).
 
 File shape (``configs/models/antx.yaml``)::
 
@@ -12,11 +12,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
 
 from ..errors import ConfigError
 
@@ -30,10 +28,8 @@ __all__ = [
     "RATE_AXES",
     "RateLoopAxis",
     "RateLoopModel",
-    "load_model",
     "model_from_dict",
     "model_to_dict",
-    "save_model",
 ]
 
 #: Standard gravity [m/s^2] (the thesis's g in the A matrices).
@@ -230,12 +226,18 @@ def model_from_dict(data: Any, file: object = "<model>") -> Model:
     meta = {k: v for k, v in data.items() if k not in AXES and k not in ("name", "source", "rate_loop")}
     rate_loop = _rate_loop_from(data["rate_loop"], file) if data.get("rate_loop") is not None else None
     return Model(
-        name=str(data.get("name", Path(str(file)).stem)),
+        name=str(data.get("name", _stem(file))),
         source=str(data.get("source", "")),
         meta=meta,
         rate_loop=rate_loop,
         **axes,
     )
+
+
+def _stem(file: object) -> str:
+    """``configs/models/antx.yaml`` -> ``antx`` (string work only: no file-system access)."""
+    base = str(file).replace("\\", "/").rsplit("/", 1)[-1]
+    return base.rsplit(".", 1)[0] if "." in base.lstrip(".") else base
 
 
 def _param_entry(entry: Any, file: object, path: str, unit: str) -> Parameter:
@@ -288,24 +290,6 @@ def _axis_of(name: str) -> str:
     raise KeyError(name)
 
 
-def load_model(path: str | Path) -> Model:
-    """Read and validate a model YAML file."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: model file not found") from None
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read model file ({exc.strerror})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{p}: not valid YAML{where}") from None
-    return model_from_dict(data, p)
-
-
 def model_to_dict(model: Model) -> dict[str, Any]:
     out: dict[str, Any] = {"name": model.name}
     if model.source:
@@ -326,7 +310,3 @@ def model_to_dict(model: Model) -> dict[str, Any]:
             rl["gains"] = {k: float(v) for k, v in model.rate_loop.gains.items()}
         out["rate_loop"] = rl
     return out
-
-
-def save_model(model: Model, path: str | Path) -> None:
-    Path(path).write_text(yaml.safe_dump(model_to_dict(model), sort_keys=False))

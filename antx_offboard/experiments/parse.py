@@ -1,4 +1,4 @@
-"""Experiment files (``configs/experiments/*.yaml``) and the catalogue.
+"""Experiment files (``configs/experiments/*.yaml``): their shape and its validation.
 
 File shape::
 
@@ -19,26 +19,23 @@ File shape::
     recover_s: 4.0
     limits: {tilt_soft_deg: 20}       # optional overrides of SafetyLimits fields
 
-Every problem is one :class:`ConfigError` line: ``<file>: <dotted.field>: <problem>``. Reading
-files is the only I/O here; the experiment itself is pure data.
+Every problem is one :class:`ConfigError` line: ``<file>: <dotted.field>: <problem>``. Pure: this
+module validates a parsed mapping; reading the file (and finding a catalogue name) is
+:func:`antx_offboard.files.load_experiment`'s job.
 """
 
 from __future__ import annotations
 
-import difflib
 import math
-import os
 from dataclasses import fields
-from pathlib import Path
 from typing import Any, Mapping
 
-from ..config import SafetyLimits, load_yaml
+from ..config import SafetyLimits
 from ..errors import ConfigError
 from ..excitation import SignalParameterError, make_signal
-from ..paths import experiments_dir
 from .experiment import AXES, CHANNELS, INJECTIONS, OUTPUT_STAGES, TRIMS, Experiment
 
-__all__ = ["catalogue", "experiment_from_dict", "experiment_names", "load_experiment"]
+__all__ = ["experiment_from_dict"]
 
 _KNOWN = ("name", "description", "axis", "channel", "injection", "trim", "signal", "amplitude",
           "amplitude_deg", "settle_s", "recover_s", "limits")
@@ -57,56 +54,6 @@ _SOFT_HARD = (
     ("altitude_max_m", "altitude_min_m"),
     ("battery_warn_pct", "battery_land_pct"),
 )
-
-
-def _display(path: Path) -> str:
-    """The path as the user would type it: relative to the working directory when inside it."""
-    try:
-        return str(path.resolve().relative_to(Path.cwd().resolve())) if path.is_absolute() else str(path)
-    except ValueError:
-        return str(path)
-
-
-def experiment_names() -> list[str]:
-    """Names of the catalogue experiments (the YAML files in ``configs/experiments``), sorted."""
-    d = experiments_dir()
-    if not d.is_dir():
-        return []
-    return sorted(p.stem for p in d.iterdir() if p.suffix in (".yaml", ".yml") and p.is_file())
-
-
-def catalogue() -> list[Experiment]:
-    """Every catalogue experiment, loaded and validated, sorted by name."""
-    return [load_experiment(n) for n in experiment_names()]
-
-
-def _looks_like_path(s: str) -> bool:
-    return os.sep in s or "/" in s or s.endswith((".yaml", ".yml"))
-
-
-def load_experiment(name_or_path: str | Path) -> Experiment:
-    """Load a catalogue experiment by name (``long_sweep``) or any experiment file by path.
-
-    Unknown name: ConfigError listing the known ones. Malformed file: ConfigError naming the
-    file and the dotted field.
-    """
-    if isinstance(name_or_path, Path) or _looks_like_path(str(name_or_path)):
-        path = Path(name_or_path)
-    else:
-        name = str(name_or_path)
-        names = experiment_names()
-        if name not in names:
-            close = difflib.get_close_matches(name, names, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            known = ", ".join(names) if names else f"none in {experiments_dir()}"
-            raise ConfigError(f"unknown experiment {name!r} (known: {known}){hint}")
-        d = experiments_dir()
-        path = d / f"{name}.yaml"
-        if not path.exists():
-            path = d / f"{name}.yml"
-    shown = _display(path)
-    data = load_yaml(Path(shown), "experiment file")
-    return experiment_from_dict(data, shown, default_name=path.stem)
 
 
 # --------------------------------------------------------------------------- validation
