@@ -381,17 +381,34 @@ def test_csv_quotes_strings_that_need_it(tmp_path):
     assert row["event.value"] == "nan" and float(row["event.limit"]) == 0.52
 
 
-def test_experiment_record_from_metadata_json_and_catalogue():
-    from antx_offboard.flightlog.axes import excited_axes, experiment_record
+def test_experiment_record_from_metadata_json_and_catalogue(recwarn):
+    from antx_offboard.flightlog.axes import (
+        CatalogueFallbackWarning,
+        excited_axes,
+        experiment_record,
+    )
 
+    # GIVEN a record that holds the experiment's fields: no catalogue, no warning
     rec = experiment_record({"experiment": {"name": "x", "yaml": '{"axis": "lateral", '
-                                            '"kind": "prbs", "channel": "roll"}'}})
+                                            '"kind": "prbs", "channel": "roll"}'}}, "a.mcap")
     assert (rec["axis"], rec["kind"], rec["channel"]) == ("lateral", "prbs", "roll")
-    # the daemon's records: name only -> completed from the experiment catalogue
-    rec = experiment_record({"experiment": {"name": "long_sweep", "yaml": "long_sweep"}})
-    assert (rec["axis"], rec["kind"]) == ("longitudinal", "sweep")
-    assert experiment_record({"experiment": {"name": "gone"}}) == {"name": "gone"}
-    assert excited_axes(None, {"experiment": {"name": "x", "channel": "thrust"}}) == ["vertical"]
+    assert not [w for w in recwarn if issubclass(w.category, CatalogueFallbackWarning)]
+    # GIVEN the daemon's record (name only): completed from today's catalogue file, with a
+    # warning naming the log, the fields taken and the file
+    with pytest.warns(CatalogueFallbackWarning) as got:
+        rec = experiment_record({"experiment": {"name": "long_sweep", "yaml": "long_sweep"}},
+                                "logs/f.mcap")
+    assert (rec["axis"], rec["kind"], rec["channel"]) == ("longitudinal", "sweep", "pitch")
+    (msg,) = [str(w.message) for w in got]
+    assert msg.startswith("logs/f.mcap: took axis=longitudinal, kind=sweep, channel=pitch, "
+                          "injection=output of experiment 'long_sweep' from ")
+    assert "long_sweep.yaml" in msg and "as it is now" in msg
+    # GIVEN a name the catalogue no longer has: the record as logged, and a warning saying so
+    with pytest.warns(CatalogueFallbackWarning, match=r"^g\.mcap: .*'gone' cannot be read"):
+        assert experiment_record({"experiment": {"name": "gone"}}, "g.mcap") == {"name": "gone"}
+    with pytest.warns(CatalogueFallbackWarning, match=r"^x\.mcap: .*lacks axis, kind"):
+        assert excited_axes(None, {"experiment": {"name": "x", "channel": "thrust"}},
+                            "x.mcap") == ["vertical"]
 
 
 def test_plot_lines_break_at_data_gaps():

@@ -17,7 +17,8 @@ from typing import Any
 
 from .schemas import ATTITUDE, COMMAND, EXCITATION, LOCAL_POSITION
 
-__all__ = ["AXES", "CHANNEL_AXIS", "AxisSpec", "Output", "excited_axes", "experiment_record"]
+__all__ = ["AXES", "CHANNEL_AXIS", "AxisSpec", "CatalogueFallbackWarning", "Output", "excited_axes",
+           "experiment_record"]
 
 
 @dataclass(frozen=True)
@@ -70,12 +71,26 @@ AXES: dict[str, AxisSpec] = {
 CHANNEL_AXIS: dict[str, str] = {ch: ax.name for ax in AXES.values() for ch in ax.channels}
 
 
-def experiment_record(metadata: Mapping[str, Mapping[str, str]] | None) -> dict[str, Any]:
+class CatalogueFallbackWarning(UserWarning):
+    """A log lacked its experiment's axis/kind/channel; they were taken from today's catalogue
+    file of the same name (which may have changed since the flight)."""
+
+
+def experiment_record(metadata: Mapping[str, Mapping[str, str]] | None,
+                      log: object = None) -> dict[str, Any]:
     """What the log says about its experiment: the ``experiment`` metadata record (its ``yaml``
-    field parsed when it holds a JSON/YAML mapping), completed from the experiment catalogue by
-    name when the record lacks ``axis``/``kind``/``channel`` (best effort: a log of an
-    experiment that no longer exists keeps what it has)."""
+    field parsed when it holds a JSON/YAML mapping).
+
+    A record without ``axis``/``kind``/``channel`` (the daemon logs the experiment's name only) is
+    completed from the catalogue file of that name, *as it is now*, with a
+    :class:`CatalogueFallbackWarning` naming ``log`` (the log's path, for the message), the fields
+    taken and the file they came from. A name the catalogue does not know (or a file that no
+    longer loads) leaves the record as the log has it, with a warning saying so.
+    """
     import json
+    import warnings
+
+    from ..errors import ConfigError
 
     rec: dict[str, Any] = dict((metadata or {}).get("experiment") or {})
     raw = rec.get("yaml")
@@ -88,23 +103,31 @@ def experiment_record(metadata: Mapping[str, Mapping[str, str]] | None) -> dict[
             rec = {**{k: v for k, v in parsed.items() if isinstance(v, (str, int, float))}, **rec}
     if not rec.get("name"):
         rec["name"] = ((metadata or {}).get("flight") or {}).get("experiment", "")
-    if rec.get("name") and not all(rec.get(k) for k in ("axis", "kind", "channel")):
-        try:
-            from ..files import load_experiment
+    missing = [k for k in ("axis", "kind", "channel", "injection") if not rec.get(k)]
+    if rec.get("name") and any(k in missing for k in ("axis", "kind", "channel")):
+        from ..files import load_experiment
 
+        where = str(log) if log is not None else "a log"
+        try:
             exp = load_experiment(str(rec["name"]))
-        except Exception:  # noqa: BLE001 - unknown / changed experiment: keep what the log has
-            exp = None
-        for k in ("axis", "kind", "channel", "injection"):
-            if exp is not None and not rec.get(k):
-                rec[k] = getattr(exp, k, None)
+        except ConfigError as exc:
+            warnings.warn(f"{where}: the experiment record lacks {', '.join(missing)} and "
+                          f"{rec['name']!r} cannot be read from the catalogue ({exc})",
+                          CatalogueFallbackWarning)
+            return rec
+        taken = {k: getattr(exp, k) for k in missing}
+        rec.update(taken)
+        warnings.warn(f"{where}: took {', '.join(f'{k}={v}' for k, v in taken.items())} of "
+                      f"experiment {rec['name']!r} from {exp.source} as it is now (the log "
+                      "does not record them)", CatalogueFallbackWarning)
     return rec
 
 
-def excited_axes(tables: Any, metadata: Mapping[str, Mapping[str, str]] | None = None
-                 ) -> list[str]:
+def excited_axes(tables: Any, metadata: Mapping[str, Mapping[str, str]] | None = None,
+                 log: object = None) -> list[str]:
     """Axes excited in this flight: from the ``/excitation`` channels, else the ``experiment``
-    metadata record (``axis`` or ``channel``), else every axis with ``/command`` data."""
+    metadata record (``axis`` or ``channel``; see :func:`experiment_record`, ``log`` names the
+    log in its warning), else every axis with ``/command`` data."""
     found: list[str] = []
     exc = tables.get(EXCITATION) if tables is not None else None
     if exc is not None and len(exc):
@@ -115,7 +138,7 @@ def excited_axes(tables: Any, metadata: Mapping[str, Mapping[str, str]] | None =
                 if ax and ax not in found:
                     found.append(ax)
     if not found and metadata:
-        rec = experiment_record(metadata)
+        rec = experiment_record(metadata, log)
         ax = rec.get("axis")
         if ax in AXES:
             found.append(ax)

@@ -234,12 +234,14 @@ def _trim(values: np.ndarray, phase: np.ndarray) -> float:
 
 def identification_arrays(tables: Tables, axes: Iterable[str] | None = None,
                           metadata: Mapping[str, Mapping[str, str]] | None = None,
-                          resample_hz: float | None = None) -> dict[str, IdentArrays]:
-    """Per-axis identification arrays (module doc). ``axes`` default: the excited ones."""
+                          resample_hz: float | None = None, log: object = None
+                          ) -> dict[str, IdentArrays]:
+    """Per-axis identification arrays (module doc). ``axes`` default: the excited ones
+    (``log``: the log's path, for :func:`~antx_offboard.flightlog.axes.excited_axes`' warning)."""
     cmd = tables.get(COMMAND)
     if cmd is None or not len(cmd):
         return {}
-    names = list(axes) if axes is not None else excited_axes(tables, metadata)
+    names = list(axes) if axes is not None else excited_axes(tables, metadata, log)
     lt = cmd.log_time_ns
     tc = cmd.float("t_s")
     if tc is None or not np.all(np.isfinite(tc)):
@@ -489,7 +491,8 @@ def export_log(path: str | os.PathLike[str], fmt: str, out_dir: str | os.PathLik
     if fmt == "csv":
         files = export_csv(chosen, out)
         return ExportResult(files, selected, truncated, [])
-    ident = identification_arrays(ident_src, metadata=metadata, resample_hz=resample_hz)
+    ident = identification_arrays(ident_src, metadata=metadata, resample_hz=resample_hz,
+                                  log=path)
     p = export_mat(chosen, out / f"{Path(path).stem}.mat", ident=ident, metadata=metadata,
                    info=info, summary=summary)
     return ExportResult([p], selected, truncated, list(ident))

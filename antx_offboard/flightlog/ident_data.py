@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from scipy.signal import detrend
 
-from ..errors import LogError
+from ..errors import ConfigError, LogError
 from ..ident import AxisData
 from ..ident.allocation import allocation_matrix, invert_allocation, rotors_from_params
 from ..ident.freqdomain import IdentError
@@ -101,7 +101,7 @@ def rotor_parameters(metadata: Mapping[str, Mapping[str, str]]) -> dict[str, flo
     return None
 
 
-def _excited(tables: Any, metadata: Mapping[str, Mapping[str, str]]) -> list[str]:
+def _excited(tables: Any, metadata: Mapping[str, Mapping[str, str]], log: object) -> list[str]:
     found: list[str] = []
     exc = tables.get(EXCITATION)
     if exc is not None and len(exc) and exc.get("channel") is not None:
@@ -110,14 +110,15 @@ def _excited(tables: Any, metadata: Mapping[str, Mapping[str, str]]) -> list[str
             if ax and ax not in found:
                 found.append(ax)
     if not found:
-        rec = experiment_record(metadata)
+        rec = experiment_record(metadata, log)
         if rec.get("axis") in _MODEL_AXES:
             found.append(str(rec["axis"]))
     return [a for a in _MODEL_AXES if a in found]
 
 
-def _band_hint(metadata: Mapping[str, Mapping[str, str]]) -> tuple[float, float] | None:
-    rec = experiment_record(metadata)
+def _band_hint(metadata: Mapping[str, Mapping[str, str]], log: object
+               ) -> tuple[float, float] | None:
+    rec = experiment_record(metadata, log)
     name = rec.get("name")
     if not name:
         return None
@@ -125,7 +126,7 @@ def _band_hint(metadata: Mapping[str, Mapping[str, str]]) -> tuple[float, float]
         from ..files import load_experiment
 
         sig = load_experiment(str(name)).signal
-    except Exception:  # noqa: BLE001 - experiment no longer in the catalogue: band from spectrum
+    except ConfigError:  # experiment no longer in the catalogue: band from the spectrum
         return None
     f0, f1 = getattr(sig, "f_start_hz", None), getattr(sig, "f_end_hz", None)
     if f0 is None or f1 is None:
@@ -212,8 +213,8 @@ def read_ident_data(path: str | os.PathLike[str], axes: Sequence[str] | None = N
                 flown = [str(st) for st, lw in zip(stage_col, law_col) if str(lw) == law]
             flown = flown or [str(st) for st in stage_col]
             stage = max(set(flown), key=flown.count)
-        experiment = str(experiment_record(metadata).get("name") or "")
-        excited = _excited(tables, metadata)
+        experiment = str(experiment_record(metadata, p).get("name") or "")
+        excited = _excited(tables, metadata, p)
         out = LogIdentData(p, experiment, stage, excited, rate_hz)
         if VEHICLE_PARAMS in present:
             for m in log.messages(VEHICLE_PARAMS):
@@ -243,7 +244,7 @@ def read_ident_data(path: str | os.PathLike[str], axes: Sequence[str] | None = N
                                f"(experiment {experiment or '?'} excited {did})")
         arrays = {k: _uniform(v, rate_hz) for k, v in
                   identification_arrays(tables, axes=want, metadata=metadata).items()}
-        band = _band_hint(metadata)
+        band = _band_hint(metadata, p)
         torques = None
         if stage == "rates" and any(a != "vertical" for a in want):
             lt0 = next(iter(arrays.values())).log_time_ns

@@ -313,20 +313,25 @@ def _overview_figure(tables: Tables, title: str) -> Any:
     return fig
 
 
-def _is_broadband(metadata: Mapping[str, Mapping[str, str]] | None, experiment: str) -> bool:
-    kind = str(experiment_record(metadata).get("kind") or "").lower()
+def _is_broadband(metadata: Mapping[str, Mapping[str, str]] | None, experiment: str,
+                  log: object = None) -> bool:
+    kind = str(experiment_record(metadata, log).get("kind") or "").lower()
     name = experiment.lower()
     return kind in ("sweep", "prbs", "chirp") or any(k in name for k in ("sweep", "prbs", "chirp"))
 
 
 def make_figures(tables: Tables, metadata: Mapping[str, Mapping[str, str]] | None = None,
-                 title: str = "flight") -> dict[str, Any]:
-    """``name -> matplotlib Figure`` (not saved): ``<axis>``, ``<axis>_frequency``, ``overview``."""
+                 title: str = "flight", log: object = None) -> dict[str, Any]:
+    """``name -> matplotlib Figure`` (not saved): ``<axis>``, ``<axis>_frequency``, ``overview``.
+
+    ``log``: the log's path, named in a warning when its experiment record is completed from
+    the catalogue (:func:`antx_offboard.flightlog.axes.experiment_record`).
+    """
     experiment = ((metadata or {}).get("experiment") or {}).get("name", "") or title
     figs: dict[str, Any] = {}
-    for axis in excited_axes(tables, metadata) or list(AXES):
+    for axis in excited_axes(tables, metadata, log) or list(AXES):
         figs[axis] = _axis_figure(tables, axis, f"{title}: {axis}")
-        if _is_broadband(metadata, experiment):
+        if _is_broadband(metadata, experiment, log):
             f = _frequency_figure(tables, axis, f"{title}: {axis}", metadata)
             if f is not None:
                 figs[f"{axis}_frequency"] = f
@@ -349,7 +354,7 @@ def plot_log(path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | Non
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise LogError(f"{out}: cannot create output directory ({exc.strerror})") from None
-    figs = make_figures(tables, metadata, Path(path).stem)
+    figs = make_figures(tables, metadata, Path(path).stem, log=path)
     files = []
     for name, fig in figs.items():
         if on_figure is not None:
