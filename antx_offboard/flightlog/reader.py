@@ -1,10 +1,19 @@
 """Read flight logs (any MCAP with JSON channels), robust to files cut short by a kill.
 
-``open_log(path)`` walks the file's top-level records once, sequentially, checking that every
-record fits in the file: a missing, empty or non-MCAP file is a one-line ``LogError``; a file that
-ends early (no footer: the writer was killed, or it was cut at an arbitrary byte) is opened as
-*truncated* and everything before the cut is readable. The summary section is not needed: chunks
-are decompressed and walked in file order (that is also the order the daemon wrote them).
+A missing, empty or non-MCAP file is a one-line ``LogError``. A *complete* file (footer, closing
+magic and a summary with chunk indexes) is opened with mcap's own ``SeekingReader``: header,
+schemas, channels, statistics, metadata and the chunk list come from its summary, and
+:meth:`FlightLogReader.iter_messages` is mcap's ``iter_messages`` (file order). A file that ends
+early (no footer: the writer was killed, or it was cut at an arbitrary byte), or whose summary
+mcap cannot read, is opened as *truncated* by the hand-written walker below, which mcap does not
+offer: it walks the top-level records once, sequentially, checking that every record fits in the
+file, and everything before the cut is readable.
+
+Written by hand on every file, because mcap parses each record into an object: the walk over the
+*records inside a chunk* behind the bulk paths (``iter_batches`` for tables, the per-channel
+count ``scan``, ``last_message``). On a 60 s synthetic flight (109 327 messages, 6.5 MB) mcap's
+``iter_messages`` takes 1.84 s, this walk 0.26 s (``iter_batches``). tests/test_flightlog_reader.py
+checks that both give the same messages, on complete and on truncated files.
 
     with open_log("logs/20261213T121500Z_long_sweep.mcap") as log:
         log.truncated, log.metadata["version"], log.topics
@@ -29,6 +38,8 @@ from pathlib import Path
 from typing import Any, NamedTuple, Self
 
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.reader import SeekingReader
 from mcap.records import Channel, Header, Metadata, Schema, Statistics
 
 from ..errors import LogError
@@ -127,9 +138,11 @@ class FlightLogReader:
       chunk headers (None when there are none)
     - ``corrupt``: a description when the walk stopped at a malformed record rather than at the
       end of the file
+    - ``opened_by``: ``"mcap"`` (a complete file, mcap's reader) or ``"walker"``
     """
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str], *, use_mcap: bool = True) -> None:
+        """``use_mcap=False``: open with the hand-written walker even a complete file (tests)."""
         self.path = Path(path)
         p = self.path
         try:
@@ -168,8 +181,13 @@ class FlightLogReader:
         self._channels: dict[int, Channel] = {}
         self._items: list[_Chunk | tuple[int, int]] = []  # chunks and top-level message records
         self._scan: dict[int, list[Any]] | None = None
+        self._mcap: SeekingReader | None = None
+        self.opened_by = "walker"
         try:
-            self._walk()
+            if use_mcap and self._open_with_mcap():
+                self.opened_by = "mcap"
+            else:
+                self._walk()
         except Exception:
             self.close()
             raise
@@ -185,6 +203,46 @@ class FlightLogReader:
         """Log time of the last readable message (for a truncated file: up to when it holds
         data)."""
         return self.end_time_ns
+
+    def _open_with_mcap(self) -> bool:
+        """A complete file with a chunk index: its structure from mcap's summary. False (the
+        walker takes over) for anything else."""
+        buf, size = self._buf, self.size_bytes
+        if size < 2 * len(MAGIC) or bytes(buf[:8]) != MAGIC or bytes(buf[size - 8:]) != MAGIC:
+            return False
+        try:
+            self._fh.seek(0)
+            reader = SeekingReader(self._fh, validate_crcs=True)
+            header = reader.get_header()
+            summary = reader.get_summary()
+            if summary is None or not summary.chunk_indexes:
+                return False  # no index to seek by (or unchunked messages): walk the records
+            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            chunks = []
+            for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+                start = ci.chunk_start_offset + 9  # opcode, record length
+                (crc,) = struct.unpack_from("<I", buf, start + 24)
+                data_off = start + 40 + len(ci.compression.encode())
+                if data_off + ci.compressed_size > size:
+                    return False
+                chunks.append(_Chunk(ci.chunk_start_offset, ci.message_start_time,
+                                     ci.message_end_time, ci.uncompressed_size, crc,
+                                     ci.compression, data_off, ci.compressed_size))
+        except (McapError, OSError, ValueError, KeyError, EOFError, struct.error):
+            return False
+        self._mcap = reader
+        self.header_profile, self.header_library = header.profile, header.library
+        self._schemas = dict(summary.schemas)
+        self._channels = dict(summary.channels)
+        self.statistics = summary.statistics
+        self.metadata = metadata
+        self._items = list(chunks)
+        self.complete = self.data_end = True
+        self.valid_bytes = size
+        if chunks:
+            self.start_time_ns = min(c.start_ns for c in chunks)
+            self.end_time_ns = max(c.end_ns for c in chunks)
+        return True
 
     def _walk(self) -> None:
         buf, size, p = self._buf, self.size_bytes, self.path
@@ -448,12 +506,13 @@ class FlightLogReader:
                       decode: bool = True) -> Iterator[LogMessage]:
         """Messages in file order, optionally only ``topics``; JSON channels decoded to dicts.
 
-        Stops quietly at the truncation point. A message that is not valid JSON is skipped and
-        counted in ``bad_messages``.
+        Complete files: read by mcap's ``iter_messages`` (a chunk mcap rejects, e.g. a CRC
+        mismatch, hands the rest over to the walker, which counts and skips it); truncated
+        files: by the walker, stopping quietly at the truncation point. A message that is not
+        valid JSON is skipped and counted in ``bad_messages``.
         """
         enc = {c.topic: c.message_encoding for c in self._channels.values()}
-        for topic, lt, pt, seq, buf, a, b in self._records(self._want(topics)):
-            payload = bytes(buf[a:b])
+        for topic, lt, pt, seq, payload in self._raw_messages(self._want(topics)):
             if decode:
                 e = enc.get(topic)
                 if e is None:
@@ -466,6 +525,24 @@ class FlightLogReader:
                         self.bad_messages += 1
                         continue
             yield LogMessage(topic, lt, pt, seq, payload)
+
+    def _raw_messages(self, want: set[str] | None
+                      ) -> Iterator[tuple[str, int, int, int, bytes]]:
+        """(topic, log, publish, sequence, payload) in file order: mcap's reader on complete
+        files, the walker on the rest."""
+        done = 0
+        if self._mcap is not None:
+            try:
+                for _schema, ch, m in self._mcap.iter_messages(
+                        topics=None if want is None else sorted(want), log_time_order=False):
+                    yield ch.topic, m.log_time, m.publish_time, m.sequence, m.data
+                    done += 1
+                return
+            except Exception:  # noqa: BLE001 - any chunk error (CRC, zstd, lz4): the walker
+                pass  # goes on from the same message, and skips and counts the bad chunk
+        for i, (topic, lt, pt, seq, buf, a, b) in enumerate(self._records(want)):
+            if i >= done:
+                yield topic, lt, pt, seq, bytes(buf[a:b])
 
     def messages(self, topic: str) -> list[LogMessage]:
         """All messages of one topic, decoded."""
@@ -590,6 +667,10 @@ class FlightLogReader:
         self.close()
 
 
-def open_log(path: str | os.PathLike[str]) -> FlightLogReader:
-    """Open a flight log; missing / empty / non-MCAP file -> ``LogError`` (one line)."""
-    return FlightLogReader(path)
+def open_log(path: str | os.PathLike[str], *, use_mcap: bool = True) -> FlightLogReader:
+    """Open a flight log; missing / empty / non-MCAP file -> ``LogError`` (one line).
+
+    ``use_mcap=False`` opens even a complete file with the hand-written walker (for tests that
+    compare it with mcap's reader).
+    """
+    return FlightLogReader(path, use_mcap=use_mcap)
