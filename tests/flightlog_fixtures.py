@@ -25,10 +25,12 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import jsonschema
 import numpy as np
 from scipy.signal import chirp
 
 from antx_offboard.config import LogConfig
+from antx_offboard.flightlog.schemas import JSON_SCHEMA_DIALECT, SCHEMAS
 from antx_offboard.flightlog.writer import FlightLog
 
 T0_NS = 1_765_627_000_000_000_000  # 2025-12-13T11:56:40Z: log (receive) time of tick 0
@@ -186,6 +188,36 @@ METADATA = {
                    "channel": "pitch", "injection": "output"},
     "vehicle": {"sysid": "1", "autopilot": "PX4 (synthetic)", "hover_thrust": "0.4129"},
 }
+
+
+
+# --------------------------------------------------------------------------- schema validation
+
+assert JSON_SCHEMA_DIALECT == jsonschema.Draft202012Validator.META_SCHEMA["$schema"]
+
+#: Draft 2020-12 as the logs use it: ``null`` is a ``number`` (the writer's encoding of NaN/Inf,
+#: which JSON lacks), and a tuple is an ``array`` (messages built in Python before encoding)
+_CHECKER = jsonschema.Draft202012Validator.TYPE_CHECKER.redefine_many({
+    "number": lambda c, v: v is None or jsonschema.Draft202012Validator.TYPE_CHECKER.is_type(
+        v, "number"),
+    "array": lambda c, v: isinstance(v, (list, tuple)),
+})
+LogValidator = jsonschema.validators.extend(jsonschema.Draft202012Validator, type_checker=_CHECKER)
+_VALIDATORS: dict[str, Any] = {}
+
+
+def schema_problems(topic: str, msg: Any) -> list[str]:
+    """``msg`` checked against the topic's logged JSON schema with jsonschema (Draft 2020-12,
+    as the schemas declare): one ``<path>: <problem>`` line per error; empty: valid."""
+    if topic not in SCHEMAS:
+        return [f"unknown topic {topic!r}"]
+    v = _VALIDATORS.get(topic)
+    if v is None:
+        schema = SCHEMAS[topic].schema
+        LogValidator.check_schema(schema)
+        v = _VALIDATORS[topic] = LogValidator(schema)
+    return [f"{e.json_path}: {e.message}" for e in
+            sorted(v.iter_errors(msg), key=lambda e: list(map(str, e.absolute_path)))]
 
 
 @dataclass

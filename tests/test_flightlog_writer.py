@@ -22,7 +22,7 @@ from antx_offboard.config import LogConfig
 from antx_offboard.errors import LogError
 from antx_offboard.flightlog import schemas
 from antx_offboard.flightlog.reader import open_log
-from antx_offboard.flightlog.schemas import SCHEMAS, raw_message, validate_message
+from antx_offboard.flightlog.schemas import SCHEMAS, raw_message
 from antx_offboard.flightlog.writer import FlightLog, flight_log_path
 
 FIXTURES = Path(__file__).with_name("flightlog_fixtures.py")
@@ -92,18 +92,23 @@ def test_schema_fields_are_the_listed_ones_with_units():
 
 
 def test_synthetic_flight_messages_validate_and_validator_catches_errors():
+    """Validated with jsonschema (Draft 2020-12, the schemas' $schema), null read as NaN."""
+    for topic, s in SCHEMAS.items():
+        assert s.schema["$schema"] == "https://json-schema.org/draft/2020-12/schema", topic
     for kind, name, msg, _, _ in fx.flight_events(2.0):
         topic = f"/mavlink/{name}" if kind == "raw" else name
         body = raw_message(msg) if kind == "raw" else msg
-        assert validate_message(topic, body) == [], (topic, body)
+        assert fx.schema_problems(topic, body) == [], (topic, body)
     bad = dict(ATT, roll_rad="0.1")
     del bad["yaw_rad"]
-    problems = validate_message("/vehicle/attitude", bad)
-    assert "roll_rad: expected number, got str" in problems and "yaw_rad: missing" in problems
-    assert validate_message("/command", {**_command(), "output": "servo"})
-    assert validate_message("/controller", {**_controller(), "saturated": {"roll": 1}})
-    assert validate_message("/nope", {}) == ["unknown topic '/nope'"]
-    assert validate_message("/vehicle/attitude", dict(ATT, p_rad_s=None)) == []  # NaN -> null
+    problems = fx.schema_problems("/vehicle/attitude", bad)
+    assert "$.roll_rad: '0.1' is not of type 'number'" in problems
+    assert "$: 'yaw_rad' is a required property" in problems and len(problems) == 2
+    assert fx.schema_problems("/command", {**_command(), "output": "servo"})
+    assert fx.schema_problems("/controller", {**_controller(), "saturated": {"roll": 1}})
+    assert fx.schema_problems("/nope", {}) == ["unknown topic '/nope'"]
+    assert fx.schema_problems("/vehicle/attitude", dict(ATT, p_rad_s=None)) == []  # NaN -> null
+    assert fx.schema_problems("/vehicle/attitude", dict(ATT, p_rad_s=True))  # a bool: no number
 
 
 def _command():

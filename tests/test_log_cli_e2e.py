@@ -9,6 +9,7 @@ import itertools
 import shutil
 from pathlib import Path
 
+import flightlog_fixtures as fx
 import numpy as np
 import pytest
 from e2e import read_log, run_fly
@@ -18,7 +19,7 @@ from antx_offboard.cli import main
 from antx_offboard.flightlog.info import log_info
 from antx_offboard.flightlog.plot import AXIS_PANELS, make_figures
 from antx_offboard.flightlog.reader import open_log
-from antx_offboard.flightlog.schemas import RAW_TOPICS, SCHEMAS, channel_name, validate_message
+from antx_offboard.flightlog.schemas import RAW_TOPICS, SCHEMAS, channel_name
 from antx_offboard.flightlog.tables import read_tables
 
 
@@ -39,7 +40,7 @@ def test_every_message_the_daemon_wrote_matches_its_schema(flown):
         if topic in RAW_TOPICS:
             continue
         for _lt, _pt, m in msgs:
-            p = validate_message(topic, m)
+            p = fx.schema_problems(topic, m)
             if p:
                 problems.setdefault(topic, p)
     assert problems == {}

@@ -7,8 +7,9 @@ Foxglove's JSON-schema parser accepts: one ``type`` string per field (no type ar
 ``object`` has ``properties``, arrays have typed ``items``, bytes are base64 strings with
 ``contentEncoding: base64``.
 
-JSON has no NaN/Inf: the writer stores a non-finite number as ``null`` (``validate_message`` accepts
-``null`` for ``number`` fields for that reason). Additional properties are allowed everywhere, so a
+JSON has no NaN/Inf: the writer stores a non-finite number as ``null`` (a validator of these
+logs must read ``null`` as a ``number``: tests/flightlog_fixtures.py ``schema_problems`` extends
+jsonschema's Draft 2020-12 validator so). Additional properties are allowed everywhere, so a
 producer may add fields; the listed ones are required and typed.
 
 Topics and who writes them (the daemon, one dict per message):
@@ -68,7 +69,6 @@ __all__ = [
     "TopicSchema",
     "channel_name",
     "raw_message",
-    "validate_message",
 ]
 
 MESSAGE_ENCODING = "json"
@@ -484,65 +484,3 @@ def raw_message(data: bytes) -> dict[str, Any]:
 
     return {"data_b64": base64.b64encode(data).decode("ascii"), "len": len(data),
             "msgids": _mavlink_msgids(data)}
-
-
-# --------------------------------------------------------------------------- validation
-
-
-def _check(node: Mapping[str, Any], value: Any, path: str, out: list[str]) -> None:
-    t = node.get("type")
-    if t == "number":
-        if value is None:  # non-finite numbers are written as null
-            return
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            out.append(f"{path}: expected number, got {type(value).__name__}")
-    elif t == "integer":
-        integral = isinstance(value, int) or (isinstance(value, float) and value.is_integer())
-        if isinstance(value, bool) or not integral:
-            out.append(f"{path}: expected integer, got {type(value).__name__}")
-    elif t == "string":
-        if not isinstance(value, str):
-            out.append(f"{path}: expected string, got {type(value).__name__}")
-        elif "enum" in node and value not in node["enum"]:
-            out.append(f"{path}: {value!r} not one of {node['enum']}")
-    elif t == "boolean":
-        if not isinstance(value, bool):
-            out.append(f"{path}: expected boolean, got {type(value).__name__}")
-    elif t == "array":
-        if not isinstance(value, (list, tuple)):
-            out.append(f"{path}: expected array, got {type(value).__name__}")
-            return
-        for i, item in enumerate(value):
-            _check(node.get("items", {}), item, f"{path}[{i}]", out)
-    elif t == "object":
-        if not isinstance(value, Mapping):
-            out.append(f"{path}: expected object, got {type(value).__name__}")
-            return
-        props = node.get("properties", {})
-        for key in node.get("required", ()):
-            if key not in value:
-                out.append(f"{path}.{key}: missing" if path else f"{key}: missing")
-        extra = node.get("additionalProperties", True)
-        for key, item in value.items():
-            sub = f"{path}.{key}" if path else str(key)
-            if key in props:
-                _check(props[key], item, sub, out)
-            elif extra is False:
-                out.append(f"{sub}: not allowed")
-            elif isinstance(extra, Mapping):
-                _check(extra, item, sub, out)
-
-
-def validate_message(topic: str, msg: Any) -> list[str]:
-    """Check ``msg`` against the topic's schema; returns the problems (empty list: valid).
-
-    A tiny validator for the subset used here (type, required, properties,
-    additionalProperties, items, enum); for tests and for producers' self-checks, not for the
-    control loop. Unknown topic -> one problem.
-    """
-    s = SCHEMAS.get(topic)
-    if s is None:
-        return [f"unknown topic {topic!r}"]
-    out: list[str] = []
-    _check(s.schema, msg, "", out)
-    return out
