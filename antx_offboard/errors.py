@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["AntxError", "ConfigError", "LinkError", "LogError", "UsageError"]
+__all__ = ["AntxError", "AntxWarning", "ConfigError", "LinkError", "LogError", "UsageError"]
 
 
 class AntxError(Exception):
@@ -37,3 +37,7 @@ class LogError(AntxError):
 
 class UsageError(AntxError):
     """A command-line argument is invalid."""
+
+
+class AntxWarning(UserWarning):
+    """Base of the warnings the CLI prints as one line (``antx-offboard: warning: ...``)."""

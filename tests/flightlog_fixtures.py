@@ -190,7 +190,6 @@ METADATA = {
 }
 
 
-
 # --------------------------------------------------------------------------- schema validation
 
 assert JSON_SCHEMA_DIALECT == jsonschema.Draft202012Validator.META_SCHEMA["$schema"]

@@ -73,6 +73,26 @@ def test_plot_writes_pngs(capsys, logdir):
         assert Path(p).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_plot_of_a_log_naming_only_its_experiment_warns_where_the_fields_came_from(
+        capsys, tmp_path):
+    # GIVEN a log whose experiment record holds the name only (as the daemon writes it)
+    from antx_offboard.config import LogConfig
+    from antx_offboard.flightlog.writer import FlightLog
+
+    path = tmp_path / "20251213T120000Z_long_sweep.mcap"
+    md = {**fx.METADATA, "experiment": {"name": "long_sweep", "yaml": "long_sweep"}}
+    with FlightLog(path, md, LogConfig(queue_size=100_000), start_time=fx.START) as log:
+        fx.write_events(log, fx.flight_events(8.0, raw=False))
+    # WHEN it is plotted
+    rc, out, err = _run(capsys, "log", "plot", str(path), "--out", str(tmp_path / "png"))
+    # THEN one warning line names the log, the fields and the catalogue file they came from
+    assert rc == 0 and "longitudinal_frequency.png" in out
+    (line,) = [x for x in err.splitlines() if x.startswith("antx-offboard: warning:")]
+    assert line.startswith(f"antx-offboard: warning: {path}: took axis=longitudinal, kind=sweep, "
+                           "channel=pitch, injection=output of experiment 'long_sweep' from ")
+    assert line.endswith("long_sweep.yaml as it is now (the log does not record them)")
+
+
 def test_list(capsys, logdir):
     (logdir / "20251213T120100Z_junk.mcap").write_text("junk")
     rc, out, _ = _run(capsys, "log", "list", str(logdir))

@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from ..errors import AntxWarning
 from .schemas import ATTITUDE, COMMAND, EXCITATION, LOCAL_POSITION
 
 __all__ = ["AXES", "CHANNEL_AXIS", "AxisSpec", "CatalogueFallbackWarning", "Output", "excited_axes",
@@ -71,7 +72,7 @@ AXES: dict[str, AxisSpec] = {
 CHANNEL_AXIS: dict[str, str] = {ch: ax.name for ax in AXES.values() for ch in ax.channels}
 
 
-class CatalogueFallbackWarning(UserWarning):
+class CatalogueFallbackWarning(AntxWarning):
     """A log lacked its experiment's axis/kind/channel; they were taken from today's catalogue
     file of the same name (which may have changed since the flight)."""
 
