@@ -4,10 +4,8 @@ Numbers are computed here independently: by hand from the thesis equations (sect
 Table 5), with numpy on the thesis matrices, or by finite differences.
 """
 
-import ast
 import math
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -486,19 +484,3 @@ def test_status_records_have_the_flight_log_fields(model):
     assert {"roll", "pitch", "yaw", "w", "u", "v"} <= set(internals["integrators"])
     assert {"roll", "pitch", "yaw", "thrust", "tilt", "rates"} <= set(internals["saturated"])
     assert all(isinstance(v, bool) for v in internals["saturated"].values())
-
-
-def test_control_package_imports_only_the_core():
-    allowed = {"config", "model", "state", "errors"}
-    for path in (Path(__file__).parents[1] / "antx_offboard" / "control").glob("*.py"):
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.level >= 2:
-                assert (node.module or "").split(".")[0] in allowed, f"{path.name}: {node.module}"
-            elif isinstance(node, ast.ImportFrom) and node.level == 0:
-                assert not (node.module or "").startswith("antx_offboard."), path.name
-            elif isinstance(node, ast.Import):
-                for a in node.names:
-                    assert a.name.split(".")[0] in {"math", "dataclasses", "typing"}, (
-                        f"{path.name}: {a.name}"
-                    )

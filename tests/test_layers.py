@@ -68,6 +68,7 @@ LAYERS: dict[str, Layer] = {
     "sim": _core("model state geometry ident", "numpy"),     # geometry, ident: PLANNED
     "ident": _core("errors model sim", "numpy scipy"),       # sim: PLANNED (allocation)
     "control": _core("config model state geometry"),         # geometry: PLANNED
+    # ^ no numpy in control and safety: they run every tick (Controller.step p99 < 50 us)
     "safety": _core("config errors state vocab", "scipy"),   # vocab: PLANNED
     "experiments": _core("config control errors excitation"),
     "supervisor": _core("config control experiments metrics model safety sim"),
