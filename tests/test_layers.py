@@ -62,7 +62,7 @@ LAYERS: dict[str, Layer] = {
     "vocab": _core(),                                   # PLANNED: PX4/MAVLink vocabulary, stdlib
     "state": _core("geometry"),                         # geometry: PLANNED
     "config": _core("errors"),
-    "metrics": _core("", "numpy scipy"),
+    "metrics": _core("geometry", "numpy scipy"),        # geometry: PLANNED
     "excitation": _core("", "numpy scipy"),
     "model": _core("errors", "numpy scipy"),
     "sim": _core("model state geometry ident", "numpy"),     # geometry, ident: PLANNED
@@ -82,9 +82,9 @@ LAYERS: dict[str, Layer] = {
     "files": _shell("config errors experiments model paths", "yaml"),
     "link": _shell("errors state geometry vocab", "pymavlink.dialects.v20.common"),
     # ^ geometry, vocab: PLANNED
-    "flightlog": _shell(f"{ROOT} config errors experiments files ident link",
+    "flightlog": _shell(f"{ROOT} config errors experiments files ident link model",
                         "mcap lz4 zstandard numpy scipy matplotlib rich"),
-    # ^ link: PLANNED (the one MAVLink frame walker)
+    # ^ link: PLANNED (the one MAVLink frame walker); model: PLANNED (allocation moved there)
     "emulator": _shell("errors files model paths sim state geometry link vocab",
                        "numpy pymavlink.dialects.v20.common"),
     # ^ geometry, link (framing), vocab: PLANNED
