@@ -114,13 +114,14 @@ def experiment_record(metadata: Mapping[str, Mapping[str, str]] | None,
         except ConfigError as exc:
             warnings.warn(f"{where}: the experiment record lacks {', '.join(missing)} and "
                           f"{rec['name']!r} cannot be read from the catalogue ({exc})",
-                          CatalogueFallbackWarning)
+                          CatalogueFallbackWarning, stacklevel=1)  # here: shown once per text
             return rec
         taken = {k: getattr(exp, k) for k in missing}
         rec.update(taken)
         warnings.warn(f"{where}: took {', '.join(f'{k}={v}' for k, v in taken.items())} of "
                       f"experiment {rec['name']!r} from {exp.source} as it is now (the log "
-                      "does not record them)", CatalogueFallbackWarning)
+                      "does not record them)", CatalogueFallbackWarning,
+                      stacklevel=1)
     return rec
 
 
