@@ -22,8 +22,9 @@ from typing import Any, ClassVar
 
 import pytest
 
-pytest.importorskip("foxglove")
 from websockets.sync.client import connect
+
+import flightlog_fixtures as fx
 
 from antx_offboard.errors import UsageError
 from antx_offboard.flightlog.live import DEFAULT_HOST, LiveView, TeeLog
@@ -32,7 +33,6 @@ from antx_offboard.flightlog.schemas import (
     LOCAL_POSITION,
     PHASE,
     SCHEMAS,
-    validate_message,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -162,7 +162,7 @@ def test_a_subscriber_receives_attitude_as_published(live, client):
     assert [g[1] for g in got] == [t0 + 4_000_000 * k for k in range(5)]
     assert [g[2]["roll_rad"] for g in got] == [0.0, 0.1, 0.2, None, 0.4]
     assert got[4][2] == sent[4]
-    assert all(validate_message(ATTITUDE, g[2]) == [] for g in got)
+    assert all(fx.schema_problems(ATTITUDE, g[2]) == [] for g in got)
     s = live.stats()
     assert (s.published, s.unsubscribed, s.dropped) == (5, 1, 0)
 
@@ -355,9 +355,7 @@ def test_a_lockstep_flight_streams_attitude_to_a_subscribed_client(tmp_path: Pat
     # wrapped by TeeLog right after it is opened (the wiring proposed for fly/serve --live).
     from mcap.reader import make_reader
 
-    from antx_offboard.config import load_config
-    from antx_offboard.experiments import load_experiment
-    from antx_offboard.model import load_model
+    from antx_offboard.files import load_config, load_experiment, load_model
     from antx_offboard.paths import default_model_path
     from antx_offboard.runtime.daemon import Daemon, FlyOptions
 
