@@ -25,12 +25,13 @@ from antx_offboard.control import (
     RatesCommand,
     Reference,
 )
+from antx_offboard.geometry import body_to_ned
 from antx_offboard.model import load_model
 from antx_offboard.model.params import Parameter, RateLoopAxis, RateLoopModel
 from antx_offboard.paths import default_model_path
 from antx_offboard.sim import NoiseParams, Plant, measure
 from antx_offboard.sim.quadx import QuadXParams, QuadXPlant
-from antx_offboard.state import VehicleState, body_to_ned
+from antx_offboard.state import VehicleState
 
 G = 9.80665
 SIH_MODEL = default_model_path().parent / "sih_quadx.yaml"

@@ -23,8 +23,8 @@ import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
+from ..geometry import quat_to_euler
 from . import px4_mode
-from ..state import quat_to_euler
 
 __all__ = [
     "ActuatorOutputs",
