@@ -31,6 +31,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as _mav
 
+from ..geometry import euler_to_quat
 from . import messages as M
 
 __all__ = [
@@ -137,19 +138,6 @@ class CodecStats:
     sent: int = 0
     statustext_incomplete: int = 0
     """STATUSTEXT chunk sequences dropped before their last chunk arrived."""
-
-
-def _q_from_euler(roll: float, pitch: float, yaw: float) -> list[float]:
-    """ZYX Euler [rad] -> Hamilton quaternion [w, x, y, z] (body->NED)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
 
 
 def _finite(name: str, value: float) -> float:
@@ -527,7 +515,7 @@ class Codec:
     def encode_attitude_target(self, time_boot_ms: int, roll_rad: float, pitch_rad: float,
                                yaw_rad: float, thrust: float) -> bytes:
         """SET_ATTITUDE_TARGET, attitude (ZYX Euler [rad] -> quaternion) + thrust, type_mask 7."""
-        q = _q_from_euler(_finite("roll_rad", roll_rad), _finite("pitch_rad", pitch_rad),
+        q = euler_to_quat(_finite("roll_rad", roll_rad), _finite("pitch_rad", pitch_rad),
                           _finite("yaw_rad", yaw_rad))
         return self.encode_attitude_target_q(time_boot_ms, q, thrust)
 
