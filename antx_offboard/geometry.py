@@ -18,6 +18,7 @@ __all__ = [
     "Vec3",
     "body_to_ned",
     "cross",
+    "dcm_to_quat",
     "dot",
     "euler_to_dcm",
     "euler_to_quat",
@@ -151,6 +152,28 @@ def quat_to_dcm(q: Quat) -> tuple[Vec3, Vec3, Vec3]:
         (2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)),
         (2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)),
     )
+
+
+def dcm_to_quat(R: tuple[Vec3, Vec3, Vec3]) -> Quat:
+    """Body-to-NED DCM (rows as tuples) -> unit quaternion with ``w >= 0``.
+
+    Shepperd's method: the largest of trace, R00, R11, R22 picks the well-conditioned branch.
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    tr = r00 + r11 + r22
+    if tr > 0.0:
+        s = math.sqrt(tr + 1.0) * 2.0
+        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
+    elif r00 > r11 and r00 > r22:
+        s = math.sqrt(1.0 + r00 - r11 - r22) * 2.0
+        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
+    elif r11 > r22:
+        s = math.sqrt(1.0 + r11 - r00 - r22) * 2.0
+        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
+    else:
+        s = math.sqrt(1.0 + r22 - r00 - r11) * 2.0
+        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
+    return qcanon(q)
 
 
 def quat_rotate(q: Quat, v: Vec3) -> Vec3:

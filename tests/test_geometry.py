@@ -55,6 +55,28 @@ def test_frame_changes_match_scipy(e, v):
     assert np.allclose(G.gravity_body(q, 9.81), r.inv().apply([0, 0, 9.81]), atol=1e-12)
 
 
+# each Shepperd branch: trace > 0, then R00, R11, R22 largest (rotations of ~180 deg about x, y, z)
+DCM_CASES = EULERS + [(3.0, 0.05, 0.1), (3.1, 0.1, 3.0), (0.1, 0.05, 3.0), (math.pi, 0.0, 0.0),
+                      (0.0, 0.0, math.pi)]
+
+
+@pytest.mark.parametrize("e", DCM_CASES)
+def test_dcm_to_quat_matches_scipy(e):
+    r = _scipy(e)
+    q = G.dcm_to_quat(tuple(tuple(row) for row in r.as_matrix()))
+    assert _same_quat(q, _wxyz(Rotation.from_matrix(r.as_matrix())))
+    assert q[0] >= 0.0
+
+
+def test_dcm_to_quat_takes_every_branch():
+    # the cases above reach each of Shepperd's four branches (trace > 0, else largest diagonal)
+    picked = set()
+    for e in DCM_CASES:
+        m = _scipy(e).as_matrix()
+        picked.add(0 if np.trace(m) > 0 else 1 + int(np.argmax(np.diag(m))))
+    assert picked == {0, 1, 2, 3}
+
+
 def test_qmul_qconj_qcanon_match_scipy():
     for a, b in zip(EULERS, EULERS[::-1]):
         ra, rb = _scipy(a), _scipy(b)
