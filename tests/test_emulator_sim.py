@@ -10,8 +10,8 @@ import pytest
 
 from antx_offboard.emulator.faults import parse_fault, parse_wind
 from antx_offboard.emulator.modes import Mode, base_mode_flags, mode_from_custom, parse_mode
-from antx_offboard.sim.px4 import (CascadeGains, PositionControl, attitude_control, euler_to_quat,
-                                   quat_from_thrust_yaw, quat_to_euler)
+from antx_offboard.geometry import euler_to_quat, quat_to_euler
+from antx_offboard.sim.px4 import CascadeGains, PositionControl, attitude_control, quat_from_thrust_yaw
 from antx_offboard.sim.wind import Gust, Wind, WindParams, from_direction
 
 GAINS = CascadeGains(hover_thrust=0.41)
@@ -43,10 +43,10 @@ def test_thrust_vector_to_attitude():
     q, t = quat_from_thrust_yaw((0.0, 0.0, -0.41), 0.0)
     assert q == pytest.approx((1, 0, 0, 0), abs=1e-12) and t == pytest.approx(0.41)
     q, _ = quat_from_thrust_yaw((0.0, 0.0, -0.5), math.pi / 2)
-    assert quat_to_euler(q) == pytest.approx((0.0, 0.0, math.pi / 2), abs=1e-9)
+    assert quat_to_euler(*q) == pytest.approx((0.0, 0.0, math.pi / 2), abs=1e-9)
     # thrust tilted north: nose down by atan(0.1/0.4)
     q, t = quat_from_thrust_yaw((0.1, 0.0, -0.4), 0.0)
-    roll, pitch, yaw = quat_to_euler(q)
+    roll, pitch, yaw = quat_to_euler(*q)
     assert (roll, yaw) == pytest.approx((0.0, 0.0), abs=1e-9)
     assert pitch == pytest.approx(-math.atan2(0.1, 0.4)) and t == pytest.approx(math.hypot(0.1, 0.4))
 
@@ -55,7 +55,7 @@ def test_position_control_at_setpoint_gives_hover_thrust_level():
     pc = PositionControl(GAINS)
     q, thrust, vsp = pc.update((1.0, 2.0, -3.0), (0.0, 0.0, 0.0), 0.004, (1.0, 2.0, -3.0), (None, None, None), 0.3)
     assert thrust == pytest.approx(0.41) and vsp == pytest.approx((0, 0, 0))
-    assert quat_to_euler(q) == pytest.approx((0.0, 0.0, 0.3), abs=1e-9)
+    assert quat_to_euler(*q) == pytest.approx((0.0, 0.0, 0.3), abs=1e-9)
 
 
 def test_position_control_velocity_limits_and_tilt_limit():
@@ -63,7 +63,7 @@ def test_position_control_velocity_limits_and_tilt_limit():
     _, _, vsp = pc.update((0, 0, 0), (0, 0, 0), 0.004, (100.0, 0.0, -100.0), (None, None, None), 0.0)
     assert vsp == pytest.approx((12.0, 0.0, -3.0))            # MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP
     q, _, _ = pc.update((0, 0, 0), (0, 0, 0), 0.004, (None, None, None), (100.0, 0.0, 0.0), 0.0)
-    _, pitch, _ = quat_to_euler(q)
+    _, pitch, _ = quat_to_euler(*q)
     assert pitch == pytest.approx(-math.radians(45.0), abs=1e-6)   # MPC_TILTMAX_AIR
 
 

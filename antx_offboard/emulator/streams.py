@@ -15,7 +15,7 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from ..sim.px4 import euler_to_quat
+from ..geometry import euler_to_quat, quat_rotate_inv
 from .modes import base_mode_flags
 from .vehicle import Vehicle
 
@@ -126,11 +126,9 @@ def attitude_quaternion(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
 
 
 def _ned_to_body(v: Vehicle, n: float, e: float, d: float) -> tuple[float, float, float]:
+    """A NED vector in the true body frame (the plant's attitude)."""
     ps = v.plant.state
-    qw, qx, qy, qz = ps.qw, ps.qx, ps.qy, ps.qz
-    return ((1 - 2 * (qy * qy + qz * qz)) * n + 2 * (qx * qy + qw * qz) * e + 2 * (qx * qz - qw * qy) * d,
-            2 * (qx * qy - qw * qz) * n + (1 - 2 * (qx * qx + qz * qz)) * e + 2 * (qy * qz + qw * qx) * d,
-            2 * (qx * qz + qw * qy) * n + 2 * (qy * qz - qw * qx) * e + (1 - 2 * (qx * qx + qy * qy)) * d)
+    return quat_rotate_inv((ps.qw, ps.qx, ps.qy, ps.qz), (n, e, d))
 
 
 def highres_imu(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:

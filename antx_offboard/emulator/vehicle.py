@@ -41,9 +41,10 @@ import random
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from ..geometry import Quat, euler_to_quat
 from ..model import Model
 from ..sim import NoiseParams, Plant, PlantParams, RateGains, measure
-from ..sim.px4 import CascadeGains, PositionControl, Quat, attitude_control, euler_to_quat
+from ..sim.px4 import CascadeGains, PositionControl, attitude_control
 from ..sim.wind import Wind
 from ..state import VehicleState
 from .modes import Mode

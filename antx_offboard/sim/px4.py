@@ -19,20 +19,27 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from ..state import euler_to_quat, quat_to_euler as _quat_to_euler
+
+from ..geometry import (
+    Quat,
+    Vec3,
+    cross,
+    dcm_to_quat,
+    norm,
+    qcanon,
+    qconj,
+    qmul,
+    quat_between,
+    quat_body_z,
+    unit,
+)
 
 __all__ = [
     "CascadeGains",
     "PositionControl",
-    "Quat",
     "attitude_control",
-    "euler_to_quat",
     "quat_from_thrust_yaw",
-    "quat_to_euler",
 ]
-
-Quat = tuple[float, float, float, float]
-Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -64,89 +71,30 @@ class CascadeGains:
     g: float = 9.80665
 
 
-# --------------------------------------------------------------------------- quaternions
-
-def _qmul(a: Quat, b: Quat) -> Quat:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
-
-
-def _qinv(q: Quat) -> Quat:
-    return (q[0], -q[1], -q[2], -q[3])
-
-
-def _qcanon(q: Quat) -> Quat:
-    return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
-
-
-def _dcm_z(q: Quat) -> Vec3:
-    w, x, y, z = q
-    return (2 * (w * y + x * z), 2 * (y * z - w * x), w * w - x * x - y * y + z * z)
-
-
-def _cross(a: Vec3, b: Vec3) -> Vec3:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _dot(a: Vec3, b: Vec3) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _norm(a: Vec3) -> float:
-    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-
-
-def _unit(a: Vec3) -> Vec3:
-    n = _norm(a)
-    return (a[0] / n, a[1] / n, a[2] / n) if n > 1e-12 else (0.0, 0.0, 1.0)
-
-
-def _quat_between(src: Vec3, dst: Vec3) -> Quat:
-    """Shortest rotation taking unit vector ``src`` to ``dst`` (matrix::Quatf(src, dst))."""
-    cr = _cross(src, dst)
-    d = _dot(src, dst)
-    if d < -1.0 + 1e-5:
-        # 180 degrees: any axis orthogonal to src
-        ax = _cross(src, (1.0, 0.0, 0.0)) if abs(src[0]) < 0.9 else _cross(src, (0.0, 1.0, 0.0))
-        ax = _unit(ax)
-        return (0.0, ax[0], ax[1], ax[2])
-    w = d + math.sqrt(_dot(src, src) * _dot(dst, dst))
-    n = math.sqrt(w * w + _dot(cr, cr))
-    return (w / n, cr[0] / n, cr[1] / n, cr[2] / n)
-
-
-def quat_to_euler(q: Quat) -> Vec3:
-    return _quat_to_euler(*q)
-
-
 # --------------------------------------------------------------------------- attitude
 
 def attitude_control(q: Quat, qd: Quat, gains: CascadeGains, yawspeed_ff: float = 0.0) -> Vec3:
     """Body-rate setpoint [rad/s] steering attitude ``q`` to ``qd`` (PX4 AttitudeControl::update)."""
-    e_z = _dcm_z(q)
-    e_z_d = _dcm_z(qd)
-    qd_red = _quat_between(e_z, e_z_d)
+    e_z = quat_body_z(q)
+    e_z_d = quat_body_z(qd)
+    qd_red = quat_between(e_z, e_z_d)
     if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
         qd_red = qd          # roll or pitch of 180 degrees: use the full attitude
     else:
-        qd_red = _qmul(qd_red, q)
-    q_mix = _qcanon(_qmul(_qinv(qd_red), qd))
+        qd_red = qmul(qd_red, q)
+    q_mix = qcanon(qmul(qconj(qd_red), qd))
     w = max(-1.0, min(1.0, q_mix[0]))
     z = max(-1.0, min(1.0, q_mix[3]))
     yw = gains.yaw_weight
-    qd_full = _qmul(qd_red, (math.cos(yw * math.acos(w)), 0.0, 0.0, math.sin(yw * math.asin(z))))
-    qe = _qcanon(_qmul(_qinv(q), qd_full))
+    qd_full = qmul(qd_red, (math.cos(yw * math.acos(w)), 0.0, 0.0, math.sin(yw * math.asin(z))))
+    qe = qcanon(qmul(qconj(q), qd_full))
     ex, ey, ez = 2.0 * qe[1], 2.0 * qe[2], 2.0 * qe[3]
     p = gains.roll_p * ex
     r_q = gains.pitch_p * ey
     r = gains.yaw_p * ez
     # yaw rate feed-forward, expressed in body frame (PX4 adds it along the world z axis)
     if yawspeed_ff != 0.0:
-        zb = _dcm_z(_qinv(q))   # world z in body frame
+        zb = quat_body_z(qconj(q))   # world z in body frame
         p += zb[0] * yawspeed_ff
         r_q += zb[1] * yawspeed_ff
         r += zb[2] * yawspeed_ff
@@ -158,33 +106,20 @@ def quat_from_thrust_yaw(thr_ned: Vec3, yaw: float) -> tuple[Quat, float]:
 
     PX4 ControlMath::thrustToAttitude / bodyzToAttitude.
     """
-    body_z = _unit((-thr_ned[0], -thr_ned[1], -thr_ned[2]))
+    body_z = unit((-thr_ned[0], -thr_ned[1], -thr_ned[2]))
     y_c = (-math.sin(yaw), math.cos(yaw), 0.0)
-    body_x = _cross(y_c, body_z)
+    body_x = cross(y_c, body_z)
     if body_z[2] < 0.0:
         body_x = (-body_x[0], -body_x[1], -body_x[2])
     if abs(body_z[2]) < 1e-6:
         body_x = (0.0, 0.0, 1.0)
-    body_x = _unit(body_x)
-    body_y = _cross(body_z, body_x)
-    # R columns = body axes in NED; convert to quaternion
-    r00, r10, r20 = body_x
-    r01, r11, r21 = body_y
-    r02, r12, r22 = body_z
-    tr = r00 + r11 + r22
-    if tr > 0.0:
-        s = math.sqrt(tr + 1.0) * 2.0
-        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
-    elif r00 > r11 and r00 > r22:
-        s = math.sqrt(1.0 + r00 - r11 - r22) * 2.0
-        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
-    elif r11 > r22:
-        s = math.sqrt(1.0 + r11 - r00 - r22) * 2.0
-        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
-    else:
-        s = math.sqrt(1.0 + r22 - r00 - r11) * 2.0
-        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
-    return _qcanon(q), _norm(thr_ned)
+    body_x = unit(body_x)
+    body_y = cross(body_z, body_x)
+    # R columns = body axes in NED
+    R = ((body_x[0], body_y[0], body_z[0]),
+         (body_x[1], body_y[1], body_z[1]),
+         (body_x[2], body_y[2], body_z[2]))
+    return dcm_to_quat(R), norm(thr_ned)
 
 
 # --------------------------------------------------------------------------- position
@@ -240,7 +175,7 @@ class PositionControl:
         err = [vsp[i] - vel[i] for i in range(3)]
         acc = [kvp[i] * err[i] + self.vel_int[i] - kvd[i] * vdot[i] for i in range(3)]
         # acceleration -> thrust vector (PositionControl::_accelerationControl)
-        body_z = _unit((-acc[0], -acc[1], g.g))
+        body_z = unit((-acc[0], -acc[1], g.g))
         body_z = _limit_tilt(body_z, g.tilt_max)
         coll = acc[2] * (g.hover_thrust / g.g) - g.hover_thrust
         coll /= max(1e-3, body_z[2])
@@ -265,7 +200,7 @@ def _limit_tilt(body_z: Vec3, tilt_max: float) -> Vec3:
     if angle <= tilt_max:
         return body_z
     rej = (body_z[0], body_z[1], 0.0)
-    n = _norm(rej)
+    n = norm(rej)
     if n < 1e-9:
         return (0.0, 0.0, 1.0)
     rej = (rej[0] / n, rej[1] / n, 0.0)
