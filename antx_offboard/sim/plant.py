@@ -14,9 +14,10 @@ body frame, and the Coriolis terms of body-axis translational dynamics added::
 (u_a, v_a, w_a: air-relative body velocity; T: absolute normalized thrust, so Z_d*T_hover = -g.)
 Gyroscopic coupling is not modelled: the thesis models are decoupled and give no inertias.
 Attitude is a unit quaternion (Hamilton, body-to-NED), position NED. Actuators are first-order
-lags (exact discretisation); the rigid body is integrated with classic RK4 over one fixed step
-with the actuator outputs held. Written in plain float arithmetic, not numpy: at this size
-(13 states) numpy's per-call overhead would dominate (the emulator runs it at >= 250 Hz).
+lags (exact discretisation); the rigid body (``rigid_body``: gravity, Coriolis, R(q) [u v w],
+quaternion kinematics) is integrated with classic RK4 over one fixed step with the actuator
+outputs held. Written in plain float arithmetic, not numpy: at this size (13 states) numpy's
+per-call overhead would dominate (the emulator runs it at >= 250 Hz).
 
 A PX4-like body-rate loop (src/lib/rate_control: P, I with anti-windup, D on the measured
 angular acceleration, output clipped to [-1, 1]) closes the loop for body-rate setpoints.
@@ -29,9 +30,11 @@ import math
 import random
 from dataclasses import dataclass, field, replace
 
+from ..geometry import euler_to_quat, quat_rotate, quat_rotate_inv, quat_to_euler, wrap_pi
 from ..model import Model
-from ..state import VehicleState, euler_to_quat, quat_to_euler
+from ..state import VehicleState
 from .allocation import QUADX_10040, allocation_matrix, mix
+from .rigid_body import derivative, rk4
 
 __all__ = ["NoiseParams", "Plant", "PlantParams", "PlantState", "RateGains", "RateLoop", "measure"]
 
@@ -174,48 +177,41 @@ class Plant:
 
     # ------------------------------------------------------------------ dynamics
 
-    def _deriv(self, y: list[float], act: tuple[float, float, float, float],
-               wb: tuple[float, float, float]) -> list[float]:
-        (Xu, Xq, Xd, Mu, Mq, Md, Yv, Yp, Yd, Lv, Lp, Ld, Nr, Nd, Zw, Zd, g) = self._c
-        _, _, _, u, v, w, p, q, r, qw, qx, qy, qz = y
-        dr, dp, dy, T = act
-        ua, va, wa = u - wb[0], v - wb[1], w - wb[2]
-        gx = g * 2.0 * (qx * qz - qw * qy)
-        gy = g * 2.0 * (qy * qz + qw * qx)
-        gz = g * (qw * qw - qx * qx - qy * qy + qz * qz)
-        du = Xu * ua + Xq * q + Xd * dp + gx + r * v - q * w
-        dv = Yv * va + Yp * p + Yd * dr + gy + p * w - r * u
-        dw = Zw * wa + Zd * T + gz + q * u - p * v
-        dpp = Lv * va + Lp * p + Ld * dr
-        dq = Mu * ua + Mq * q + Md * dp
-        drr = Nr * r + Nd * dy
-        # position: R(q) [u v w]
-        xx, yy, zz = qx * qx, qy * qy, qz * qz
-        xy, xz, yz = qx * qy, qx * qz, qy * qz
-        wx, wy, wz = qw * qx, qw * qy, qw * qz
-        dx = (1 - 2 * (yy + zz)) * u + 2 * (xy - wz) * v + 2 * (xz + wy) * w
-        dyy = 2 * (xy + wz) * u + (1 - 2 * (xx + zz)) * v + 2 * (yz - wx) * w
-        dz = 2 * (xz - wy) * u + 2 * (yz + wx) * v + (1 - 2 * (xx + yy)) * w
-        # quaternion kinematics: q' = 0.5 q (x) [0, p, q, r]
-        dqw = 0.5 * (-qx * p - qy * q - qz * r)
-        dqx = 0.5 * (qw * p + qy * r - qz * q)
-        dqy = 0.5 * (qw * q + qz * p - qx * r)
-        dqz = 0.5 * (qw * r + qx * q - qy * p)
-        return [dx, dyy, dz, du, dv, dw, dpp, dq, drr, dqw, dqx, dqy, dqz]
+    #: SIH-style clamp of the body rates after each step [rad/s] (None: no clamp).
+    _rate_limit: float | None = None
 
-    def _step(self, roll: float, pitch: float, yaw: float, thrust: float,
-              wind_ned: tuple[float, float, float]) -> None:
-        s, dt, k = self.state, self.params.dt_s, self._lag
-        self.command = (roll, pitch, yaw, thrust)
+    def _actuate(self, roll: float, pitch: float, yaw: float,
+                 thrust: float) -> tuple[float, float, float, float]:
+        """Advance the actuators one step; returns what ``_deriv`` holds over the step: the
+        lagged normalized torques and absolute thrust."""
+        s, k = self.state, self._lag
         s.a_roll += (roll - s.a_roll) * k
         s.a_pitch += (pitch - s.a_pitch) * k
         s.a_yaw += (yaw - s.a_yaw) * k
         s.a_thrust += (thrust - s.a_thrust) * k
-        act = (s.a_roll, s.a_pitch, s.a_yaw, s.a_thrust)
+        return (s.a_roll, s.a_pitch, s.a_yaw, s.a_thrust)
+
+    def _grounded(self, act: tuple[float, float, float, float]) -> bool:
+        """Whether the thrust in ``act`` does not lift the weight."""
+        return self._c[15] * act[3] + self._c[16] >= 0.0
+
+    def _deriv(self, y: list[float], act: tuple[float, float, float, float],
+               wb: tuple[float, float, float]) -> list[float]:
+        (Xu, Xq, Xd, Mu, Mq, Md, Yv, Yp, Yd, Lv, Lp, Ld, Nr, Nd, Zw, Zd, g) = self._c
+        _, _, _, u, v, w, p, q, r, _, _, _, _ = y
+        dr, dp, dy, T = act
+        ua, va, wa = u - wb[0], v - wb[1], w - wb[2]
+        return derivative(y, Xu * ua + Xq * q + Xd * dp, Yv * va + Yp * p + Yd * dr, Zw * wa + Zd * T,
+                          Lv * va + Lp * p + Ld * dr, Mu * ua + Mq * q + Md * dp, Nr * r + Nd * dy, g)
+
+    def _step(self, roll: float, pitch: float, yaw: float, thrust: float,
+              wind_ned: tuple[float, float, float]) -> None:
+        s, dt = self.state, self.params.dt_s
+        self.command = (roll, pitch, yaw, thrust)
+        act = self._actuate(roll, pitch, yaw, thrust)
         ground = self.params.ground_z_m
-        Zd, g = self._c[15], self._c[16]
         if s.landed:
-            if Zd * s.a_thrust + g >= 0.0:  # thrust does not lift the weight: stays put
+            if self._grounded(act):  # thrust does not lift the weight: stays put
                 s.u = s.v = s.w = s.p = s.q = s.r = 0.0
                 s.z = ground
                 s.steps += 1
@@ -223,14 +219,15 @@ class Plant:
                 return
             s.landed = False
         wb = self._wind_body(wind_ned)
-        y0 = [s.x, s.y, s.z, s.u, s.v, s.w, s.p, s.q, s.r, s.qw, s.qx, s.qy, s.qz]
-        k1 = self._deriv(y0, act, wb)
-        k2 = self._deriv([a + 0.5 * dt * b for a, b in zip(y0, k1)], act, wb)
-        k3 = self._deriv([a + 0.5 * dt * b for a, b in zip(y0, k2)], act, wb)
-        k4 = self._deriv([a + dt * b for a, b in zip(y0, k3)], act, wb)
-        y = [a + dt / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(y0, k1, k2, k3, k4)]
+        y = rk4(self._deriv, [s.x, s.y, s.z, s.u, s.v, s.w, s.p, s.q, s.r, s.qw, s.qx, s.qy, s.qz],
+                dt, act, wb)
         n = math.sqrt(y[9] ** 2 + y[10] ** 2 + y[11] ** 2 + y[12] ** 2)
-        (s.x, s.y, s.z, s.u, s.v, s.w, s.p, s.q, s.r) = y[:9]
+        (s.x, s.y, s.z, s.u, s.v, s.w) = y[:6]
+        lim = self._rate_limit
+        if lim is None:
+            s.p, s.q, s.r = y[6:9]
+        else:
+            s.p, s.q, s.r = (max(-lim, min(lim, x)) for x in y[6:9])
         s.qw, s.qx, s.qy, s.qz = y[9] / n, y[10] / n, y[11] / n, y[12] / n
         s.steps += 1
         s.t_s = s.steps * dt
@@ -240,7 +237,7 @@ class Plant:
             _, _, yaw_now = self.euler()
             s.qw, s.qx, s.qy, s.qz = math.cos(yaw_now / 2), 0.0, 0.0, math.sin(yaw_now / 2)
             s.u = s.v = s.w = s.p = s.q = s.r = 0.0
-            if Zd * s.a_thrust + g >= 0.0:
+            if self._grounded(act):
                 s.landed = True
                 self.rate_loop.reset()
 
@@ -248,14 +245,7 @@ class Plant:
         if wind_ned == (0.0, 0.0, 0.0):
             return (0.0, 0.0, 0.0)
         s = self.state
-        qw, qx, qy, qz = s.qw, s.qx, s.qy, s.qz
-        n, e, d = wind_ned
-        # R^T * wind
-        return (
-            (1 - 2 * (qy * qy + qz * qz)) * n + 2 * (qx * qy + qw * qz) * e + 2 * (qx * qz - qw * qy) * d,
-            2 * (qx * qy - qw * qz) * n + (1 - 2 * (qx * qx + qz * qz)) * e + 2 * (qy * qz + qw * qx) * d,
-            2 * (qx * qz + qw * qy) * n + 2 * (qy * qz - qw * qx) * e + (1 - 2 * (qx * qx + qy * qy)) * d,
-        )
+        return quat_rotate_inv((s.qw, s.qx, s.qy, s.qz), wind_ned)
 
     # ------------------------------------------------------------------ outputs
 
@@ -266,12 +256,7 @@ class Plant:
 
     def ned_velocity(self) -> tuple[float, float, float]:
         s = self.state
-        qw, qx, qy, qz, u, v, w = s.qw, s.qx, s.qy, s.qz, s.u, s.v, s.w
-        return (
-            (1 - 2 * (qy * qy + qz * qz)) * u + 2 * (qx * qy - qw * qz) * v + 2 * (qx * qz + qw * qy) * w,
-            2 * (qx * qy + qw * qz) * u + (1 - 2 * (qx * qx + qz * qz)) * v + 2 * (qy * qz - qw * qx) * w,
-            2 * (qx * qz - qw * qy) * u + 2 * (qy * qz + qw * qx) * v + (1 - 2 * (qx * qx + qy * qy)) * w,
-        )
+        return quat_rotate((s.qw, s.qx, s.qy, s.qz), (s.u, s.v, s.w))
 
     def set_attitude(self, roll: float, pitch: float, yaw: float) -> None:
         s = self.state
@@ -300,8 +285,7 @@ def measure(truth: VehicleState, rng: random.Random, noise: NoiseParams) -> Vehi
     """Telemetry as a sensor/estimator would report it: truth plus seeded white noise."""
     ga, gr, gp, gv = noise.attitude_rad, noise.rate_rad_s, noise.position_m, noise.velocity_m_s
     n = rng.gauss
-    yaw = truth.yaw_rad + n(0.0, ga)
-    yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+    yaw = wrap_pi(truth.yaw_rad + n(0.0, ga))
     return VehicleState(
         truth.t_s,
         truth.roll_rad + n(0.0, ga), truth.pitch_rad + n(0.0, ga), yaw,

@@ -16,8 +16,9 @@ Truth is physics, not identified derivatives. From PX4 src/modules/simulation/si
 - Rigid body: m v' = F + m g, I omega' = M - omega x (I omega) (diagonal inertia), angular rate
   limited to +-6 pi rad/s as SIH does.
 
-Integrated like ``plant.Plant`` (classic RK4 over one step, motors held; same quaternion
-kinematics, wind, ground contact and outputs: the class reuses Plant's). Differences from SIH
+Integrated like ``plant.Plant`` (classic RK4 over one step, motors held; same rigid-body
+kinematics (``rigid_body``), wind, ground contact and outputs: the class reuses Plant's step and
+supplies its actuators, forces and ground test). Differences from SIH
 kept on purpose: standard gravity instead of WGS-84 gravity at the home latitude, flat earth
 (no Earth rotation), RK4 instead of forward Euler.
 """
@@ -32,6 +33,7 @@ import numpy as np
 from ..model.params import G
 from .allocation import QUADX_10040, Rotor, allocation_matrix, mix
 from .plant import Plant, PlantState, RateGains, RateLoop
+from .rigid_body import derivative
 
 __all__ = ["MISMATCH_SIGMA_PCT", "QuadXParams", "QuadXPlant", "QuadXState"]
 
@@ -133,42 +135,14 @@ class QuadXPlant(Plant):
         mz = p.q_max_nm * (m[0] + m[1] - m[2] - m[3])
         return thrust, mx, my, mz
 
-    def _deriv(self, y: list[float], act: tuple[float, float, float, float],  # type: ignore[override]
-               wb: tuple[float, float, float]) -> list[float]:
-        p = self.qparams
-        thrust, mx, my, mz = act
-        _, _, _, u, v, w, pr, q, r, qw, qx, qy, qz = y
-        g, m, kdv, kdw = p.g, p.mass_kg, p.kdv, p.kdw
-        ixx, iyy, izz = p.ixx, p.iyy, p.izz
-        ua, va, wa = u - wb[0], v - wb[1], w - wb[2]
-        gx = g * 2.0 * (qx * qz - qw * qy)
-        gy = g * 2.0 * (qy * qz + qw * qx)
-        gz = g * (qw * qw - qx * qx - qy * qy + qz * qz)
-        du = -kdv * ua / m + gx + r * v - q * w
-        dv = -kdv * va / m + gy + pr * w - r * u
-        dw = (-thrust - kdv * wa) / m + gz + q * u - pr * v
-        # I w' = M - w x (I w), diagonal I
-        dp = (mx - kdw * pr - (izz - iyy) * q * r) / ixx
-        dq = (my - kdw * q - (ixx - izz) * r * pr) / iyy
-        dr = (mz - kdw * r - (iyy - ixx) * pr * q) / izz
-        xx, yy, zz = qx * qx, qy * qy, qz * qz
-        xy, xz, yz = qx * qy, qx * qz, qy * qz
-        wx, wy, wz = qw * qx, qw * qy, qw * qz
-        dx = (1 - 2 * (yy + zz)) * u + 2 * (xy - wz) * v + 2 * (xz + wy) * w
-        dyy = 2 * (xy + wz) * u + (1 - 2 * (xx + zz)) * v + 2 * (yz - wx) * w
-        dz = 2 * (xz - wy) * u + 2 * (yz + wx) * v + (1 - 2 * (xx + yy)) * w
-        dqw = 0.5 * (-qx * pr - qy * q - qz * r)
-        dqx = 0.5 * (qw * pr + qy * r - qz * q)
-        dqy = 0.5 * (qw * q + qz * pr - qx * r)
-        dqz = 0.5 * (qw * r + qx * q - qy * pr)
-        return [dx, dyy, dz, du, dv, dw, dp, dq, dr, dqw, dqx, dqy, dqz]
+    _rate_limit = _W_MAX
 
-    def _step(self, roll: float, pitch: float, yaw: float, thrust: float,
-              wind_ned: tuple[float, float, float]) -> None:
+    def _actuate(self, roll: float, pitch: float, yaw: float,
+                 thrust: float) -> tuple[float, float, float, float]:
+        """Allocate, lag the motors one step; returns (total thrust [N], L, M, N [N m])."""
         s = self.state
         assert isinstance(s, QuadXState)
-        p, dt, k = self.qparams, self.qparams.dt_s, self._k
-        self.command = (roll, pitch, yaw, thrust)
+        k = self._k
         s.a_roll, s.a_pitch, s.a_yaw = roll, pitch, yaw
         cmd = mix(self._mix, roll, pitch, yaw, thrust)
         self.motor_commands = cmd
@@ -176,38 +150,24 @@ class QuadXPlant(Plant):
         for i in range(4):
             mot[i] += k * (cmd[i] - mot[i])
         s.a_thrust = 0.25 * (mot[0] + mot[1] + mot[2] + mot[3])
-        act = self._forces(mot)
-        weight = p.mass_kg * p.g
-        ground = p.ground_z_m
-        if s.landed:
-            if act[0] <= weight:        # thrust does not lift the weight: stays put
-                s.u = s.v = s.w = s.p = s.q = s.r = 0.0
-                s.z = ground
-                s.steps += 1
-                s.t_s = s.steps * dt
-                return
-            s.landed = False
-        wb = self._wind_body(wind_ned)
-        y0 = [s.x, s.y, s.z, s.u, s.v, s.w, s.p, s.q, s.r, s.qw, s.qx, s.qy, s.qz]
-        k1 = self._deriv(y0, act, wb)
-        k2 = self._deriv([a + 0.5 * dt * b for a, b in zip(y0, k1)], act, wb)
-        k3 = self._deriv([a + 0.5 * dt * b for a, b in zip(y0, k2)], act, wb)
-        k4 = self._deriv([a + dt * b for a, b in zip(y0, k3)], act, wb)
-        y = [a + dt / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(y0, k1, k2, k3, k4)]
-        n = math.sqrt(y[9] ** 2 + y[10] ** 2 + y[11] ** 2 + y[12] ** 2)
-        (s.x, s.y, s.z, s.u, s.v, s.w) = y[:6]
-        s.p, s.q, s.r = (max(-_W_MAX, min(_W_MAX, x)) for x in y[6:9])
-        s.qw, s.qx, s.qy, s.qz = y[9] / n, y[10] / n, y[11] / n, y[12] / n
-        s.steps += 1
-        s.t_s = s.steps * dt
-        if s.z >= ground:
-            s.z = ground
-            _, _, yaw_now = self.euler()
-            s.qw, s.qx, s.qy, s.qz = math.cos(yaw_now / 2), 0.0, 0.0, math.sin(yaw_now / 2)
-            s.u = s.v = s.w = s.p = s.q = s.r = 0.0
-            if act[0] <= weight:
-                s.landed = True
-                self.rate_loop.reset()
+        return self._forces(mot)
+
+    def _grounded(self, act: tuple[float, float, float, float]) -> bool:
+        return act[0] <= self.qparams.mass_kg * self.qparams.g
+
+    def _deriv(self, y: list[float], act: tuple[float, float, float, float],
+               wb: tuple[float, float, float]) -> list[float]:
+        p = self.qparams
+        thrust, mx, my, mz = act
+        _, _, _, u, v, w, pr, q, r, _, _, _, _ = y
+        m, kdv, kdw = p.mass_kg, p.kdv, p.kdw
+        ixx, iyy, izz = p.ixx, p.iyy, p.izz
+        ua, va, wa = u - wb[0], v - wb[1], w - wb[2]
+        # I w' = M - w x (I w), diagonal I
+        return derivative(y, -kdv * ua / m, -kdv * va / m, (-thrust - kdv * wa) / m,
+                          (mx - kdw * pr - (izz - iyy) * q * r) / ixx,
+                          (my - kdw * q - (ixx - izz) * r * pr) / iyy,
+                          (mz - kdw * r - (iyy - ixx) * pr * q) / izz, p.g)
 
     def set_hover(self, altitude_m: float, yaw: float = 0.0) -> None:
         """Trimmed hover ``altitude_m`` above the ground, motors at the hover command."""
