@@ -178,14 +178,17 @@ def dcm_to_quat(R: tuple[Vec3, Vec3, Vec3]) -> Quat:
 
 def quat_rotate(q: Quat, v: Vec3) -> Vec3:
     """``R(q) v``: body -> NED."""
+    # the products carry the factor 2 of quat_to_dcm (exact in binary floating point: the same
+    # numbers as 2 * (x * y - w * z) etc., in fewer operations; this runs 4x per sim step)
     w, x, y, z = q
     a, b, c = v
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    return ((1 - 2 * (yy + zz)) * a + 2 * (xy - wz) * b + 2 * (xz + wy) * c,
-            2 * (xy + wz) * a + (1 - 2 * (xx + zz)) * b + 2 * (yz - wx) * c,
-            2 * (xz - wy) * a + 2 * (yz + wx) * b + (1 - 2 * (xx + yy)) * c)
+    x2, y2, z2 = x + x, y + y, z + z
+    xx, yy, zz = x * x2, y * y2, z * z2
+    xy, xz, yz = x * y2, x * z2, y * z2
+    wx, wy, wz = w * x2, w * y2, w * z2
+    return ((1 - (yy + zz)) * a + (xy - wz) * b + (xz + wy) * c,
+            (xy + wz) * a + (1 - (xx + zz)) * b + (yz - wx) * c,
+            (xz - wy) * a + (yz + wx) * b + (1 - (xx + yy)) * c)
 
 
 def quat_rotate_inv(q: Quat, v: Vec3) -> Vec3:
