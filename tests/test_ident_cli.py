@@ -18,12 +18,8 @@ from antx_offboard.cli import main  # noqa: E402
 from antx_offboard.errors import LogError  # noqa: E402
 from antx_offboard.flightlog.ident_data import ACTUATOR_OUTPUTS, read_ident_data  # noqa: E402
 from antx_offboard.ident import IdentError  # noqa: E402
-from antx_offboard.ident.allocation import (  # noqa: E402
-    RotorGeometry,
-    allocation_matrix,
-    invert_allocation,
-    rotors_from_params,
-)
+from antx_offboard.ident.allocation import invert_allocation, rotors_from_params  # noqa: E402
+from antx_offboard.model.allocation import Rotor, allocation_matrix  # noqa: E402
 
 #: PX4 quad-X (airframe 10040 numbering): front-right, rear-left, front-left, rear-right
 QUADX = {"CA_ROTOR_COUNT": 4,
@@ -50,7 +46,7 @@ def test_inverting_a_hand_made_allocation_gives_the_torques_back():
     motors = torques @ MIX_BY_HAND.T
     np.testing.assert_allclose(invert_allocation(motors, MIX_BY_HAND), torques, atol=1e-12)
     # a hexa-X mix is not square: least squares still inverts it exactly
-    hexa = tuple(RotorGeometry(np.cos(a), np.sin(a), 0.05 * (-1) ** i)
+    hexa = tuple(Rotor(np.cos(a), np.sin(a), 0.05 * (-1) ** i)
                  for i, a in enumerate(np.radians([30, 90, 150, 210, 270, 330])))
     mix6 = allocation_matrix(hexa)
     np.testing.assert_allclose(invert_allocation(torques @ mix6.T, mix6), torques, atol=1e-10)

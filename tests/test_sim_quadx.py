@@ -1,4 +1,4 @@
-"""The sih_quadx plant (sim/quadx.py) and PX4's allocation (sim/allocation.py), in process.
+"""The sih_quadx plant (sim/quadx.py) and PX4's allocation (model/allocation.py), in process.
 
 Expected numbers by hand from PX4 SIH's equations (sih.cpp), PX4's allocation normalization
 (ControlAllocationPseudoInverse.cpp) and the SIH_* defaults; the model file's derivatives are
@@ -13,7 +13,7 @@ import pytest
 from antx_offboard.model import load_model
 from antx_offboard.paths import config_dir, default_model_path
 from antx_offboard.sim import Plant, QuadXParams, QuadXPlant
-from antx_offboard.sim.allocation import QUADX_10040, allocation_matrix, effectiveness_matrix, mix
+from antx_offboard.model.allocation import QUADX_10040, allocation_matrix, effectiveness_matrix, mix
 
 G = 9.80665
 DT = 0.004

@@ -41,7 +41,7 @@ from ..errors import ConfigError, LinkError, UsageError
 from ..model import Model, load_model
 from ..paths import default_model_path
 from ..sim import Plant, QuadXParams, QuadXPlant
-from ..sim.allocation import rotor_params
+from ..model.allocation import rotor_params
 from ..sim.wind import Wind, WindParams
 from .core import EmulatorCore
 from .faults import Fault, parse_fault, parse_wind

@@ -28,8 +28,9 @@ from scipy.signal import detrend
 
 from ..errors import LogError
 from ..ident import AxisData
-from ..ident.allocation import allocation_matrix, invert_allocation, rotors_from_params
+from ..ident.allocation import invert_allocation, rotors_from_params
 from ..ident.freqdomain import IdentError
+from ..model.allocation import allocation_matrix
 from .axes import CHANNEL_AXIS, experiment_record
 from .export import identification_arrays
 from .reader import open_log

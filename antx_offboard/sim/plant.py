@@ -32,8 +32,8 @@ from dataclasses import dataclass, field, replace
 
 from ..geometry import euler_to_quat, quat_rotate, quat_rotate_inv, quat_to_euler, wrap_pi
 from ..model import Model
+from ..model.allocation import QUADX_10040, allocation_matrix, mix
 from ..state import VehicleState
-from .allocation import QUADX_10040, allocation_matrix, mix
 from .rigid_body import derivative, rk4
 
 __all__ = ["NoiseParams", "Plant", "PlantParams", "PlantState", "RateGains", "RateLoop", "measure"]

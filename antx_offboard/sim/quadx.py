@@ -3,7 +3,7 @@
 Truth is physics, not identified derivatives. From PX4 src/modules/simulation/simulator_sih
 (sih.cpp: read_motors, generate_force_and_torques, equations_of_motion), quadcopter case:
 
-- Motors: u_i in [0, 1] from PX4's control allocation (``allocation.py``: pseudo-inverse of the
+- Motors: u_i in [0, 1] from PX4's control allocation (``model.allocation``: pseudo-inverse of the
   CA_ROTOR* effectiveness, PX4's normalization, clipped), each through SIH's first-order lag
   ``u += dt/SIH_T_TAU * (u_sp - u)`` (SIH's own forward-Euler form, exact at its 250 Hz).
 - Rotor thrust T_i = SIH_T_MAX * u_i along -z body; moments::
@@ -30,8 +30,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..model.allocation import QUADX_10040, Rotor, allocation_matrix, mix
 from ..model.params import G
-from .allocation import QUADX_10040, Rotor, allocation_matrix, mix
 from .plant import Plant, PlantState, RateGains, RateLoop
 from .rigid_body import derivative
 

@@ -1,5 +1,8 @@
 """PX4 multicopter control allocation: normalized torque and thrust -> motor commands. Pure.
 
+One implementation for its two users: the plants (``sim``: motor commands from torques) and the
+identification (``ident.allocation``: torques back from logged motor commands).
+
 PX4 src/modules/control_allocator: ``ActuatorEffectivenessRotors`` builds the effectiveness
 matrix from the CA_ROTORn_* parameters (rotor axis (0, 0, -1), thrust coefficient CT, moment
 ratio KM)::
@@ -14,12 +17,13 @@ thrust by the mean absolute element; elements below 1e-3 are zeroed. Motor comma
 trades yaw for roll/pitch near saturation, is not modelled: plain clipping).
 
 Airframe 10040_sihsim_quadx ("Square quadrotor X PX4 numbering"): rotors at (+-1, +-1) with
-KM +0.05 (rotors 0, 1) and -0.05 (rotors 2, 3); CA_ROTORn_CT is PX4's default 6.5 (it cancels
-in the normalization).
+KM +0.05 (rotors 0, 1) and -0.05 (rotors 2, 3); CA_ROTORn_CT is PX4's default 6.5 (a common CT
+cancels in the normalization).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,11 +37,13 @@ CA_ROTOR_CT = 6.5
 
 @dataclass(frozen=True)
 class Rotor:
-    """One CA_ROTORn_*: position in body FRD [m] (PX, PY) and moment ratio KM [m]."""
+    """One CA_ROTORn_*: position in body FRD [m] (PX, PY), moment ratio KM [m], thrust
+    coefficient CT."""
 
     px: float
     py: float
     km: float
+    ct: float = CA_ROTOR_CT
 
 
 #: Airframe 10040_sihsim_quadx (PX4 quad-X numbering: front-right, rear-left, front-left, rear-right).
@@ -45,25 +51,25 @@ QUADX_10040: tuple[Rotor, ...] = (Rotor(1.0, 1.0, 0.05), Rotor(-1.0, -1.0, 0.05)
                                   Rotor(1.0, -1.0, -0.05), Rotor(-1.0, 1.0, -0.05))
 
 
-def effectiveness_matrix(rotors: tuple[Rotor, ...], ct: float = CA_ROTOR_CT) -> np.ndarray:
+def effectiveness_matrix(rotors: Sequence[Rotor]) -> np.ndarray:
     """PX4's 6 x n effectiveness (rows: roll, pitch, yaw moment, thrust x, y, z)."""
     b = np.zeros((6, len(rotors)))
     for i, r in enumerate(rotors):
         # position x axis with axis (0, 0, -1): (-py, px, 0); -KM*axis adds +KM on yaw
-        b[0, i] = -ct * r.py
-        b[1, i] = ct * r.px
-        b[2, i] = ct * r.km
-        b[5, i] = -ct
+        b[0, i] = -r.ct * r.py
+        b[1, i] = r.ct * r.px
+        b[2, i] = r.ct * r.km
+        b[5, i] = -r.ct
     return b
 
 
-def allocation_matrix(rotors: tuple[Rotor, ...] = QUADX_10040, ct: float = CA_ROTOR_CT) -> np.ndarray:
+def allocation_matrix(rotors: Sequence[Rotor] = QUADX_10040) -> np.ndarray:
     """n x 4 mix: motor commands per unit normalized (roll, pitch, yaw, thrust), PX4-normalized.
 
     The thrust column is for the collective thrust magnitude (PX4's thrust setpoint z = -thrust).
     """
     n = len(rotors)
-    m = np.linalg.pinv(effectiveness_matrix(rotors, ct))          # n x 6
+    m = np.linalg.pinv(effectiveness_matrix(rotors))          # n x 6
     s_rp = np.sqrt(max(m[:, 0] @ m[:, 0], m[:, 1] @ m[:, 1]) / (n / 2.0))
     out = np.zeros((n, 4))
     if s_rp > 1e-12:
@@ -90,12 +96,12 @@ def mix(matrix: tuple[tuple[float, float, float, float], ...], roll: float, pitc
     return tuple(out)
 
 
-def rotor_params(rotors: tuple[Rotor, ...] = QUADX_10040) -> dict[str, float]:
+def rotor_params(rotors: Sequence[Rotor] = QUADX_10040) -> dict[str, float]:
     """The CA_ROTOR* parameters of ``rotors`` (name -> value), as PX4 serves them."""
     out: dict[str, float] = {"CA_ROTOR_COUNT": float(len(rotors))}
     for i, r in enumerate(rotors):
         out[f"CA_ROTOR{i}_PX"] = r.px
         out[f"CA_ROTOR{i}_PY"] = r.py
         out[f"CA_ROTOR{i}_KM"] = r.km
-        out[f"CA_ROTOR{i}_CT"] = CA_ROTOR_CT
+        out[f"CA_ROTOR{i}_CT"] = r.ct
     return out
