@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
+from .geometry import wrap_pi
+
 __all__ = ["TrackingMetrics", "axis_samples", "percentile", "tracking_metrics"]
 
 
@@ -118,8 +120,4 @@ def axis_samples(channel: str, ref: Any, reference: Mapping[str, float], vs: Any
         return ref.v_m_s, reference["v_f_m_s"], v
     if channel == "w":
         return ref.w_m_s, reference["w_f_m_s"], w
-    return (ref.yaw_offset_rad, _wrap(reference["yaw_f_rad"] - hold_yaw_rad), _wrap(vs.yaw_rad - hold_yaw_rad))
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+    return (ref.yaw_offset_rad, wrap_pi(reference["yaw_f_rad"] - hold_yaw_rad), wrap_pi(vs.yaw_rad - hold_yaw_rad))

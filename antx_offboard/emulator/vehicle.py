@@ -41,7 +41,7 @@ import random
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from ..geometry import Quat, euler_to_quat
+from ..geometry import Quat, euler_to_quat, wrap_pi
 from ..model import Model
 from ..sim import NoiseParams, Plant, PlantParams, RateGains, measure
 from ..sim.px4 import CascadeGains, PositionControl, attitude_control
@@ -569,7 +569,7 @@ class Vehicle:
             s = self.truth
             yaw = sp.yaw if sp.yaw is not None else self._hold_yaw
             if sp.yaw_rate is not None and sp.yaw is None:
-                self._hold_yaw = _wrap(self._hold_yaw + sp.yaw_rate * self.dt)
+                self._hold_yaw = wrap_pi(self._hold_yaw + sp.yaw_rate * self.dt)
                 yaw = self._hold_yaw
             q_sp, thrust, _ = self.posctl.update((s.x_m, s.y_m, s.z_m), (s.vx_m_s, s.vy_m_s, s.vz_m_s), self.dt,
                                                  sp.pos, sp.vel, yaw)
@@ -602,7 +602,3 @@ def _label(mode: Mode) -> str:
             Mode.AUTO_LOITER: "Hold", Mode.AUTO_LAND: "Land", Mode.AUTO_TAKEOFF: "Takeoff",
             Mode.AUTO_RTL: "Return", Mode.AUTO_MISSION: "Mission", Mode.STABILIZED: "Stabilized",
             Mode.MANUAL: "Manual", Mode.ACRO: "Acro"}[mode]
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
