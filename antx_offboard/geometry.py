@@ -18,6 +18,7 @@ __all__ = [
     "Vec3",
     "body_to_ned",
     "cross",
+    "dcm_to_quat",
     "dot",
     "euler_to_dcm",
     "euler_to_quat",
@@ -153,16 +154,41 @@ def quat_to_dcm(q: Quat) -> tuple[Vec3, Vec3, Vec3]:
     )
 
 
+def dcm_to_quat(R: tuple[Vec3, Vec3, Vec3]) -> Quat:
+    """Body-to-NED DCM (rows as tuples) -> unit quaternion with ``w >= 0``.
+
+    Shepperd's method: the largest of trace, R00, R11, R22 picks the well-conditioned branch.
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    tr = r00 + r11 + r22
+    if tr > 0.0:
+        s = math.sqrt(tr + 1.0) * 2.0
+        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
+    elif r00 > r11 and r00 > r22:
+        s = math.sqrt(1.0 + r00 - r11 - r22) * 2.0
+        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
+    elif r11 > r22:
+        s = math.sqrt(1.0 + r11 - r00 - r22) * 2.0
+        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
+    else:
+        s = math.sqrt(1.0 + r22 - r00 - r11) * 2.0
+        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
+    return qcanon(q)
+
+
 def quat_rotate(q: Quat, v: Vec3) -> Vec3:
     """``R(q) v``: body -> NED."""
+    # the products carry the factor 2 of quat_to_dcm (exact in binary floating point: the same
+    # numbers as 2 * (x * y - w * z) etc., in fewer operations; this runs 4x per sim step)
     w, x, y, z = q
     a, b, c = v
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    return ((1 - 2 * (yy + zz)) * a + 2 * (xy - wz) * b + 2 * (xz + wy) * c,
-            2 * (xy + wz) * a + (1 - 2 * (xx + zz)) * b + 2 * (yz - wx) * c,
-            2 * (xz - wy) * a + 2 * (yz + wx) * b + (1 - 2 * (xx + yy)) * c)
+    x2, y2, z2 = x + x, y + y, z + z
+    xx, yy, zz = x * x2, y * y2, z * z2
+    xy, xz, yz = x * y2, x * z2, y * z2
+    wx, wy, wz = w * x2, w * y2, w * z2
+    return ((1 - (yy + zz)) * a + (xy - wz) * b + (xz + wy) * c,
+            (xy + wz) * a + (1 - (xx + zz)) * b + (yz - wx) * c,
+            (xz - wy) * a + (yz + wx) * b + (1 - (xx + yy)) * c)
 
 
 def quat_rotate_inv(q: Quat, v: Vec3) -> Vec3:

@@ -62,7 +62,7 @@ LAYERS: dict[str, Layer] = {
     "vocab": _core(),                                   # PLANNED: PX4/MAVLink vocabulary, stdlib
     "state": _core("geometry"),                         # geometry: PLANNED
     "config": _core("errors"),
-    "metrics": _core("geometry", "numpy scipy"),        # geometry: PLANNED
+    "metrics": _core("geometry", "numpy scipy"),
     "excitation": _core("", "numpy scipy"),
     "model": _core("errors", "numpy scipy"),
     "sim": _core("model state geometry ident", "numpy"),     # geometry, ident: PLANNED

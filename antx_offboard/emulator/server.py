@@ -40,9 +40,9 @@ from typing import Any, Callable
 from ..errors import ConfigError, LinkError, UsageError
 from ..files import load_model
 from ..model import Model
+from ..model.allocation import rotor_params
 from ..paths import default_model_path
 from ..sim import Plant, QuadXParams, QuadXPlant
-from ..sim.allocation import rotor_params
 from ..sim.wind import Wind, WindParams
 from .core import EmulatorCore
 from .faults import Fault, parse_fault, parse_wind
