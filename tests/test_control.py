@@ -488,7 +488,7 @@ def test_status_records_have_the_flight_log_fields(model):
 
 
 def test_control_package_imports_only_the_core():
-    allowed = {"config", "model", "state", "errors"}
+    allowed = {"config", "model", "state", "errors", "geometry"}
     for path in (Path(__file__).parents[1] / "antx_offboard" / "control").glob("*.py"):
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):

@@ -119,9 +119,9 @@ import math
 from dataclasses import fields, replace
 
 from ..config import ControllerConfig, Gains
+from ..geometry import ned_to_body, wrap_pi
 from ..model import Model
-from ..state import VehicleState, wrap_pi
-from .kinematics import COS_MIN
+from ..state import VehicleState
 from .rates_design import (
     GM_MIN_DB,
     HF_GAIN_MAX,
@@ -130,6 +130,25 @@ from .rates_design import (
     design_axis,
     ideal_margins,
     scaled_gains,
+)
+from .stages import (
+    advance_second_order,
+    attitude_errors,
+    attitude_pseudo_commands,
+    clip_output,
+    cos_floor,
+    euler_accel_of,
+    euler_rate_commands,
+    euler_rates_of,
+    integrator_holds,
+    outer_loop_tilt,
+    rate_setpoints,
+    second_order_accel,
+    torque_stage,
+    velocity_commands,
+    velocity_pseudo_commands,
+    vertical_thrust,
+    yaw_rate_command,
 )
 from .types import (
     ControllerState,
@@ -152,10 +171,6 @@ CONSERVATIVE_POLE_RAD_S = 2.0
 DT_MIN_S = 2e-4
 DT_MAX_S = 0.05
 
-_TWO_PI = 2.0 * math.pi
-_PI = math.pi
-
-
 def _solve3(a: list[list[float]], b: list[float]) -> list[float] | None:
     """x with a x = b (3x3, Cramer's rule); None if singular."""
 
@@ -176,18 +191,6 @@ def _solve3(a: list[list[float]], b: list[float]) -> list[float] | None:
             m[i][j] = b[i]
         x.append(det(m) / d)
     return x
-
-
-def _filter2(
-    x: float, xd: float, cmd: float, wn2: float, c1: float, dt: float, n: int
-) -> tuple[float, float]:
-    """Advance x'' = wn^2 (cmd - x) - 2 zeta wn x' by dt in n constant-acceleration steps."""
-    h = dt / n
-    for _ in range(n):
-        xdd = wn2 * (cmd - x) - c1 * xd
-        x += h * xd + 0.5 * h * h * xdd
-        xd += h * xdd
-    return x, xd
 
 
 class Controller:
@@ -234,6 +237,10 @@ class Controller:
         self._M_u, self._M_q, self._M_d = v["M_u"], v["M_q"], v["M_d"]
         self._N_r, self._N_d = v["N_r"], v["N_d"]
         self._Z_w, self._Z_d = v["Z_w"], v["Z_d"]
+        #: (L_v, L_p, L_d, M_u, M_q, M_d, N_r, N_d): the rotational model the torque stage inverts
+        self._rotational = tuple(
+            v[k] for k in ("L_v", "L_p", "L_d", "M_u", "M_q", "M_d", "N_r", "N_d")
+        )
         gn, fl, lim = config.gains, config.filters, config.limits
         self._gu, self._gv, self._gw = gn.u, gn.v, gn.w
         self._groll, self._gpitch, self._gr = gn.roll, gn.pitch, gn.yaw_rate
@@ -351,14 +358,10 @@ class Controller:
         """
         phi, th, psi = vehicle.roll_rad, vehicle.pitch_rad, vehicle.yaw_rad
         p, q, r = vehicle.p_rad_s, vehicle.q_rad_s, vehicle.r_rad_s
-        u, v, w = vehicle.body_velocity
+        u, v, w = ned_to_body(phi, th, psi, vehicle.vx_m_s, vehicle.vy_m_s, vehicle.vz_m_s)
         sphi, cphi = math.sin(phi), math.cos(phi)
         sth, cth = math.sin(th), math.cos(th)
-        cth_s = cth if abs(cth) > COS_MIN else math.copysign(COS_MIN, cth)
-        a = sphi * q + cphi * r
-        phi_d = p + a * sth / cth_s
-        th_d = cphi * q - sphi * r
-        psi_d = a / cth_s
+        phi_d, th_d, psi_d = euler_rates_of(sphi, cphi, sth, cos_floor(cth), p, q, r)
         g = self.g
         i_u = (self._X_u * u + self._X_q * q - g * sth) / self._gu.ki if self._gu.ki > 0 else 0.0
         i_v = (
@@ -388,9 +391,6 @@ class Controller:
             last_thrust=thrust if thrust is not None else self.hover_thrust,
         )
 
-    #: The lead's name: same as :meth:`initial_state`.
-    reset = initial_state
-
     def initial_state_from(
         self,
         vehicle: VehicleState,
@@ -406,16 +406,17 @@ class Controller:
         :meth:`initial_state`, the w integrator solved so the first thrust is
         ``command.thrust``, then the attitude states solved so the body-rate setpoints match:
         rates stage ``inversion``: the PID integrators i_roll, i_pitch; ``ideal``: z_roll,
-        z_pitch; both: the yaw filter's rate (no yaw integrator in the rates stage). The output is affine in them: three probes and a 3x3 solve. Exact
-        unless ``command`` is beyond this law's rate limits (then the first output is the
-        clipped value). Torque stage: thrust only (a rates command has no torque equivalent).
+        z_pitch; both: the yaw filter's rate (no yaw integrator in the rates stage). The output
+        is affine in them: three probes and a 3x3 solve. Exact unless ``command`` is beyond
+        this law's rate limits (then the first output is the clipped value). Torque stage: thrust only (a rates command has no torque equivalent).
         """
         st = self.initial_state(vehicle, hold, thrust=command.thrust)
         ref = ref if ref is not None else Reference()
         # thrust: affine in i_w with slope ki / Z_d (the first tick's filter and error terms too)
         _, o0 = self._step(st, vehicle, ref, Injection(), 0.004, hold, excite)
         if o0.finite and self._gw.ki > 0:
-            st = replace(st, i_w=st.i_w + (command.thrust - o0.command.thrust) * self._Z_d / self._gw.ki)
+            thrust_error = command.thrust - o0.command.thrust
+            st = replace(st, i_w=st.i_w + thrust_error * self._Z_d / self._gw.ki)
         if self._torque:
             return st
         names = (
@@ -428,7 +429,8 @@ class Controller:
             s2 = replace(st, **dict(zip(names, x)))
             _, o = self._step(s2, vehicle, ref, Injection(), 0.004, hold, excite)
             c = o.command
-            return c.roll_rate_rad_s, c.pitch_rate_rad_s, c.yaw_rate_rad_s  # type: ignore[union-attr]
+            assert isinstance(c, RatesCommand)
+            return c.roll_rate_rad_s, c.pitch_rate_rad_s, c.yaw_rate_rad_s
 
         y0 = out(base)
         h = 1e-4
@@ -452,31 +454,9 @@ class Controller:
     @staticmethod
     def reset_integrators(state: ControllerState) -> ControllerState:
         """All integrators to zero, filters kept (PX4 ``resetIntegral``)."""
-        return ControllerState(
-            state.u_f_m_s,
-            state.v_f_m_s,
-            state.w_f_m_s,
-            state.u_ref_m_s,
-            state.u_ref_dot_m_s2,
-            state.v_ref_m_s,
-            state.v_ref_dot_m_s2,
-            0.0,
-            0.0,
-            0.0,
-            state.roll_f_rad,
-            state.roll_f_dot_rad_s,
-            state.pitch_f_rad,
-            state.pitch_f_dot_rad_s,
-            state.yaw_f_rad,
-            state.yaw_f_dot_rad_s,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            state.last_thrust,
-            state.ticks,
+        return replace(
+            state, i_u=0.0, i_v=0.0, i_w=0.0, i_roll=0.0, i_pitch=0.0, i_yaw_rate=0.0,
+            z_roll=0.0, z_pitch=0.0, z_yaw=0.0,
         )
 
     # ------------------------------------------------------------------ the tick
@@ -538,37 +518,17 @@ class Controller:
         hold: HoldPoint,
         excite: bool,
     ) -> tuple[ControllerState, ControlOutput]:
+        """The stages of control/stages.py in order (the module docstring's cascade)."""
         phi, th, psi = veh.roll_rad, veh.pitch_rad, veh.yaw_rad
         p, q, r = veh.p_rad_s, veh.q_rad_s, veh.r_rad_s
-        vn, ve, vd = veh.vx_m_s, veh.vy_m_s, veh.vz_m_s
-        chk = (
-            phi
-            + th
-            + psi
-            + p
-            + q
-            + r
-            + vn
-            + ve
-            + vd
-            + veh.x_m
-            + veh.y_m
-            + veh.z_m
-            + ref.u_m_s
-            + ref.v_m_s
-            + ref.w_m_s
-            + ref.yaw_offset_rad
-            + inj.roll
-            + inj.pitch
-            + inj.yaw
-            + inj.thrust
-            + hold.x_m
-            + hold.y_m
-            + hold.z_m
-            + hold.yaw_rad
-            + dt
+        finite_check = (
+            phi + th + psi + p + q + r + veh.vx_m_s + veh.vy_m_s + veh.vz_m_s
+            + veh.x_m + veh.y_m + veh.z_m
+            + ref.u_m_s + ref.v_m_s + ref.w_m_s + ref.yaw_offset_rad
+            + inj.roll + inj.pitch + inj.yaw + inj.thrust
+            + hold.x_m + hold.y_m + hold.z_m + hold.yaw_rad + dt
         )
-        if not math.isfinite(chk) or dt < 0.0:
+        if not math.isfinite(finite_check) or dt < 0.0:
             return st, self._bad_input(st, veh, ref, inj, dt, hold)
         dt_clamped = False
         if dt < DT_MIN_S:
@@ -584,209 +544,120 @@ class Controller:
                 1 + int(self._yaw_wn * dt / 0.25),
             )
             self._exp_cache = cache
-        _, ev, n_att, n_yaw = cache
-        g = self.g
+        _, velocity_decay, n_att, n_yaw = cache
 
-        # ---- kinematics: trig, body velocity R^T v_ned, Euler rates from body rates
+        # ---- kinematics: body velocity R^T v_ned, Euler rates from body rates
         sphi, cphi = math.sin(phi), math.cos(phi)
         sth, cth = math.sin(th), math.cos(th)
         spsi, cpsi = math.sin(psi), math.cos(psi)
-        cth_s = cth if (cth > COS_MIN or cth < -COS_MIN) else math.copysign(COS_MIN, cth)
-        h_fwd = cpsi * vn + spsi * ve  # heading-frame horizontal velocity
-        h_rgt = -spsi * vn + cpsi * ve
-        u = cth * h_fwd - sth * vd
-        v_ = sphi * sth * h_fwd + cphi * h_rgt + sphi * cth * vd
-        w = cphi * sth * h_fwd - sphi * h_rgt + cphi * cth * vd
-        a = sphi * q + cphi * r
-        phi_d = p + a * sth / cth_s
-        th_d = cphi * q - sphi * r
-        psi_d = a / cth_s
+        cth_floored = cos_floor(cth)
+        u, v, w = ned_to_body(phi, th, psi, veh.vx_m_s, veh.vy_m_s, veh.vz_m_s)
+        phi_d, th_d, psi_d = euler_rates_of(sphi, cphi, sth, cth_floored, p, q, r)
 
-        # ---- velocity commands: experiment reference + position hold (off during excitation)
-        u_c, v_c, w_c = ref.u_m_s, ref.v_m_s, ref.w_m_s
-        if not excite:
-            kpos = self._k_pos
-            ex, ey = hold.x_m - veh.x_m, hold.y_m - veh.y_m
-            u_c += kpos * (cpsi * ex + spsi * ey)
-            v_c += kpos * (-spsi * ex + cpsi * ey)
-            w_c += kpos * (hold.z_m - veh.z_m)
-        sat_vel = False
-        hn2 = u_c * u_c + v_c * v_c
-        vmax = self._vxy_max
-        if hn2 > vmax * vmax:
-            k = vmax / math.sqrt(hn2)
-            u_c *= k
-            v_c *= k
-            sat_vel = True
-        vzmax = self._vz_max
-        if w_c > vzmax:
-            w_c, sat_vel = vzmax, True
-        elif w_c < -vzmax:
-            w_c, sat_vel = -vzmax, True
-
-        # ---- outer loop u, v: filter, PI, inversion of the translational model -> tilt
-        tau = self._tau
-        gu, gv, gw = self._gu, self._gv, self._gw
+        # ---- velocity commands, filters, PI -> pseudo-commands nu_u, nu_v, nu_w
+        u_c, v_c, w_c, sat_vel = velocity_commands(
+            ref, hold, veh, excite, cpsi, spsi, self._k_pos, self._vxy_max, self._vz_max
+        )
         u_f, v_f, w_f = st.u_f_m_s, st.v_f_m_s, st.w_f_m_s
-        u_fd = (u_c - u_f) / tau
-        v_fd = (v_c - v_f) / tau
-        w_fd = (w_c - w_f) / tau
         u_rf, u_rfd = st.u_ref_m_s, st.u_ref_dot_m_s2
         v_rf, v_rfd = st.v_ref_m_s, st.v_ref_dot_m_s2
-        e_u, e_v, e_w = u_rf - u, v_rf - v_, w_f - w
-        nu_u = u_fd + gu.kp * e_u + gu.ki * st.i_u
-        nu_v = v_fd + gv.kp * e_v + gv.ki * st.i_v
-        nu_w = w_fd + gw.kp * e_w + gw.ki * st.i_w
+        u_fd, v_fd, w_fd, e_u, e_v, e_w, nu_u, nu_v, nu_w = velocity_pseudo_commands(
+            u_f, v_f, w_f, u_rf, v_rf, st.i_u, st.i_v, st.i_w, u_c, v_c, w_c, u, v, w,
+            self._gu, self._gv, self._gw, self._tau,
+        )
 
-        s_th = -(nu_u - self._X_u * u - self._X_q * q) / g
-        th_raw = math.asin(1.0 if s_th > 1.0 else (-1.0 if s_th < -1.0 else s_th))
-        s_ph = (nu_v - self._Y_v * v_ - self._Y_p * p) / (g * cth_s)
-        ph_raw = math.asin(1.0 if s_ph > 1.0 else (-1.0 if s_ph < -1.0 else s_ph))
-        tmax = self._tilt_max
-        th_c = tmax if th_raw > tmax else (-tmax if th_raw < -tmax else th_raw)
-        ph_c = tmax if ph_raw > tmax else (-tmax if ph_raw < -tmax else ph_raw)
-        n2 = th_c * th_c + ph_c * ph_c
-        if n2 > tmax * tmax:  # total tilt limit (small-angle norm)
-            k = tmax / math.sqrt(n2)
-            th_c *= k
-            ph_c *= k
-        sat_tilt_p = th_c != th_raw
-        sat_tilt_r = ph_c != ph_raw
-        # theta decreases with nu_u: clipped from below <=> nu_u too high
-        hold_u = sat_tilt_p and ((th_raw < th_c and e_u > 0.0) or (th_raw > th_c and e_u < 0.0))
-        hold_v = sat_tilt_r and ((ph_raw > ph_c and e_v > 0.0) or (ph_raw < ph_c and e_v < 0.0))
+        # ---- outer loop u, v: inversion of the translational model -> tilt commands
+        ph_c, th_c, ph_raw, th_raw = outer_loop_tilt(
+            nu_u, nu_v, u, v, p, q, cth_floored, self._X_u, self._X_q, self._Y_v, self._Y_p,
+            self.g, self._tilt_max,
+        )
+        sat_tilt_r, sat_tilt_p = ph_c != ph_raw, th_c != th_raw
+        hold_u = integrator_holds(th_raw, th_c, -e_u)  # theta decreases with nu_u
+        hold_v = integrator_holds(ph_raw, ph_c, e_v)
 
         # ---- vertical: inversion with gravity projection -> thrust (+ injection), clip
-        Z_d = self._Z_d
-        t_ctrl = self.hover_thrust * cphi * cth + (nu_w - self._Z_w * w) / Z_d
+        t_ctrl = vertical_thrust(nu_w, w, cphi * cth, self.hover_thrust, self._Z_w, self._Z_d)
         t_raw = t_ctrl + inj.thrust
-        thrust = (
-            self._t_max if t_raw > self._t_max else (self._t_min if t_raw < self._t_min else t_raw)
-        )
+        t_min, t_max = self._t_min, self._t_max
+        thrust = t_max if t_raw > t_max else (t_min if t_raw < t_min else t_raw)
         sat_thr = thrust != t_raw
-        push_w = e_w / Z_d  # sign of the thrust change the w integrator asks
-        hold_w = sat_thr and (
-            (t_raw > thrust and push_w > 0.0) or (t_raw < thrust and push_w < 0.0)
-        )
+        hold_w = integrator_holds(t_raw, thrust, e_w / self._Z_d)
 
-        # ---- attitude filters (2nd order) and errors
+        # ---- attitude filters (2nd order) and errors; yaw filter and angle P -> r_cmd
         wn2, c1 = self._att_wn2, self._att_c1
         phf, phfd = st.roll_f_rad, st.roll_f_dot_rad_s
         thf, thfd = st.pitch_f_rad, st.pitch_f_dot_rad_s
-        phfdd = wn2 * (ph_c - phf) - c1 * phfd
-        thfdd = wn2 * (th_c - thf) - c1 * thfd
-        e_ph, e_th = phf - phi, thf - th
-        ed_ph, ed_th = phfd - phi_d, thfd - th_d
-
-        # ---- yaw: filter the trim + offset, P on the angle -> yaw-rate command
-        yaw_ref = hold.yaw_rad + ref.yaw_offset_rad
-        yaw_ref = (yaw_ref + _PI) % _TWO_PI - _PI
+        phfdd = second_order_accel(phf, phfd, ph_c, wn2, c1)
+        thfdd = second_order_accel(thf, thfd, th_c, wn2, c1)
+        e_ph, e_th, ed_ph, ed_th = attitude_errors(phf, phfd, thf, thfd, phi, th, phi_d, th_d)
+        yaw_ref = wrap_pi(hold.yaw_rad + ref.yaw_offset_rad)
         psf, psfd = st.yaw_f_rad, st.yaw_f_dot_rad_s
-        d_ref = (yaw_ref - psf + _PI) % _TWO_PI - _PI
-        psfdd = self._yaw_wn2 * d_ref - self._yaw_c1 * psfd
-        e_ps = (psf - psi + _PI) % _TWO_PI - _PI
-        k_yaw = self._k_yaw
-        r_raw = psfd + k_yaw * e_ps
         rmax = self._yaw_rate_max
-        if r_raw > rmax:
-            r_c, r_cd, sat_rc = rmax, 0.0, True
-        elif r_raw < -rmax:
-            r_c, r_cd, sat_rc = -rmax, 0.0, True
-        else:
-            r_c, r_cd, sat_rc = r_raw, psfdd + k_yaw * (psfd - psi_d), False
+        yaw_step, psfdd, r_c, r_cd, sat_rc = yaw_rate_command(
+            yaw_ref, psf, psfd, psi, psi_d, self._yaw_wn2, self._yaw_c1, self._k_yaw, rmax
+        )
         e_r = r_c - r
 
-        groll, gpitch, gr = self._groll, self._gpitch, self._gr
+        # ---- output stage
+        groll, gpitch = self._groll, self._gpitch
         i_roll, i_pitch, i_r = st.i_roll, st.i_pitch, st.i_yaw_rate
         z_roll, z_pitch, z_yaw = st.z_roll, st.z_pitch, st.z_yaw
-        cmd: RatesCommand | TorqueCommand
         if self._torque or self._inversion:
-            # ---- Euler-acceleration pseudo-commands -> body accelerations (exact kinematics)
-            nu_ph = phfdd + groll.kd * ed_ph + groll.kp * e_ph + groll.ki * i_roll
-            nu_th = thfdd + gpitch.kd * ed_th + gpitch.kp * e_th + gpitch.ki * i_pitch
-            nu_r = r_cd + gr.kp * e_r + gr.ki * i_r
-            cc = cphi * cth
-            cc = cc if (cc > COS_MIN or cc < -COS_MIN) else math.copysign(COS_MIN, cc)
-            psi_dd = (
-                nu_r
-                + cphi * phi_d * th_d
-                + sphi * nu_th
-                + sphi * cth * phi_d * psi_d
-                + cphi * sth * th_d * psi_d
-            ) / cc
-            pd = nu_ph - cth * th_d * psi_d - sth * psi_dd
-            qd = (
-                -sphi * phi_d * th_d
-                + cphi * nu_th
-                + cphi * cth * phi_d * psi_d
-                - sphi * sth * th_d * psi_d
-                + sphi * cth * psi_dd
+            nu_ph, nu_th, nu_r = attitude_pseudo_commands(
+                phfdd, thfdd, r_cd, e_ph, e_th, ed_ph, ed_th, e_r, i_roll, i_pitch, i_r,
+                groll, gpitch, self._gr,
             )
-        if self._torque:
-            # ---- torque stage: (CB)^-1 (nu - CA x)
-            L_d, M_d, N_d = self._L_d, self._M_d, self._N_d
-            o1 = (pd - self._L_v * v_ - self._L_p * p) / L_d + inj.roll
-            o2 = (qd - self._M_u * u - self._M_q * q) / M_d + inj.pitch
-            o3 = (nu_r - self._N_r * r) / N_d + inj.yaw
-            lim1 = lim2 = lim3 = self._torque_max
-            s1, s2, s3 = e_ph / L_d, e_th * cphi / M_d, e_r / N_d
+            pd, qd, _ = euler_accel_of(sphi, cphi, sth, cth, phi_d, th_d, psi_d, nu_ph, nu_th, nu_r)
         else:
-            # ---- rates stage: the Table 5 law integrated once -> Euler-rate commands
-            slope_r = groll.kp * e_ph + groll.ki * i_roll
-            slope_p = gpitch.kp * e_th + gpitch.ki * i_pitch
-            rate_ph = phfd + groll.kd * e_ph + z_roll
-            rate_th = thfd + gpitch.kd * e_th + z_pitch
-            # yaw (both rates stages): the yaw-angle P's rate command is the psi' command, PX4's
-            # yaw-rate loop is the yaw-rate controller (see the module docstring)
-            slope_y = 0.0
-            rate_ps = r_c
+            pd = qd = 0.0
+        cmd: RatesCommand | TorqueCommand
+        if self._torque:
+            # (CB)^-1 (nu - CA x); the integrators' pushes on the torques
+            d_roll, d_pitch, d_yaw = torque_stage(pd, qd, nu_r, u, v, p, q, r, self._rotational)
+            raw_roll, raw_pitch, raw_yaw = d_roll + inj.roll, d_pitch + inj.pitch, d_yaw + inj.yaw
+            lim_roll = lim_pitch = lim_yaw = self._torque_max
+            push_roll = e_ph / self._L_d
+            push_pitch = e_th * cphi / self._M_d
+            push_yaw = e_r / self._N_d
+        else:
+            rate_ph, rate_th, slope_roll, slope_pitch = euler_rate_commands(
+                phfd, thfd, e_ph, e_th, i_roll, i_pitch, z_roll, z_pitch, groll, gpitch
+            )
             if not self._inversion:
                 nu_ph, nu_th, nu_r = rate_ph, rate_th, r_cd
-            # exact inverse kinematics of the Euler-rate commands -> body-rate commands
-            pc = rate_ph - sth * rate_ps
-            qc = cphi * rate_th + sphi * cth * rate_ps
-            rc = -sphi * rate_th + cphi * cth * rate_ps
-            if self._inversion:
-                # eq. 6 on PX4's rate loop p' = (p_sp - p)/tau: p_sp = p_hat + tau nu, with
-                # p_hat = (1 - alpha) p_cmd + alpha p_meas (rates_design)
-                a1, a2, _ = self._alpha
-                t1, t2, t3 = self._tau_rl
-                pc = pc + a1 * (p - pc) + t1 * pd
-                qc = qc + a2 * (q - qc) + t2 * qd
-                rc = rc + t3 * cphi * cth * r_cd  # yaw: r_sp = r_cmd + tau r_cmd_dot
-            o1 = pc + inj.roll
-            o2 = qc + inj.pitch
-            o3 = rc + inj.yaw
-            lim1 = lim2 = self._rate_max
-            lim3 = rmax
-            s1, s2, s3 = slope_r, slope_p * cphi, slope_y
-        y1 = lim1 if o1 > lim1 else (-lim1 if o1 < -lim1 else o1)
-        y2 = lim2 if o2 > lim2 else (-lim2 if o2 < -lim2 else o2)
-        y3 = lim3 if o3 > lim3 else (-lim3 if o3 < -lim3 else o3)
-        sat1, sat2, sat3 = y1 != o1, y2 != o2, y3 != o3
-        hold1 = sat1 and ((o1 > y1 and s1 > 0.0) or (o1 < y1 and s1 < 0.0))
-        hold2 = sat2 and ((o2 > y2 and s2 > 0.0) or (o2 < y2 and s2 < 0.0))
-        hold3 = sat3 and ((o3 > y3 and s3 > 0.0) or (o3 < y3 and s3 < 0.0))
+            # yaw (both rates stages): the yaw-angle P's rate command is the psi' command, PX4's
+            # yaw-rate loop is the yaw-rate controller (see the module docstring)
+            p_sp, q_sp, r_sp = rate_setpoints(
+                sphi, cphi, sth, cth, rate_ph, rate_th, r_c, self._inversion, p, q, pd, qd, r_cd,
+                self._alpha, self._tau_rl,
+            )
+            raw_roll, raw_pitch, raw_yaw = p_sp + inj.roll, q_sp + inj.pitch, r_sp + inj.yaw
+            lim_roll = lim_pitch = self._rate_max
+            lim_yaw = rmax
+            push_roll, push_pitch, push_yaw = slope_roll, slope_pitch * cphi, 0.0
+        out_roll, sat_roll, hold_roll = clip_output(raw_roll, lim_roll, push_roll)
+        out_pitch, sat_pitch, hold_pitch = clip_output(raw_pitch, lim_pitch, push_pitch)
+        out_yaw, sat_yaw, hold_yaw = clip_output(raw_yaw, lim_yaw, push_yaw)
         if self._torque:
-            cmd = TorqueCommand(y1, y2, y3, thrust)
-            if not hold1:
+            cmd = TorqueCommand(out_roll, out_pitch, out_yaw, thrust)
+            if not hold_roll:
                 i_roll += e_ph * dt
-            if not hold2:
+            if not hold_pitch:
                 i_pitch += e_th * dt
-            if not hold3:
+            if not hold_yaw:
                 i_r += e_r * dt
         else:
-            cmd = RatesCommand(y1, y2, y3, thrust)
-            if not hold1:
-                z_roll += slope_r * dt
+            cmd = RatesCommand(out_roll, out_pitch, out_yaw, thrust)
+            if not hold_roll:
+                z_roll += slope_roll * dt
                 i_roll += e_ph * dt
-            if not hold2:
-                z_pitch += slope_p * dt
+            if not hold_pitch:
+                z_pitch += slope_pitch * dt
                 i_pitch += e_th * dt
 
         if not math.isfinite(
-            y1 + y2 + y3 + thrust + nu_u + nu_v + nu_w + i_roll + i_pitch + i_r + z_roll + z_pitch
-            + z_yaw
+            out_roll + out_pitch + out_yaw + thrust + nu_u + nu_v + nu_w + i_roll + i_pitch + i_r
+            + z_roll + z_pitch + z_yaw
         ):
             return st, self._fault(st, "non-finite controller output")
 
@@ -795,98 +666,91 @@ class Controller:
         i_v = st.i_v if hold_v else st.i_v + e_v * dt
         i_w = st.i_w if hold_w else st.i_w + e_w * dt
         if n_att == 1:
-            h2 = 0.5 * dt * dt
-            phf_n, phfd_n = phf + dt * phfd + h2 * phfdd, phfd + dt * phfdd
-            thf_n, thfd_n = thf + dt * thfd + h2 * thfdd, thfd + dt * thfdd
-            a_u = wn2 * (u_f - u_rf) - c1 * u_rfd
-            a_v = wn2 * (v_f - v_rf) - c1 * v_rfd
-            u_rf_n, u_rfd_n = u_rf + dt * u_rfd + h2 * a_u, u_rfd + dt * a_u
-            v_rf_n, v_rfd_n = v_rf + dt * v_rfd + h2 * a_v, v_rfd + dt * a_v
+            u_rfdd = second_order_accel(u_rf, u_rfd, u_f, wn2, c1)
+            v_rfdd = second_order_accel(v_rf, v_rfd, v_f, wn2, c1)
         else:
-            phf_n, phfd_n = _filter2(phf, phfd, ph_c, wn2, c1, dt, n_att)
-            thf_n, thfd_n = _filter2(thf, thfd, th_c, wn2, c1, dt, n_att)
-            u_rf_n, u_rfd_n = _filter2(u_rf, u_rfd, u_f, wn2, c1, dt, n_att)
-            v_rf_n, v_rfd_n = _filter2(v_rf, v_rfd, v_f, wn2, c1, dt, n_att)
-        if n_yaw == 1:
-            psf_n = psf + dt * psfd + 0.5 * dt * dt * psfdd
-            psfd_n = psfd + dt * psfdd
-        else:
-            psf_n, psfd_n = _filter2(psf, psfd, psf + d_ref, self._yaw_wn2, self._yaw_c1, dt, n_yaw)
-        psf_n = (psf_n + _PI) % _TWO_PI - _PI
+            u_rfdd = v_rfdd = 0.0  # recomputed per sub-step
+        phf_n, phfd_n = advance_second_order(phf, phfd, phfdd, ph_c, wn2, c1, dt, n_att)
+        thf_n, thfd_n = advance_second_order(thf, thfd, thfdd, th_c, wn2, c1, dt, n_att)
+        u_rf_n, u_rfd_n = advance_second_order(u_rf, u_rfd, u_rfdd, u_f, wn2, c1, dt, n_att)
+        v_rf_n, v_rfd_n = advance_second_order(v_rf, v_rfd, v_rfdd, v_f, wn2, c1, dt, n_att)
+        psf_n, psfd_n = advance_second_order(
+            psf, psfd, psfdd, psf + yaw_step, self._yaw_wn2, self._yaw_c1, dt, n_yaw
+        )
 
         new = ControllerState(
-            u_c + (u_f - u_c) * ev,
-            v_c + (v_f - v_c) * ev,
-            w_c + (w_f - w_c) * ev,
-            u_rf_n,
-            u_rfd_n,
-            v_rf_n,
-            v_rfd_n,
-            i_u,
-            i_v,
-            i_w,
-            phf_n,
-            phfd_n,
-            thf_n,
-            thfd_n,
-            psf_n,
-            psfd_n,
-            i_roll,
-            i_pitch,
-            i_r,
-            z_roll,
-            z_pitch,
-            z_yaw,
-            thrust,
-            st.ticks + 1,
+            u_f_m_s=u_c + (u_f - u_c) * velocity_decay,
+            v_f_m_s=v_c + (v_f - v_c) * velocity_decay,
+            w_f_m_s=w_c + (w_f - w_c) * velocity_decay,
+            u_ref_m_s=u_rf_n,
+            u_ref_dot_m_s2=u_rfd_n,
+            v_ref_m_s=v_rf_n,
+            v_ref_dot_m_s2=v_rfd_n,
+            i_u=i_u,
+            i_v=i_v,
+            i_w=i_w,
+            roll_f_rad=phf_n,
+            roll_f_dot_rad_s=phfd_n,
+            pitch_f_rad=thf_n,
+            pitch_f_dot_rad_s=thfd_n,
+            yaw_f_rad=wrap_pi(psf_n),
+            yaw_f_dot_rad_s=psfd_n,
+            i_roll=i_roll,
+            i_pitch=i_pitch,
+            i_yaw_rate=i_r,
+            z_roll=z_roll,
+            z_pitch=z_pitch,
+            z_yaw=z_yaw,
+            last_thrust=thrust,
+            ticks=st.ticks + 1,
         )
         status = ControllerStatus(
-            u_c,
-            v_c,
-            w_c,
-            u_f,
-            v_f,
-            w_f,
-            u_rf,
-            v_rf,
-            u_fd,
-            v_fd,
-            w_fd,
-            u,
-            v_,
-            w,
-            nu_u,
-            nu_v,
-            nu_w,
-            ph_c,
-            th_c,
-            phf,
-            thf,
-            yaw_ref,
-            psf,
-            r_c,
-            nu_ph,
-            nu_th,
-            nu_r,
-            t_ctrl,
-            i_u,
-            i_v,
-            i_w,
-            i_roll,
-            i_pitch,
-            i_r,
-            z_roll,
-            z_pitch,
-            sat_vel,
-            sat_tilt_r,
-            sat_tilt_p,
-            sat_rc,
-            sat1,
-            sat2,
-            sat3,
-            sat_thr,
-            dt,
-            dt_clamped,
-            z_yaw,
+            u_cmd_m_s=u_c,
+            v_cmd_m_s=v_c,
+            w_cmd_m_s=w_c,
+            u_f_m_s=u_f,
+            v_f_m_s=v_f,
+            w_f_m_s=w_f,
+            u_ref_m_s=u_rf,
+            v_ref_m_s=v_rf,
+            u_f_dot_m_s2=u_fd,
+            v_f_dot_m_s2=v_fd,
+            w_f_dot_m_s2=w_fd,
+            u_m_s=u,
+            v_m_s=v,
+            w_m_s=w,
+            nu_u=nu_u,
+            nu_v=nu_v,
+            nu_w=nu_w,
+            roll_cmd_rad=ph_c,
+            pitch_cmd_rad=th_c,
+            roll_f_rad=phf,
+            pitch_f_rad=thf,
+            yaw_ref_rad=yaw_ref,
+            yaw_f_rad=psf,
+            yaw_rate_cmd_rad_s=r_c,
+            nu_roll=nu_ph,
+            nu_pitch=nu_th,
+            nu_yaw=nu_r,
+            thrust_ctrl=t_ctrl,
+            i_u=i_u,
+            i_v=i_v,
+            i_w=i_w,
+            i_roll=i_roll,
+            i_pitch=i_pitch,
+            i_yaw_rate=i_r,
+            z_roll=z_roll,
+            z_pitch=z_pitch,
+            sat_velocity=sat_vel,
+            sat_tilt_roll=sat_tilt_r,
+            sat_tilt_pitch=sat_tilt_p,
+            sat_yaw_rate_cmd=sat_rc,
+            sat_roll=sat_roll,
+            sat_pitch=sat_pitch,
+            sat_yaw=sat_yaw,
+            sat_thrust=sat_thr,
+            dt_s=dt,
+            dt_clamped=dt_clamped,
+            z_yaw=z_yaw,
         )
         return new, ControlOutput(cmd, status)

@@ -1,12 +1,12 @@
 """Data types of the NDI controller: its inputs, its explicit state, its outputs.
 
-Everything is a frozen dataclass (``slots=True``: cheap to build at the control rate). The
-controller holds no state of its own: a tick is ``(ControllerState, inputs) -> (ControllerState,
-ControlOutput)`` and can be replayed from the log.
+Everything is a frozen dataclass with ``slots=True``, except the per-tick log record
+:class:`ControllerStatus` (see there). The controller holds no state of its own: a tick is
+``(ControllerState, inputs) -> (ControllerState, ControlOutput)`` and can be replayed from the
+log.
 
 ``Reference`` and ``Injection`` are shared with ``antx_offboard.experiments`` (the sequencer
-produces them); they are defined here, in the core the sequencer feeds, with exactly the fields
-of INTERFACES.md.
+produces them); they are defined here, in the core the sequencer feeds.
 
 Units: SI (m, s, rad, rad/s), NED world frame, FRD body frame, ZYX Euler angles.
 """
@@ -23,7 +23,6 @@ __all__ = [
     "ControllerState",
     "ControllerStatus",
     "HoldPoint",
-    "HoldRef",
     "Injection",
     "RatesCommand",
     "Reference",
@@ -80,10 +79,6 @@ class HoldPoint:
     def at(cls, vehicle: VehicleState) -> HoldPoint:
         """Hold where the vehicle is now, at its current heading."""
         return cls(vehicle.x_m, vehicle.y_m, vehicle.z_m, vehicle.yaw_rad)
-
-
-#: The lead's name for :class:`HoldPoint`.
-HoldRef = HoldPoint
 
 
 # --------------------------------------------------------------------------- commands
@@ -166,7 +161,10 @@ class ControllerState:
 # --------------------------------------------------------------------------- status
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen, unlike the rest: built once per tick and only read after (by the flight log), and
+# a frozen dataclass's __init__ sets each of these 46 fields through object.__setattr__, which
+# costs about a third of Controller.step (bench/bench_control.py).
+@dataclass(slots=True)
 class ControllerStatus:
     """One tick's internals for the flight log (``/reference`` and ``/controller`` topics).
 
