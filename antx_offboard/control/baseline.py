@@ -42,7 +42,22 @@ import math
 from dataclasses import dataclass, fields
 
 from ..config import BaselineGains, ControllerConfig
-from ..state import VehicleState, euler_to_quat, quat_to_euler, wrap_pi
+from ..geometry import (
+    cross,
+    euler_to_quat,
+    ned_to_body,
+    norm,
+    qcanon,
+    qconj,
+    qmul,
+    quat_between,
+    quat_body_z,
+    quat_to_euler,
+    wrap_pi,
+)
+from ..state import VehicleState
+from .law import ControlLaw, clamp_dt, inputs_finite
+from .stages import limit_velocity
 from .types import (
     ControllerStatus,
     ControlOutput,
@@ -56,8 +71,6 @@ __all__ = ["BaselineController", "BaselineState"]
 
 #: PX4 CONSTANTS_ONE_G [m/s^2]
 G = 9.80665
-DT_MIN_S = 2e-4
-DT_MAX_S = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,63 +98,14 @@ class BaselineState:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-def _qmul(a, b):
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def _qinv(a):
-    return (a[0], -a[1], -a[2], -a[3])
-
-
-def _dcm_z(q):
-    w, x, y, z = q
-    return (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), w * w - x * x - y * y + z * z)
-
-
 def _qnorm(q):
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
-def _canonical(q):
-    # PX4 Quaternion::canonical(): first non-zero element positive
-    for c in q:
-        if c > 1e-12:
-            return q
-        if c < -1e-12:
-            return (-q[0], -q[1], -q[2], -q[3])
-    return q
-
-
-def _quat_between(src, dst):
-    """Shortest rotation taking unit vector ``src`` to ``dst`` (PX4 Quatf(src, dst))."""
-    cx = src[1] * dst[2] - src[2] * dst[1]
-    cy = src[2] * dst[0] - src[0] * dst[2]
-    cz = src[0] * dst[1] - src[1] * dst[0]
-    dt = src[0] * dst[0] + src[1] * dst[1] + src[2] * dst[2]
-    if math.sqrt(cx * cx + cy * cy + cz * cz) < 1e-5 and dt < 0.0:
-        # opposite: rotate pi about any axis orthogonal to src
-        ax = (abs(src[0]), abs(src[1]), abs(src[2]))
-        if ax[0] < ax[1]:
-            o = (1.0, 0.0, 0.0) if ax[0] < ax[2] else (0.0, 0.0, 1.0)
-        else:
-            o = (0.0, 1.0, 0.0) if ax[1] < ax[2] else (0.0, 0.0, 1.0)
-        cx = src[1] * o[2] - src[2] * o[1]
-        cy = src[2] * o[0] - src[0] * o[2]
-        cz = src[0] * o[1] - src[1] * o[0]
-        return _qnorm((0.0, cx, cy, cz))
-    return _qnorm((dt + 1.0, cx, cy, cz))
-
-
 def _dcm_to_quat(r):
-    """Rotation matrix (rows) -> unit quaternion (w, x, y, z), Shepperd's method."""
+    """Rotation matrix (rows) -> unit quaternion (w, x, y, z), Shepperd's method (PX4
+    ``Quatf(Dcmf)``; antx_offboard.geometry has no DCM -> quaternion)."""
     tr = r[0][0] + r[1][1] + r[2][2]
     if tr > 0.0:
         t = math.sqrt(tr + 1.0) * 2.0
@@ -164,15 +128,15 @@ def body_z_to_attitude(bz: tuple[float, float, float], yaw: float) -> tuple[floa
     """Attitude quaternion with body z axis ``bz`` (unit, NED) and heading ``yaw`` [rad]
     (PX4 ControlMath::bodyzToAttitude)."""
     yc = (-math.sin(yaw), math.cos(yaw), 0.0)
-    bx = (yc[1] * bz[2] - yc[2] * bz[1], yc[2] * bz[0] - yc[0] * bz[2], yc[0] * bz[1] - yc[1] * bz[0])
+    bx = cross(yc, bz)
     if bz[2] < 0.0:  # upside down: keep the heading sense
         bx = (-bx[0], -bx[1], -bx[2])
-    n = math.sqrt(bx[0] ** 2 + bx[1] ** 2 + bx[2] ** 2)
+    n = norm(bx)
     if n < 1e-9:
         bx = (1.0, 0.0, 0.0)
     else:
         bx = (bx[0] / n, bx[1] / n, bx[2] / n)
-    by = (bz[1] * bx[2] - bz[2] * bx[1], bz[2] * bx[0] - bz[0] * bx[2], bz[0] * bx[1] - bz[1] * bx[0])
+    by = cross(bz, bx)
     r = ((bx[0], by[0], bz[0]), (bx[1], by[1], bz[1]), (bx[2], by[2], bz[2]))
     return _dcm_to_quat(r)
 
@@ -180,23 +144,23 @@ def body_z_to_attitude(bz: tuple[float, float, float], yaw: float) -> tuple[floa
 def attitude_rates(q, qd, gains: tuple[float, float, float], yaw_weight: float):
     """PX4 AttitudeControl::update: body-rate setpoint [rad/s] from attitude ``q`` to ``qd``,
     reduced attitude first (tilt), yaw scaled by ``yaw_weight`` with the yaw gain compensated."""
-    e_z, e_z_d = _dcm_z(q), _dcm_z(qd)
-    qd_red = _quat_between(e_z, e_z_d)
+    e_z, e_z_d = quat_body_z(q), quat_body_z(qd)
+    qd_red = quat_between(e_z, e_z_d)
     if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
         qd_red = qd
     else:
-        qd_red = _qmul(qd_red, q)
-    q_mix = _canonical(_qmul(_qinv(qd_red), qd))
+        qd_red = qmul(qd_red, q)
+    q_mix = qcanon(qmul(qconj(qd_red), qd))
     w = max(-1.0, min(1.0, q_mix[0]))
     z = max(-1.0, min(1.0, q_mix[3]))
-    qd2 = _qmul(qd_red, (math.cos(yaw_weight * math.acos(w)), 0.0, 0.0,
-                         math.sin(yaw_weight * math.asin(z))))
-    qe = _canonical(_qmul(_qinv(q), qd2))
+    qd2 = qmul(qd_red, (math.cos(yaw_weight * math.acos(w)), 0.0, 0.0,
+                        math.sin(yaw_weight * math.asin(z))))
+    qe = qcanon(qmul(qconj(q), qd2))
     kyaw = gains[2] / yaw_weight if yaw_weight > 1e-4 else gains[2]
     return 2.0 * qe[1] * gains[0], 2.0 * qe[2] * gains[1], 2.0 * qe[3] * kyaw
 
 
-class BaselineController:
+class BaselineController(ControlLaw[BaselineState]):
     """The PX4-like cascade (see the module docstring).
 
     ``config``: the controller section (``config.baseline`` gains, ``config.limits`` shared with
@@ -244,7 +208,7 @@ class BaselineController:
         the current tilt), the derivative filter at rest."""
         phi, th = vehicle.roll_rad, vehicle.pitch_rad
         q = euler_to_quat(phi, th, vehicle.yaw_rad)
-        bz = _dcm_z(q)
+        bz = quat_body_z(q)
         bzz = bz[2] if bz[2] > 0.1 else 0.1
         i_n, i_e = -G * bz[0] / bzz, -G * bz[1] / bzz
         h = self.hover_thrust
@@ -253,63 +217,31 @@ class BaselineController:
             i_d = G - thrust * bzz * G / h
             i_d = G if i_d > G else (-G if i_d < -G else i_d)
         return BaselineState(
-            i_n, i_e, i_d, vehicle.vx_m_s, vehicle.vy_m_s, vehicle.vz_m_s,
+            i_n=i_n,
+            i_e=i_e,
+            i_d=i_d,
+            vn_prev=vehicle.vx_m_s,
+            ve_prev=vehicle.vy_m_s,
+            vd_prev=vehicle.vz_m_s,
             last_thrust=thrust if thrust is not None else h * 1.0,
         )
 
-    reset = initial_state
-
     # ------------------------------------------------------------------ the tick
 
-    def step(
+    def _step(
         self,
-        state: BaselineState,
-        vehicle: VehicleState,
+        st: BaselineState,
+        veh: VehicleState,
         ref: Reference,
         inj: Injection,
         dt: float,
         hold: HoldPoint,
-        excite: bool = False,
+        excite: bool,
     ) -> tuple[BaselineState, ControlOutput]:
-        """One tick of ``dt`` seconds. Never raises; non-finite input or output gives
-        ``finite=False``, zero rates and the last good thrust, the state unchanged."""
-        try:
-            vals = [getattr(o, f.name) for o in (vehicle, ref, inj, hold) for f in fields(o)]
-            bad = [v for v in vals if not math.isfinite(v)]
-            if bad or not math.isfinite(dt) or dt < 0.0:
-                names = [
-                    f"{n}.{f.name}"
-                    for n, o in (("vehicle", vehicle), ("ref", ref), ("inj", inj), ("hold", hold))
-                    for f in fields(o)
-                    if not math.isfinite(getattr(o, f.name))
-                ]
-                if not math.isfinite(dt) or dt < 0.0:
-                    names.append(f"dt={dt!r}")
-                return state, self._fault(state, "non-finite input: " + ", ".join(names))
-            new, out = self._step(state, vehicle, ref, inj, dt, hold, excite)
-            c = out.command
-            if not math.isfinite(
-                c.roll_rate_rad_s + c.pitch_rate_rad_s + c.yaw_rate_rad_s + c.thrust  # type: ignore[union-attr]
-                + new.i_n + new.i_e + new.i_d + new.an_f + new.ae_f + new.ad_f
-            ):
-                return state, self._fault(state, "non-finite controller output")
-            return new, out
-        except Exception as exc:  # noqa: BLE001 - a bug must not kill the loop: flagged output
-            return state, self._fault(state, f"controller exception: {type(exc).__name__}: {exc}")
-
-    def _fault(self, state: BaselineState, why: str) -> ControlOutput:
-        t = state.last_thrust
-        if not (math.isfinite(t) and self._t_min <= t <= self._t_max):
-            t = self.hover_thrust
-        return ControlOutput(RatesCommand(0.0, 0.0, 0.0, t), None, False, why)
-
-    def _step(self, st, veh, ref, inj, dt, hold, excite):
+        if not inputs_finite(veh, ref, inj, hold, dt):
+            return st, self._bad_input(st, veh, ref, inj, dt, hold)
         g = self.gains
-        dt_clamped = False
-        if dt < DT_MIN_S:
-            dt, dt_clamped = DT_MIN_S, True
-        elif dt > DT_MAX_S:
-            dt, dt_clamped = DT_MAX_S, True
+        dt, dt_clamped = clamp_dt(dt)
         phi, th, psi = veh.roll_rad, veh.pitch_rad, veh.yaw_rad
         vn, ve, vd = veh.vx_m_s, veh.vy_m_s, veh.vz_m_s
         cpsi, spsi = math.cos(psi), math.sin(psi)
@@ -322,15 +254,7 @@ class BaselineController:
             sn += g.xy_p * (hold.x_m - veh.x_m)
             se += g.xy_p * (hold.y_m - veh.y_m)
             sd += g.z_p * (hold.z_m - veh.z_m)
-        sat_vel = False
-        hn2 = sn * sn + se * se
-        if hn2 > self._vxy_max * self._vxy_max:
-            k = self._vxy_max / math.sqrt(hn2)
-            sn, se, sat_vel = sn * k, se * k, True
-        if sd > self._vz_max:
-            sd, sat_vel = self._vz_max, True
-        elif sd < -self._vz_max:
-            sd, sat_vel = -self._vz_max, True
+        sn, se, sd, sat_vel = limit_velocity(sn, se, sd, self._vxy_max, self._vz_max)
 
         # ---- velocity derivative, low-passed (MPC_VELD_LP)
         a_lp = dt / (dt + 1.0 / (2.0 * math.pi * g.vel_deriv_lp_hz))
@@ -386,35 +310,75 @@ class BaselineController:
         i_e = st.i_e + ee_i * g.xy_vel_i * dt
         i_d = st.i_d + ed_i * g.z_vel_i * dt
         i_d = G if i_d > G else (-G if i_d < -G else i_d)
-        new = BaselineState(i_n, i_e, i_d, vn, ve, vd, an, ae, ad, thrust, st.ticks + 1)
+        if not math.isfinite(y1 + y2 + y3 + thrust + i_n + i_e + i_d + an + ae + ad):
+            return st, self._fault(st, "non-finite controller output")
+        new = BaselineState(
+            i_n=i_n,
+            i_e=i_e,
+            i_d=i_d,
+            vn_prev=vn,
+            ve_prev=ve,
+            vd_prev=vd,
+            an_f=an,
+            ae_f=ae,
+            ad_f=ad,
+            last_thrust=thrust,
+            ticks=st.ticks + 1,
+        )
 
         # ---- status: the NDI's record with the baseline's analogues
         roll_sp, pitch_sp, _ = quat_to_euler(*qd)
-        sphi, cphi = math.sin(phi), math.cos(phi)
-        sth, cth = math.sin(th), math.cos(th)
-        h_fwd, h_rgt = cpsi * vn + spsi * ve, -spsi * vn + cpsi * ve
-        u = cth * h_fwd - sth * vd
-        v_ = sphi * sth * h_fwd + cphi * h_rgt + sphi * cth * vd
-        w = cphi * sth * h_fwd - sphi * h_rgt + cphi * cth * vd
-        u_c, v_c = cpsi * sn + spsi * se, -spsi * sn + cpsi * se
+        u, v, w = ned_to_body(phi, th, psi, vn, ve, vd)
+        u_c, v_c = cpsi * sn + spsi * se, -spsi * sn + cpsi * se  # heading frame
         nu_u, nu_v = cpsi * acc_n + spsi * acc_e, -spsi * acc_n + cpsi * acc_e
         status = ControllerStatus(
-            u_c, v_c, sd,  # commands (heading frame, w down)
-            u_c, v_c, sd,  # no command filter: filtered = raw
-            u_c, v_c,
-            0.0, 0.0, 0.0,
-            u, v_, w,
-            nu_u, nu_v, acc_d,
-            roll_sp, pitch_sp, roll_sp, pitch_sp,
-            yaw_sp, yaw_sp,
-            rr,
-            pr, qr, 0.0,  # nu_roll/nu_pitch: the attitude loop's rate commands [rad/s]
-            t_ctrl,
-            cpsi * i_n + spsi * i_e, -spsi * i_n + cpsi * i_e, i_d,
-            0.0, 0.0, 0.0, 0.0, 0.0,
-            sat_vel, sat_tilt, sat_tilt, y3 != o3, y1 != o1, y2 != o2, y3 != o3, sat_thr,
-            dt, dt_clamped,
-            0.0,
-            "baseline",
+            u_cmd_m_s=u_c,
+            v_cmd_m_s=v_c,
+            w_cmd_m_s=sd,
+            u_f_m_s=u_c,  # no command filter: filtered = raw
+            v_f_m_s=v_c,
+            w_f_m_s=sd,
+            u_ref_m_s=u_c,
+            v_ref_m_s=v_c,
+            u_f_dot_m_s2=0.0,
+            v_f_dot_m_s2=0.0,
+            w_f_dot_m_s2=0.0,
+            u_m_s=u,
+            v_m_s=v,
+            w_m_s=w,
+            nu_u=nu_u,
+            nu_v=nu_v,
+            nu_w=acc_d,
+            roll_cmd_rad=roll_sp,
+            pitch_cmd_rad=pitch_sp,
+            roll_f_rad=roll_sp,
+            pitch_f_rad=pitch_sp,
+            yaw_ref_rad=yaw_sp,
+            yaw_f_rad=yaw_sp,
+            yaw_rate_cmd_rad_s=rr,
+            nu_roll=pr,  # nu_roll/nu_pitch: the attitude loop's rate commands [rad/s]
+            nu_pitch=qr,
+            nu_yaw=0.0,
+            thrust_ctrl=t_ctrl,
+            i_u=cpsi * i_n + spsi * i_e,
+            i_v=-spsi * i_n + cpsi * i_e,
+            i_w=i_d,
+            i_roll=0.0,
+            i_pitch=0.0,
+            i_yaw_rate=0.0,
+            z_roll=0.0,
+            z_pitch=0.0,
+            sat_velocity=sat_vel,
+            sat_tilt_roll=sat_tilt,
+            sat_tilt_pitch=sat_tilt,
+            sat_yaw_rate_cmd=y3 != o3,
+            sat_roll=y1 != o1,
+            sat_pitch=y2 != o2,
+            sat_yaw=y3 != o3,
+            sat_thrust=sat_thr,
+            dt_s=dt,
+            dt_clamped=dt_clamped,
+            z_yaw=0.0,
+            law="baseline",
         )
         return new, ControlOutput(RatesCommand(y1, y2, y3, thrust), status)

@@ -116,12 +116,13 @@ values from before this tick's update (PX4 RateControl order).
 from __future__ import annotations
 
 import math
-from dataclasses import fields, replace
+from dataclasses import replace
 
 from ..config import ControllerConfig, Gains
 from ..geometry import ned_to_body, wrap_pi
 from ..model import Model
 from ..state import VehicleState
+from .law import DT_MAX_S, DT_MIN_S, ControlLaw, clamp_dt, inputs_finite
 from .rates_design import (
     GM_MIN_DB,
     HF_GAIN_MAX,
@@ -167,10 +168,6 @@ __all__ = ["CONSERVATIVE_POLE_RAD_S", "DT_MAX_S", "DT_MIN_S", "Controller"]
 #: [rad/s] on an assumed ideal rate loop (see the module docstring).
 CONSERVATIVE_POLE_RAD_S = 2.0
 
-#: dt clamp [s] (PX4 mc_rate_control clamps to [0.2 ms, 20 ms]; we allow a slower loop).
-DT_MIN_S = 2e-4
-DT_MAX_S = 0.05
-
 def _solve3(a: list[list[float]], b: list[float]) -> list[float] | None:
     """x with a x = b (3x3, Cramer's rule); None if singular."""
 
@@ -193,7 +190,7 @@ def _solve3(a: list[list[float]], b: list[float]) -> list[float] | None:
     return x
 
 
-class Controller:
+class Controller(ControlLaw[ControllerState]):
     """The NDI law, pure: ``step(state, vehicle, ref, inj, dt, hold, excite) -> (state, output)``.
 
     ``config``: gains (Table 5), filters, limits, the output stage (``config.output``, or
@@ -461,53 +458,6 @@ class Controller:
 
     # ------------------------------------------------------------------ the tick
 
-    def step(
-        self,
-        state: ControllerState,
-        vehicle: VehicleState,
-        ref: Reference,
-        inj: Injection,
-        dt: float,
-        hold: HoldPoint,
-        excite: bool = False,
-    ) -> tuple[ControllerState, ControlOutput]:
-        """One control tick of ``dt`` seconds. Never raises.
-
-        ``excite``: True during the experiment's excitation phase (position feedback off).
-        A non-finite input or output, or a negative dt, returns ``state`` unchanged and a
-        ``ControlOutput`` with ``finite=False`` (see :class:`ControlOutput`).
-        """
-        try:
-            return self._step(state, vehicle, ref, inj, dt, hold, excite)
-        except Exception as exc:  # noqa: BLE001 - a bug must not kill the loop: flagged output
-            return state, self._fault(state, f"controller exception: {type(exc).__name__}: {exc}")
-
-    def _fault(self, state: ControllerState, why: str) -> ControlOutput:
-        t = state.last_thrust
-        if not (math.isfinite(t) and self._t_min <= t <= self._t_max):
-            t = self.hover_thrust
-        cmd: RatesCommand | TorqueCommand
-        cmd = TorqueCommand(0.0, 0.0, 0.0, t) if self._torque else RatesCommand(0.0, 0.0, 0.0, t)
-        return ControlOutput(cmd, None, False, why)
-
-    def _bad_input(
-        self,
-        state: ControllerState,
-        vehicle: VehicleState,
-        ref: Reference,
-        inj: Injection,
-        dt: float,
-        hold: HoldPoint,
-    ) -> ControlOutput:
-        bad = []
-        for name, obj in (("vehicle", vehicle), ("ref", ref), ("inj", inj), ("hold", hold)):
-            bad += [
-                f"{name}.{f.name}" for f in fields(obj) if not math.isfinite(getattr(obj, f.name))
-            ]
-        if not math.isfinite(dt) or dt < 0.0:
-            bad.append(f"dt={dt!r}")
-        return self._fault(state, "non-finite input: " + ", ".join(bad or ["overflow"]))
-
     def _step(
         self,
         st: ControllerState,
@@ -521,20 +471,9 @@ class Controller:
         """The stages of control/stages.py in order (the module docstring's cascade)."""
         phi, th, psi = veh.roll_rad, veh.pitch_rad, veh.yaw_rad
         p, q, r = veh.p_rad_s, veh.q_rad_s, veh.r_rad_s
-        finite_check = (
-            phi + th + psi + p + q + r + veh.vx_m_s + veh.vy_m_s + veh.vz_m_s
-            + veh.x_m + veh.y_m + veh.z_m
-            + ref.u_m_s + ref.v_m_s + ref.w_m_s + ref.yaw_offset_rad
-            + inj.roll + inj.pitch + inj.yaw + inj.thrust
-            + hold.x_m + hold.y_m + hold.z_m + hold.yaw_rad + dt
-        )
-        if not math.isfinite(finite_check) or dt < 0.0:
+        if not inputs_finite(veh, ref, inj, hold, dt):
             return st, self._bad_input(st, veh, ref, inj, dt, hold)
-        dt_clamped = False
-        if dt < DT_MIN_S:
-            dt, dt_clamped = DT_MIN_S, True
-        elif dt > DT_MAX_S:
-            dt, dt_clamped = DT_MAX_S, True
+        dt, dt_clamped = clamp_dt(dt)
         cache = self._exp_cache
         if cache[0] != dt:
             cache = (
