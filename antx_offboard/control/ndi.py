@@ -107,6 +107,12 @@ rates stage ``ideal``: attitude PID over PX4's roll-rate loop PM 59 deg at 22 ra
 Discretisation: first-order filters exact (exp), second-order filters by constant-acceleration
 steps (sub-stepped when wn*dt > 0.25), integrators forward Euler; the output uses the integrator
 values from before this tick's update (PX4 RateControl order).
+
+Code: :meth:`Controller._step` is the pure stage functions of control/stages.py in the order of
+the cascade above (each checked against hand-computed numbers in tests/test_control_stages.py);
+this class holds the constants they take (model coefficients, gains, limits, the rates-stage
+design) and the controller state between ticks. The tick's contract (never raises, flagged
+fallback, dt clamp) is control/law.py's, shared with the baseline law.
 """
 
 # Clamps are written as chained conditionals, not max()/min(): a builtin call per clamp costs
