@@ -280,7 +280,8 @@ class BaselineController(ControlLaw[BaselineState]):
         h = self.hover_thrust
         t_ctrl = h * (G - acc_d) / G / bz[2]
         t_raw = t_ctrl + inj.thrust
-        thrust = self._t_max if t_raw > self._t_max else (self._t_min if t_raw < self._t_min else t_raw)
+        t_min, t_max = self._t_min, self._t_max
+        thrust = t_max if t_raw > t_max else (t_min if t_raw < t_min else t_raw)
         sat_thr = thrust != t_raw
         # vertical anti-windup (PX4): at the thrust floor wanting down, at the ceiling wanting up
         ed_i = ed

@@ -411,7 +411,8 @@ class Controller(ControlLaw[ControllerState]):
         rates stage ``inversion``: the PID integrators i_roll, i_pitch; ``ideal``: z_roll,
         z_pitch; both: the yaw filter's rate (no yaw integrator in the rates stage). The output
         is affine in them: three probes and a 3x3 solve. Exact unless ``command`` is beyond
-        this law's rate limits (then the first output is the clipped value). Torque stage: thrust only (a rates command has no torque equivalent).
+        this law's rate limits (then the first output is the clipped value). Torque stage:
+        thrust only (a rates command has no torque equivalent).
         """
         st = self.initial_state(vehicle, hold, thrust=command.thrust)
         ref = ref if ref is not None else Reference()
@@ -500,85 +501,94 @@ class Controller(ControlLaw[ControllerState]):
         phi_d, th_d, psi_d = euler_rates_of(sphi, cphi, sth, cth_floored, p, q, r)
 
         # ---- velocity commands, filters, PI -> pseudo-commands nu_u, nu_v, nu_w
-        u_c, v_c, w_c, sat_vel = velocity_commands(
+        u_cmd, v_cmd, w_cmd, sat_velocity = velocity_commands(
             ref, hold, veh, excite, cpsi, spsi, self._k_pos, self._vxy_max, self._vz_max
         )
         u_f, v_f, w_f = st.u_f_m_s, st.v_f_m_s, st.w_f_m_s
-        u_rf, u_rfd = st.u_ref_m_s, st.u_ref_dot_m_s2
-        v_rf, v_rfd = st.v_ref_m_s, st.v_ref_dot_m_s2
-        u_fd, v_fd, w_fd, e_u, e_v, e_w, nu_u, nu_v, nu_w = velocity_pseudo_commands(
-            u_f, v_f, w_f, u_rf, v_rf, st.i_u, st.i_v, st.i_w, u_c, v_c, w_c, u, v, w,
+        u_ref, u_ref_dot = st.u_ref_m_s, st.u_ref_dot_m_s2
+        v_ref, v_ref_dot = st.v_ref_m_s, st.v_ref_dot_m_s2
+        u_f_dot, v_f_dot, w_f_dot, e_u, e_v, e_w, nu_u, nu_v, nu_w = velocity_pseudo_commands(
+            u_f, v_f, w_f, u_ref, v_ref, st.i_u, st.i_v, st.i_w, u_cmd, v_cmd, w_cmd, u, v, w,
             self._gu, self._gv, self._gw, self._tau,
         )
 
         # ---- outer loop u, v: inversion of the translational model -> tilt commands
-        ph_c, th_c, ph_raw, th_raw = outer_loop_tilt(
+        roll_cmd, pitch_cmd, roll_raw, pitch_raw = outer_loop_tilt(
             nu_u, nu_v, u, v, p, q, cth_floored, self._X_u, self._X_q, self._Y_v, self._Y_p,
             self.g, self._tilt_max,
         )
-        sat_tilt_r, sat_tilt_p = ph_c != ph_raw, th_c != th_raw
-        hold_u = integrator_holds(th_raw, th_c, -e_u)  # theta decreases with nu_u
-        hold_v = integrator_holds(ph_raw, ph_c, e_v)
+        sat_tilt_roll, sat_tilt_pitch = roll_cmd != roll_raw, pitch_cmd != pitch_raw
+        hold_u = integrator_holds(pitch_raw, pitch_cmd, -e_u)  # theta decreases with nu_u
+        hold_v = integrator_holds(roll_raw, roll_cmd, e_v)
 
         # ---- vertical: inversion with gravity projection -> thrust (+ injection), clip
         t_ctrl = vertical_thrust(nu_w, w, cphi * cth, self.hover_thrust, self._Z_w, self._Z_d)
         t_raw = t_ctrl + inj.thrust
         t_min, t_max = self._t_min, self._t_max
         thrust = t_max if t_raw > t_max else (t_min if t_raw < t_min else t_raw)
-        sat_thr = thrust != t_raw
+        sat_thrust = thrust != t_raw
         hold_w = integrator_holds(t_raw, thrust, e_w / self._Z_d)
 
         # ---- attitude filters (2nd order) and errors; yaw filter and angle P -> r_cmd
-        wn2, c1 = self._att_wn2, self._att_c1
-        phf, phfd = st.roll_f_rad, st.roll_f_dot_rad_s
-        thf, thfd = st.pitch_f_rad, st.pitch_f_dot_rad_s
-        phfdd = second_order_accel(phf, phfd, ph_c, wn2, c1)
-        thfdd = second_order_accel(thf, thfd, th_c, wn2, c1)
-        e_ph, e_th, ed_ph, ed_th = attitude_errors(phf, phfd, thf, thfd, phi, th, phi_d, th_d)
-        yaw_ref = wrap_pi(hold.yaw_rad + ref.yaw_offset_rad)
-        psf, psfd = st.yaw_f_rad, st.yaw_f_dot_rad_s
-        rmax = self._yaw_rate_max
-        yaw_step, psfdd, r_c, r_cd, sat_rc = yaw_rate_command(
-            yaw_ref, psf, psfd, psi, psi_d, self._yaw_wn2, self._yaw_c1, self._k_yaw, rmax
+        wn2_att, c1_att = self._att_wn2, self._att_c1
+        roll_f, roll_f_dot = st.roll_f_rad, st.roll_f_dot_rad_s
+        pitch_f, pitch_f_dot = st.pitch_f_rad, st.pitch_f_dot_rad_s
+        roll_f_ddot = second_order_accel(roll_f, roll_f_dot, roll_cmd, wn2_att, c1_att)
+        pitch_f_ddot = second_order_accel(pitch_f, pitch_f_dot, pitch_cmd, wn2_att, c1_att)
+        e_roll, e_pitch, e_roll_dot, e_pitch_dot = attitude_errors(
+            roll_f, roll_f_dot, pitch_f, pitch_f_dot, phi, th, phi_d, th_d
         )
-        e_r = r_c - r
+        yaw_ref = wrap_pi(hold.yaw_rad + ref.yaw_offset_rad)
+        yaw_f, yaw_f_dot = st.yaw_f_rad, st.yaw_f_dot_rad_s
+        r_max = self._yaw_rate_max
+        yaw_step, yaw_f_ddot, r_cmd, r_cmd_dot, sat_r_cmd = yaw_rate_command(
+            yaw_ref, yaw_f, yaw_f_dot, psi, psi_d, self._yaw_wn2, self._yaw_c1, self._k_yaw, r_max
+        )
+        e_r = r_cmd - r
 
         # ---- output stage
-        groll, gpitch = self._groll, self._gpitch
-        i_roll, i_pitch, i_r = st.i_roll, st.i_pitch, st.i_yaw_rate
+        g_roll, g_pitch = self._groll, self._gpitch
+        i_roll, i_pitch, i_yaw_rate = st.i_roll, st.i_pitch, st.i_yaw_rate
         z_roll, z_pitch, z_yaw = st.z_roll, st.z_pitch, st.z_yaw
         if self._torque or self._inversion:
-            nu_ph, nu_th, nu_r = attitude_pseudo_commands(
-                phfdd, thfdd, r_cd, e_ph, e_th, ed_ph, ed_th, e_r, i_roll, i_pitch, i_r,
-                groll, gpitch, self._gr,
+            nu_roll, nu_pitch, nu_yaw = attitude_pseudo_commands(
+                roll_f_ddot, pitch_f_ddot, r_cmd_dot, e_roll, e_pitch, e_roll_dot, e_pitch_dot,
+                e_r, i_roll, i_pitch, i_yaw_rate,
+                g_roll, g_pitch, self._gr,
             )
-            pd, qd, _ = euler_accel_of(sphi, cphi, sth, cth, phi_d, th_d, psi_d, nu_ph, nu_th, nu_r)
+            p_dot, q_dot, _ = euler_accel_of(
+                sphi, cphi, sth, cth, phi_d, th_d, psi_d, nu_roll, nu_pitch, nu_yaw
+            )
         else:
-            pd = qd = 0.0
+            p_dot = q_dot = 0.0
         cmd: RatesCommand | TorqueCommand
         if self._torque:
             # (CB)^-1 (nu - CA x); the integrators' pushes on the torques
-            d_roll, d_pitch, d_yaw = torque_stage(pd, qd, nu_r, u, v, p, q, r, self._rotational)
+            d_roll, d_pitch, d_yaw = torque_stage(
+                p_dot, q_dot, nu_yaw, u, v, p, q, r, self._rotational
+            )
             raw_roll, raw_pitch, raw_yaw = d_roll + inj.roll, d_pitch + inj.pitch, d_yaw + inj.yaw
             lim_roll = lim_pitch = lim_yaw = self._torque_max
-            push_roll = e_ph / self._L_d
-            push_pitch = e_th * cphi / self._M_d
+            push_roll = e_roll / self._L_d
+            push_pitch = e_pitch * cphi / self._M_d
             push_yaw = e_r / self._N_d
         else:
-            rate_ph, rate_th, slope_roll, slope_pitch = euler_rate_commands(
-                phfd, thfd, e_ph, e_th, i_roll, i_pitch, z_roll, z_pitch, groll, gpitch
+            roll_rate_cmd, pitch_rate_cmd, slope_roll, slope_pitch = euler_rate_commands(
+                roll_f_dot, pitch_f_dot, e_roll, e_pitch, i_roll, i_pitch, z_roll, z_pitch,
+                g_roll, g_pitch,
             )
             if not self._inversion:
-                nu_ph, nu_th, nu_r = rate_ph, rate_th, r_cd
+                nu_roll, nu_pitch, nu_yaw = roll_rate_cmd, pitch_rate_cmd, r_cmd_dot
             # yaw (both rates stages): the yaw-angle P's rate command is the psi' command, PX4's
             # yaw-rate loop is the yaw-rate controller (see the module docstring)
             p_sp, q_sp, r_sp = rate_setpoints(
-                sphi, cphi, sth, cth, rate_ph, rate_th, r_c, self._inversion, p, q, pd, qd, r_cd,
+                sphi, cphi, sth, cth, roll_rate_cmd, pitch_rate_cmd, r_cmd, self._inversion,
+                p, q, p_dot, q_dot, r_cmd_dot,
                 self._alpha, self._tau_rl,
             )
             raw_roll, raw_pitch, raw_yaw = p_sp + inj.roll, q_sp + inj.pitch, r_sp + inj.yaw
             lim_roll = lim_pitch = self._rate_max
-            lim_yaw = rmax
+            lim_yaw = r_max
             push_roll, push_pitch, push_yaw = slope_roll, slope_pitch * cphi, 0.0
         out_roll, sat_roll, hold_roll = clip_output(raw_roll, lim_roll, push_roll)
         out_pitch, sat_pitch, hold_pitch = clip_output(raw_pitch, lim_pitch, push_pitch)
@@ -586,22 +596,23 @@ class Controller(ControlLaw[ControllerState]):
         if self._torque:
             cmd = TorqueCommand(out_roll, out_pitch, out_yaw, thrust)
             if not hold_roll:
-                i_roll += e_ph * dt
+                i_roll += e_roll * dt
             if not hold_pitch:
-                i_pitch += e_th * dt
+                i_pitch += e_pitch * dt
             if not hold_yaw:
-                i_r += e_r * dt
+                i_yaw_rate += e_r * dt
         else:
             cmd = RatesCommand(out_roll, out_pitch, out_yaw, thrust)
             if not hold_roll:
                 z_roll += slope_roll * dt
-                i_roll += e_ph * dt
+                i_roll += e_roll * dt
             if not hold_pitch:
                 z_pitch += slope_pitch * dt
-                i_pitch += e_th * dt
+                i_pitch += e_pitch * dt
 
         if not math.isfinite(
-            out_roll + out_pitch + out_yaw + thrust + nu_u + nu_v + nu_w + i_roll + i_pitch + i_r
+            out_roll + out_pitch + out_yaw + thrust + nu_u + nu_v + nu_w
+            + i_roll + i_pitch + i_yaw_rate
             + z_roll + z_pitch + z_yaw
         ):
             return st, self._fault(st, "non-finite controller output")
@@ -611,38 +622,46 @@ class Controller(ControlLaw[ControllerState]):
         i_v = st.i_v if hold_v else st.i_v + e_v * dt
         i_w = st.i_w if hold_w else st.i_w + e_w * dt
         if n_att == 1:
-            u_rfdd = second_order_accel(u_rf, u_rfd, u_f, wn2, c1)
-            v_rfdd = second_order_accel(v_rf, v_rfd, v_f, wn2, c1)
+            u_ref_ddot = second_order_accel(u_ref, u_ref_dot, u_f, wn2_att, c1_att)
+            v_ref_ddot = second_order_accel(v_ref, v_ref_dot, v_f, wn2_att, c1_att)
         else:
-            u_rfdd = v_rfdd = 0.0  # recomputed per sub-step
-        phf_n, phfd_n = advance_second_order(phf, phfd, phfdd, ph_c, wn2, c1, dt, n_att)
-        thf_n, thfd_n = advance_second_order(thf, thfd, thfdd, th_c, wn2, c1, dt, n_att)
-        u_rf_n, u_rfd_n = advance_second_order(u_rf, u_rfd, u_rfdd, u_f, wn2, c1, dt, n_att)
-        v_rf_n, v_rfd_n = advance_second_order(v_rf, v_rfd, v_rfdd, v_f, wn2, c1, dt, n_att)
-        psf_n, psfd_n = advance_second_order(
-            psf, psfd, psfdd, psf + yaw_step, self._yaw_wn2, self._yaw_c1, dt, n_yaw
+            u_ref_ddot = v_ref_ddot = 0.0  # recomputed per sub-step
+        roll_f_next, roll_f_dot_next = advance_second_order(
+            roll_f, roll_f_dot, roll_f_ddot, roll_cmd, wn2_att, c1_att, dt, n_att
+        )
+        pitch_f_next, pitch_f_dot_next = advance_second_order(
+            pitch_f, pitch_f_dot, pitch_f_ddot, pitch_cmd, wn2_att, c1_att, dt, n_att
+        )
+        u_ref_next, u_ref_dot_next = advance_second_order(
+            u_ref, u_ref_dot, u_ref_ddot, u_f, wn2_att, c1_att, dt, n_att
+        )
+        v_ref_next, v_ref_dot_next = advance_second_order(
+            v_ref, v_ref_dot, v_ref_ddot, v_f, wn2_att, c1_att, dt, n_att
+        )
+        yaw_f_next, yaw_f_dot_next = advance_second_order(
+            yaw_f, yaw_f_dot, yaw_f_ddot, yaw_f + yaw_step, self._yaw_wn2, self._yaw_c1, dt, n_yaw
         )
 
         new = ControllerState(
-            u_f_m_s=u_c + (u_f - u_c) * velocity_decay,
-            v_f_m_s=v_c + (v_f - v_c) * velocity_decay,
-            w_f_m_s=w_c + (w_f - w_c) * velocity_decay,
-            u_ref_m_s=u_rf_n,
-            u_ref_dot_m_s2=u_rfd_n,
-            v_ref_m_s=v_rf_n,
-            v_ref_dot_m_s2=v_rfd_n,
+            u_f_m_s=u_cmd + (u_f - u_cmd) * velocity_decay,
+            v_f_m_s=v_cmd + (v_f - v_cmd) * velocity_decay,
+            w_f_m_s=w_cmd + (w_f - w_cmd) * velocity_decay,
+            u_ref_m_s=u_ref_next,
+            u_ref_dot_m_s2=u_ref_dot_next,
+            v_ref_m_s=v_ref_next,
+            v_ref_dot_m_s2=v_ref_dot_next,
             i_u=i_u,
             i_v=i_v,
             i_w=i_w,
-            roll_f_rad=phf_n,
-            roll_f_dot_rad_s=phfd_n,
-            pitch_f_rad=thf_n,
-            pitch_f_dot_rad_s=thfd_n,
-            yaw_f_rad=wrap_pi(psf_n),
-            yaw_f_dot_rad_s=psfd_n,
+            roll_f_rad=roll_f_next,
+            roll_f_dot_rad_s=roll_f_dot_next,
+            pitch_f_rad=pitch_f_next,
+            pitch_f_dot_rad_s=pitch_f_dot_next,
+            yaw_f_rad=wrap_pi(yaw_f_next),
+            yaw_f_dot_rad_s=yaw_f_dot_next,
             i_roll=i_roll,
             i_pitch=i_pitch,
-            i_yaw_rate=i_r,
+            i_yaw_rate=i_yaw_rate,
             z_roll=z_roll,
             z_pitch=z_pitch,
             z_yaw=z_yaw,
@@ -650,50 +669,50 @@ class Controller(ControlLaw[ControllerState]):
             ticks=st.ticks + 1,
         )
         status = ControllerStatus(
-            u_cmd_m_s=u_c,
-            v_cmd_m_s=v_c,
-            w_cmd_m_s=w_c,
+            u_cmd_m_s=u_cmd,
+            v_cmd_m_s=v_cmd,
+            w_cmd_m_s=w_cmd,
             u_f_m_s=u_f,
             v_f_m_s=v_f,
             w_f_m_s=w_f,
-            u_ref_m_s=u_rf,
-            v_ref_m_s=v_rf,
-            u_f_dot_m_s2=u_fd,
-            v_f_dot_m_s2=v_fd,
-            w_f_dot_m_s2=w_fd,
+            u_ref_m_s=u_ref,
+            v_ref_m_s=v_ref,
+            u_f_dot_m_s2=u_f_dot,
+            v_f_dot_m_s2=v_f_dot,
+            w_f_dot_m_s2=w_f_dot,
             u_m_s=u,
             v_m_s=v,
             w_m_s=w,
             nu_u=nu_u,
             nu_v=nu_v,
             nu_w=nu_w,
-            roll_cmd_rad=ph_c,
-            pitch_cmd_rad=th_c,
-            roll_f_rad=phf,
-            pitch_f_rad=thf,
+            roll_cmd_rad=roll_cmd,
+            pitch_cmd_rad=pitch_cmd,
+            roll_f_rad=roll_f,
+            pitch_f_rad=pitch_f,
             yaw_ref_rad=yaw_ref,
-            yaw_f_rad=psf,
-            yaw_rate_cmd_rad_s=r_c,
-            nu_roll=nu_ph,
-            nu_pitch=nu_th,
-            nu_yaw=nu_r,
+            yaw_f_rad=yaw_f,
+            yaw_rate_cmd_rad_s=r_cmd,
+            nu_roll=nu_roll,
+            nu_pitch=nu_pitch,
+            nu_yaw=nu_yaw,
             thrust_ctrl=t_ctrl,
             i_u=i_u,
             i_v=i_v,
             i_w=i_w,
             i_roll=i_roll,
             i_pitch=i_pitch,
-            i_yaw_rate=i_r,
+            i_yaw_rate=i_yaw_rate,
             z_roll=z_roll,
             z_pitch=z_pitch,
-            sat_velocity=sat_vel,
-            sat_tilt_roll=sat_tilt_r,
-            sat_tilt_pitch=sat_tilt_p,
-            sat_yaw_rate_cmd=sat_rc,
+            sat_velocity=sat_velocity,
+            sat_tilt_roll=sat_tilt_roll,
+            sat_tilt_pitch=sat_tilt_pitch,
+            sat_yaw_rate_cmd=sat_r_cmd,
             sat_roll=sat_roll,
             sat_pitch=sat_pitch,
             sat_yaw=sat_yaw,
-            sat_thrust=sat_thr,
+            sat_thrust=sat_thrust,
             dt_s=dt,
             dt_clamped=dt_clamped,
             z_yaw=z_yaw,

@@ -29,8 +29,8 @@ margin. On a slow loop the measured rate is negative feedback (1 - tau kd < 0) a
 one only adds the delay to a Table 5 crossover near 21 rad/s. So alpha is a design choice made
 per axis from the model: :func:`design_axis` searches alpha in {0, 0.2, ..., 1} with the
 high-frequency rate feedback |tau kd - alpha| <= 1 (``HF_GAIN_MAX``: the fit is blind above the
-rate loop's bandwidth) and, for the delay, a bandwidth limit k (the error polynomial's roots scaled by k: kd k, kp k^2, ki k^3; yaw
-rate PI kp k, ki k^2) from 1 down to 0.05, and keeps the largest k at which some alpha gives
+rate loop's bandwidth) and, for the delay, a bandwidth limit k (the error polynomial's roots
+scaled by k: kd k, kp k^2, ki k^3; yaw rate PI kp k, ki k^2) from 1 down to 0.05, and keeps the largest k at which some alpha gives
 PM >= 45 deg and GM >= 6 dB at the model's nominal rate loop and at its 1-sigma corners (tau
 +- sigma, delay + sigma); among those alphas, the one with the largest phase margin. The
 margins are computed here on a frequency grid with the exact delay (tests recompute them with
