@@ -1,20 +1,20 @@
 """Data types of the NDI controller: its inputs, its explicit state, its outputs.
 
-Everything is a frozen dataclass (``slots=True``: cheap to build at the control rate). The
-controller holds no state of its own: a tick is ``(ControllerState, inputs) -> (ControllerState,
-ControlOutput)`` and can be replayed from the log.
+Everything is a frozen dataclass with ``slots=True``, except the per-tick log record
+:class:`ControllerStatus` (see there). The controller holds no state of its own: a tick is
+``(ControllerState, inputs) -> (ControllerState, ControlOutput)`` and can be replayed from the
+log.
 
 ``Reference`` and ``Injection`` are shared with ``antx_offboard.experiments`` (the sequencer
-produces them); they are defined here, in the core the sequencer feeds, with exactly the fields
-of INTERFACES.md.
+produces them); they are defined here, in the core the sequencer feeds.
 
 Units: SI (m, s, rad, rad/s), NED world frame, FRD body frame, ZYX Euler angles.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import Any
+from dataclasses import MISSING, dataclass, fields
+from typing import Any, TypeVar
 
 from ..state import VehicleState
 
@@ -23,12 +23,37 @@ __all__ = [
     "ControllerState",
     "ControllerStatus",
     "HoldPoint",
-    "HoldRef",
     "Injection",
     "RatesCommand",
     "Reference",
     "TorqueCommand",
 ]
+
+
+T = TypeVar("T")
+
+
+def _fast_init(cls: type[T]) -> type[T]:
+    """Give a frozen slots dataclass an ``__init__`` that stores each field through its slot
+    descriptor: the same signature, defaults and immutability, at about 60 % of the cost of the
+    generated one (which calls ``object.__setattr__`` per field). For the records built every
+    control tick; written here because dataclasses offers no such option."""
+    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
+    env: dict[str, Any] = {f"_set_{n}": getattr(cls, n).__set__ for n in names}
+    params = []
+    for f in fields(cls):  # type: ignore[arg-type]
+        if f.default is not MISSING:
+            env[f"_default_{f.name}"] = f.default
+            params.append(f"{f.name}=_default_{f.name}")
+        else:
+            params.append(f.name)
+    body = "".join(f"    _set_{n}(self, {n})\n" for n in names)
+    exec(f"def __init__(self, {', '.join(params)}):\n{body}", env)  # noqa: S102
+    init = env["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    init.__doc__ = cls.__init__.__doc__
+    cls.__init__ = init  # type: ignore[misc]
+    return cls
 
 
 # --------------------------------------------------------------------------- inputs
@@ -82,10 +107,6 @@ class HoldPoint:
         return cls(vehicle.x_m, vehicle.y_m, vehicle.z_m, vehicle.yaw_rad)
 
 
-#: The lead's name for :class:`HoldPoint`.
-HoldRef = HoldPoint
-
-
 # --------------------------------------------------------------------------- commands
 
 
@@ -114,6 +135,7 @@ class TorqueCommand:
 # --------------------------------------------------------------------------- state
 
 
+@_fast_init
 @dataclass(frozen=True, slots=True)
 class ControllerState:
     """Everything the controller remembers between ticks.
@@ -166,7 +188,10 @@ class ControllerState:
 # --------------------------------------------------------------------------- status
 
 
-@dataclass(frozen=True, slots=True)
+# Not frozen, unlike the rest: built once per tick and only read after (by the flight log), and
+# a frozen dataclass's __init__ sets each of these 46 fields through object.__setattr__, which
+# costs about a third of Controller.step (bench/bench_control.py).
+@dataclass(slots=True)
 class ControllerStatus:
     """One tick's internals for the flight log (``/reference`` and ``/controller`` topics).
 
