@@ -13,8 +13,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from antx_offboard.link import messages as M
-from antx_offboard.link import px4_mode
 from antx_offboard.link.codec import Codec, fields_of, message_id
+from antx_offboard.vocab import MavSeverity, Px4Mode, do_set_mode_params
 
 
 def vehicle(sysid: int = 1, compid: int = 1) -> mavlink.MAVLink:
@@ -317,7 +317,7 @@ def test_heartbeat_and_command_encoding() -> None:
     hb = parse_one(c.encode_heartbeat())
     assert (hb.type, hb.autopilot, hb.base_mode, hb.custom_mode) == (18, 8, 0, 0)
     assert (hb.get_srcSystem(), hb.get_srcComponent(), hb.get_seq()) == (1, 191, 0)
-    main_, sub = px4_mode.do_set_mode_params(px4_mode.AUTO_LOITER)[1:]
+    main_, sub = do_set_mode_params(Px4Mode.AUTO_LOITER)[1:]
     cmd = parse_one(c.encode_command_long(176, [1, main_, sub], confirmation=2))
     assert (cmd.command, cmd.confirmation, cmd.get_seq()) == (176, 2, 1)
     assert (cmd.param1, cmd.param2, cmd.param3, cmd.param7) == (1.0, 4.0, 3.0, 0.0)
@@ -336,7 +336,7 @@ def test_sequence_number_wraps() -> None:
 # --- STATUSTEXT chunking ------------------------------------------------------------------------
 
 def test_short_statustext_is_one_frame_with_id_zero() -> None:
-    frames = Codec().encode_statustext("Experiment long_sweep: EXCITE", M.MavSeverity.NOTICE)
+    frames = Codec().encode_statustext("Experiment long_sweep: EXCITE", MavSeverity.NOTICE)
     assert len(frames) == 1
     m = parse_one(frames[0])
     assert (m.text, m.severity, m.id, m.chunk_seq) == ("Experiment long_sweep: EXCITE", 5, 0, 0)
@@ -347,7 +347,7 @@ def test_short_statustext_is_one_frame_with_id_zero() -> None:
 def test_long_statustext_is_chunked_and_reassembled() -> None:
     text = "".join(f"{i:02d}abcdefgh" for i in range(12))  # 120 characters
     tx = Codec()
-    frames = tx.encode_statustext(text, M.MavSeverity.WARNING)
+    frames = tx.encode_statustext(text, MavSeverity.WARNING)
     parsed = [parse_one(f) for f in frames]
     assert [len(p.text) for p in parsed] == [50, 50, 20]
     assert [p.chunk_seq for p in parsed] == [0, 1, 2]
@@ -355,7 +355,7 @@ def test_long_statustext_is_chunked_and_reassembled() -> None:
     assert "".join(p.text for p in parsed) == text
     msgs = Codec().decode(b"".join(frames), 0)
     assert [m.complete for m in msgs] == [False, False, True]
-    assert msgs[-1].text == text and msgs[-1].severity == M.MavSeverity.WARNING
+    assert msgs[-1].text == text and msgs[-1].severity == MavSeverity.WARNING
     # the next long text gets a new id
     assert parse_one(tx.encode_statustext(text)[0]).id == parsed[0].id + 1
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import pytest
 
 from antx_offboard.errors import LinkError
-from antx_offboard.link import px4_mode
 from antx_offboard.link.connection import Endpoint, EndpointKind, parse_endpoint
 
 UDPIN, UDPOUT, TCP, SERIAL = (EndpointKind.UDPIN, EndpointKind.UDPOUT, EndpointKind.TCP,
@@ -95,40 +94,3 @@ def test_bad_strings_raise_one_line_link_error(text: str, problem: str) -> None:
 def test_not_a_string_is_a_link_error() -> None:
     with pytest.raises(LinkError, match="not a string"):
         parse_endpoint(14540)  # type: ignore[arg-type]
-
-
-# --- PX4 modes (px4_custom_mode.h: main << 16 | sub << 24) --------------------------------------
-
-def test_custom_mode_numbers_hand_checked() -> None:
-    assert px4_mode.OFFBOARD == 6 * 65536 == 393216
-    assert px4_mode.AUTO_LOITER == 4 * 65536 + 3 * 16777216 == 50593792
-    assert px4_mode.AUTO_LAND == 4 * 65536 + 6 * 16777216 == 100925440
-    assert px4_mode.POSCTL == 3 * 65536 == 196608
-    assert px4_mode.AUTO_TAKEOFF == 4 * 65536 + 2 * 16777216 == 33816576
-    assert px4_mode.custom_mode(px4_mode.MainMode.STABILIZED) == 458752
-
-
-def test_mode_names_both_ways() -> None:
-    assert px4_mode.mode_name(50593792) == "AUTO.LOITER"
-    assert px4_mode.mode_name(393216) == "OFFBOARD"
-    assert px4_mode.mode_name(px4_mode.MANUAL) == "MANUAL"
-    assert px4_mode.mode_name(px4_mode.custom_mode(3, 1)) == "POSCTL.1"
-    assert px4_mode.mode_name(px4_mode.custom_mode(4, 99)) == "AUTO.99"
-    assert px4_mode.mode_name(px4_mode.custom_mode(42)) == "UNKNOWN(42.0)"
-    for name in ("MANUAL", "ALTCTL", "POSCTL", "ACRO", "OFFBOARD", "STABILIZED", "AUTO.READY",
-                 "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION", "AUTO.RTL", "AUTO.LAND"):
-        assert px4_mode.mode_name(px4_mode.parse_mode(name)) == name
-    assert px4_mode.parse_mode("auto.loiter") == px4_mode.parse_mode("HOLD") == 50593792
-    assert px4_mode.split_custom_mode(50593792) == (4, 3)
-
-
-@pytest.mark.parametrize("bad", ["FLY", "AUTO", "AUTO.NOPE", "OFFBOARD.X"])
-def test_parse_mode_rejects_unknown(bad: str) -> None:
-    with pytest.raises(ValueError):
-        px4_mode.parse_mode(bad)
-
-
-def test_do_set_mode_params_are_unpacked_main_and_sub() -> None:
-    # PX4 commander: base_mode = param1, custom_main_mode = (uint8_t)param2, sub = (uint8_t)param3
-    assert px4_mode.do_set_mode_params(px4_mode.OFFBOARD) == (1.0, 6.0, 0.0)
-    assert px4_mode.do_set_mode_params(px4_mode.AUTO_LOITER) == (1.0, 4.0, 3.0)

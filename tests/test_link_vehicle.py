@@ -1,4 +1,4 @@
-"""MavLink against a minimal fake vehicle over real UDP sockets on 127.0.0.1 (free ports).
+"""VehicleLink against a minimal fake vehicle over real UDP sockets on 127.0.0.1 (free ports).
 
 The fake vehicle is written here with pymavlink's generated codec only (not the project's
 emulator). Every wait is ``asyncio.wait_for`` on a condition; the only timers are the fake
@@ -27,15 +27,15 @@ from antx_offboard.link import (
     Heartbeat,
     LinkTimeout,
     LocalPosition,
-    MavLink,
-    MavResult,
     ParamValue,
     RawMessage,
     StatusText,
-    px4_mode,
+    VehicleLink,
 )
+from antx_offboard.vocab import MavCmd, MavResult, Px4Mode, do_set_mode_params
 
 OFFBOARD = 6 << 16  # 393216
+AUTO_LOITER = 4 << 16 | 3 << 24  # 50593792
 
 
 def arun(fn: Callable[..., Awaitable[Any]]) -> Callable[..., Any]:
@@ -91,7 +91,7 @@ class FakeVehicle(asyncio.DatagramProtocol):
     def send(self, msg: Any, to: Any = None) -> None:
         self.send_bytes(self.frame(msg), to)
 
-    def heartbeat(self, custom_mode: int = px4_mode.AUTO_LOITER, armed: bool = True) -> Any:
+    def heartbeat(self, custom_mode: int = AUTO_LOITER, armed: bool = True) -> Any:
         return self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
                                          1 | (128 if armed else 0), custom_mode,
                                          mavlink.MAV_STATE_ACTIVE)
@@ -138,7 +138,7 @@ class FakeVehicle(asyncio.DatagramProtocol):
 
 @dataclass
 class Pair:
-    link: MavLink
+    link: VehicleLink
     vehicle: FakeVehicle
 
 
@@ -147,13 +147,13 @@ async def connect(mode: str = "udpin", **kw: Any) -> Pair:
     link learns its peer from that heartbeat. udpout: the vehicle binds, the link sends to it."""
     v = await FakeVehicle.start()
     if mode == "udpin":
-        link = await MavLink.open("udpin://127.0.0.1:0", **kw)
+        link = await VehicleLink.open("udpin://127.0.0.1:0", **kw)
         v.peer = ("127.0.0.1", link.local_address[1])
         with link.messages(Heartbeat) as first:  # subscribed before the vehicle sends
             v.send(v.heartbeat())
             await first.get(2.0)
     else:
-        link = await MavLink.open(f"udpout:127.0.0.1:{v.port}", **kw)
+        link = await VehicleLink.open(f"udpout:127.0.0.1:{v.port}", **kw)
     return Pair(link, v)
 
 
@@ -189,7 +189,7 @@ async def test_wait_heartbeat_ignores_other_systems_and_caches_latest() -> None:
 
 @arun
 async def test_wait_heartbeat_times_out() -> None:
-    link = await MavLink.open("udpin://127.0.0.1:0")
+    link = await VehicleLink.open("udpin://127.0.0.1:0")
     try:
         t0 = time.monotonic()
         with pytest.raises(LinkTimeout, match=r"no HEARTBEAT from sysid 1 compid 1 within 0.2 s"):
@@ -324,13 +324,13 @@ async def test_command_ack_matching_ignores_other_commands_senders_and_addressee
         other = mavlink.MAVLink(None, 2, 1)  # another vehicle on the same link
 
         def reply(m: Any) -> list[tuple[float, int, int]]:
-            v.send(v.ack(400, MavResult.ACCEPTED))  # different command
-            v.send(v.ack(176, MavResult.DENIED, to_sys=1, to_comp=99))  # for another component
-            v.send_bytes(other.command_ack_encode(176, 4, 0, 0, 1, 191).pack(other))  # sysid 2
+            v.send(v.ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, MavResult.ACCEPTED))  # different command
+            v.send(v.ack(mavlink.MAV_CMD_DO_SET_MODE, MavResult.DENIED, to_sys=1, to_comp=99))  # for another component
+            v.send_bytes(other.command_ack_encode(mavlink.MAV_CMD_DO_SET_MODE, 4, 0, 0, 1, 191).pack(other))  # sysid 2
             return [(0.0, MavResult.ACCEPTED, 0)]
 
-        v.on_command[176] = reply
-        ack = await link.set_mode(px4_mode.AUTO_LOITER, timeout_s=1.0)
+        v.on_command[mavlink.MAV_CMD_DO_SET_MODE] = reply
+        ack = await link.set_mode(Px4Mode.AUTO_LOITER, timeout_s=1.0)
         assert isinstance(ack, CommandAck) and ack.accepted
         assert (ack.command, ack.sysid, ack.target_system, ack.target_component) == (
             176, 1, 1, 191)
@@ -350,8 +350,8 @@ async def test_command_retried_with_confirmation_when_first_is_lost() -> None:
     try:
         await handshake(p)
         # the first COMMAND_LONG is "lost": no ACK for confirmation 0
-        v.on_command[176] = lambda m: [] if m.confirmation == 0 else [(0.0, 0, 0)]
-        ack = await link.command_long(176, px4_mode.do_set_mode_params(OFFBOARD),
+        v.on_command[mavlink.MAV_CMD_DO_SET_MODE] = lambda m: [] if m.confirmation == 0 else [(0.0, 0, 0)]
+        ack = await link.command_long(MavCmd.DO_SET_MODE, do_set_mode_params(OFFBOARD),
                                       timeout_s=0.15, retries=3)
         assert ack.accepted
         assert [m.confirmation for m in v.received("COMMAND_LONG")] == [0, 1]
@@ -369,7 +369,7 @@ async def test_command_times_out_after_all_retries() -> None:
         await handshake(p)
         t0 = time.monotonic()
         with pytest.raises(LinkTimeout, match=r"DO_SET_MODE \(176\).*no COMMAND_ACK after 3 tries"):
-            await link.command_long(176, (1, 6, 0), timeout_s=0.1, retries=2)
+            await link.command_long(MavCmd.DO_SET_MODE, (1, 6, 0), timeout_s=0.1, retries=2)
         elapsed = time.monotonic() - t0
         assert elapsed >= 0.3  # 3 tries x 0.1 s, never early
         assert [m.confirmation for m in v.received("COMMAND_LONG")] == [0, 1, 2]
@@ -386,7 +386,7 @@ async def test_in_progress_keeps_waiting_without_resending() -> None:
         await handshake(p)
         # IN_PROGRESS at once, progress again at 0.15 s, final ACCEPTED at 0.3 s: all later
         # than timeout_s = 0.1, so a plain wait would have resent/timed out.
-        v.on_command[22] = lambda m: [(0.0, MavResult.IN_PROGRESS, 10),
+        v.on_command[mavlink.MAV_CMD_NAV_TAKEOFF] = lambda m: [(0.0, MavResult.IN_PROGRESS, 10),
                                       (0.15, MavResult.IN_PROGRESS, 60),
                                       (0.3, MavResult.ACCEPTED, 100)]
         progress: list[int] = []
@@ -398,7 +398,7 @@ async def test_in_progress_keeps_waiting_without_resending() -> None:
         assert cmd.confirmation == 0
         assert math.isnan(cmd.param5) and math.isnan(cmd.param6) and math.isnan(cmd.param7)
         # IN_PROGRESS then silence -> time-out naming it
-        v.on_command[21] = lambda m: [(0.0, MavResult.IN_PROGRESS, 5)]
+        v.on_command[mavlink.MAV_CMD_NAV_LAND] = lambda m: [(0.0, MavResult.IN_PROGRESS, 5)]
         with pytest.raises(LinkTimeout, match="IN_PROGRESS, then no final"):
             await link.land(timeout_s=0.1, in_progress_timeout_s=0.2)
     finally:
@@ -412,7 +412,7 @@ async def test_rejected_command_returns_ack_or_raises_with_check() -> None:
     link, v = p.link, p.vehicle
     try:
         await handshake(p)
-        v.on_command[400] = lambda m: [(0.0, MavResult.TEMPORARILY_REJECTED, 0)]
+        v.on_command[mavlink.MAV_CMD_COMPONENT_ARM_DISARM] = lambda m: [(0.0, MavResult.TEMPORARILY_REJECTED, 0)]
         ack = await link.arm(timeout_s=0.5)
         assert ack.result == MavResult.TEMPORARILY_REJECTED and not ack.accepted
         with pytest.raises(CommandRejected, match="TEMPORARILY_REJECTED") as info:
@@ -456,8 +456,8 @@ async def test_concurrent_commands_with_different_ids() -> None:
     link, v = p.link, p.vehicle
     try:
         await handshake(p)
-        v.on_command[176] = lambda m: [(0.1, 0, 0)]
-        v.on_command[511] = lambda m: [(0.0, 0, 0)]
+        v.on_command[mavlink.MAV_CMD_DO_SET_MODE] = lambda m: [(0.1, 0, 0)]
+        v.on_command[mavlink.MAV_CMD_SET_MESSAGE_INTERVAL] = lambda m: [(0.0, 0, 0)]
         a, b = await asyncio.gather(link.set_mode("OFFBOARD", timeout_s=1.0),
                                     link.set_message_interval("ATTITUDE", 100, timeout_s=1.0))
         assert (a.command, b.command) == (176, 511)
@@ -594,7 +594,7 @@ async def test_udpout_link_command_round_trip() -> None:
     p = await connect("udpout")
     link, v = p.link, p.vehicle
     try:
-        v.on_command[176] = lambda m: [(0.0, 0, 0)]
+        v.on_command[mavlink.MAV_CMD_DO_SET_MODE] = lambda m: [(0.0, 0, 0)]
         ack = await link.set_mode("AUTO.LOITER", timeout_s=0.5)  # link speaks first
         assert ack.accepted
         with link.messages(Heartbeat) as hbs:
@@ -608,7 +608,7 @@ async def test_udpout_link_command_round_trip() -> None:
 @arun
 async def test_serial_link_over_pty() -> None:
     master, slave = os.openpty()
-    link = await MavLink.open(f"serial://{os.ttyname(slave)}:921600")
+    link = await VehicleLink.open(f"serial://{os.ttyname(slave)}:921600")
     v = mavlink.MAVLink(None, 1, 1)
     loop = asyncio.get_running_loop()
     try:
@@ -649,12 +649,12 @@ async def test_tcp_link_loss_fails_pending_request() -> None:
 
     server = await asyncio.start_server(handle, "127.0.0.1", 0)
     port = server.sockets[0].getsockname()[1]
-    link = await MavLink.open(f"tcp://127.0.0.1:{port}")
+    link = await VehicleLink.open(f"tcp://127.0.0.1:{port}")
     try:
         if link.latest(Heartbeat) is None:  # bytes sent on accept may beat open() returning
             await link.wait_heartbeat(2.0)
         assert link.latest(Heartbeat).is_offboard  # type: ignore[union-attr]
-        pending = asyncio.ensure_future(link.command_long(176, (1, 6, 0), timeout_s=5.0))
+        pending = asyncio.ensure_future(link.command_long(MavCmd.DO_SET_MODE, (1, 6, 0), timeout_s=5.0))
         await asyncio.wait_for(got_command.wait(), 2)
         writers[0].close()
         with pytest.raises(LinkError, match="link lost"):
@@ -669,7 +669,7 @@ async def test_tcp_link_loss_fails_pending_request() -> None:
 @arun
 async def test_open_rejects_bad_connection_string() -> None:
     with pytest.raises(LinkError, match="bad connection string 'udpin://0.0.0.0'"):
-        await MavLink.open("udpin://0.0.0.0")
+        await VehicleLink.open("udpin://0.0.0.0")
 
 
 @arun
@@ -679,14 +679,14 @@ async def test_from_config_uses_ids_and_command_defaults() -> None:
     v = await FakeVehicle.start()
     cfg = LinkConfig(connect=f"udpout://127.0.0.1:{v.port}", sysid=1, compid=192,
                      target_sysid=1, target_compid=1, command_timeout_s=0.1, command_retries=1)
-    link = await MavLink.from_config(cfg)
+    link = await VehicleLink.from_config(cfg)
     try:
         assert (link.compid, link.command_timeout_s, link.command_retries) == (192, 0.1, 1)
         with pytest.raises(LinkTimeout, match="after 2 tries"):
-            await link.command_long(400, (1,))  # config defaults: 2 tries of 0.1 s
+            await link.command_long(MavCmd.COMPONENT_ARM_DISARM, (1,))  # config defaults: 2 tries of 0.1 s
         assert [m.get_srcComponent() for m in v.received("COMMAND_LONG")] == [192, 192]
     finally:
         link.close()
         v.close()
     with pytest.raises(LinkError, match="link.connect is empty"):
-        await MavLink.from_config(LinkConfig(connect=""))
+        await VehicleLink.from_config(LinkConfig(connect=""))

@@ -28,7 +28,6 @@ from antx_offboard.safety import (
     evaluate,
     latch,
     new_events,
-    px4_mode_name,
 )
 from antx_offboard.state import VehicleState
 
@@ -320,10 +319,11 @@ def test_disarmed_under_us_stops():
     assert evaluate(inp(armed=False, engaged=False), LIMITS) is NOMINAL  # before engage: ours to arm
 
 
-def test_px4_mode_names():
-    assert [px4_mode_name(m) for m in (OFFBOARD, POSCTL, AUTO_LOITER, AUTO_LAND, None)] == [
-        "OFFBOARD", "POSCTL", "AUTO.LOITER", "AUTO.LAND", "unknown"]
-    assert px4_mode_name(0x00630000) == "0x00630000"
+def test_mode_change_message_names_px4_modes():
+    e = event(evaluate(inp(vehicle_mode=AUTO_LAND), LIMITS), "mode_change")
+    assert "mode AUTO.LAND not ours (OFFBOARD)" in e.message
+    e = event(evaluate(inp(vehicle_mode=0x00630000), LIMITS), "mode_change")
+    assert "mode 0x00630000 not ours" in e.message
 
 
 # --------------------------------------------------------------------------- combined

@@ -7,19 +7,19 @@ only its generated codec ``pymavlink.dialects.v20.common``.
 - :mod:`.transport`: asyncio UDP in/out, TCP client and serial transports
 - :mod:`.messages`: typed, frozen telemetry dataclasses with SI units in the field names
 - :mod:`.codec`: pure bytes <-> messages codec with link-quality counters, setpoint encoders
-- :mod:`.px4_mode`: PX4 ``custom_mode`` numbers and names
-- :mod:`.vehicle_link`: :class:`MavLink`, the asyncio connection object the runtime uses
+- :mod:`.vehicle_link`: :class:`VehicleLink`, the asyncio connection object the runtime uses
+
+The numbers (PX4 modes, MAV_CMD, MAV_RESULT, ...) are named in :mod:`antx_offboard.vocab`.
 
 Typical use::
 
-    link = await MavLink.open("udpin://0.0.0.0:14540", sysid=1, compid=191)
+    link = await VehicleLink.open("udpin://0.0.0.0:14540", sysid=1, compid=191)
     hb = await link.wait_heartbeat(timeout_s=10)
     await link.set_message_interval("ATTITUDE", 250)
     link.send_rates(0.0, 0.0, 0.0, 0.41)
-    ack = await link.set_mode(px4_mode.OFFBOARD)
+    ack = await link.set_mode(Px4Mode.OFFBOARD)   # from antx_offboard.vocab
 """
 
-from . import px4_mode
 from .codec import Codec, CodecStats, fields_of, message_id
 from .connection import Endpoint, EndpointKind, parse_endpoint
 from .messages import (
@@ -32,10 +32,7 @@ from .messages import (
     ExtendedSysState,
     Heartbeat,
     HomePosition,
-    LandedState,
     LocalPosition,
-    MavResult,
-    MavSeverity,
     Message,
     Odometry,
     ParamValue,
@@ -47,16 +44,19 @@ from .messages import (
 )
 from .transport import Transport, TransportStats, open_transport
 from .vehicle_link import (
+    STAGE_FIELDS,
     CommandRejected,
     LinkStats,
     LinkTimeout,
-    MavLink,
     MessageStream,
     Subscription,
+    VehicleLink,
     open_link,
+    setpoint_values,
 )
 
 __all__ = [
+    "STAGE_FIELDS",
     "Attitude",
     "AttitudeQuaternion",
     "AttitudeTarget",
@@ -71,13 +71,9 @@ __all__ = [
     "ExtendedSysState",
     "Heartbeat",
     "HomePosition",
-    "LandedState",
     "LinkStats",
     "LinkTimeout",
     "LocalPosition",
-    "MavLink",
-    "MavResult",
-    "MavSeverity",
     "Message",
     "MessageStream",
     "Odometry",
@@ -90,10 +86,11 @@ __all__ = [
     "Timesync",
     "Transport",
     "TransportStats",
+    "VehicleLink",
     "fields_of",
     "message_id",
     "open_link",
     "open_transport",
     "parse_endpoint",
-    "px4_mode",
+    "setpoint_values",
 ]

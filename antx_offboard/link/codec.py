@@ -31,11 +31,11 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as _mav
 
+from ..vocab import MavAutopilot, MavSeverity, MavState, MavType
 from . import messages as M
 
 __all__ = [
     "ATTITUDE_TYPE_MASK",
-    "MAV_CMD",
     "RATES_TYPE_MASK",
     "STATUSTEXT_CHUNK",
     "VELOCITY_TYPE_MASK",
@@ -66,17 +66,6 @@ VELOCITY_TYPE_MASK = (
 #: Bytes of text per STATUSTEXT chunk.
 STATUSTEXT_CHUNK = 50
 _STATUSTEXT_MAX_CHUNKS = 256
-
-
-class MAV_CMD:
-    """The ``MAV_CMD`` numbers this project sends."""
-
-    NAV_LAND = _mav.MAV_CMD_NAV_LAND  # 21
-    NAV_TAKEOFF = _mav.MAV_CMD_NAV_TAKEOFF  # 22
-    DO_SET_MODE = _mav.MAV_CMD_DO_SET_MODE  # 176
-    COMPONENT_ARM_DISARM = _mav.MAV_CMD_COMPONENT_ARM_DISARM  # 400
-    SET_MESSAGE_INTERVAL = _mav.MAV_CMD_SET_MESSAGE_INTERVAL  # 511
-    REQUEST_MESSAGE = _mav.MAV_CMD_REQUEST_MESSAGE  # 512
 
 
 _MSG_IDS: dict[str, int] = {cls.msgname: mid for mid, cls in _mav.mavlink_map.items()}
@@ -505,9 +494,9 @@ class Codec:
         self._sent += 1
         return buf
 
-    def encode_heartbeat(self, *, type: int = M.MavType.ONBOARD_CONTROLLER,
-                         autopilot: int = M.MavAutopilot.INVALID, base_mode: int = 0,
-                         custom_mode: int = 0, system_status: int = M.MavState.ACTIVE) -> bytes:
+    def encode_heartbeat(self, *, type: int = MavType.ONBOARD_CONTROLLER,
+                         autopilot: int = MavAutopilot.INVALID, base_mode: int = 0,
+                         custom_mode: int = 0, system_status: int = MavState.ACTIVE) -> bytes:
         """Our HEARTBEAT: by default an onboard controller (18) with no autopilot (8)."""
         return self._pack(self._mav.heartbeat_encode(int(type), int(autopilot), int(base_mode),
                                                      int(custom_mode), int(system_status)))
@@ -597,7 +586,7 @@ class Codec:
         return self._pack(self._mav.param_request_read_encode(
             self.target_sysid, self.target_compid, raw, -1))
 
-    def encode_statustext(self, text: str, severity: int = M.MavSeverity.INFO) -> list[bytes]:
+    def encode_statustext(self, text: str, severity: int = MavSeverity.INFO) -> list[bytes]:
         """STATUSTEXT frames. Texts over 50 bytes are split into chunks with one shared non-zero
         ``id`` and ``chunk_seq`` 0, 1, ... (MAVLink 2); a text that fills its last chunk exactly
         gets an empty final chunk, because receivers take a NUL as the end of the sequence."""

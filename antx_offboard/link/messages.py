@@ -18,13 +18,21 @@ where the message has it (ODOMETRY, HOME_POSITION, ...), both as sent by the veh
 
 from __future__ import annotations
 
-import enum
-import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from . import px4_mode
 from ..state import quat_to_euler
+from ..vocab import (
+    MainMode,
+    MavLandedState,
+    MavModeFlag,
+    MavResult,
+    MavSeverity,
+    MavType,
+    enum_name,
+    mode_name,
+    split_custom_mode,
+)
 
 __all__ = [
     "ActuatorOutputs",
@@ -37,13 +45,7 @@ __all__ = [
     "ExtendedSysState",
     "Heartbeat",
     "HomePosition",
-    "LandedState",
     "LocalPosition",
-    "MavAutopilot",
-    "MavResult",
-    "MavSeverity",
-    "MavState",
-    "MavType",
     "Message",
     "Odometry",
     "ParamValue",
@@ -53,85 +55,6 @@ __all__ = [
     "SysStatus",
     "Timesync",
 ]
-
-
-class MavResult(enum.IntEnum):
-    """``MAV_RESULT`` (COMMAND_ACK.result)."""
-
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
-    IN_PROGRESS = 5
-    CANCELLED = 6
-    COMMAND_LONG_ONLY = 7
-    COMMAND_INT_ONLY = 8
-    COMMAND_UNSUPPORTED_MAV_FRAME = 9
-
-
-class MavSeverity(enum.IntEnum):
-    """``MAV_SEVERITY`` (STATUSTEXT.severity), RFC-5424 order: lower is more severe."""
-
-    EMERGENCY = 0
-    ALERT = 1
-    CRITICAL = 2
-    ERROR = 3
-    WARNING = 4
-    NOTICE = 5
-    INFO = 6
-    DEBUG = 7
-
-
-class LandedState(enum.IntEnum):
-    """``MAV_LANDED_STATE`` (EXTENDED_SYS_STATE.landed_state)."""
-
-    UNDEFINED = 0
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
-
-
-class MavType(enum.IntEnum):
-    """The ``MAV_TYPE`` values this project meets (HEARTBEAT.type)."""
-
-    GENERIC = 0
-    QUADROTOR = 2
-    GCS = 6
-    HEXAROTOR = 13
-    OCTOROTOR = 14
-    ONBOARD_CONTROLLER = 18
-
-
-class MavAutopilot(enum.IntEnum):
-    """The ``MAV_AUTOPILOT`` values this project meets (HEARTBEAT.autopilot)."""
-
-    GENERIC = 0
-    ARDUPILOTMEGA = 3
-    INVALID = 8
-    PX4 = 12
-
-
-class MavState(enum.IntEnum):
-    """``MAV_STATE`` (HEARTBEAT.system_status)."""
-
-    UNINIT = 0
-    BOOT = 1
-    CALIBRATING = 2
-    STANDBY = 3
-    ACTIVE = 4
-    CRITICAL = 5
-    EMERGENCY = 6
-    POWEROFF = 7
-    FLIGHT_TERMINATION = 8
-
-
-def _enum_name(enum_cls: type[enum.IntEnum], value: int) -> str:
-    try:
-        return enum_cls(value).name
-    except ValueError:
-        return str(value)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -173,28 +96,28 @@ class Heartbeat(Message):
 
     @property
     def armed(self) -> bool:
-        return bool(self.base_mode & px4_mode.MAV_MODE_FLAG_SAFETY_ARMED)
+        return bool(self.base_mode & MavModeFlag.SAFETY_ARMED)
 
     @property
     def custom_mode_enabled(self) -> bool:
-        return bool(self.base_mode & px4_mode.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+        return bool(self.base_mode & MavModeFlag.CUSTOM_MODE_ENABLED)
 
     @property
     def main_mode(self) -> int:
-        return (self.custom_mode >> 16) & 0xFF
+        return split_custom_mode(self.custom_mode)[0]
 
     @property
     def sub_mode(self) -> int:
-        return (self.custom_mode >> 24) & 0xFF
+        return split_custom_mode(self.custom_mode)[1]
 
     @property
     def mode_name(self) -> str:
         """``"OFFBOARD"``, ``"AUTO.LOITER"``, ... (PX4 naming)."""
-        return px4_mode.mode_name(self.custom_mode)
+        return mode_name(self.custom_mode)
 
     @property
     def is_offboard(self) -> bool:
-        return self.main_mode == px4_mode.MainMode.OFFBOARD
+        return self.main_mode == MainMode.OFFBOARD
 
     @property
     def is_gcs(self) -> bool:
@@ -357,15 +280,15 @@ class ExtendedSysState(Message):
 
     @property
     def landed_state_name(self) -> str:
-        return _enum_name(LandedState, self.landed_state)
+        return enum_name(MavLandedState, self.landed_state)
 
     @property
     def on_ground(self) -> bool:
-        return self.landed_state == LandedState.ON_GROUND
+        return self.landed_state == MavLandedState.ON_GROUND
 
     @property
     def in_air(self) -> bool:
-        return self.landed_state in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING)
+        return self.landed_state in (MavLandedState.IN_AIR, MavLandedState.TAKEOFF, MavLandedState.LANDING)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -390,7 +313,7 @@ class CommandAck(Message):
 
     @property
     def result_name(self) -> str:
-        return _enum_name(MavResult, self.result)
+        return enum_name(MavResult, self.result)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -411,7 +334,7 @@ class StatusText(Message):
 
     @property
     def severity_name(self) -> str:
-        return _enum_name(MavSeverity, self.severity)
+        return enum_name(MavSeverity, self.severity)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

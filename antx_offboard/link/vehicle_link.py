@@ -1,4 +1,4 @@
-"""The vehicle connection: :class:`MavLink` (asyncio shell over transport + codec).
+"""The vehicle connection: :class:`VehicleLink` (asyncio shell over transport + codec).
 
 One object per vehicle link. It owns a :class:`~.transport.Transport` and a :class:`~.codec.Codec`,
 stamps every received datagram with the monotonic clock, decodes it, and then, per message:
@@ -33,20 +33,31 @@ from dataclasses import dataclass
 from typing import Any, Generic, Self, TypeVar
 
 from ..errors import LinkError
+from ..vocab import (
+    ARM_DISARM_FORCE,
+    MavCmd,
+    MavFrame,
+    MavResult,
+    MavSeverity,
+    MavState,
+    do_set_mode_params,
+    parse_mode,
+)
 from . import messages as M
-from . import px4_mode
-from .codec import MAV_CMD, Codec, command_name, message_id
+from .codec import Codec, command_name, message_id
 from .connection import Endpoint, parse_endpoint
 from .transport import Transport, open_transport
 
 __all__ = [
+    "STAGE_FIELDS",
     "CommandRejected",
     "LinkStats",
     "LinkTimeout",
-    "MavLink",
     "MessageStream",
     "Subscription",
+    "VehicleLink",
     "open_link",
+    "setpoint_values",
 ]
 
 log = logging.getLogger(__name__)
@@ -55,7 +66,33 @@ T = TypeVar("T", bound=M.Message)
 Hook = Callable[[bytes, int], None]
 Predicate = Callable[[Any], bool]
 
-_FORCE_MAGIC = 21196.0  # COMPONENT_ARM_DISARM param2: force (PX4 / ArduPilot convention)
+
+#: Output stage -> the fields of its command, in (roll, pitch, yaw, thrust) order.
+STAGE_FIELDS: dict[str, tuple[str, str, str, str]] = {
+    "rates": ("roll_rate_rad_s", "pitch_rate_rad_s", "yaw_rate_rad_s", "thrust"),
+    "torque": ("roll", "pitch", "yaw", "thrust"),
+}
+_STAGE_OF_TYPE: dict[type, str] = {}
+
+
+def setpoint_values(cmd: Any) -> tuple[str, tuple[float, float, float, float]]:
+    """(output stage, (roll, pitch, yaw, thrust)) of a control-stage command.
+
+    ``"rates"`` for anything with ``roll_rate_rad_s, pitch_rate_rad_s, yaw_rate_rad_s, thrust``
+    (RatesCommand, [rad/s] and [0, 1]), ``"torque"`` for ``roll, pitch, yaw, thrust``
+    (TorqueCommand, [-1, 1] and [0, 1]); TypeError for anything else. The stage is looked up
+    once per command type.
+    """
+    stage = _STAGE_OF_TYPE.get(type(cmd))
+    if stage is None:
+        for name, fields in STAGE_FIELDS.items():
+            if all(hasattr(cmd, f) for f in fields):
+                stage = _STAGE_OF_TYPE[type(cmd)] = name
+                break
+        else:
+            raise TypeError(f"not a rates or torque command: {cmd!r}")
+    a, b, c, d = STAGE_FIELDS[stage]
+    return stage, (getattr(cmd, a), getattr(cmd, b), getattr(cmd, c), getattr(cmd, d))
 
 
 class LinkTimeout(LinkError):
@@ -101,11 +138,11 @@ class LinkStats:
 
 
 class Subscription:
-    """Handle returned by :meth:`MavLink.on_message`; ``cancel()`` stops the callbacks."""
+    """Handle returned by :meth:`VehicleLink.on_message`; ``cancel()`` stops the callbacks."""
 
     __slots__ = ("_active", "_callback", "_key", "_link")
 
-    def __init__(self, link: MavLink, key: type | None, callback: Callable[[Any], None]) -> None:
+    def __init__(self, link: VehicleLink, key: type | None, callback: Callable[[Any], None]) -> None:
         self._link = link
         self._key = key
         self._callback = callback
@@ -142,7 +179,7 @@ class MessageStream(Generic[T]):
         "overflows",
     )
 
-    def __init__(self, link: MavLink, keys: tuple[type | None, ...], predicate: Predicate | None,
+    def __init__(self, link: VehicleLink, keys: tuple[type | None, ...], predicate: Predicate | None,
                  maxsize: int) -> None:
         if maxsize < 1:
             raise ValueError("maxsize must be >= 1")
@@ -230,10 +267,10 @@ class MessageStream(Generic[T]):
         self.close()
 
 
-class MavLink:
+class VehicleLink:
     """A MAVLink connection to one vehicle. Create it with :meth:`open` (or :func:`open_link`).
 
-    Usable as an async context manager: ``async with await MavLink.open(...) as link:``.
+    Usable as an async context manager: ``async with await VehicleLink.open(...) as link:``.
     """
 
     def __init__(self, transport: Transport, codec: Codec, *, rx_hook: Hook | None = None,
@@ -273,7 +310,7 @@ class MavLink:
                    rx_hook: Hook | None = None, tx_hook: Hook | None = None,
                    clock_ns: Callable[[], int] = time.monotonic_ns, param_bytewise: bool = True,
                    connect_timeout_s: float = 5.0, command_timeout_s: float = 1.0,
-                   command_retries: int = 3) -> MavLink:
+                   command_retries: int = 3) -> VehicleLink:
         """Open the transport for ``endpoint`` (a connection string or :class:`Endpoint`).
 
         ``sysid``/``compid`` are ours (default 1/191, onboard computer); ``target_sysid``/
@@ -283,7 +320,7 @@ class MavLink:
         """
         ep = parse_endpoint(endpoint)
         codec = Codec(sysid, compid, target_sysid, target_compid, param_bytewise=param_bytewise)
-        holder: list[MavLink] = []
+        holder: list[VehicleLink] = []
         early: list[tuple[bytes, int]] = []  # e.g. TCP bytes sent on accept, before we exist
         early_lost: list[BaseException | None] = []
 
@@ -316,7 +353,7 @@ class MavLink:
 
     @classmethod
     async def from_config(cls, cfg: Any, endpoint: Endpoint | str | None = None,
-                          **kw: Any) -> MavLink:
+                          **kw: Any) -> VehicleLink:
         """Open from a :class:`antx_offboard.config.LinkConfig` (``connect``, ids, command
         time-out/retries); ``endpoint`` overrides ``cfg.connect`` (e.g. the bundled emulator's
         free port). An empty connection string is a :class:`LinkError`."""
@@ -569,7 +606,7 @@ class MavLink:
     def _tb(self, time_boot_ms: int | None) -> int:
         return self.time_boot_ms() if time_boot_ms is None else int(time_boot_ms)
 
-    def send_heartbeat(self, *, system_status: int = M.MavState.ACTIVE) -> None:
+    def send_heartbeat(self, *, system_status: int = MavState.ACTIVE) -> None:
         """Our HEARTBEAT: type ONBOARD_CONTROLLER (18), autopilot INVALID (8)."""
         self.send_raw(self._codec.encode_heartbeat(system_status=system_status))
 
@@ -601,28 +638,34 @@ class MavLink:
         t = (self._clock_ns() - self._t0_ns) // 1000 if time_usec is None else int(time_usec)
         self.send_raw(self._codec.encode_actuator_control_target(t, roll, pitch, yaw, thrust))
 
-    def send_setpoint(self, cmd: Any, *, time_boot_ms: int | None = None) -> None:
-        """Send a control-stage command: anything with ``roll_rate_rad_s, pitch_rate_rad_s,
-        yaw_rate_rad_s, thrust`` (RatesCommand) goes as rates, anything with ``roll, pitch, yaw,
-        thrust`` (TorqueCommand) as actuator controls."""
-        if hasattr(cmd, "roll_rate_rad_s"):
-            self.send_rates(cmd.roll_rate_rad_s, cmd.pitch_rate_rad_s, cmd.yaw_rate_rad_s,
-                            cmd.thrust, time_boot_ms=time_boot_ms)
-        elif hasattr(cmd, "roll") and hasattr(cmd, "thrust"):
-            self.send_torque(cmd.roll, cmd.pitch, cmd.yaw, cmd.thrust,
+    def send_stage(self, stage: str, roll: float, pitch: float, yaw: float, thrust: float, *,
+                   time_boot_ms: int | None = None) -> None:
+        """Send one setpoint of an output stage (the one place the stage picks the message):
+        ``"rates"``: body rates [rad/s] + thrust [0, 1] as SET_ATTITUDE_TARGET; ``"torque"``:
+        normalized torques [-1, 1] + thrust [0, 1] as SET_ACTUATOR_CONTROL_TARGET."""
+        if stage == "rates":
+            self.send_rates(roll, pitch, yaw, thrust, time_boot_ms=time_boot_ms)
+        elif stage == "torque":
+            self.send_torque(roll, pitch, yaw, thrust,
                              time_usec=None if time_boot_ms is None else time_boot_ms * 1000)
         else:
-            raise TypeError(f"not a rates or torque command: {cmd!r}")
+            raise ValueError(f"unknown output stage {stage!r} (known: {', '.join(STAGE_FIELDS)})")
+
+    def send_setpoint(self, cmd: Any, *, time_boot_ms: int | None = None) -> None:
+        """Send a control-stage command (RatesCommand, TorqueCommand: see
+        :func:`setpoint_values`) as a setpoint of its stage."""
+        stage, (roll, pitch, yaw, thrust) = setpoint_values(cmd)
+        self.send_stage(stage, roll, pitch, yaw, thrust, time_boot_ms=time_boot_ms)
 
     def send_velocity(self, vx_m_s: float, vy_m_s: float, vz_m_s: float, *,
                       yaw_rad: float | None = None, yaw_rate_rad_s: float | None = None,
-                      frame: int = 1, time_boot_ms: int | None = None) -> None:
+                      frame: int = MavFrame.LOCAL_NED, time_boot_ms: int | None = None) -> None:
         """SET_POSITION_TARGET_LOCAL_NED velocity [m/s] (frame 1 LOCAL_NED, 8 BODY_NED)."""
         self.send_raw(self._codec.encode_velocity_target(
             self._tb(time_boot_ms), vx_m_s, vy_m_s, vz_m_s, yaw_rad=yaw_rad,
             yaw_rate_rad_s=yaw_rate_rad_s, frame=frame))
 
-    def send_statustext(self, text: str, severity: int = M.MavSeverity.INFO) -> None:
+    def send_statustext(self, text: str, severity: int = MavSeverity.INFO) -> None:
         """STATUSTEXT (chunked when longer than 50 bytes)."""
         for f in self._codec.encode_statustext(text, severity):
             self.send_raw(f)
@@ -698,7 +741,7 @@ class MavLink:
                         self.send_command_long(command, p, confirmation=confirmation)
                         deadline = loop.time() + timeout_s
                         continue
-                    if ack.result == M.MavResult.IN_PROGRESS:
+                    if ack.result == MavResult.IN_PROGRESS:
                         in_progress = True
                         deadline = loop.time() + in_progress_timeout_s
                         if on_progress is not None:
@@ -713,17 +756,17 @@ class MavLink:
     async def set_mode(self, mode: int | str, **kw: Any) -> M.CommandAck:
         """DO_SET_MODE to a PX4 mode (``custom_mode`` number or name like ``"AUTO.LOITER"``):
         param1 = base_mode 1 (CUSTOM_MODE_ENABLED), param2 = main mode, param3 = sub mode."""
-        custom = px4_mode.parse_mode(mode) if isinstance(mode, str) else int(mode)
-        return await self.command_long(MAV_CMD.DO_SET_MODE, px4_mode.do_set_mode_params(custom),
+        custom = parse_mode(mode) if isinstance(mode, str) else int(mode)
+        return await self.command_long(MavCmd.DO_SET_MODE, do_set_mode_params(custom),
                                        **kw)
 
     async def arm(self, *, force: bool = False, **kw: Any) -> M.CommandAck:
-        return await self.command_long(MAV_CMD.COMPONENT_ARM_DISARM,
-                                       (1.0, _FORCE_MAGIC if force else 0.0), **kw)
+        return await self.command_long(MavCmd.COMPONENT_ARM_DISARM,
+                                       (1.0, float(ARM_DISARM_FORCE) if force else 0.0), **kw)
 
     async def disarm(self, *, force: bool = False, **kw: Any) -> M.CommandAck:
-        return await self.command_long(MAV_CMD.COMPONENT_ARM_DISARM,
-                                       (0.0, _FORCE_MAGIC if force else 0.0), **kw)
+        return await self.command_long(MavCmd.COMPONENT_ARM_DISARM,
+                                       (0.0, float(ARM_DISARM_FORCE) if force else 0.0), **kw)
 
     async def takeoff(self, altitude_amsl_m: float = math.nan, *, yaw_rad: float = math.nan,
                       **kw: Any) -> M.CommandAck:
@@ -731,13 +774,13 @@ class MavLink:
         (PX4: MIS_TAKEOFF_ALT above home, current heading); param7 is altitude AMSL [m]."""
         yaw_deg = math.degrees(yaw_rad) if math.isfinite(yaw_rad) else math.nan
         return await self.command_long(
-            MAV_CMD.NAV_TAKEOFF, (0.0, 0.0, 0.0, yaw_deg, math.nan, math.nan, altitude_amsl_m),
+            MavCmd.NAV_TAKEOFF, (0.0, 0.0, 0.0, yaw_deg, math.nan, math.nan, altitude_amsl_m),
             **kw)
 
     async def land(self, **kw: Any) -> M.CommandAck:
         """NAV_LAND at the current position (lat/lon/alt/yaw NaN = current)."""
         return await self.command_long(
-            MAV_CMD.NAV_LAND, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan), **kw)
+            MavCmd.NAV_LAND, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan), **kw)
 
     async def set_message_interval(self, msg: int | str, hz: float | None, **kw: Any
                                    ) -> M.CommandAck:
@@ -751,12 +794,12 @@ class MavLink:
             interval_us = 1e6 / hz
         else:
             raise ValueError(f"message rate must be >= 0 Hz or None, got {hz!r}")
-        return await self.command_long(MAV_CMD.SET_MESSAGE_INTERVAL,
+        return await self.command_long(MavCmd.SET_MESSAGE_INTERVAL,
                                        (float(message_id(msg)), interval_us), **kw)
 
     async def request_message(self, msg: int | str, *params: float, **kw: Any) -> M.CommandAck:
         """REQUEST_MESSAGE: ask for one ``msg`` (id or name); ``params`` are param2..param6."""
-        return await self.command_long(MAV_CMD.REQUEST_MESSAGE,
+        return await self.command_long(MavCmd.REQUEST_MESSAGE,
                                        (float(message_id(msg)), *params), **kw)
 
     async def get_param(self, name: str, timeout_s: float | None = None,
@@ -783,7 +826,7 @@ class MavLink:
 class _MultiSubscription(Subscription):
     __slots__ = ("_subs",)
 
-    def __init__(self, link: MavLink, subs: list[Subscription]) -> None:
+    def __init__(self, link: VehicleLink, subs: list[Subscription]) -> None:
         super().__init__(link, None, subs[0]._callback)
         self._subs = subs
 
@@ -795,6 +838,6 @@ class _MultiSubscription(Subscription):
 
 
 async def open_link(endpoint: Endpoint | str, sysid: int = 1, compid: int = 191,
-                    target_sysid: int = 1, target_compid: int = 1, **kw: Any) -> MavLink:
-    """Same as :meth:`MavLink.open`."""
-    return await MavLink.open(endpoint, sysid, compid, target_sysid, target_compid, **kw)
+                    target_sysid: int = 1, target_compid: int = 1, **kw: Any) -> VehicleLink:
+    """Same as :meth:`VehicleLink.open`."""
+    return await VehicleLink.open(endpoint, sysid, compid, target_sysid, target_compid, **kw)

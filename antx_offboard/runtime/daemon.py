@@ -39,7 +39,6 @@ from ..control.baseline import BaselineController
 from ..errors import AntxError, LinkError
 from ..experiments import Experiment, Phase, Sequencer
 from ..flightlog.writer import FlightLog, flight_log_path
-from ..link import px4_mode
 from ..link.messages import (
     ActuatorOutputs,
     Attitude,
@@ -49,7 +48,7 @@ from ..link.messages import (
     LocalPosition,
     SysStatus,
 )
-from ..link.vehicle_link import LinkTimeout, MavLink
+from ..link.vehicle_link import LinkTimeout, VehicleLink
 from ..metrics import axis_samples, tracking_metrics
 from ..model import Model, model_to_dict
 from ..model.vehicle_check import vehicle_mismatch
@@ -65,6 +64,7 @@ from ..supervisor import (
     Supervisor,
     guard_sample,
 )
+from ..vocab import Px4Mode, mode_name, split_custom_mode
 from .embedded import EmbeddedEmulator
 from .stats import LoopStats
 
@@ -179,7 +179,7 @@ class Daemon:
         self.exp = opts.experiment
         self.period_s = 1.0 / self.cfg.controller.rate_hz
         self.tel = _Telemetry()
-        self.link: MavLink | None = None
+        self.link: VehicleLink | None = None
         self.log: FlightLog | None = None
         self.emulator: EmbeddedEmulator | None = None
         self.stop_event = asyncio.Event()
@@ -266,7 +266,7 @@ class Daemon:
             # link hook times are monotonic ns; the log's log_time is wall-clock ns
             hooks = {"rx_hook": lambda data, _t: log.write_raw("rx", data, time.time_ns(), int(self._vehicle_time * 1e9)),
                      "tx_hook": lambda data, _t: log.write_raw("tx", data, time.time_ns(), int(self._vehicle_time * 1e9))}
-        self.link = await MavLink.open(connect, sysid=lc.sysid, compid=lc.compid,
+        self.link = await VehicleLink.open(connect, sysid=lc.sysid, compid=lc.compid,
                                        target_sysid=lc.target_sysid, target_compid=lc.target_compid,
                                        command_timeout_s=lc.command_timeout_s, command_retries=lc.command_retries,
                                        **hooks)
@@ -599,7 +599,7 @@ class Daemon:
         self.handed_back = True
         if d.law is None:
             self.streaming = False
-        if self.link is not None and (self.engaged or self.pending_mode == px4_mode.OFFBOARD):
+        if self.link is not None and (self.engaged or self.pending_mode == Px4Mode.OFFBOARD):
             asyncio.get_running_loop().create_task(self._handback(confirm=d.law is not None))
         else:
             # never engaged: the vehicle is not ours, nothing to hand back (its mode is untouched)
@@ -632,17 +632,17 @@ class Daemon:
                     self._apply(self.now(), d)
                 self.handback_done.set()
                 return
-        self.pending_mode = px4_mode.AUTO_LOITER
+        self.pending_mode = Px4Mode.AUTO_LOITER
         self._statustext("antx: handing back to AUTO.LOITER", 5)
         try:
-            ack = asyncio.ensure_future(self._set_mode(px4_mode.AUTO_LOITER))
+            ack = asyncio.ensure_future(self._set_mode(Px4Mode.AUTO_LOITER))
             await asyncio.sleep(0)          # the request is on the wire: stop streaming now
             self.streaming = False
             self.sup.released()
             await ack
-            self.expected_mode = px4_mode.AUTO_LOITER
+            self.expected_mode = Px4Mode.AUTO_LOITER
             # confirmed by the vehicle's HEARTBEAT (1 Hz), not just the ACK
-            await self._wait_wall(lambda: self.tel.hb is not None and self.tel.hb.custom_mode == px4_mode.AUTO_LOITER,
+            await self._wait_wall(lambda: self.tel.hb is not None and self.tel.hb.custom_mode == Px4Mode.AUTO_LOITER,
                                   self.cfg.runtime.mode_confirm_timeout_s, "HEARTBEAT to show AUTO.LOITER")
             self.terminal.event("handed back: AUTO.LOITER")
         except AntxError as exc:
@@ -688,7 +688,7 @@ class Daemon:
 
     async def _set_mode(self, custom_mode: int) -> None:
         assert self.link is not None
-        main, sub = px4_mode.split_custom_mode(custom_mode)
+        main, sub = split_custom_mode(custom_mode)
         try:
             ack = await self.link.command_long(
                 176, (1.0, float(main), float(sub), 0, 0, 0, 0),  # MAV_CMD_DO_SET_MODE, base 1 = custom
@@ -700,7 +700,7 @@ class Daemon:
                 return
             raise
         if not ack.accepted:
-            raise LinkError(f"DO_SET_MODE {px4_mode.mode_name(custom_mode)} refused ({ack.result_name})")
+            raise LinkError(f"DO_SET_MODE {mode_name(custom_mode)} refused ({ack.result_name})")
 
     def _notify(self) -> None:
         """Wake every waiter: a message arrived, a tick ran, or the flight ended."""
@@ -821,11 +821,11 @@ class Daemon:
         self.streaming = True
         t0 = self.now()
         await self._wait(lambda: self.now() - t0 >= cfg.runtime.engage_stream_s, cfg.runtime.engage_stream_s + 5, "setpoint stream")
-        self.pending_mode = px4_mode.OFFBOARD
-        await self._set_mode(px4_mode.OFFBOARD)
-        await self._wait(lambda: self.tel.hb is not None and self.tel.hb.custom_mode == px4_mode.OFFBOARD,
+        self.pending_mode = Px4Mode.OFFBOARD
+        await self._set_mode(Px4Mode.OFFBOARD)
+        await self._wait(lambda: self.tel.hb is not None and self.tel.hb.custom_mode == Px4Mode.OFFBOARD,
                          cfg.runtime.mode_confirm_timeout_s, "HEARTBEAT to show OFFBOARD")
-        self.expected_mode, self.pending_mode, self.engaged = px4_mode.OFFBOARD, None, True
+        self.expected_mode, self.pending_mode, self.engaged = Px4Mode.OFFBOARD, None, True
         self._statustext(f"antx: OFFBOARD engaged, {self.exp.name}", 5)
         self.terminal.event("OFFBOARD engaged")
         if self.opts.takeoff:
@@ -887,7 +887,7 @@ class Daemon:
         hb, ext = self.tel.hb, self.tel.ext
         if hb is None or not hb.armed:
             return False
-        in_hold = hb.custom_mode in (px4_mode.POSCTL, px4_mode.ALTCTL, px4_mode.AUTO_LOITER)
+        in_hold = hb.custom_mode in (Px4Mode.POSCTL, Px4Mode.ALTCTL, Px4Mode.AUTO_LOITER)
         airborne = ext is None or ext.in_air
         return in_hold and airborne
 
@@ -978,10 +978,10 @@ class Daemon:
         assert self.link is not None
         self._statustext("antx: landing (AUTO.LAND)", 5)
         self.terminal.event("landing")
-        self.pending_mode = px4_mode.AUTO_LAND
+        self.pending_mode = Px4Mode.AUTO_LAND
         try:
-            await self._set_mode(px4_mode.AUTO_LAND)
-            self.expected_mode = px4_mode.AUTO_LAND
+            await self._set_mode(Px4Mode.AUTO_LAND)
+            self.expected_mode = Px4Mode.AUTO_LAND
             t0 = time.monotonic()
             limit = self.cfg.runtime.landed_timeout_s
             ev = asyncio.Event()
@@ -1089,7 +1089,7 @@ def _inj_value(channel: str, ref: Reference, inj: Injection) -> float:
     }.get(channel, 0.0)
 
 
-def _link_stats(link: MavLink | None) -> dict[str, int]:
+def _link_stats(link: VehicleLink | None) -> dict[str, int]:
     if link is None:
         return {}
     from dataclasses import asdict

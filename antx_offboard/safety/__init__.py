@@ -15,7 +15,6 @@ from .interlocks import (
     SafetyInput,
     Verdict,
     evaluate,
-    px4_mode_name,
 )
 from .latch import Latch, latch, new_events
 from .overrides import SOFT_HARD_PAIRS, apply_overrides
@@ -33,5 +32,4 @@ __all__ = [
     "evaluate",
     "latch",
     "new_events",
-    "px4_mode_name",
 ]

@@ -59,6 +59,7 @@ from typing import Mapping
 
 from ..config import SafetyLimits
 from ..state import VehicleState
+from ..vocab import mode_name
 
 __all__ = [
     "ACTION_OF_KIND",
@@ -68,7 +69,6 @@ __all__ = [
     "SafetyInput",
     "Verdict",
     "evaluate",
-    "px4_mode_name",
 ]
 
 
@@ -235,26 +235,6 @@ _STATE_FIELDS = VehicleState.__slots__  # type: ignore[attr-defined]
 _FLOAT_INPUTS = ("now_s", "engage_x_m", "engage_y_m", "ground_z_m", "battery_pct",
                  "experiment_elapsed_s", "experiment_total_s")
 
-_PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
-             7: "STABILIZED", 8: "RATTITUDE"}
-_PX4_AUTO = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND",
-             8: "FOLLOW", 9: "PRECLAND"}
-
-
-def px4_mode_name(custom_mode: int | None) -> str:
-    """Short PX4 name of a HEARTBEAT custom_mode, e.g. ``AUTO.LOITER``; hex when unknown."""
-    if custom_mode is None:
-        return "unknown"
-    main = (custom_mode >> 16) & 0xFF
-    sub = (custom_mode >> 24) & 0xFF
-    name = _PX4_MAIN.get(main)
-    if name is None:
-        return f"0x{custom_mode:08x}"
-    if main == 4:
-        return f"AUTO.{_PX4_AUTO.get(sub, sub)}"
-    return name
-
-
 def _event(kind: str, value: float, limit: float, message: str) -> Event:
     return Event(kind, ACTION_OF_KIND[kind], float(value), float(limit), message[:_MSG_LEN])
 
@@ -416,7 +396,7 @@ def _evaluate(inp: SafetyInput, lim: SafetyLimits) -> Verdict:
         if (mode is not None and expected is not None and mode != expected
                 and mode != inp.pending_mode):
             add(_event("mode_change", float(mode), float(expected),
-                       f"mode {px4_mode_name(mode)} not ours ({px4_mode_name(expected)}): stop"))
+                       f"mode {mode_name(mode)} not ours ({mode_name(expected)}): stop"))
         if not inp.armed:
             add(_event("disarmed", 0.0, 1.0, "vehicle disarmed under us: stop"))
 
