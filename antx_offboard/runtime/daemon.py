@@ -48,7 +48,7 @@ from ..link.messages import (
     LocalPosition,
     SysStatus,
 )
-from ..link.vehicle_link import LinkTimeout, VehicleLink
+from ..link.vehicle_link import LinkTimeout, VehicleLink, setpoint_values
 from ..metrics import axis_samples, tracking_metrics
 from ..model import Model, model_to_dict
 from ..model.vehicle_check import vehicle_mismatch
@@ -64,7 +64,7 @@ from ..supervisor import (
     Supervisor,
     guard_sample,
 )
-from ..vocab import Px4Mode, mode_name, split_custom_mode
+from ..vocab import MavSeverity, MavState, Px4Mode, mode_name
 from .embedded import EmbeddedEmulator
 from .stats import LoopStats
 
@@ -229,8 +229,8 @@ class Daemon:
         self._prev_tick_wall: float | None = None
         self._tick_deferred = False           # a fresh sample waits for the datagrams queued after it
         self.stats_skipped_stale = 0          # samples not answered because a newer one was queued
-        self._intervals_set: list[int] = []
-        self._wakers: set[asyncio.Event] = set()  # one per pending _wait    # message ids whose interval we changed
+        self._intervals_set: list[str] = []     # messages whose interval we changed
+        self._wakers: set[asyncio.Event] = set()  # one per pending _wait
 
     @property
     def outcome(self) -> str | None:
@@ -502,7 +502,7 @@ class Daemon:
         """Carry out a decision's I/O: tell and log its events and phase, hand back or stop."""
         for ev in d.events:
             if ev.kind in _NOT_SAFETY:
-                self._statustext(f"antx: {ev.message}"[:50], 5)
+                self._statustext(f"antx: {ev.message}"[:50], MavSeverity.NOTICE)
                 self.terminal.event(ev.message)
             else:
                 self._safety_event(now, ev.kind, ev.action, ev.value, ev.limit, ev.message)
@@ -551,29 +551,18 @@ class Daemon:
         assert self.link is not None
         if not self.streaming:  # an operator change arrived between safety and send
             return
-        if isinstance(cmd, RatesCommand):
-            self.link.send_rates(cmd.roll_rate_rad_s, cmd.pitch_rate_rad_s, cmd.yaw_rate_rad_s, cmd.thrust)
-        else:
-            self.link.send_torque(cmd.roll, cmd.pitch, cmd.yaw, cmd.thrust)
+        self.link.send_setpoint(cmd)
 
     def _send_idle(self) -> None:
         """Pre-arm stream on the ground: zero rates/torques, zero thrust (PX4 needs a stream)."""
         assert self.link is not None
-        if self.cfg.controller.output == "rates":
-            self.link.send_rates(0.0, 0.0, 0.0, 0.0)
-        else:
-            self.link.send_torque(0.0, 0.0, 0.0, 0.0)
+        self.link.send_stage(self.cfg.controller.output, 0.0, 0.0, 0.0, 0.0)
 
     def _log_control(self, now: float, ref: Reference, inj: Injection, out: Any, law: Law) -> None:
         st = out.status
         self._log("/reference", {"t_s": now, **st.reference}, now)
         self._log("/controller", {"t_s": now, **st.internals}, now)
-        cmd = out.command
-        if isinstance(cmd, RatesCommand):
-            vals = (cmd.roll_rate_rad_s, cmd.pitch_rate_rad_s, cmd.yaw_rate_rad_s, cmd.thrust)
-        else:
-            vals = (cmd.roll, cmd.pitch, cmd.yaw, cmd.thrust)
-        stage = "rates" if isinstance(cmd, RatesCommand) else "torque"   # the baseline only flies rates
+        stage, vals = setpoint_values(out.command)   # the baseline only flies rates
         self._log("/command", {"t_s": now, "output": stage, "law": str(law),
                                "roll": vals[0], "pitch": vals[1],
                                "yaw": vals[2], "thrust": vals[3], "injection_roll": inj.roll,
@@ -613,7 +602,7 @@ class Daemon:
         assert self.link is not None
         t0 = self.tel.hb_wall
         try:
-            await self.link.request_message(0, timeout_s=timeout_s, retries=0)
+            await self.link.request_message("HEARTBEAT", timeout_s=timeout_s, retries=0)
             await self._wait_wall(lambda: self.tel.hb_wall > t0, timeout_s, "a fresh HEARTBEAT")
         except AntxError:
             return None
@@ -633,7 +622,7 @@ class Daemon:
                 self.handback_done.set()
                 return
         self.pending_mode = Px4Mode.AUTO_LOITER
-        self._statustext("antx: handing back to AUTO.LOITER", 5)
+        self._statustext("antx: handing back to AUTO.LOITER", MavSeverity.NOTICE)
         try:
             ack = asyncio.ensure_future(self._set_mode(Px4Mode.AUTO_LOITER))
             await asyncio.sleep(0)          # the request is on the wire: stop streaming now
@@ -656,14 +645,15 @@ class Daemon:
         self._log("/safety/event", {"t_s": now, "kind": kind, "action": action,
                                     "value": value if math.isfinite(value) else -1.0,
                                     "limit": limit if math.isfinite(limit) else -1.0, "message": message}, now)
-        self._statustext(f"antx: {message}"[:50], 4 if action in ("warn", "hold") else 2)
+        self._statustext(f"antx: {message}"[:50],
+                         MavSeverity.WARNING if action in ("warn", "hold") else MavSeverity.CRITICAL)
         self.terminal.event(f"safety: {kind} -> {action}: {message}")
 
     def _phase_changed(self, now: float, phase: str) -> None:
         self.phase_name = phase
         self._log("/experiment/phase", {"t_s": now, "experiment": self.exp.name, "phase": phase,
                                         "elapsed_s": self.sup.experiment_elapsed(now) or 0.0}, now)
-        self._statustext(f"antx: {self.exp.name} {phase}", 6)
+        self._statustext(f"antx: {self.exp.name} {phase}", MavSeverity.INFO)
         self.terminal.event(f"{self.exp.name}: {phase}")
 
     def _statustext(self, text: str, severity: int) -> None:
@@ -688,11 +678,9 @@ class Daemon:
 
     async def _set_mode(self, custom_mode: int) -> None:
         assert self.link is not None
-        main, sub = split_custom_mode(custom_mode)
         try:
-            ack = await self.link.command_long(
-                176, (1.0, float(main), float(sub), 0, 0, 0, 0),  # MAV_CMD_DO_SET_MODE, base 1 = custom
-                timeout_s=self.cfg.link.command_timeout_s, retries=self.cfg.link.command_retries)
+            ack = await self.link.set_mode(custom_mode, timeout_s=self.cfg.link.command_timeout_s,
+                                           retries=self.cfg.link.command_retries)
         except LinkTimeout:
             # every ACK lost (a lossy link): the vehicle's HEARTBEAT is the authority on its mode
             hb = self.tel.hb
@@ -761,14 +749,16 @@ class Daemon:
         # streams): ATTITUDE and LOCAL_POSITION_NED at the control rate, and the high-rate
         # streams we do not use off, so the receive path decodes what the loop needs.
         # Restored to the vehicle's defaults when we leave.
-        for msg_id, hz in ((30, cfg.controller.rate_hz), (32, cfg.controller.rate_hz),
-                           (375, cfg.controller.rate_hz),   # ACTUATOR_OUTPUT_STATUS: identification input
-                           (31, 0.0), (105, 0.0), (33, 0.0), (331, 0.0)):
+        rate = cfg.controller.rate_hz
+        for msg, hz in (("ATTITUDE", rate), ("LOCAL_POSITION_NED", rate),
+                        ("ACTUATOR_OUTPUT_STATUS", rate),   # identification input
+                        ("ATTITUDE_QUATERNION", 0.0), ("HIGHRES_IMU", 0.0), ("GLOBAL_POSITION_INT", 0.0),
+                        ("ODOMETRY", 0.0)):
             try:
-                await link.set_message_interval(msg_id, hz)
-                self._intervals_set.append(msg_id)
+                await link.set_message_interval(msg, hz)
+                self._intervals_set.append(msg)
             except AntxError as exc:
-                self.terminal.event(f"message interval {msg_id}: {exc}")
+                self.terminal.event(f"message interval {msg}: {exc}")
         await self._wait(lambda: self._state() is not None, 5.0, "attitude and local position telemetry")
         # hover thrust trim
         ht = cfg.vehicle.hover_thrust
@@ -789,7 +779,7 @@ class Daemon:
                 msg = (f"warning: model probably not this vehicle: {line}; fly --controller baseline "
                        "identification flights and identify it (README: Flying a vehicle that is not the ANT-X)")
                 self.terminal.event(msg)
-                self._statustext(f"antx: model not this vehicle? {line}"[:50], 4)
+                self._statustext(f"antx: model not this vehicle? {line}"[:50], MavSeverity.WARNING)
             if self.opts.model.rate_loop is None and self.cfg.controller.output == "rates":
                 self.terminal.event(f"warning: model '{self.opts.model.name}' has no rate_loop block")
             if all(p.sigma_pct == 0.0 for ax in ("longitudinal", "lateral", "directional", "vertical")
@@ -826,11 +816,10 @@ class Daemon:
         await self._wait(lambda: self.tel.hb is not None and self.tel.hb.custom_mode == Px4Mode.OFFBOARD,
                          cfg.runtime.mode_confirm_timeout_s, "HEARTBEAT to show OFFBOARD")
         self.expected_mode, self.pending_mode, self.engaged = Px4Mode.OFFBOARD, None, True
-        self._statustext(f"antx: OFFBOARD engaged, {self.exp.name}", 5)
+        self._statustext(f"antx: OFFBOARD engaged, {self.exp.name}", MavSeverity.NOTICE)
         self.terminal.event("OFFBOARD engaged")
         if self.opts.takeoff:
-            ack = await link.command_long(400, (1.0, 0, 0, 0, 0, 0, 0), timeout_s=cfg.link.command_timeout_s,
-                                          retries=cfg.link.command_retries)
+            ack = await link.arm(timeout_s=cfg.link.command_timeout_s, retries=cfg.link.command_retries)
             if not ack.accepted:
                 raise LinkError(f"arming refused ({ack.result_name})")
             await self._wait(lambda: self.tel.hb is not None and self.tel.hb.armed, 3.0, "armed HEARTBEAT")
@@ -893,7 +882,7 @@ class Daemon:
 
     def _preflight_checks(self) -> None:
         hb = self.tel.hb
-        if hb is not None and hb.system_status >= 5:  # MAV_STATE_CRITICAL / EMERGENCY
+        if hb is not None and hb.system_status >= MavState.CRITICAL:  # or EMERGENCY, POWEROFF, ...
             raise LinkError(f"pre-flight: the vehicle is in a failsafe (system_status {hb.system_status})")
         pct = self._battery_pct()
         if pct is not None and pct < self.safety_limits.battery_land_pct:
@@ -976,7 +965,7 @@ class Daemon:
 
     async def _land(self) -> None:
         assert self.link is not None
-        self._statustext("antx: landing (AUTO.LAND)", 5)
+        self._statustext("antx: landing (AUTO.LAND)", MavSeverity.NOTICE)
         self.terminal.event("landing")
         self.pending_mode = Px4Mode.AUTO_LAND
         try:
@@ -1001,9 +990,9 @@ class Daemon:
 
     async def shutdown(self) -> None:
         if self.link is not None:
-            for msg_id in self._intervals_set:  # best effort: give the vehicle its default streams back
+            for msg in self._intervals_set:  # best effort: give the vehicle its default streams back
                 try:
-                    await self.link.set_message_interval(msg_id, None, timeout_s=0.3, retries=0)
+                    await self.link.set_message_interval(msg, None, timeout_s=0.3, retries=0)
                 except AntxError:
                     pass
             await self.link.aclose()
