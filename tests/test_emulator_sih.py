@@ -12,11 +12,12 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from antx_offboard.cli import main
-from antx_offboard.emulator import EmulatorConfig, EmulatorThread, Mode, build_core
+from antx_offboard.emulator import EmulatorConfig, EmulatorThread, build_core
 from antx_offboard.emulator.testing import Controller, MavClient
 from antx_offboard.errors import UsageError
 from antx_offboard.link import messages as LM
 from antx_offboard.link.codec import Codec
+from antx_offboard.vocab import Px4Mode
 
 G = 9.80665
 SIH_HOVER = 1.0 * G / (4 * 5.0)              # 0.4903
@@ -173,7 +174,7 @@ def test_actuator_output_status_carries_the_motor_commands(vehicle, hover):
     v.truth = v.plant.vehicle_state()
     v.arm(forced=True)
     _send(core, M.MAVLink_set_attitude_target_message(0, 1, 1, 128, [1, 0, 0, 0], 0, 0, 0, hover))
-    assert v.set_mode(Mode.OFFBOARD) == ACCEPTED
+    assert v.set_mode(Px4Mode.OFFBOARD) == ACCEPTED
     for _ in range(25):
         core.step()
     out = _actuator_outputs(codec, core)
@@ -244,7 +245,7 @@ def _bytes_of_run(cfg, steps=400):
     for k in range(steps):
         _send(core, M.MAVLink_set_attitude_target_message(k, 1, 1, 128, [1, 0, 0, 0], 0.1, 0, 0, 0.5))
         if k == 1:
-            v.set_mode(Mode.OFFBOARD)
+            v.set_mode(Px4Mode.OFFBOARD)
         core.step()
         out.extend(d for _, d, _, _ in core.drain())
     return b"".join(out), core
@@ -258,7 +259,7 @@ def test_sih_run_is_a_function_of_the_seed_with_turbulence_and_faults():
     assert a == b
     st = ca.links["offboard"].stats
     assert st.rx_fault_dropped > 0 and st.tx_fault_dropped > 0       # the faults did act
-    assert ca.vehicle.nav == Mode.OFFBOARD and not ca.vehicle.landed
+    assert ca.vehicle.nav == Px4Mode.OFFBOARD and not ca.vehicle.landed
     c, _ = _bytes_of_run(EmulatorConfig(vehicle="sih_quadx", seed=5, wind="3@90,turb=0.5",
                                         mismatch_sigmas=1.0, faults=("loss:10:all", "corrupt:5"),
                                         ekf_init_s=0.0))

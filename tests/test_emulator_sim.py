@@ -9,7 +9,8 @@ import statistics
 import pytest
 
 from antx_offboard.emulator.faults import parse_fault, parse_wind
-from antx_offboard.emulator.modes import Mode, base_mode_flags, mode_from_custom, parse_mode
+from antx_offboard.emulator.modes import base_mode_flags, mode_from_custom, parse_mode
+from antx_offboard.vocab import Px4Mode
 from antx_offboard.sim.px4 import (CascadeGains, PositionControl, attitude_control, euler_to_quat,
                                    quat_from_thrust_yaw, quat_to_euler)
 from antx_offboard.sim.wind import Gust, Wind, WindParams, from_direction
@@ -100,17 +101,22 @@ def test_turbulence_statistics_and_seed():
 
 
 def test_px4_mode_numbers_and_base_mode():
-    assert Mode.OFFBOARD.custom_mode == 6 << 16
-    assert Mode.AUTO_LOITER.custom_mode == (4 << 16) | (3 << 24)
-    assert Mode.AUTO_LAND.custom_mode == (4 << 16) | (6 << 24)
-    assert mode_from_custom(4, 0) == Mode.AUTO_MISSION and mode_from_custom(4, 2) == Mode.AUTO_TAKEOFF
-    assert mode_from_custom(4, 9) is None and mode_from_custom(6, 0) == Mode.OFFBOARD
-    assert base_mode_flags(Mode.POSCTL, False, False) == 81
-    assert base_mode_flags(Mode.AUTO_LOITER, False, False) == 29
-    assert base_mode_flags(Mode.OFFBOARD, True, False) == 129
-    assert base_mode_flags(Mode.OFFBOARD, True, True) == 145
-    assert base_mode_flags(Mode.ACRO, False, False) == 65
-    assert parse_mode("hold") == Mode.AUTO_LOITER and parse_mode("AUTO_LAND") == Mode.AUTO_LAND
+    assert Px4Mode.OFFBOARD == 6 << 16
+    assert Px4Mode.AUTO_LOITER == (4 << 16) | (3 << 24)
+    assert Px4Mode.AUTO_LAND == (4 << 16) | (6 << 24)
+    assert mode_from_custom(4, 0) == Px4Mode.AUTO_MISSION and mode_from_custom(4, 2) == Px4Mode.AUTO_TAKEOFF
+    assert mode_from_custom(4, 9) is None and mode_from_custom(6, 0) == Px4Mode.OFFBOARD
+    assert base_mode_flags(Px4Mode.POSCTL, False, False) == 81
+    assert base_mode_flags(Px4Mode.AUTO_LOITER, False, False) == 29
+    assert base_mode_flags(Px4Mode.OFFBOARD, True, False) == 129
+    assert base_mode_flags(Px4Mode.OFFBOARD, True, True) == 145
+    assert base_mode_flags(Px4Mode.ACRO, False, False) == 65
+    assert parse_mode("hold") == Px4Mode.AUTO_LOITER and parse_mode("AUTO_LAND") == Px4Mode.AUTO_LAND
+    assert mode_from_custom(4, 1) is None                     # AUTO.READY: not emulated
+    with pytest.raises(ValueError, match="not emulated"):
+        parse_mode("AUTO.READY")
+    with pytest.raises(ValueError, match="unknown mode"):
+        parse_mode("moon")
 
 
 def test_spec_grammar():
@@ -118,7 +124,7 @@ def test_spec_grammar():
     assert (f.kind, f.t_s, f.duration_s, f.link) == ("drop", 5.0, 2.5, "gcs")
     f = parse_fault("gust:3:4:1.5:270")
     assert (f.t_s, f.value, f.duration_s, f.from_deg) == (3.0, 4.0, 1.5, 270.0)
-    assert parse_fault("mode_switch:10:POSCTL").mode == Mode.POSCTL
+    assert parse_fault("mode_switch:10:POSCTL").mode == Px4Mode.POSCTL
     assert parse_fault("delay:40").link == "offboard"
     for bad in ("loss", "loss:x", "loss:10:moon", "gust:1:2", "battery_sag:1", "teleport:1"):
         with pytest.raises(ValueError):
@@ -156,7 +162,7 @@ def test_loiter_holds_position_in_steady_wind_and_a_gust_pushes_it():
     for _ in range(250 * 20):
         core.step()
     s = v.truth
-    assert v.nav == Mode.AUTO_LOITER and abs(s.z_m + 2.5) < 0.15
+    assert v.nav == Px4Mode.AUTO_LOITER and abs(s.z_m + 2.5) < 0.15
     assert math.hypot(s.x_m, s.y_m) < 0.3
     core.add_fault(parse_fault(f"gust:{v.t_s + 0.5}:4:2:0"))       # from the north
     xs = []

@@ -8,19 +8,18 @@ Shares ``model`` and ``sim`` with the rest of the package, nothing of the contro
 
 from .core import EmulatorCore
 from .faults import Fault, parse_fault, parse_wind
-from .modes import Mode, parse_mode
+from .modes import parse_mode
 from .server import Emulator, EmulatorConfig, EmulatorThread, build_core
-from .vehicle import Vehicle, VehicleConfig
+from .vehicle import EmulatedVehicleConfig, Vehicle
 
 __all__ = [
+    "EmulatedVehicleConfig",
     "Emulator",
     "EmulatorConfig",
     "EmulatorCore",
     "EmulatorThread",
     "Fault",
-    "Mode",
     "Vehicle",
-    "VehicleConfig",
     "build_core",
     "parse_fault",
     "parse_mode",

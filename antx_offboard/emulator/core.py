@@ -33,10 +33,18 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..link.framing import encode, first_frame
+from ..vocab import (
+    ARM_DISARM_FORCE,
+    MavModeFlag,
+    MavResult,
+    MavSeverity,
+    Px4Mode,
+    split_custom_mode,
+)
 from .faults import Fault, LinkFaults, gust_of
-from .modes import CUSTOM_MODE_ENABLED, Mode, mode_from_custom
+from .modes import mode_from_custom
 from .streams import BUILDERS, DEFAULT_RATES, MSG_IDS, GeoRef, statustext
-from .vehicle import Result, Setpoint, Severity, Vehicle
+from .vehicle import Setpoint, Vehicle
 
 __all__ = ["EmulatorCore", "EmulatorLinkStats", "Link"]
 
@@ -350,8 +358,8 @@ class EmulatorCore:
             self._send(link, M.MAVLink_command_ack_message(msg.command, result, 0, 0, msg.get_srcSystem(),
                                                            msg.get_srcComponent()))
         elif mid == M.MAVLINK_MSG_ID_SET_MODE:
-            if msg.target_system == SYSID and msg.base_mode & CUSTOM_MODE_ENABLED:
-                mode = mode_from_custom((msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF)
+            if msg.target_system == SYSID and msg.base_mode & MavModeFlag.CUSTOM_MODE_ENABLED:
+                mode = mode_from_custom(*split_custom_mode(msg.custom_mode))
                 if mode is not None:
                     self.vehicle.set_mode(mode)
         elif mid == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
@@ -389,23 +397,28 @@ class EmulatorCore:
         v = self.vehicle
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
             if not math.isfinite(p[0]) or round(p[0]) not in (0, 1):
-                v._text(Severity.CRITICAL, f"Unsupported ARM_DISARM param: {p[0]:.3f}")
-                return Result.UNSUPPORTED
-            forced = math.isfinite(p[1]) and round(p[1]) == 21196
+                v._text(MavSeverity.CRITICAL, f"Unsupported ARM_DISARM param: {p[0]:.3f}")
+                return MavResult.UNSUPPORTED
+            forced = math.isfinite(p[1]) and round(p[1]) == ARM_DISARM_FORCE
             return v.arm(forced) if round(p[0]) == 1 else v.disarm(forced)
         if cmd == M.MAV_CMD_DO_SET_MODE:
             base = int(p[0]) if math.isfinite(p[0]) else 0
-            if base & CUSTOM_MODE_ENABLED:
+            if base & MavModeFlag.CUSTOM_MODE_ENABLED:
                 mode = mode_from_custom(int(p[1]) if math.isfinite(p[1]) else 0, int(p[2]) if math.isfinite(p[2]) else 0)
                 if mode is None:
-                    v._text(Severity.CRITICAL, "Unsupported auto mode")
-                    return Result.TEMPORARILY_REJECTED
-            elif base & 4:          # AUTO_ENABLED
-                mode = Mode.AUTO_MISSION
-            elif base & 64:         # MANUAL_INPUT_ENABLED
-                mode = Mode.POSCTL if base & 8 else (Mode.STABILIZED if base & 16 else Mode.MANUAL)
+                    v._text(MavSeverity.CRITICAL, "Unsupported auto mode")
+                    return MavResult.TEMPORARILY_REJECTED
+            elif base & MavModeFlag.AUTO_ENABLED:
+                mode = Px4Mode.AUTO_MISSION
+            elif base & MavModeFlag.MANUAL_INPUT_ENABLED:
+                if base & MavModeFlag.GUIDED_ENABLED:
+                    mode = Px4Mode.POSCTL
+                elif base & MavModeFlag.STABILIZE_ENABLED:
+                    mode = Px4Mode.STABILIZED
+                else:
+                    mode = Px4Mode.MANUAL
             else:
-                return Result.ACCEPTED
+                return MavResult.ACCEPTED
             return v.set_mode(mode)
         if cmd == M.MAV_CMD_NAV_TAKEOFF:
             return v.takeoff(p[6], self.geo.alt0 - v.home[2])
@@ -416,36 +429,36 @@ class EmulatorCore:
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             if (v.kind.refuse_actuator_control_target_stream and math.isfinite(p[0])
                     and int(p[0]) == M.MAVLINK_MSG_ID_ACTUATOR_CONTROL_TARGET):
-                return Result.FAILED
+                return MavResult.FAILED
             name = MSG_IDS.get(int(p[0])) if math.isfinite(p[0]) else None
             if name is None or name == "AUTOPILOT_VERSION":
-                return Result.DENIED
+                return MavResult.DENIED
             us = p[1]
             if not math.isfinite(us):
-                return Result.DENIED
+                return MavResult.DENIED
             interval = link.default_interval(name) if us == 0 else (-1.0 if us < 0 else us * 1e-6)
             link.set_interval(name, interval, v.t_s)
-            return Result.ACCEPTED
+            return MavResult.ACCEPTED
         if cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
             name = MSG_IDS.get(int(p[0])) if math.isfinite(p[0]) else None
             if name is None:
-                return Result.DENIED
+                return MavResult.DENIED
             entry = link.streams.get(name)
             us = int(round(entry[0] * 1e6)) if entry else -1
             self._send(link, M.MAVLink_message_interval_message(int(p[0]), us))
-            return Result.ACCEPTED
+            return MavResult.ACCEPTED
         if cmd == M.MAV_CMD_REQUEST_MESSAGE:
             name = MSG_IDS.get(int(p[0])) if math.isfinite(p[0]) else None
             if name is None:
-                return Result.DENIED
+                return MavResult.DENIED
             msg = BUILDERS[name](v, self.geo)
             if msg is not None:
                 self._send(link, msg)
-            return Result.ACCEPTED
+            return MavResult.ACCEPTED
         if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._send(link, BUILDERS["AUTOPILOT_VERSION"](v, self.geo))
-            return Result.ACCEPTED
-        return Result.UNSUPPORTED
+            return MavResult.ACCEPTED
+        return MavResult.UNSUPPORTED
 
     # ------------------------------------------------------------------ setpoints
 

@@ -20,7 +20,8 @@ import math
 from dataclasses import dataclass
 
 from ..sim.wind import Gust, WindParams, from_direction
-from .modes import Mode, parse_mode
+from ..vocab import Px4Mode
+from .modes import parse_mode
 
 __all__ = ["Fault", "LinkFaults", "parse_fault", "parse_wind", "LINKS"]
 
@@ -36,7 +37,7 @@ class Fault:
     t_s: float = 0.0                  # start time (drop, battery_sag, gust, mode_switch)
     duration_s: float = 0.0           # drop, gust
     from_deg: float = 0.0             # gust direction
-    mode: Mode | None = None          # mode_switch
+    mode: Px4Mode | None = None       # mode_switch
     spec: str = ""
 
     def applies_to(self, link: str) -> bool:

@@ -48,7 +48,7 @@ from .faults import Fault, parse_fault, parse_wind
 from .params import ParamServer, default_params, sih_params
 from .params import rotor_params as rotor_params_list
 from .streams import GeoRef
-from .vehicle import Vehicle, VehicleConfig
+from .vehicle import EmulatedVehicleConfig, Vehicle
 
 __all__ = ["VEHICLES", "Emulator", "EmulatorConfig", "EmulatorThread", "build_core", "vehicle_params"]
 
@@ -148,7 +148,7 @@ def build_core(cfg: EmulatorConfig, offboard_remote: tuple[str, int] | None = No
     model, plant, wind_params, faults = _load(cfg)
     wind = Wind(wind_params, random.Random(cfg.seed * 31 + 7))
     params = vehicle_params(model, plant)
-    vehicle = Vehicle(model, VehicleConfig(rate_hz=cfg.rate_hz, seed=cfg.seed, ekf_init_s=cfg.ekf_init_s),
+    vehicle = Vehicle(model, EmulatedVehicleConfig(rate_hz=cfg.rate_hz, seed=cfg.seed, ekf_init_s=cfg.ekf_init_s),
                       wind, params, plant=plant)
     core = EmulatorCore(vehicle, GeoRef(*cfg.home, epoch_us=epoch_us),
                         offboard_remote or (cfg.host, cfg.offboard_port),

@@ -92,7 +92,7 @@ def heartbeat(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
         status = M.MAV_STATE_CRITICAL if v.failsafe else M.MAV_STATE_ACTIVE
     return M.MAVLink_heartbeat_message(
         M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4,
-        base_mode_flags(v.nav, v.armed, v.offboard_attitude_controlled), v.nav.custom_mode, status, 3)
+        base_mode_flags(v.nav, v.armed, v.offboard_attitude_controlled), int(v.nav), status, 3)
 
 
 def sys_status(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:

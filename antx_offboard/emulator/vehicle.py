@@ -8,7 +8,7 @@ where the behaviour comes from (PX4 v1.14 sources):
 - Arming (Commander::arm / HealthAndArmingChecks): refused with TEMPORARILY_REJECTED and a
   STATUSTEXT while the estimator initialises, in a mode that cannot arm (AUTO.LAND, AUTO.RTL,
   AUTO.MISSION without a mission), in OFFBOARD without a setpoint stream, with a critical
-  battery. ``param2 = 21196`` forces arming and disarming (disarm in the air).
+  battery. ``param2 = ARM_DISARM_FORCE`` (21196) forces arming and disarming (disarm in the air).
   Normal disarm in the air is refused ("Disarming denied: not landed").
 - Auto-disarm (Commander, _auto_disarm_landed): landed for COM_DISARM_PRFLT after arming
   without take-off, for COM_DISARM_LAND after a flight.
@@ -46,38 +46,19 @@ from ..sim import NoiseParams, Plant, PlantParams, RateGains, measure
 from ..sim.px4 import CascadeGains, PositionControl, Quat, attitude_control, euler_to_quat
 from ..sim.wind import Wind
 from ..state import VehicleState
-from .modes import Mode
+from ..vocab import MavLandedState, MavResult, MavSeverity, Px4Mode
 from .params import ParamServer, default_params
 
-__all__ = ["KINDS", "Result", "Setpoint", "Severity", "Vehicle", "VehicleConfig", "VehicleKind"]
+__all__ = ["KINDS", "EmulatedVehicleConfig", "Setpoint", "Vehicle", "VehicleKind"]
 
-
-class Result:
-    """MAV_RESULT."""
-
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
-
-
-class Severity:
-    """MAV_SEVERITY."""
-
-    EMERGENCY, ALERT, CRITICAL, ERROR, WARNING, NOTICE, INFO, DEBUG = range(8)
-
-
-# MAV_LANDED_STATE
-LANDED_UNDEFINED, LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = range(5)
 
 # COM_OBL_RC_ACT -> fallback mode (failsafe.cpp fromOffboardLossActParam); 6 terminate, 7 disarm
-_OBL_ACTIONS = {0: Mode.POSCTL, 1: Mode.ALTCTL, 2: Mode.STABILIZED, 3: Mode.AUTO_RTL,
-                4: Mode.AUTO_LAND, 5: Mode.AUTO_LOITER}
+_OBL_ACTIONS = {0: Px4Mode.POSCTL, 1: Px4Mode.ALTCTL, 2: Px4Mode.STABILIZED, 3: Px4Mode.AUTO_RTL,
+                4: Px4Mode.AUTO_LAND, 5: Px4Mode.AUTO_LOITER}
 
-_POSITION_MODES = (Mode.POSCTL, Mode.AUTO_LOITER, Mode.AUTO_TAKEOFF, Mode.AUTO_LAND, Mode.AUTO_RTL,
-                   Mode.AUTO_MISSION)
-_PREVENT_ARMING = (Mode.AUTO_LAND, Mode.AUTO_RTL)
+_POSITION_MODES = (Px4Mode.POSCTL, Px4Mode.AUTO_LOITER, Px4Mode.AUTO_TAKEOFF, Px4Mode.AUTO_LAND, Px4Mode.AUTO_RTL,
+                   Px4Mode.AUTO_MISSION)
+_PREVENT_ARMING = (Px4Mode.AUTO_LAND, Px4Mode.AUTO_RTL)
 
 
 @dataclass(frozen=True)
@@ -101,7 +82,7 @@ KINDS: dict[str, VehicleKind] = {
 
 
 @dataclass(frozen=True)
-class VehicleConfig:
+class EmulatedVehicleConfig:
     rate_hz: float = 250.0                  # physics rate [Hz]
     seed: int = 0
     ekf_init_s: float = 1.0                 # estimator start-up: no position, no arming [s]
@@ -129,12 +110,12 @@ class Setpoint:
 class Vehicle:
     """One emulated PX4 quadrotor. Time advances only through ``step()``."""
 
-    def __init__(self, model: Model | None, config: VehicleConfig | None = None,
+    def __init__(self, model: Model | None, config: EmulatedVehicleConfig | None = None,
                  wind: Wind | None = None, params: ParamServer | None = None,
                  plant: Plant | None = None) -> None:
         """``model``: the antx vehicle's truth; ``plant``: any other plant (e.g. ``QuadXPlant``,
         then ``model`` is None), stepped at ``config.rate_hz``."""
-        self.cfg = config or VehicleConfig()
+        self.cfg = config or EmulatedVehicleConfig()
         self.model = model
         self.dt = 1.0 / self.cfg.rate_hz
         if plant is None:
@@ -152,8 +133,8 @@ class Vehicle:
         self._apply_params()
         # commander state
         self.armed = False
-        self.user_mode = Mode.AUTO_LOITER       # PX4 boots in Hold
-        self.nav = Mode.AUTO_LOITER
+        self.user_mode = Px4Mode.AUTO_LOITER       # PX4 boots in Hold
+        self.nav = Px4Mode.AUTO_LOITER
         self.failsafe = False
         self.mode_log: list[tuple[float, str]] = []     # (sim time, mode) of every mode change
         self.taken_off = False
@@ -265,9 +246,9 @@ class Vehicle:
             return "Arming denied: estimator not ready, no valid position estimate"
         if self.nav in _PREVENT_ARMING:
             return "Arming denied: Mode not suitable for arming"
-        if self.nav == Mode.AUTO_MISSION:
+        if self.nav == Px4Mode.AUTO_MISSION:
             return "Arming denied: No valid mission available"
-        if self.nav == Mode.OFFBOARD and not self.offboard_available():
+        if self.nav == Px4Mode.OFFBOARD and not self.offboard_available():
             return "Arming denied: No offboard signal"
         if self.battery_pct <= 100.0 * self.params["BAT_CRIT_THR"]:
             return "Arming denied: battery level critical"
@@ -278,12 +259,12 @@ class Vehicle:
 
     def arm(self, forced: bool = False) -> int:
         if self.armed:
-            return Result.ACCEPTED
+            return MavResult.ACCEPTED
         if not forced:
             why = self._arm_refusal()
             if why is not None:
-                self._text(Severity.CRITICAL, why)
-                return Result.TEMPORARILY_REJECTED
+                self._text(MavSeverity.CRITICAL, why)
+                return MavResult.TEMPORARILY_REJECTED
         self.armed = True
         self.taken_off = not self.landed
         self._landed_time = 0.0
@@ -292,113 +273,113 @@ class Vehicle:
         self.posctl.reset()
         self.plant.rate_loop.reset()
         self._enter(self.nav)
-        self._text(Severity.INFO, "Armed by external command")
-        return Result.ACCEPTED
+        self._text(MavSeverity.INFO, "Armed by external command")
+        return MavResult.ACCEPTED
 
     def disarm(self, forced: bool = False, reason: str = "external command") -> int:
         if not self.armed:
-            return Result.ACCEPTED
+            return MavResult.ACCEPTED
         if not forced and not self.landed:
-            self._text(Severity.CRITICAL, "Disarming denied: not landed")
-            return Result.TEMPORARILY_REJECTED
+            self._text(MavSeverity.CRITICAL, "Disarming denied: not landed")
+            return MavResult.TEMPORARILY_REJECTED
         self.armed = False
         self.failsafe = False
         self.plant.rate_loop.reset()
-        self._text(Severity.INFO, f"Disarmed by {reason}")
-        return Result.ACCEPTED
+        self._text(MavSeverity.INFO, f"Disarmed by {reason}")
+        return MavResult.ACCEPTED
 
     # ------------------------------------------------------------------ modes
 
-    def _mode_refusal(self, mode: Mode) -> str | None:
-        if mode == Mode.OFFBOARD and not self.offboard_available():
+    def _mode_refusal(self, mode: Px4Mode) -> str | None:
+        if mode == Px4Mode.OFFBOARD and not self.offboard_available():
             return "No offboard signal"
         if mode in _POSITION_MODES and not self.position_valid:
             return "No valid position estimate"
-        if mode == Mode.AUTO_MISSION:
+        if mode == Px4Mode.AUTO_MISSION:
             return "No valid mission available"
         return None
 
-    def set_mode(self, mode: Mode) -> int:
+    def set_mode(self, mode: Px4Mode) -> int:
         """An operator's (or client's) mode request: DO_SET_MODE / SET_MODE / mode_switch fault."""
         if mode == self.user_mode and not self.failsafe:
-            return Result.ACCEPTED
+            return MavResult.ACCEPTED
         why = self._mode_refusal(mode)
         if why is not None:
-            self._text(Severity.CRITICAL, f"Switching to {_label(mode)} is currently not possible: {why}")
-            return Result.TEMPORARILY_REJECTED
+            self._text(MavSeverity.CRITICAL, f"Switching to {_label(mode)} is currently not possible: {why}")
+            return MavResult.TEMPORARILY_REJECTED
         self.user_mode = mode
-        if mode == Mode.AUTO_TAKEOFF:
+        if mode == Px4Mode.AUTO_TAKEOFF:
             self._takeoff_alt_override = None
         self._update_nav()
-        return Result.ACCEPTED
+        return MavResult.ACCEPTED
 
     def takeoff(self, altitude_amsl_m: float, home_alt_amsl_m: float) -> int:
         """MAV_CMD_NAV_TAKEOFF (param7 AMSL, NaN = MIS_TAKEOFF_ALT)."""
         if not self.position_valid:
-            self._text(Severity.CRITICAL, "Takeoff denied: no valid position estimate")
-            return Result.TEMPORARILY_REJECTED
-        self.user_mode = Mode.AUTO_TAKEOFF
+            self._text(MavSeverity.CRITICAL, "Takeoff denied: no valid position estimate")
+            return MavResult.TEMPORARILY_REJECTED
+        self.user_mode = Px4Mode.AUTO_TAKEOFF
         self._takeoff_alt_override = (altitude_amsl_m - home_alt_amsl_m) if math.isfinite(altitude_amsl_m) else None
         self._update_nav(force_enter=True)
-        return Result.ACCEPTED
+        return MavResult.ACCEPTED
 
     def land(self) -> int:
         if not self.position_valid:
-            self._text(Severity.CRITICAL, "Landing denied! Please land manually")
-            return Result.TEMPORARILY_REJECTED
-        self.user_mode = Mode.AUTO_LAND
+            self._text(MavSeverity.CRITICAL, "Landing denied! Please land manually")
+            return MavResult.TEMPORARILY_REJECTED
+        self.user_mode = Px4Mode.AUTO_LAND
         self._update_nav()
-        self._text(Severity.INFO, "Landing at current position")
-        return Result.ACCEPTED
+        self._text(MavSeverity.INFO, "Landing at current position")
+        return MavResult.ACCEPTED
 
     def rtl(self) -> int:
         if not self.position_valid:
-            self._text(Severity.CRITICAL, "Return to launch denied")
-            return Result.TEMPORARILY_REJECTED
-        self.user_mode = Mode.AUTO_RTL
+            self._text(MavSeverity.CRITICAL, "Return to launch denied")
+            return MavResult.TEMPORARILY_REJECTED
+        self.user_mode = Px4Mode.AUTO_RTL
         self._update_nav()
-        self._text(Severity.INFO, "Returning to launch")
-        return Result.ACCEPTED
+        self._text(MavSeverity.INFO, "Returning to launch")
+        return MavResult.ACCEPTED
 
     def _update_nav(self, force_enter: bool = False) -> None:
         """Failsafe mode fallback (failsafe.cpp checkModeFallback, framework.cpp: armed only)."""
         target = self.user_mode
         failsafe = False
-        if self.armed and self.user_mode == Mode.OFFBOARD and not self.offboard_available():
+        if self.armed and self.user_mode == Px4Mode.OFFBOARD and not self.offboard_available():
             act = int(self.params["COM_OBL_RC_ACT"])
             failsafe = True
             if act in (6, 7):
                 if not self.failsafe:
-                    self._text(Severity.CRITICAL, "Failsafe activated")
+                    self._text(MavSeverity.CRITICAL, "Failsafe activated")
                 self.disarm(forced=True, reason="failsafe")
                 return
-            target = _OBL_ACTIONS.get(act, Mode.POSCTL)
+            target = _OBL_ACTIONS.get(act, Px4Mode.POSCTL)
         if failsafe and not self.failsafe:
-            self._text(Severity.CRITICAL, "Failsafe activated")
-        elif self.failsafe and not failsafe and self.user_mode == Mode.OFFBOARD:
-            self._text(Severity.INFO, "Failsafe deactivated")
+            self._text(MavSeverity.CRITICAL, "Failsafe activated")
+        elif self.failsafe and not failsafe and self.user_mode == Px4Mode.OFFBOARD:
+            self._text(MavSeverity.INFO, "Failsafe deactivated")
         self.failsafe = failsafe
         if target != self.nav or force_enter:
             self.nav = target
             self._log_mode()
             self._enter(target)
 
-    def _enter(self, mode: Mode) -> None:
+    def _enter(self, mode: Px4Mode) -> None:
         """Capture the navigator's setpoints on entering ``mode``."""
         s = self.truth
         self._hold = (s.x_m, s.y_m, s.z_m)
         self._hold_yaw = s.yaw_rad
-        if mode == Mode.AUTO_TAKEOFF:
+        if mode == Px4Mode.AUTO_TAKEOFF:
             alt = self._takeoff_alt_override if self._takeoff_alt_override is not None else self.params["MIS_TAKEOFF_ALT"]
             self._takeoff_z = min(self.home[2] - alt, s.z_m)
-        elif mode == Mode.AUTO_RTL:
+        elif mode == Px4Mode.AUTO_RTL:
             self._rtl_phase = 0
 
     # ------------------------------------------------------------------ setpoints
 
     def set_setpoint(self, sp: Setpoint) -> None:
         self.sp = sp
-        if self.user_mode == Mode.OFFBOARD and self.nav != Mode.OFFBOARD and self.armed:
+        if self.user_mode == Px4Mode.OFFBOARD and self.nav != Px4Mode.OFFBOARD and self.armed:
             self._update_nav()        # stream resumed after a failover: back to OFFBOARD at once
 
     @property
@@ -455,9 +436,9 @@ class Vehicle:
 
     def _battery_warnings(self) -> None:
         p = self.params
-        levels = ((3, p["BAT_EMERGEN_THR"], Severity.EMERGENCY, "Emergency battery level, land immediately"),
-                  (2, p["BAT_CRIT_THR"], Severity.CRITICAL, "Critical battery level, land now"),
-                  (1, p["BAT_LOW_THR"], Severity.WARNING, "Low battery level, return advised"))
+        levels = ((3, p["BAT_EMERGEN_THR"], MavSeverity.EMERGENCY, "Emergency battery level, land immediately"),
+                  (2, p["BAT_CRIT_THR"], MavSeverity.CRITICAL, "Critical battery level, land now"),
+                  (1, p["BAT_LOW_THR"], MavSeverity.WARNING, "Low battery level, return advised"))
         for lvl, thr, sev, text in levels:
             if self.battery_pct <= 100.0 * thr:
                 if self._bat_warned < lvl:
@@ -486,42 +467,42 @@ class Vehicle:
             pl.step_torque(0.0, 0.0, 0.0, 0.0, wind)
             return
         nav = self.nav
-        if nav == Mode.OFFBOARD and self.sp is not None:
+        if nav == Px4Mode.OFFBOARD and self.sp is not None:
             self._offboard(self.sp, wind)
             return
-        if self.landed and nav != Mode.AUTO_TAKEOFF:
+        if self.landed and nav != Px4Mode.AUTO_TAKEOFF:
             self.posctl.reset()
             self.rate_sp = (0.0, 0.0, 0.0)
             self.thrust_sp = 0.0
             self.torque_out = pl.step_rates(0.0, 0.0, 0.0, 0.0, wind)
             return
         s = self.truth
-        if nav in (Mode.MANUAL, Mode.STABILIZED):
+        if nav in (Px4Mode.MANUAL, Px4Mode.STABILIZED):
             self._attitude(euler_to_quat(0.0, 0.0, self._hold_yaw), self.gains.hover_thrust, wind)
             return
-        if nav == Mode.ACRO:
+        if nav == Px4Mode.ACRO:
             self._rates((0.0, 0.0, 0.0), self.gains.hover_thrust, wind)
             return
         hx, hy, hz = self._hold
         up = dn = None
         pos_sp: tuple[float | None, float | None, float | None] = (hx, hy, hz)
         vel_sp: tuple[float | None, float | None, float | None] = (None, None, None)
-        if nav == Mode.ALTCTL:
+        if nav == Px4Mode.ALTCTL:
             pos_sp, vel_sp = (None, None, hz), (0.0, 0.0, None)
-        elif nav == Mode.AUTO_TAKEOFF:
+        elif nav == Px4Mode.AUTO_TAKEOFF:
             pos_sp = (hx, hy, self._takeoff_z)
             up = self.params["MPC_TKO_SPEED"]
             if abs(s.z_m - self._takeoff_z) < self.params["NAV_MC_ALT_RAD"] and not self.landed:
                 # navigator: takeoff complete -> AUTO.LOITER at the takeoff point
-                if self.user_mode == Mode.AUTO_TAKEOFF:
-                    self.user_mode = Mode.AUTO_LOITER
-                self.nav = Mode.AUTO_LOITER
+                if self.user_mode == Px4Mode.AUTO_TAKEOFF:
+                    self.user_mode = Px4Mode.AUTO_LOITER
+                self.nav = Px4Mode.AUTO_LOITER
                 self._log_mode()
                 self._hold = (hx, hy, self._takeoff_z)
                 pos_sp = self._hold
-        elif nav == Mode.AUTO_LAND:
+        elif nav == Px4Mode.AUTO_LAND:
             pos_sp, vel_sp = (hx, hy, None), (None, None, self.params["MPC_LAND_SPEED"])
-        elif nav == Mode.AUTO_RTL:
+        elif nav == Px4Mode.AUTO_RTL:
             pos_sp, vel_sp = self._rtl_setpoint(s)
         q_sp, thrust, _ = self.posctl.update((s.x_m, s.y_m, s.z_m), (s.vx_m_s, s.vy_m_s, s.vz_m_s), self.dt,
                                              pos_sp, vel_sp, self._hold_yaw, up, dn)
@@ -579,12 +560,12 @@ class Vehicle:
     @property
     def landed_state(self) -> int:
         if self.landed:
-            return LANDED_ON_GROUND
-        if self.nav == Mode.AUTO_TAKEOFF:
-            return LANDED_TAKEOFF
-        if self.nav == Mode.AUTO_LAND or (self.nav == Mode.AUTO_RTL and self._rtl_phase == 2):
-            return LANDED_LANDING
-        return LANDED_IN_AIR
+            return MavLandedState.ON_GROUND
+        if self.nav == Px4Mode.AUTO_TAKEOFF:
+            return MavLandedState.TAKEOFF
+        if self.nav == Px4Mode.AUTO_LAND or (self.nav == Px4Mode.AUTO_RTL and self._rtl_phase == 2):
+            return MavLandedState.LANDING
+        return MavLandedState.IN_AIR
 
     def snapshot(self) -> dict[str, object]:
         s = self.truth
@@ -596,11 +577,11 @@ class Vehicle:
         }
 
 
-def _label(mode: Mode) -> str:
-    return {Mode.OFFBOARD: "Offboard", Mode.POSCTL: "Position", Mode.ALTCTL: "Altitude",
-            Mode.AUTO_LOITER: "Hold", Mode.AUTO_LAND: "Land", Mode.AUTO_TAKEOFF: "Takeoff",
-            Mode.AUTO_RTL: "Return", Mode.AUTO_MISSION: "Mission", Mode.STABILIZED: "Stabilized",
-            Mode.MANUAL: "Manual", Mode.ACRO: "Acro"}[mode]
+def _label(mode: Px4Mode) -> str:
+    return {Px4Mode.OFFBOARD: "Offboard", Px4Mode.POSCTL: "Position", Px4Mode.ALTCTL: "Altitude",
+            Px4Mode.AUTO_LOITER: "Hold", Px4Mode.AUTO_LAND: "Land", Px4Mode.AUTO_TAKEOFF: "Takeoff",
+            Px4Mode.AUTO_RTL: "Return", Px4Mode.AUTO_MISSION: "Mission", Px4Mode.STABILIZED: "Stabilized",
+            Px4Mode.MANUAL: "Manual", Px4Mode.ACRO: "Acro"}[mode]
 
 
 def _wrap(a: float) -> float:
