@@ -31,6 +31,7 @@ from antx_offboard.link import (
     RawMessage,
     StatusText,
     VehicleLink,
+    setpoint_values,
 )
 from antx_offboard.vocab import MavCmd, MavResult, Px4Mode, do_set_mode_params
 
@@ -584,6 +585,11 @@ async def test_heartbeat_loop_and_setpoint_adapters() -> None:
         assert (vel.type_mask, vel.vx, vel.vz) == (2503, 1.0, -0.5)
         with pytest.raises(TypeError):
             link.send_setpoint(object())
+        with pytest.raises(ValueError, match="unknown output stage 'attitude'"):
+            link.send_stage("attitude", 0.0, 0.0, 0.0, 0.5)
+        assert setpoint_values(TorqueCommand(0.01, -0.02, 0.03, 0.41)) == (
+            "torque", (0.01, -0.02, 0.03, 0.41))
+        assert setpoint_values(RatesCommand(0.1, 0.2, 0.3, 0.45))[0] == "rates"
     finally:
         link.close()
         v.close()
