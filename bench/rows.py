@@ -189,6 +189,7 @@ def _time_chain(stage: str, n: int, repeats: int) -> dict:
     from antx_offboard.model import load_model
     from antx_offboard.paths import default_model_path
     from antx_offboard.safety import Latch, SafetyInput, apply_overrides, evaluate
+    from antx_offboard.vocab import Px4Mode
 
     model = load_model(default_model_path())
     c, st0, hold, ticks, dt = bc._record(model, stage)
@@ -208,7 +209,7 @@ def _time_chain(stage: str, n: int, repeats: int) -> dict:
             t0 = clock()
             inp = SafetyInput(now_s=now, state=vs, attitude_age_s=0.002, position_age_s=0.002, engage_x_m=0.0,
                               engage_y_m=0.0, ground_z_m=0.0, battery_pct=90.0, engaged=True,
-                              expected_mode=6 << 16, pending_mode=None, vehicle_mode=6 << 16, armed=True,
+                              expected_mode=Px4Mode.OFFBOARD, pending_mode=None, vehicle_mode=Px4Mode.OFFBOARD, armed=True,
                               climbing=False, experiment_elapsed_s=now, experiment_total_s=exp.total_s)
             latch = latch.update(evaluate(inp, limits))
             tick = seq.step(sst, now)

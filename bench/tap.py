@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from antx_offboard.link.framing import iter_frames
+from antx_offboard.vocab import MainMode, split_custom_mode
 
 __all__ = ["Capture", "Tap", "analyse", "pct", "tap_available"]
 
@@ -31,7 +32,6 @@ MSG_HEARTBEAT = 0
 MSG_ATTITUDE = 30
 MSG_SET_ATTITUDE_TARGET = 82
 MSG_SET_ACTUATOR_CONTROL_TARGET = 140
-OFFBOARD = 6 << 16
 
 
 def tap_available() -> str | None:
@@ -53,7 +53,7 @@ class Capture:
     datagrams: int = 0
 
     def offboard_span(self) -> tuple[int, int] | None:
-        on = [t for t, m in self.heartbeats if (m & 0xFF0000) == OFFBOARD]
+        on = [t for t, m in self.heartbeats if split_custom_mode(m)[0] == MainMode.OFFBOARD]
         return (on[0], on[-1]) if on else None
 
 
