@@ -60,6 +60,7 @@ LAYERS: dict[str, Layer] = {
     "errors": _core(),
     "geometry": _core(),
     "vocab": _core(),                                   # PLANNED: PX4/MAVLink vocabulary, stdlib
+    "params_table": _core(),                            # PX4 parameter table + wire encoding
     "state": _core("geometry"),                         # geometry: PLANNED
     "config": _core("errors"),
     "metrics": _core("geometry", "numpy scipy"),
@@ -85,11 +86,11 @@ LAYERS: dict[str, Layer] = {
     "flightlog": _shell(f"{ROOT} config errors experiments files ident link model",
                         "mcap lz4 zstandard numpy scipy matplotlib rich foxglove"),
     # ^ link: the one MAVLink frame walker; model: PLANNED (allocation moved there); foxglove: the live view
-    "emulator": _shell("errors files model paths sim state geometry link vocab",
+    "emulator": _shell("errors files model paths params_table sim state geometry link vocab",
                        "numpy pymavlink.dialects.v20.common"),
     # ^ geometry, link (framing), vocab: PLANNED
-    "runtime": _shell(f"{ROOT} analysis config control errors experiments flightlog link metrics "
-                      "model safety state supervisor vocab", "rich"),   # vocab: PLANNED
+    "runtime": _shell(f"{ROOT} analysis config control errors experiments files flightlog link "
+                      "metrics model params_table safety state supervisor vocab", "rich"),   # vocab: PLANNED
     "commands": _shell(f"{ROOT} analysis config emulator errors experiments files flightlog "
                        "ident link model paths runtime", "distributed matplotlib numpy rich"),
 }
@@ -99,7 +100,7 @@ CORE = frozenset(k for k, v in LAYERS.items() if v.core)
 #: the standard library a core module may import: computation only
 PURE_STDLIB = _names("""
     __future__ abc bisect cmath collections copy dataclasses difflib enum fractions functools
-    heapq itertools math numbers operator random re statistics string textwrap types typing
+    heapq itertools math numbers operator random re statistics string struct textwrap types typing
 """)
 
 #: named in the message when a core module imports one of them (all are outside PURE_STDLIB)

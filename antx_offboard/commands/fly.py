@@ -9,7 +9,31 @@ from pathlib import Path
 
 from ..errors import UsageError
 
-__all__ = ["register"]
+__all__ = ["add_live_arguments", "live_endpoint", "register"]
+
+
+def add_live_arguments(p: argparse.ArgumentParser) -> None:
+    """``--live``, ``--live-host``, ``--live-port`` (shared by ``fly`` and ``serve``)."""
+    g = p.add_argument_group("live view (Foxglove WebSocket)")
+    g.add_argument("--live", action="store_true",
+                   help="publish the flight-log channels live to Foxglove (ws://HOST:PORT)")
+    g.add_argument("--live-host", metavar="HOST",
+                   help="address the live view binds (default 127.0.0.1: this machine only)")
+    g.add_argument("--live-port", type=int, metavar="PORT", help="live view port (default 8765)")
+
+
+def live_endpoint(args: argparse.Namespace) -> tuple[str, int] | None:
+    """``(host, port)`` of ``--live``, None without it; ``--live-host/--live-port`` alone is an error."""
+    from ..flightlog.live import DEFAULT_HOST, DEFAULT_PORT
+
+    if not args.live:
+        if args.live_host is not None or args.live_port is not None:
+            raise UsageError("--live-host/--live-port need --live")
+        return None
+    port = DEFAULT_PORT if args.live_port is None else args.live_port
+    if not 0 <= port <= 65535:
+        raise UsageError(f"--live-port: {port} is not a TCP port (0..65535)")
+    return (args.live_host or DEFAULT_HOST, port)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -50,6 +74,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "in lockstep; with --connect, the simulator must be in lockstep too")
     p.add_argument("--log-dir", type=Path, metavar="DIR", help="flight log directory (default logs/)")
     p.add_argument("--json", action="store_true", help="print one JSON summary at the end instead of the live display")
+    add_live_arguments(p)
     g = p.add_argument_group("bundled emulator (ignored with --connect)")
     g.add_argument("--vehicle", choices=("antx", "sih_quadx"),
                    help="emulated vehicle (default antx; see `antx-offboard emulate --help`)")
@@ -71,6 +96,7 @@ def _run(args: argparse.Namespace) -> int:
     from ..paths import default_model_path
     from ..runtime.daemon import FlyOptions, fly
 
+    live = live_endpoint(args)
     cfg = load_config(args.config)
     model = load_model(args.model or default_model_path())
     if args.truth is not None:
@@ -127,6 +153,7 @@ def _run(args: argparse.Namespace) -> int:
         command_line=" ".join(["antx-offboard", *sys.argv[1:]]),
         law=args.controller or cfg.controller.law,
         force=args.force,
+        live=live,
         # the antx vehicle flies a model as its truth; sih_quadx is physics (no --model)
         emulator_model=None if args.vehicle == "sih_quadx" else str(args.truth or args.model or default_model_path()),
     )

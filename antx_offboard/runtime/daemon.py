@@ -38,6 +38,7 @@ from ..control import Controller, HoldPoint, Injection, RatesCommand, Reference
 from ..control.baseline import BaselineController
 from ..errors import AntxError, LinkError
 from ..experiments import Experiment, Phase, Sequencer
+from ..flightlog.live import TeeLog
 from ..flightlog.writer import FlightLog, flight_log_path
 from ..link.messages import (
     ActuatorOutputs,
@@ -106,6 +107,7 @@ class FlyOptions:
     law: str = "ndi"                 # the law that flies the experiment: ndi | baseline
     emulator_model: str | None = None  # bundled emulator, antx vehicle: its truth (model YAML)
     force: bool = False                # fly the NDI although the pre-flight analysis refuses it
+    live: tuple[str, int] | None = None  # --live: serve the log channels to Foxglove on (host, port)
 
 
 @dataclass
@@ -181,6 +183,7 @@ class Daemon:
         self.tel = _Telemetry()
         self.link: VehicleLink | None = None
         self.log: FlightLog | None = None
+        self.live: Any = None              # flightlog.live.LiveView with --live
         self.emulator: EmbeddedEmulator | None = None
         self.stop_event = asyncio.Event()
         self.done = asyncio.Event()
@@ -258,6 +261,9 @@ class Daemon:
         self.opts.log_dir.mkdir(parents=True, exist_ok=True)
         self.log_path = flight_log_path(self.opts.log_dir, self.exp.name, datetime.now(UTC))
         self.log = FlightLog(self.log_path, metadata=self._metadata(), config=self.cfg.log)
+        self._start_live()
+        if self.live is not None:
+            self.log = TeeLog(self.log, self.live)
         self.log.__enter__()
         lc = self.cfg.link
         hooks = {}
@@ -287,6 +293,18 @@ class Daemon:
                                f"GCS link sends to udp {ready['gcs']['remote'][1]})"
             self.link.send_heartbeat()
             self.terminal.event(f"started {self.connect_url}")
+
+    def _start_live(self) -> None:
+        """``--live``: start the Foxglove WebSocket server (once; it outlives the flight logs)."""
+        if self.opts.live is None or self.live is not None:
+            return
+        from ..flightlog.live import LiveView
+
+        live = LiveView()
+        host, port = self.opts.live
+        bound = live.start(host, port)
+        self.live = live
+        self.terminal.event(f"live view on ws://{host}:{bound}")
 
     def _metadata(self) -> dict[str, dict[str, str]]:
         return {
@@ -998,6 +1016,8 @@ class Daemon:
             await self.link.aclose()
         if self.emulator is not None:
             await self.emulator.stop()
+        if self.live is not None:
+            self.live.stop()
         self.terminal.close()
 
     def summary(self, duration_s: float) -> dict[str, Any]:
