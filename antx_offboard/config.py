@@ -237,6 +237,8 @@ class LogConfig:
     chunk_size: int = spec(262144, 4096, 1 << 26, "B")
     raw_mavlink: bool = spec(True, doc="log raw MAVLink bytes in both directions")
     queue_size: int = spec(100000, 100, 10_000_000, "", "writer queue bound (messages)")
+    keep_max_mb: float = spec(2048.0, 0.0, 1e7, "MB", "serve: oldest flight logs deleted beyond this total (0: no limit)")
+    keep_days: float = spec(30.0, 0.0, 3650.0, "d", "serve: flight logs older than this deleted (0: kept)")
 
 
 @dataclass(frozen=True)

@@ -104,3 +104,5 @@ log:
   chunk_size: 262144
   raw_mavlink: true
   queue_size: 100000
+  keep_max_mb: 2048         # serve: delete the oldest logs beyond this total [MB] (0: no limit)
+  keep_days: 30             # serve: delete logs older than this [days] (0: keep)

@@ -574,6 +574,16 @@ class Codec:
         return self._pack(self._mav.param_request_read_encode(
             self.target_sysid, self.target_compid, raw, -1))
 
+    def encode_param_value(self, name: str, wire_value: float, param_type: int, count: int,
+                           index: int) -> bytes:
+        """PARAM_VALUE of one of our own parameters (``wire_value`` already encoded, e.g.
+        INT32 bytewise: ``params_table.Param.wire_value``)."""
+        raw = name.encode("ascii")
+        if not 0 < len(raw) <= 16:
+            raise ValueError(f"parameter name must be 1..16 ASCII characters, got {name!r}")
+        return self._pack(self._mav.param_value_encode(raw, float(wire_value), int(param_type),
+                                                       int(count), int(index)))
+
     def encode_statustext(self, text: str, severity: int = MavSeverity.INFO) -> list[bytes]:
         """STATUSTEXT frames. Texts over 50 bytes are split into chunks with one shared non-zero
         ``id`` and ``chunk_seq`` 0, 1, ... (MAVLink 2); a text that fills its last chunk exactly

@@ -675,6 +675,11 @@ class VehicleLink:
         """Fire-and-forget COMMAND_LONG (see :meth:`command_long` for the acknowledged one)."""
         self.send_raw(self._codec.encode_command_long(command, params, confirmation=confirmation))
 
+    def send_param_value(self, name: str, wire_value: float, param_type: int, count: int,
+                         index: int) -> None:
+        """PARAM_VALUE from our own component (its parameter server answers a ground station)."""
+        self.send_raw(self._codec.encode_param_value(name, wire_value, param_type, count, index))
+
     def send_param_request_read(self, name: str) -> None:
         self.send_raw(self._codec.encode_param_request_read(name))
 

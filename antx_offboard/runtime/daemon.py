@@ -188,6 +188,33 @@ class Daemon:
         self.stop_event = asyncio.Event()
         self.done = asyncio.Event()
         self.stats = LoopStats(self.period_s)
+        self._new_flight()
+        self.hover_thrust = opts.model.hover_thrust
+        self.vehicle_params: dict[str, float] = {}
+        self.last_tick_att_time: float | None = None
+        self.flight_t0_wall = time.monotonic()
+        self.last_stats_log = -math.inf
+        # events go to stderr as lines in every mode; the live progress bar only on a terminal
+        # and not with --json
+        self.terminal = _Terminal(opts.display, self.exp.total_s, self.exp.name, live=not opts.json_output)
+        self.log_path: Path | None = None
+        self._sigints = 0
+        self._vehicle_time = 0.0
+        self.connect_url = ""
+        self._rx_prev: tuple[int, float] = (0, 0.0)
+        self._last_tick_wall = time.monotonic()
+        self._tick_pending = False
+        self._prev_tick_wall: float | None = None
+        self._tick_deferred = False           # a fresh sample waits for the datagrams queued after it
+        self.stats_skipped_stale = 0          # samples not answered because a newer one was queued
+        self._intervals_set: list[str] = []     # messages whose interval we changed
+        self._wakers: set[asyncio.Event] = set()  # one per pending _wait
+
+    def _new_flight(self) -> None:
+        """The per-experiment state from ``self.opts`` (experiment, law): a fresh supervisor and
+        protocol state. ``fly`` calls it once; ``serve`` once per experiment on one connection."""
+        opts = self.opts
+        self.exp = opts.experiment
         self.safety_limits = apply_overrides(self.cfg.safety, self.exp.limits)
         self.safety_events: list[dict[str, Any]] = []
         # the flight policy: all of it in the supervisor
@@ -208,32 +235,13 @@ class Daemon:
         self.law_state: Any = None
         self.last_cmd: Any = None         # the last setpoint sent by a law (bumpless take-over)
         self._last_finite = True
-        self.hover_thrust = opts.model.hover_thrust
-        self.vehicle_params: dict[str, float] = {}
         self.phase_name = "connect"
-        self.last_tick_att_time: float | None = None
         self.record = _Record(self.exp.channel) if self.exp.injection == "reference" else None
         self.engage_xy = (0.0, 0.0)
         self.ground_z = 0.0
-        self.flight_t0_wall = time.monotonic()
-        self.last_stats_log = -math.inf
-        # events go to stderr as lines in every mode; the live progress bar only on a terminal
-        # and not with --json
-        self.terminal = _Terminal(opts.display, self.exp.total_s, self.exp.name, live=not opts.json_output)
-        self.log_path: Path | None = None
-        self._sigints = 0
-        self._vehicle_time = 0.0
+        self.handback_mode = Px4Mode.AUTO_LOITER   # the mode handed back to
         self.flight_over = asyncio.Event()    # the flight part ended (experiment end or safety action)
         self.handback_done = asyncio.Event()
-        self.connect_url = ""
-        self._rx_prev: tuple[int, float] = (0, 0.0)
-        self._last_tick_wall = time.monotonic()
-        self._tick_pending = False
-        self._prev_tick_wall: float | None = None
-        self._tick_deferred = False           # a fresh sample waits for the datagrams queued after it
-        self.stats_skipped_stale = 0          # samples not answered because a newer one was queued
-        self._intervals_set: list[str] = []     # messages whose interval we changed
-        self._wakers: set[asyncio.Event] = set()  # one per pending _wait
 
     @property
     def outcome(self) -> str | None:
@@ -639,19 +647,20 @@ class Daemon:
                     self._apply(self.now(), d)
                 self.handback_done.set()
                 return
-        self.pending_mode = Px4Mode.AUTO_LOITER
-        self._statustext("antx: handing back to AUTO.LOITER", MavSeverity.NOTICE)
+        mode = self.handback_mode
+        self.pending_mode = mode
+        self._statustext(f"antx: handing back to {mode_name(mode)}", MavSeverity.NOTICE)
         try:
-            ack = asyncio.ensure_future(self._set_mode(Px4Mode.AUTO_LOITER))
+            ack = asyncio.ensure_future(self._set_mode(mode))
             await asyncio.sleep(0)          # the request is on the wire: stop streaming now
             self.streaming = False
             self.sup.released()
             await ack
-            self.expected_mode = Px4Mode.AUTO_LOITER
+            self.expected_mode = mode
             # confirmed by the vehicle's HEARTBEAT (1 Hz), not just the ACK
-            await self._wait_wall(lambda: self.tel.hb is not None and self.tel.hb.custom_mode == Px4Mode.AUTO_LOITER,
-                                  self.cfg.runtime.mode_confirm_timeout_s, "HEARTBEAT to show AUTO.LOITER")
-            self.terminal.event("handed back: AUTO.LOITER")
+            await self._wait_wall(lambda: self.tel.hb is not None and self.tel.hb.custom_mode == mode,
+                                  self.cfg.runtime.mode_confirm_timeout_s, f"HEARTBEAT to show {mode_name(mode)}")
+            self.terminal.event(f"handed back: {mode_name(mode)}")
         except AntxError as exc:
             self.terminal.event(f"hand-back: {exc}")
         finally:
@@ -757,12 +766,11 @@ class Daemon:
         finally:
             self._wakers.discard(ev)
 
-    async def mission(self) -> None:
+    async def _vehicle_setup(self) -> None:
+        """Once connected: our telemetry streams, the hover thrust trim, the vehicle parameters."""
         link = self.link
         assert link is not None
         cfg = self.cfg
-        self.terminal.event(f"waiting for the vehicle's HEARTBEAT ({self.connect_url})")
-        await link.wait_heartbeat(cfg.link.heartbeat_timeout_s)
         # On our link only (PX4 sets intervals per MAVLink instance; the GCS link keeps its
         # streams): ATTITUDE and LOCAL_POSITION_NED at the control rate, and the high-rate
         # streams we do not use off, so the receive path decodes what the loop needs.
@@ -792,6 +800,14 @@ class Daemon:
             raise LinkError(f"vehicle hover thrust {self.hover_thrust} outside 0.05..0.95")
         self.vehicle_params = await self._read_params(_PARAMS_READ)
         self._log("/vehicle/params", {"t_s": self._vehicle_time, "params": self.vehicle_params}, self._vehicle_time)
+
+    async def mission(self) -> None:
+        link = self.link
+        assert link is not None
+        cfg = self.cfg
+        self.terminal.event(f"waiting for the vehicle's HEARTBEAT ({self.connect_url})")
+        await link.wait_heartbeat(cfg.link.heartbeat_timeout_s)
+        await self._vehicle_setup()
         if self.opts.law == Law.NDI:
             for line in vehicle_mismatch(self.opts.model, self.vehicle_params):
                 msg = (f"warning: model probably not this vehicle: {line}; fly --controller baseline "
