@@ -20,7 +20,7 @@ from .errors import AntxError, AntxWarning
 __all__ = ["main", "build_parser"]
 
 #: Subcommand modules in help order; a module that does not exist yet is simply not offered.
-COMMANDS = ("fly", "emulate", "experiments", "log", "identify", "analyze")
+COMMANDS = ("fly", "serve", "emulate", "experiments", "log", "identify", "analyze")
 
 
 class _Parser(argparse.ArgumentParser):

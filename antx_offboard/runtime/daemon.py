@@ -188,6 +188,7 @@ class Daemon:
         self.stop_event = asyncio.Event()
         self.done = asyncio.Event()
         self.stats = LoopStats(self.period_s)
+        self.laws: dict[Law, Any] = {}    # the law objects (pure), built once the trim is known
         self._new_flight()
         self.hover_thrust = opts.model.hover_thrust
         self.vehicle_params: dict[str, float] = {}
@@ -231,7 +232,6 @@ class Daemon:
         self.engaged = False              # OFFBOARD confirmed
         self.expected_mode: int | None = None
         self.pending_mode: int | None = None
-        self.laws: dict[Law, Any] = {}    # the law objects (pure), built once the trim is known
         self.law_state: Any = None
         self.last_cmd: Any = None         # the last setpoint sent by a law (bumpless take-over)
         self._last_finite = True
