@@ -4,40 +4,38 @@ and ``--live`` argument checks shared with ``fly``."""
 
 from __future__ import annotations
 
+import asyncio
+import itertools
+import os
+import socket
+import stat
+import struct
 import subprocess
 import sys
-
-import pytest
-
-
-@pytest.mark.parametrize("argv", [["--live-port", "9000"], ["--live-host", "0.0.0.0"]])
-def test_live_host_or_port_without_live_is_a_one_line_error(argv):
-    r = subprocess.run([sys.executable, "-m", "antx_offboard", "fly", "-e", "doublet_u", *argv],
-                       check=False, capture_output=True, text=True, timeout=60)
-    assert r.returncode != 0
-    lines = r.stderr.strip().splitlines()
-    assert lines == ["antx-offboard: error: --live-host/--live-port need --live"]
-
-
-# --------------------------------------------------------------------------- helpers
-
-import asyncio
-import socket
-import struct
 import tempfile
 import threading
 import time
 from dataclasses import replace
 from pathlib import Path
 
+import pytest
 from pymavlink.dialects.v20 import common as M
 
+from antx_offboard.cli import main
 from antx_offboard.files import experiment_names, load_config, load_model
 from antx_offboard.paths import default_model_path
-from antx_offboard.runtime.service import (
-    ServeOptions,
-    Service,
-)
+from antx_offboard.runtime.service import ServeOptions, Service, cleanup_logs, request
+
+
+@pytest.mark.parametrize("argv", [["--live-port", "9000"], ["--live-host", "0.0.0.0"]])
+@pytest.mark.parametrize("command", ["fly", "serve"])
+def test_live_host_or_port_without_live_is_a_one_line_error(argv, command, capsys):
+    assert main([command, "-e", "doublet_u", *argv]) != 0
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines == ["antx-offboard: error: --live-host/--live-port need --live"]
+
+
+# --------------------------------------------------------------------------- helpers
 
 OFFBOARD = 6 << 16
 LOITER = (4 << 16) | (3 << 24)
@@ -354,3 +352,137 @@ def test_serve_cycle_two_experiments_reconnect_and_params(short_tmp, ports):
         run.stop()
         gcs.close()
         emu.stop()
+
+
+# --------------------------------------------------------------------------- notify and socket
+
+
+class NotifySocket:
+    """A real AF_UNIX datagram socket standing in for systemd's NOTIFY_SOCKET (reader thread)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(str(path))
+        self.sock.settimeout(0.1)
+        self.msgs: list[tuple[float, dict[str, str]]] = []
+        self.cond = threading.Condition()
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop:
+            try:
+                data = self.sock.recv(4096)
+            except (TimeoutError, OSError):
+                continue
+            m = dict(line.split("=", 1) for line in data.decode().splitlines())
+            with self.cond:
+                self.msgs.append((time.monotonic(), m))
+                self.cond.notify_all()
+
+    def mark(self) -> int:
+        with self.cond:
+            return len(self.msgs)
+
+    def until(self, pred, timeout: float, what: str, since: int = 0) -> tuple[float, dict[str, str]]:
+        end = time.monotonic() + timeout
+        i = since
+        with self.cond:
+            while True:
+                while i < len(self.msgs):
+                    i += 1
+                    if pred(self.msgs[i - 1][1]):
+                        return self.msgs[i - 1]
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+                self.cond.wait(left)
+
+    def collect(self, window_s: float) -> list[tuple[float, dict[str, str]]]:
+        """The messages that arrive in the next ``window_s`` [s] (a window, not a sync)."""
+        k = self.mark()
+        end = time.monotonic() + window_s
+        with self.cond:
+            while (left := end - time.monotonic()) > 0:
+                self.cond.wait(left)
+            return self.msgs[k:]
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join(2)
+        self.sock.close()
+
+
+def test_notify_ready_watchdog_gated_by_the_loop_and_the_unix_socket(short_tmp, ports, capsys):
+    ns = NotifySocket(short_tmp / "notify")
+    emu = Emulator(ports).start()
+    svc = Service(_options(short_tmp, ports, notify_env={"NOTIFY_SOCKET": str(ns.path),
+                                                         "WATCHDOG_USEC": "200000"}))
+    assert svc.gate.period_s == pytest.approx(0.1)   # half of WatchdogSec, as systemd recommends
+    run = Running(svc)
+    try:
+        _t, ready = ns.until(lambda m: "READY" in m, 30, "READY=1")
+        assert ready["READY"] == "1" and ready["STATUS"].startswith("idle: doublet_u")
+        # fed at the configured interval while the loop ticks and the link is alive
+        fed = [t for t, m in ns.collect(1.5) if m.get("WATCHDOG") == "1"]
+        assert len(fed) >= 4
+        gaps = sorted(b - a for a, b in itertools.pairwise(fed))
+        assert 0.05 <= gaps[len(gaps) // 2] <= 0.5
+        # the control loop stalls: the feeding stops (systemd would restart us)
+        run.call(lambda: setattr(svc, "stall", True))
+        ns.collect(1.0)                  # the last feeds of before the stall
+        assert [m for _t, m in ns.collect(1.5) if "WATCHDOG" in m] == []
+        run.call(lambda: setattr(svc, "stall", False))
+        ns.until(lambda m: m.get("WATCHDOG") == "1", 5, "WATCHDOG=1 after the loop runs again")
+
+        # the Unix socket: 0600, status, select
+        sock = short_tmp / "s.sock"
+        assert stat.S_ISSOCK(os.stat(sock).st_mode)
+        assert stat.S_IMODE(os.stat(sock).st_mode) == 0o600
+        st = request(sock, {"cmd": "status"})
+        assert st["ok"] and st["state"] == "idle" and st["experiment"] == "doublet_u" and st["connected"]
+        k = ns.mark()
+        st = request(sock, {"cmd": "select", "name": "doublet_w"})
+        assert st["ok"] and st["experiment"] == "doublet_w"
+        assert st["params"]["ANTX_EXP"] == experiment_names().index("doublet_w")
+        ns.until(lambda m: m.get("STATUS", "").startswith("idle: doublet_w"), 5, "STATUS after select", k)
+        bad = request(sock, {"cmd": "select", "name": "nope"})
+        assert not bad["ok"] and bad["error"].startswith("unknown experiment 'nope' (known: ")
+        capsys.readouterr()
+        assert main(["select", "doublet_u", "--socket", str(sock)]) == 0
+        assert capsys.readouterr().out.strip() == "selected doublet_u (idle)"
+        assert main(["status", "--socket", str(sock)]) == 0
+        assert capsys.readouterr().out.startswith("idle: doublet_u selected; vehicle AUTO.LOITER")
+        k = ns.mark()
+        run.stop()
+        ns.until(lambda m: m.get("STOPPING") == "1", 5, "STOPPING=1", k)
+        assert not sock.exists()
+    finally:
+        run.stop()
+        emu.stop()
+        ns.close()
+
+
+def test_status_without_a_service_is_a_one_line_error(short_tmp, capsys):
+    assert main(["status", "--socket", str(short_tmp / "x.sock")]) != 0
+    want = f"antx-offboard: error: no service on {short_tmp / 'x.sock'} (No such file or directory)"
+    assert capsys.readouterr().err.strip().splitlines() == [want]
+
+
+def test_log_cleanup_by_age_then_size(short_tmp):
+    now = 1_000_000_000.0
+    day = 86400.0
+    specs = {"a": (40 * day, 1_000_000), "b": (3 * day, 3_000_000), "c": (2 * day, 2_000_000),
+             "d": (1 * day, 1_500_000), "e": (0.0, 500_000)}
+    for name, (age, size) in specs.items():
+        p = short_tmp / f"{name}.mcap"
+        p.write_bytes(b"\0" * size)
+        os.utime(p, (now - age, now - age))
+    (short_tmp / "keep.txt").write_text("not a log")
+    # age: a (40 d > 30 d) goes; size: 3+2+1.5+0.5 = 7 MB > 4 MB -> b (oldest), then 4 MB: stop
+    deleted = cleanup_logs(short_tmp, keep_max_mb=4.0, keep_days=30.0, now_s=now)
+    assert [p.name for p in deleted] == ["a.mcap", "b.mcap"]
+    assert sorted(p.name for p in short_tmp.iterdir()) == ["c.mcap", "d.mcap", "e.mcap", "keep.txt"]
+    assert cleanup_logs(short_tmp, 0.0, 0.0, now) == []   # both limits off

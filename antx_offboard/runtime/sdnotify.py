@@ -32,7 +32,10 @@ class Notifier:
             self._addr = addr
         self._sock: socket.socket | None = None
         if self._addr is not None:
-            self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+            # non-blocking: a full receive queue drops the message (counted as not sent) rather
+            # than stalling the event loop that sends it
+            self._sock = socket.socket(socket.AF_UNIX,
+                                       socket.SOCK_DGRAM | socket.SOCK_CLOEXEC | socket.SOCK_NONBLOCK)
         self.watchdog_s = _watchdog_interval(env)
 
     @property
