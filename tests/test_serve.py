@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import itertools
 import os
+import shutil
 import socket
 import stat
 import struct
@@ -486,3 +487,50 @@ def test_log_cleanup_by_age_then_size(short_tmp):
     assert [p.name for p in deleted] == ["a.mcap", "b.mcap"]
     assert sorted(p.name for p in short_tmp.iterdir()) == ["c.mcap", "d.mcap", "e.mcap", "keep.txt"]
     assert cleanup_logs(short_tmp, 0.0, 0.0, now) == []   # both limits off
+
+
+# --------------------------------------------------------------------------- unit files
+
+SYSTEMD = Path(__file__).resolve().parent.parent / "systemd"
+
+
+def _unit(text: str) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for line in text.splitlines():
+        if "=" in line and not line.lstrip().startswith(("#", "[")):
+            k, v = line.split("=", 1)
+            out.setdefault(k.strip(), []).append(v.strip())
+    return out
+
+
+def test_service_unit_asks_for_notify_watchdog_sandbox_and_journal():
+    u = _unit((SYSTEMD / "antx-offboard.service").read_text())
+    assert u["Type"] == ["notify"] and u["Restart"] == ["on-failure"]
+    assert float(u["WatchdogSec"][0]) > 0
+    assert " serve " in u["ExecStart"][0]
+    for key, want in (("NoNewPrivileges", "yes"), ("ProtectSystem", "strict"), ("ProtectHome", "yes"),
+                      ("PrivateTmp", "yes"), ("ReadWritePaths", "/var/lib/antx-offboard"),
+                      ("StateDirectory", "antx-offboard"), ("User", "antx"),
+                      ("SupplementaryGroups", "dialout"), ("StandardOutput", "journal")):
+        assert u[key] == [want], key
+    assert "--log-dir /var/lib/antx-offboard/logs" in u["ExecStart"][0]
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
+def test_systemd_analyze_verify_accepts_the_units(short_tmp):
+    # verify needs ExecStart's binary to exist: point the copies at this venv's entry point
+    exe = Path(sys.executable).parent / "antx-offboard"
+    if not exe.exists():
+        pytest.skip(f"no {exe} (the package is not installed in this environment)")
+    units = []
+    for name in ("antx-offboard.service", "antx-emulator.service"):
+        text = (SYSTEMD / name).read_text()
+        text = text.replace("/opt/antx-offboard/.venv/bin/antx-offboard", str(exe))
+        text = text.replace("WorkingDirectory=/opt/antx-offboard", f"WorkingDirectory={short_tmp}")
+        (short_tmp / name).write_text(text)
+        units.append(str(short_tmp / name))
+    r = subprocess.run(["systemd-analyze", "verify", *units], check=False, capture_output=True,
+                       text=True, timeout=60)
+    # verify exits 0 on unknown keys and bad values too: its warnings must be absent
+    assert r.returncode == 0, r.stderr
+    assert [ln for ln in r.stderr.splitlines() if "antx-" in ln] == []
