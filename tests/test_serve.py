@@ -21,9 +21,11 @@ from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as M
+from test_live_view import FoxgloveClient  # the Foxglove WebSocket client of the live view tests
 
 from antx_offboard.cli import main
 from antx_offboard.files import experiment_names, load_config, load_model
+from antx_offboard.flightlog.schemas import ATTITUDE
 from antx_offboard.paths import default_model_path
 from antx_offboard.runtime.service import ServeOptions, Service, cleanup_logs, request
 
@@ -292,8 +294,9 @@ def _run_experiment(gcs: Gcs, svc: Service, name: str, start_mode: int) -> None:
 def test_serve_cycle_two_experiments_reconnect_and_params(short_tmp, ports):
     emu = Emulator(ports).start()
     gcs = Gcs(ports["gcs"], ports["bind_gcs"])
-    svc = Service(_options(short_tmp, ports))
+    svc = Service(_options(short_tmp, ports, live=("127.0.0.1", 0)))   # serve --live, a free port
     run = Running(svc)
+    fox = None
     try:
         # idle: connected, our component's HEARTBEAT (onboard controller) reaches the GCS
         hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191, 20, 0, "our HEARTBEAT")
@@ -332,6 +335,14 @@ def test_serve_cycle_two_experiments_reconnect_and_params(short_tmp, ports):
         assert gcs.param(lambda m: True, 5, k, "READ").param_id == "ANTX_LAW"
         # the pilot takes off; hold setpoints stream once airborne; two experiments
         _take_off(gcs)
+        # the live view: a Foxglove client receives the log's attitude channel in flight
+        fox = FoxgloveClient(svc.live.url)
+        fox.handshake({ATTITUDE})
+        fox.subscribe(ATTITUDE)
+        topic, _t, att = fox.message(10)
+        assert topic == ATTITUDE and att["t_s"] > 0 and {"roll_rad", "pitch_rad", "p_rad_s"} <= set(att)
+        fox.close()
+        fox = None
         _run_experiment(gcs, svc, "doublet_w", LOITER)
         assert gcs.set_mode(POSCTL).result == 0
         gcs.vehicle_hb(lambda m: m.custom_mode == POSCTL, 5, gcs.mark(), "POSCTL")
@@ -350,6 +361,8 @@ def test_serve_cycle_two_experiments_reconnect_and_params(short_tmp, ports):
         logs = sorted((short_tmp / "logs").glob("*.mcap"))
         assert len(logs) == 1   # one flight (arm -> disarm by the link loss)
     finally:
+        if fox is not None:
+            fox.close()
         run.stop()
         gcs.close()
         emu.stop()
