@@ -260,15 +260,10 @@ class Service(Daemon):
                 answer(p)
         elif msg.name == "PARAM_SET":
             name = str(f.get("param_id", "")).rstrip("\x00")
-            before = self.params.get(name)
-            old = before.value if before is not None else None
             p = self.params.set_from_wire(name, float(f["param_value"]), int(f["param_type"]))
             if p is None:
                 return       # not ours (PX4 does not answer unknown names either)
-            if p.value != old:
-                self._param_changed(p.name)   # answers with the new value
-            else:
-                answer(p)
+            self._param_changed(p.name)   # answers with the (clamped) value, tells the state
 
     # ------------------------------------------------------------------ reader
 
