@@ -348,6 +348,18 @@ def test_serve_cycle_two_experiments_reconnect_and_params(short_tmp, ports):
         gcs.vehicle_hb(lambda m: m.custom_mode == POSCTL, 5, gcs.mark(), "POSCTL")
         _wait_for(lambda: svc.state == "holding", 10, "holding again")
         _run_experiment(gcs, svc, "doublet_u", POSCTL)
+        # an operator mode change wins: stopped at once, no mode command after it
+        _wait_for(lambda: svc.state == "holding", 10, "holding again")
+        n = svc.hold_setpoints
+        _wait_for(lambda: svc.hold_setpoints > n + 10, 10, "hold setpoints streaming")
+        k = gcs.mark()
+        assert gcs.set_mode(OFFBOARD).result == 0
+        gcs.text(lambda t: t == "antx: doublet_u settle", 10, k, "settle")
+        assert gcs.set_mode(POSCTL).result == 0
+        gcs.text(lambda t: t.startswith("antx: done doublet_u override"), 10, k, "done ... override")
+        k = gcs.mark()
+        assert gcs.vehicle_hb(lambda m: True, 5, k, "the next HEARTBEAT").custom_mode == POSCTL
+        assert [e["outcome"] for e in svc.experiments_run] == ["completed", "completed", "override"]
         assert svc.connections == 1 and svc.flights == 1
         # the emulator restarts (a new vehicle on the same ports): the service reconnects
         emu.stop()
@@ -440,14 +452,14 @@ def test_notify_ready_watchdog_gated_by_the_loop_and_the_unix_socket(short_tmp, 
         _t, ready = ns.until(lambda m: "READY" in m, 30, "READY=1")
         assert ready["READY"] == "1" and ready["STATUS"].startswith("idle: doublet_u")
         # fed at the configured interval while the loop ticks and the link is alive
-        fed = [t for t, m in ns.collect(1.5) if m.get("WATCHDOG") == "1"]
+        fed = [t for t, m in ns.collect(0.8) if m.get("WATCHDOG") == "1"]
         assert len(fed) >= 4
         gaps = sorted(b - a for a, b in itertools.pairwise(fed))
         assert 0.05 <= gaps[len(gaps) // 2] <= 0.5
         # the control loop stalls: the feeding stops (systemd would restart us)
         run.call(lambda: setattr(svc, "stall", True))
-        ns.collect(1.0)                  # the last feeds of before the stall
-        assert [m for _t, m in ns.collect(1.5) if "WATCHDOG" in m] == []
+        ns.collect(0.7)                  # the last feeds of before the stall
+        assert [m for _t, m in ns.collect(1.0) if "WATCHDOG" in m] == []
         run.call(lambda: setattr(svc, "stall", False))
         ns.until(lambda m: m.get("WATCHDOG") == "1", 5, "WATCHDOG=1 after the loop runs again")
 

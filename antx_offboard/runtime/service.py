@@ -360,6 +360,7 @@ class Service(Daemon):
             self.streaming = True
             self._came_from = mode
             self._set_state(ServiceState.HOLDING, f"holding, OFFBOARD runs {self.selected}")
+            self._send_hold()          # the stream starts now, not at the next sample
         elif self.laws and self._laws_output != self.cfg.controller.output:
             self._build_laws_soon()
 
