@@ -26,6 +26,7 @@ from test_live_view import FoxgloveClient  # the Foxglove WebSocket client of th
 from antx_offboard.cli import main
 from antx_offboard.files import experiment_names, load_config, load_model
 from antx_offboard.flightlog.schemas import ATTITUDE
+from antx_offboard.link.messages import Attitude
 from antx_offboard.paths import default_model_path
 from antx_offboard.runtime.service import ServeOptions, Service, cleanup_logs, request
 
@@ -559,3 +560,19 @@ def test_systemd_analyze_verify_accepts_the_units(short_tmp):
     # verify exits 0 on unknown keys and bad values too: its warnings must be absent
     assert r.returncode == 0, r.stderr
     assert [ln for ln in r.stderr.splitlines() if "antx-" in ln] == []
+
+
+def test_time_boot_going_backwards_is_a_vehicle_restart(short_tmp, ports):
+    # GIVEN a service that has seen the vehicle's clock at 12.0 s (no loop needed: no position
+    # yet, so no tick is scheduled)
+    svc = Service(_options(short_tmp, ports))
+    svc._on_message(Attitude(sysid=1, compid=1, time_boot_s=11.0))
+    svc._on_message(Attitude(sysid=1, compid=1, time_boot_s=12.0))
+    assert svc._lost is None
+    # WHEN an older sample arrives (reordering of up to 1 s is not a restart), then one from
+    # 0.5 s after boot
+    svc._on_message(Attitude(sysid=1, compid=1, time_boot_s=11.5))
+    assert svc._lost is None
+    svc._on_message(Attitude(sysid=1, compid=1, time_boot_s=0.5))
+    # THEN the link is dropped and opened again (connection_loop sees _lost)
+    assert svc._lost is not None and svc._lost == "vehicle restarted (time_boot 11.5 -> 0.5 s)"
