@@ -215,6 +215,10 @@ class Service(Daemon):
         if name == "ANTX_OUT":
             self.cfg = replace(self.cfg, controller=replace(self.cfg.controller,
                                                             output=OUTPUTS[int(self.params[name])]))
+            if self.state == ServiceState.HOLDING and self._laws_output != self.cfg.controller.output:
+                # the laws are rebuilt (and analysed) for the new stage before OFFBOARD is offered
+                self.streaming = False
+                self.state = ServiceState.IDLE
         if self.state in (ServiceState.IDLE, ServiceState.HOLDING):
             self._rebuild_flight()
             self._statustext(f"antx: ready {self.selected}", MavSeverity.INFO)
@@ -381,9 +385,12 @@ class Service(Daemon):
         self._log("/flight/summary", summary, self._vehicle_time)
         self.experiments_run.append(summary)
         name = self.exp.name
+        land = self.sup.land and self.engaged and outcome != Outcome.OVERRIDE
         self.streaming = False
+        if land:   # the supervisor's LAND (e.g. battery): as fly, after the hand-back
+            self._landing = asyncio.get_running_loop().create_task(self._land())
         self._rebuild_flight()
-        self._set_state(ServiceState.IDLE, f"done {name} {outcome}")
+        self._set_state(ServiceState.IDLE, f"done {name} {outcome}" + (", landing" if land else ""))
 
     # ------------------------------------------------------------------ flight logs
 
