@@ -5,6 +5,7 @@ No sleeps as synchronisation: every wait reads a pipe or a socket with a time-ou
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import selectors
@@ -13,19 +14,29 @@ import socket
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2  # a third-party GCS client, not our link
 
+from antx_offboard.runtime.embedded import EmbeddedEmulator
+
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 
 
+#: PX4 SITL's offboard and ground-station ports: no test sends there (tests/conftest.py guards)
+PX4_PORTS = (14540, 14550)
+
+
 def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A localhost UDP port nobody is bound to right now (the kernel's pick), never 14540 / 14550."""
+    while True:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port not in PX4_PORTS:
+            return port
 
 
 def fly_cmd(*args: str) -> list[str]:
@@ -85,37 +96,72 @@ class LineReader:
                     return line
 
 
-@dataclass
-class Emulator:
-    """`antx-offboard emulate` as a separate process; offboard link sends to ``offboard_port``."""
+class EmulatorProcess:
+    """`antx-offboard emulate` as a separate process, started by the one launcher
+    (antx_offboard.runtime.embedded.EmbeddedEmulator) on a private event loop: a blocking
+    wrapper for tests. Its offboard link sends to ``offboard_port``, its GCS link to
+    ``gcs_port`` (both required: free ports, never a developer's 14540 / 14550); both links
+    listen on free ports (``bound_port``)."""
 
-    offboard_port: int
-    gcs_port: int
-    args: tuple[str, ...] = ()
-    proc: subprocess.Popen | None = None
-    ready: dict[str, Any] = field(default_factory=dict)
+    def __init__(self, offboard_port: int, gcs_port: int, args: tuple[str, ...] = (), *,
+                 stdin: bool = False, ready_timeout_s: float = 30.0) -> None:
+        self.emb = EmbeddedEmulator(tuple(args), ready_timeout_s=ready_timeout_s,
+                                    offboard_port=offboard_port, gcs_port=gcs_port,
+                                    bind_offboard_port=0, bind_gcs_port=0, stdin=stdin)
+        self._loop = asyncio.new_event_loop()
 
-    def start(self) -> "Emulator":
-        cmd = [sys.executable, "-m", "antx_offboard", "emulate", "--offboard-port", str(self.offboard_port),
-               "--gcs-port", str(self.gcs_port), "--bind-offboard-port", "0", "--bind-gcs-port", "0", *self.args]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
-                                     env=ENV)
-        self.out = LineReader(self.proc.stdout)
-        self.ready = json.loads(self.out.wait_for('"ready"', 30.0))
+    def _run(self, coro: Any) -> Any:
+        return self._loop.run_until_complete(coro)
+
+    def start(self) -> EmulatorProcess:
+        self._run(self.emb.start())
         return self
 
     @property
-    def gcs_bind_port(self) -> int:
-        return int(self.ready["gcs"]["bind"][1])
+    def ready(self) -> dict[str, Any]:
+        return self.emb.ready or {}
 
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+    @property
+    def pid(self) -> int:
+        return int(self.emb.pid or 0)
+
+    def bound_port(self, link: str) -> int:
+        return self.emb.bound_port(link)
+
+    @property
+    def gcs_bind_port(self) -> int:
+        return self.emb.bound_port("gcs")
+
+    def send_line(self, line: str) -> None:
+        self._run(self.emb.send_line(line))
+
+    def read_json(self, timeout_s: float = 10.0) -> Any:
+        return self._run(self.emb.read_json(timeout_s))
+
+    def wait(self, timeout_s: float = 15.0) -> tuple[int, str, str]:
+        """Wait for it to exit by itself: (return code, rest of stdout, stderr)."""
+        return self._run(self.emb.wait(timeout_s))
+
+    def stop(self, sig: int = signal.SIGINT, timeout_s: float = 10.0) -> int | None:
+        """Signal it and wait (SIGKILL after ``timeout_s``); its return code."""
+        return self._run(self.emb.stop(timeout_s, sig))
+
+    def close(self) -> None:
+        """Stop it if it still runs, and close the private event loop."""
+        if not self._loop.is_closed():
+            self.stop(signal.SIGKILL)
+            self._loop.close()
+
+    def __del__(self) -> None:
+        if not self._loop.is_closed() and (self.emb.proc is None or self.emb.proc.returncode is not None):
+            self._loop.close()
+
+    def __enter__(self) -> EmulatorProcess:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+        self.close()
 
 
 class Gcs:
@@ -143,7 +189,7 @@ class Gcs:
         self.sock.settimeout(timeout_s)
         try:
             data = self.sock.recv(65536)
-        except socket.timeout:
+        except TimeoutError:
             return []
         msgs = self.mav.parse_buffer(data) or []
         for m in msgs:

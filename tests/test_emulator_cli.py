@@ -1,26 +1,20 @@
 """``antx-offboard emulate`` as a process: ready line, clean exit on signals, one-line errors."""
 
-import json
 import signal
 import socket
 import subprocess
-import sys
 
 import pytest
+from e2e import EmulatorProcess, free_udp_port
 
-BASE = [sys.executable, "-m", "antx_offboard", "emulate", "--bind-offboard-port", "0", "--bind-gcs-port", "0"]
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from antx_offboard.errors import LinkError
+from antx_offboard.runtime.embedded import emulate_command
 
 
-def _ports():
-    return ["--offboard-port", str(_free_udp_port()), "--gcs-port", str(_free_udp_port())]
+def _cmd(*args: str, bind_offboard_port: int = 0) -> list[str]:
+    """The launcher's command line on free ports for both links (bound: free ports too)."""
+    return emulate_command(*args, offboard_port=free_udp_port(), gcs_port=free_udp_port(),
+                           bind_offboard_port=bind_offboard_port, bind_gcs_port=0)
 
 
 @pytest.mark.parametrize("args, needle", [
@@ -34,7 +28,7 @@ def _ports():
     (["--home", "1,2"], "LAT,LON,ALT"),
 ])
 def test_bad_input_is_one_line_error(args, needle):
-    r = subprocess.run(BASE + _ports() + args, capture_output=True, text=True, timeout=30, stdin=subprocess.DEVNULL)
+    r = subprocess.run(_cmd(*args), capture_output=True, text=True, timeout=30, stdin=subprocess.DEVNULL)
     assert r.returncode != 0
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1, r.stderr
@@ -47,21 +41,24 @@ def test_busy_port_is_one_line_error():
     s.bind(("127.0.0.1", 0))
     busy = s.getsockname()[1]
     try:
-        r = subprocess.run([sys.executable, "-m", "antx_offboard", "emulate", "--bind-offboard-port", str(busy),
-                            "--bind-gcs-port", "0", *_ports()], capture_output=True, text=True, timeout=30,
+        r = subprocess.run(_cmd(bind_offboard_port=busy), capture_output=True, text=True, timeout=30,
                            stdin=subprocess.DEVNULL)
     finally:
         s.close()
     assert r.returncode != 0 and len(r.stderr.strip().splitlines()) == 1 and "cannot bind" in r.stderr
 
 
+def test_launcher_reports_the_child_exiting_before_ready_in_one_line():
+    with pytest.raises(LinkError, match="exited before it was ready: .*unknown fault"):
+        EmulatorProcess(free_udp_port(), free_udp_port(), ("--fault", "bogus:1")).start()
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_ready_line_then_clean_exit_on_signal(sig):
-    p = subprocess.Popen(BASE + _ports() + ["--lockstep", "--seed", "4"], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+    emu = EmulatorProcess(free_udp_port(), free_udp_port(), ("--lockstep", "--seed", "4")).start()
     try:
-        ready = json.loads(p.stdout.readline())
-        assert ready["event"] == "ready" and ready["lockstep"] is True and ready["pid"] == p.pid
+        ready = emu.ready
+        assert ready["event"] == "ready" and ready["lockstep"] is True and ready["pid"] == emu.pid
         assert ready["offboard"]["bind"][1] > 0 and ready["gcs"]["bind"][1] > 0
         # it is really listening: a PING is echoed
         from pymavlink.dialects.v20 import common as M
@@ -69,43 +66,34 @@ def test_ready_line_then_clean_exit_on_signal(sig):
         c.bind(("127.0.0.1", 0))
         c.settimeout(5)
         mav = M.MAVLink(None, 1, 191)
-        c.sendto(M.MAVLink_ping_message(5, 77, 0, 0).pack(mav), ("127.0.0.1", ready["offboard"]["bind"][1]))
+        c.sendto(M.MAVLink_ping_message(5, 77, 0, 0).pack(mav), ("127.0.0.1", emu.bound_port("offboard")))
         parser = M.MAVLink(None)
         got = False
         while not got:
             data, _ = c.recvfrom(65536)
             got = any(m.get_type() == "PING" and m.seq == 77 for m in parser.parse_buffer(data) or [])
         c.close()
-        p.send_signal(sig)
-        out, err = p.communicate(timeout=15)
+        code = emu.stop(sig, timeout_s=15)
+        stats = emu.read_json()
     finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 0, err
-    stats = json.loads(out.strip().splitlines()[-1])
+        emu.close()
+    assert code == 0
     assert stats["event"] == "stats" and stats["links"]["offboard"]["rx_messages"] >= 1
 
 
 def test_control_channel_on_stdin():
-    p = subprocess.Popen(BASE + _ports() + ["--control-stdin"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         stdin=subprocess.PIPE, text=True)
+    emu = EmulatorProcess(free_udp_port(), free_udp_port(), ("--control-stdin",), stdin=True).start()
     try:
-        assert json.loads(p.stdout.readline())["event"] == "ready"
-        p.stdin.write("fault loss:100:gcs\n")
-        p.stdin.flush()
-        ack = json.loads(p.stdout.readline())
+        emu.send_line("fault loss:100:gcs")
+        ack = emu.read_json()
         assert ack == {"event": "ack", "cmd": "fault", "spec": "loss:100:gcs"}
-        p.stdin.write("fault nonsense\n")
-        p.stdin.flush()
-        assert json.loads(p.stdout.readline())["event"] == "error"
-        p.stdin.write("stats\n")
-        p.stdin.flush()
-        st = json.loads(p.stdout.readline())
+        emu.send_line("fault nonsense")
+        assert emu.read_json()["event"] == "error"
+        emu.send_line("stats")
+        st = emu.read_json()
         assert st["event"] == "stats" and st["faults"] == ["loss:100:gcs"]
-        p.stdin.write("stop\n")
-        p.stdin.flush()
-        p.wait(15)
+        emu.send_line("stop")
+        code, _out, err = emu.wait(15)
     finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 0
+        emu.close()
+    assert code == 0, err

@@ -5,10 +5,11 @@ draw is seeded and taken in simulated-time order. (Byte corruption is left out: 
 byte can make the client's stream parser swallow the next datagram, which the emulator cannot
 know, so such a run may wait for its lockstep time-out.)"""
 
+from e2e import free_udp_port
+from mav_client import LockstepClient, MavClient, command_long
 from pymavlink.dialects.v20 import common as M
 
 from antx_offboard.emulator import EmulatorConfig, EmulatorThread
-from antx_offboard.emulator.testing import Controller, MavClient, command_long
 
 HOVER = 9.80665 / 23.748
 
@@ -16,12 +17,12 @@ HOVER = 9.80665 / 23.748
 def _fly(seed: int) -> list[bytes]:
     """A scripted flight clocked by vehicle time; returns every autopilot message received."""
     cl = MavClient(name=f"seed{seed}")
-    cfg = EmulatorConfig(lockstep=True, offboard_port=cl.port, gcs_port=9, bind_offboard_port=0, bind_gcs_port=0,
+    cfg = EmulatorConfig(lockstep=True, offboard_port=cl.port, gcs_port=free_udp_port(), bind_offboard_port=0, bind_gcs_port=0,
                          seed=seed, mismatch_sigmas=1.0, wind="2@90,turb=0.3",
                          faults=("gust:4.0:3:1.0:180", "loss:3"))
     # the controller is ready before the emulator sends its t = 0 frame; the client learns the
     # emulator's address from that first datagram
-    ctl = Controller(cl)
+    ctl = LockstepClient(cl)
     ctl.at(0.0, command_long(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 4000))
     ctl.at(1.2, command_long(M.MAV_CMD_DO_SET_MODE, 1, 6, 0))
     ctl.at(1.3, command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1))

@@ -10,10 +10,11 @@ import struct
 import time
 
 import pytest
+from e2e import free_udp_port
+from mav_client import LockstepClient, MavClient
 from pymavlink.dialects.v20 import common as M
 
 from antx_offboard.emulator import EmulatorConfig, EmulatorThread
-from antx_offboard.emulator.testing import Controller, MavClient
 
 LOITER = (4 << 16) | (3 << 24)
 POSCTL = 3 << 16
@@ -27,7 +28,7 @@ def rig(request):
     cfg = EmulatorConfig(lockstep=kw.get("lockstep", True), lockstep_timeout_s=0.3, offboard_port=off.port,
                          gcs_port=gcs.port, bind_offboard_port=0, bind_gcs_port=0, seed=5,
                          home=(45.5, 9.2, 120.0), faults=tuple(kw.get("faults", ())))
-    ctl = Controller(off)              # answering before the t = 0 frame goes out
+    ctl = LockstepClient(off)              # answering before the t = 0 frame goes out
     emu = EmulatorThread(cfg).start()
     off.connect(emu.ports["offboard"])
     gcs.connect(emu.ports["gcs"])
@@ -233,7 +234,9 @@ def test_gcs_and_offboard_links_at_once_with_forwarding(rig):
 
 def test_peer_is_learned_from_incoming_packets():
     listener = MavClient(name="late")
-    cfg = EmulatorConfig(offboard_port=9, gcs_port=9, bind_offboard_port=0, bind_gcs_port=0)   # nobody there
+    # both links send to free ports nobody listens on
+    cfg = EmulatorConfig(offboard_port=free_udp_port(), gcs_port=free_udp_port(), bind_offboard_port=0,
+                         bind_gcs_port=0)
     with EmulatorThread(cfg) as emu:
         listener.connect(emu.ports["offboard"])
         listener.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))

@@ -6,9 +6,9 @@ wait for the auto-disarm. Nothing in the client knows it talks to the emulator. 
 """
 
 import asyncio
-import socket
 
 import pytest
+from e2e import free_udp_port
 
 mavsdk = pytest.importorskip("mavsdk")
 
@@ -20,14 +20,6 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa:
 from antx_offboard.emulator import EmulatorConfig, EmulatorThread  # noqa: E402
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 async def _first(gen, pred, timeout, what):
     async def scan():
         async for item in gen:
@@ -35,7 +27,7 @@ async def _first(gen, pred, timeout, what):
                 return item
     try:
         return await asyncio.wait_for(scan(), timeout)
-    except asyncio.TimeoutError:
+    except TimeoutError:
         raise AssertionError(f"MAVSDK: {what} not seen within {timeout} s") from None
 
 
@@ -76,8 +68,8 @@ async def _flight(port: int) -> dict:
 
 
 def test_mavsdk_flies_the_emulator():
-    port = _free_udp_port()
-    cfg = EmulatorConfig(offboard_port=port, gcs_port=_free_udp_port(), bind_offboard_port=0, bind_gcs_port=0,
+    port = free_udp_port()
+    cfg = EmulatorConfig(offboard_port=port, gcs_port=free_udp_port(), bind_offboard_port=0, bind_gcs_port=0,
                          home=(47.397742, 8.545594, 488.0))
     with EmulatorThread(cfg) as emu:
         seen = asyncio.run(asyncio.wait_for(_flight(port), 120))

@@ -1,17 +1,17 @@
 """PX4 behaviour of the emulator over real UDP: arming, offboard rules, hover, take-off, landing.
 
 Lockstep runs with a pymavlink controller that answers every ATTITUDE (see
-antx_offboard.emulator.testing.Controller); expected numbers come from PX4's documented
+tests/mav_client.py LockstepClient); expected numbers come from PX4's documented
 behaviour and parameter defaults, and from the thesis model by hand (hover thrust g/|Z_d|).
 """
 
 import math
 
 import pytest
+from mav_client import LockstepClient, MavClient
 from pymavlink.dialects.v20 import common as M
 
 from antx_offboard.emulator import EmulatorConfig, EmulatorThread
-from antx_offboard.emulator.testing import Controller, MavClient
 
 G = 9.80665
 Z_D = -23.748                       # configs/models/antx.yaml, Table 4
@@ -32,7 +32,7 @@ def rig():
     gcs = MavClient(sysid=255, compid=190, name="gcs")
     cfg = EmulatorConfig(lockstep=True, lockstep_timeout_s=0.3, offboard_port=off.port, gcs_port=gcs.port,
                          bind_offboard_port=0, bind_gcs_port=0, seed=3)
-    ctl = Controller(off)              # answering before the t = 0 frame goes out
+    ctl = LockstepClient(off)              # answering before the t = 0 frame goes out
     emu = EmulatorThread(cfg).start()
     off.connect(emu.ports["offboard"])
     gcs.connect(emu.ports["gcs"])

@@ -9,11 +9,11 @@ by hand (hover command m g / (4 T_MAX)), the stream caps measured on SIH SITL.
 import math
 
 import pytest
+from mav_client import LockstepClient, MavClient
 from pymavlink.dialects.v20 import common as M
 
 from antx_offboard.cli import main
 from antx_offboard.emulator import EmulatorConfig, EmulatorThread, Mode, build_core
-from antx_offboard.emulator.testing import Controller, MavClient
 from antx_offboard.errors import UsageError
 from antx_offboard.link import messages as LM
 from antx_offboard.link.codec import Codec
@@ -189,7 +189,7 @@ def test_sih_lockstep_takeoff_and_hover_through_offboard_rates():
     cfg = EmulatorConfig(vehicle="sih_quadx", lockstep=True, lockstep_timeout_s=0.3, offboard_port=off.port,
                          gcs_port=gcs.port, bind_offboard_port=0, bind_gcs_port=0, seed=3, wind="2@270",
                          faults=("gust:2.5:3:0.5",))
-    ctl = Controller(off)
+    ctl = LockstepClient(off)
     emu = EmulatorThread(cfg).start()
     off.connect(emu.ports["offboard"])
     gcs.connect(emu.ports["gcs"])

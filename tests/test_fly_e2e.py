@@ -15,7 +15,7 @@ import pytest
 
 from antx_offboard.experiments import experiment_names
 
-from e2e import ENV, Emulator, Gcs, LineReader, fly_cmd, free_udp_port, read_log, run_fly
+from e2e import ENV, EmulatorProcess, Gcs, LineReader, fly_cmd, free_udp_port, read_log, run_fly
 
 #: Channels DESIGN.md's flight log lists (telemetry, reference, controller internals, commands,
 #: excitation, phase, safety events (only when one happened), statistics, raw MAVLink).
@@ -62,7 +62,7 @@ def test_catalogue_experiment_completes_in_lockstep(tmp_path: Path, experiment: 
 def _gcs_mode_switch_flight(tmp_path: Path, experiment: str, fly_args: tuple[str, ...] = ()):
     """Fly with an external emulator and a GCS; returns (emulator, gcs, fly process, stderr reader)."""
     ours, gcs_port = free_udp_port(), free_udp_port()
-    emu = Emulator(ours, gcs_port, ("--lockstep", "--seed", "3")).start()
+    emu = EmulatorProcess(ours, gcs_port, ("--lockstep", "--seed", "3")).start()
     gcs = Gcs(gcs_port, emu.gcs_bind_port)
     proc = subprocess.Popen(fly_cmd("--experiment", experiment, "--connect", f"udpin://127.0.0.1:{ours}",
                                     "--takeoff", "--lockstep",

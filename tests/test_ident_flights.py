@@ -16,7 +16,7 @@ import pytest
 import yaml
 
 sys.path.insert(0, str(Path(__file__).parent))
-from e2e import ENV, Emulator, fly_cmd, free_udp_port  # noqa: E402
+from e2e import ENV, EmulatorProcess, fly_cmd, free_udp_port  # noqa: E402
 
 from antx_offboard.model import load_model  # noqa: E402
 from antx_offboard.model.params import AXES, model_to_dict  # noqa: E402
@@ -49,7 +49,7 @@ def truth(tmp_path_factory) -> Path:
 def _fly_once(experiment: str, seed: int, truth: Path, log_dir: Path
               ) -> subprocess.CompletedProcess:
     ours, gcs = free_udp_port(), free_udp_port()
-    emu = Emulator(ours, gcs, ("--lockstep", "--seed", str(seed), "--model", str(truth))).start()
+    emu = EmulatorProcess(ours, gcs, ("--lockstep", "--seed", str(seed), "--model", str(truth))).start()
     try:
         return subprocess.run(
             fly_cmd("--experiment", experiment, "--connect", f"udpin://127.0.0.1:{ours}",

@@ -100,7 +100,7 @@ def test_ndi_on_the_identified_model_flies_the_doublets(identified, tmp_path):
 
 
 def test_the_identified_model_loads_unchanged_in_emulate_and_analyze(identified):
-    from e2e import Emulator, free_udp_port
+    from e2e import EmulatorProcess, free_udp_port
 
     model_path, _ = identified
     p = subprocess.run([sys.executable, "-m", "antx_offboard", "analyze", "--model", str(model_path),
@@ -110,5 +110,5 @@ def test_the_identified_model_loads_unchanged_in_emulate_and_analyze(identified)
     rep = json.loads(p.stdout)
     assert rep["nominal"]["stable"] is True and rep["monte_carlo"]["samples"] == 20
     # the antx vehicle of the emulator flies it as its truth: it starts and reports ready
-    emu = Emulator(free_udp_port(), free_udp_port(), ("--lockstep", "--model", str(model_path))).start()
+    emu = EmulatorProcess(free_udp_port(), free_udp_port(), ("--lockstep", "--model", str(model_path))).start()
     emu.stop()

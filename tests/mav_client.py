@@ -1,4 +1,4 @@
-"""A small pymavlink UDP client for tests and benchmarks of the emulator (not for flight code).
+"""A small pymavlink UDP client for the emulator's tests (a test helper, not for flight code).
 
 ``MavClient`` binds a free localhost port, collects every message it receives (reader thread)
 and can act as a lockstep controller: ``responder(msg) -> [messages]`` is called in the reader
@@ -11,11 +11,12 @@ from __future__ import annotations
 import socket
 import threading
 import time
-from typing import Any, Callable, Iterable
+from collections.abc import Callable, Iterable
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-__all__ = ["Controller", "MavClient", "command_long"]
+__all__ = ["LockstepClient", "MavClient", "command_long"]
 
 M = mavlink2
 
@@ -42,7 +43,7 @@ class MavClient:
 
     # ------------------------------------------------------------------ io
 
-    def connect(self, port: int, host: str = "127.0.0.1") -> "MavClient":
+    def connect(self, port: int, host: str = "127.0.0.1") -> MavClient:
         self.remote = (host, port)
         return self
 
@@ -59,7 +60,7 @@ class MavClient:
         while not self._stop:
             try:
                 data, addr = self.sock.recvfrom(65536)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             except OSError:
                 return
@@ -88,7 +89,7 @@ class MavClient:
         self._thread.join(2.0)
         self.sock.close()
 
-    def __enter__(self) -> "MavClient":
+    def __enter__(self) -> MavClient:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -141,8 +142,8 @@ class MavClient:
                             timeout=timeout)
 
 
-class Controller:
-    """Lockstep-friendly controller on a ``MavClient``: answers every ATTITUDE with a setpoint.
+class LockstepClient:
+    """A lockstep test client (not the NDI law) on a ``MavClient``: answers every ATTITUDE with a setpoint.
 
     ``policy(ctl) -> message | None`` builds the answer (default: body rates 0, ``thrust``);
     ``at(t_s, msg)`` schedules a message (a command, say) for the first frame at or after
@@ -157,7 +158,7 @@ class Controller:
         self.thrust = thrust
         self.rates = (0.0, 0.0, 0.0)
         self.streaming = True
-        self.policy: Callable[["Controller"], Any] | None = None
+        self.policy: Callable[[LockstepClient], Any] | None = None
         self.t = -1.0
         self.t_ms = 0
         self.z = 0.0
@@ -209,7 +210,7 @@ class Controller:
             self.client.cond.notify_all()
         return out
 
-    def wait_until(self, pred: Callable[["Controller"], bool], timeout: float = 10.0, what: str = "condition") -> None:
+    def wait_until(self, pred: Callable[[LockstepClient], bool], timeout: float = 10.0, what: str = "condition") -> None:
         deadline = time.monotonic() + timeout
         with self.client.cond:
             while not pred(self):
