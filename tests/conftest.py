@@ -81,5 +81,5 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
         msg = (f"UDP guard: {len(hits)} datagram(s) reached PX4's ports during the tests "
                f"(a test used the emulator's default ports): {', '.join(senders[:5])}")
         if tr is not None:
-            tr.write_line(msg, red=True, bold=True)
+            tr.write_sep("=", msg, red=True, bold=True)
         session.exitstatus = pytest.ExitCode.TESTS_FAILED

@@ -230,3 +230,46 @@ def read_log(path: str | Path) -> dict[str, list[Any]]:
                 decoded = data
             out.setdefault(channel.topic, []).append((message.log_time, message.publish_time, decoded))
     return out
+
+
+#: Channels DESIGN.md's flight log lists (telemetry, reference, controller internals, commands,
+#: excitation, phase, safety events (only when one happened), statistics, raw MAVLink).
+CHANNELS = {"/vehicle/attitude", "/vehicle/local_position", "/vehicle/status", "/reference", "/controller",
+            "/command", "/excitation", "/experiment/phase", "/stats/loop", "/stats/link", "/mavlink/rx",
+            "/mavlink/tx", "/flight/summary"}
+
+#: The stage each catalogue experiment is flown in end to end over UDP (once); the other stage
+#: is flown in process (tests/test_fly_e2e.py). The sweeps and PRBS are the identification
+#: flights of tests/test_ident_flights.py (torque, lockstep, external emulator).
+UDP_STAGE = {"doublet_u": "rates", "doublet_v": "torque", "doublet_w": "rates", "yaw_doublet": "torque",
+             "long_sweep": "torque", "lat_sweep": "torque", "dir_prbs": "torque", "vert_prbs": "torque"}
+
+
+def check_catalogue_flight(s: dict[str, Any], experiment: str, output: str, *, landed: bool = False,
+                           log: dict[str, list[Any]] | None = None) -> dict[str, list[Any]]:
+    """What a completed catalogue flight of the real daemon shows in its summary ``s`` and log
+    (read with the mcap library); returns the log."""
+    assert s["outcome"] == "completed" and s["experiment"] == experiment and s["output"] == output, s
+    assert s["safety_events"] == []
+    log = read_log(s["log"]) if log is None else log
+    assert CHANNELS <= set(log), CHANNELS - set(log)
+    phases = [m[2]["phase"] for m in log["/experiment/phase"]]
+    assert phases[-1] == "done" and {"settle", "excite", "recover"} <= set(phases)
+    cmds = log["/command"]
+    # take-off and climb under the baseline (rates), then the NDI in the stage asked for
+    laws = [m[2]["law"] for m in cmds]
+    assert laws[0] == "baseline" and "ndi" in laws and laws[laws.index("ndi"):].count("baseline") == 0
+    assert all(m[2]["output"] == output for m in cmds if m[2]["law"] == "ndi")
+    assert all(m[2]["output"] == "rates" for m in cmds if m[2]["law"] == "baseline")
+    # the vehicle was flown in OFFBOARD, handed back to hold (and landed: disarmed)
+    status = log["/vehicle/status"]
+    modes = [m[2]["mode"] for m in status]
+    assert "OFFBOARD" in modes and "AUTO.LOITER" in modes[modes.index("OFFBOARD"):]
+    if landed:
+        assert status[-1][2]["armed"] is False and status[-1][2]["mode"] == "AUTO.LAND"
+    if s["tracking"]:
+        (axis, m), = s["tracking"].items()
+        # over the wire, with sensor noise and the emulator's rate loop: overshoot < 10 %
+        assert m["overshoot_pct"] < 10.0, (axis, m)
+        assert m["rise_time_s"] is not None and m["rise_time_s"] < 2.0, (axis, m)
+    return log

@@ -9,54 +9,67 @@ import json
 import signal
 import subprocess
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from e2e import (
+    ENV,
+    UDP_STAGE,
+    EmulatorProcess,
+    Gcs,
+    LineReader,
+    check_catalogue_flight,
+    fly_cmd,
+    free_udp_port,
+    read_log,
+    run_fly,
+)
 
-from antx_offboard.experiments import experiment_names
+from antx_offboard.cli import main
+from antx_offboard.config import load_config
+from antx_offboard.experiments import load_experiment
+from antx_offboard.model import load_model
+from antx_offboard.paths import default_model_path
+from antx_offboard.supervisor import Outcome
+from antx_offboard.supervisor.inprocess import fly_in_process
 
-from e2e import ENV, EmulatorProcess, Gcs, LineReader, fly_cmd, free_udp_port, read_log, run_fly
-
-#: Channels DESIGN.md's flight log lists (telemetry, reference, controller internals, commands,
-#: excitation, phase, safety events (only when one happened), statistics, raw MAVLink).
-CHANNELS = {"/vehicle/attitude", "/vehicle/local_position", "/vehicle/status", "/reference", "/controller",
-            "/command", "/excitation", "/experiment/phase", "/stats/loop", "/stats/link", "/mavlink/rx",
-            "/mavlink/tx", "/flight/summary"}
+DOUBLETS = ("doublet_u", "doublet_v", "doublet_w", "yaw_doublet")
 
 
-@pytest.mark.parametrize("output", ["rates", "torque"])
-@pytest.mark.parametrize("experiment", experiment_names())
-def test_catalogue_experiment_completes_in_lockstep(tmp_path: Path, experiment: str, output: str):
-    # landing happens in real time after the hand-back (no more setpoints to lock on): one
+@pytest.mark.parametrize("experiment", DOUBLETS)
+def test_catalogue_doublet_completes_in_lockstep(tmp_path: Path, experiment: str):
+    # each catalogue experiment is flown once over UDP, in one stage (e2e.UDP_STAGE; the sweeps
+    # and PRBS: tests/test_ident_flights.py); the other stage in process (the next test).
+    # Landing happens in real time after the hand-back (no more setpoints to lock on): one
     # flight lands and checks the disarm, the rest stop at the hand-back to keep the suite short
-    land = experiment == "doublet_u" and output == "rates"
+    output = UDP_STAGE[experiment]
+    land = experiment == "doublet_u"
     r = run_fly("--experiment", experiment, "--lockstep", "--output", output,
                 "--land" if land else "--no-land", log_dir=tmp_path)
-    s = r.summary
-    assert r.returncode == 0, (s, r.stderr[-2000:])
-    assert s["outcome"] == "completed" and s["experiment"] == experiment and s["output"] == output
-    assert s["safety_events"] == []
-    log = read_log(s["log"])
-    assert CHANNELS <= set(log), CHANNELS - set(log)
-    phases = [m[2]["phase"] for m in log["/experiment/phase"]]
-    assert phases[-1] == "done" and {"settle", "excite", "recover"} <= set(phases)
-    cmds = log["/command"]
-    # take-off and climb under the baseline (rates), then the NDI in the stage asked for
-    laws = [m[2]["law"] for m in cmds]
-    assert laws[0] == "baseline" and "ndi" in laws and laws[laws.index("ndi"):].count("baseline") == 0
-    assert all(m[2]["output"] == output for m in cmds if m[2]["law"] == "ndi")
-    assert all(m[2]["output"] == "rates" for m in cmds if m[2]["law"] == "baseline")
-    # the vehicle was flown in OFFBOARD, handed back to hold (and landed: disarmed)
-    status = log["/vehicle/status"]
-    modes = [m[2]["mode"] for m in status]
-    assert "OFFBOARD" in modes and "AUTO.LOITER" in modes[modes.index("OFFBOARD"):]
-    if land:
-        assert status[-1][2]["armed"] is False and status[-1][2]["mode"] == "AUTO.LAND"
-    if s["tracking"]:
-        (axis, m), = s["tracking"].items()
-        # over the wire, with sensor noise and the emulator's rate loop: overshoot < 10 %
-        assert m["overshoot_pct"] < 10.0, (axis, m)
-        assert m["rise_time_s"] is not None and m["rise_time_s"] < 2.0, (axis, m)
+    assert r.returncode == 0, (r.summary, r.stderr[-2000:])
+    check_catalogue_flight(r.summary, experiment, output, landed=land)
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return load_config(), load_model(default_model_path())
+
+
+@pytest.mark.parametrize("experiment", DOUBLETS)
+def test_catalogue_doublet_in_the_other_stage_in_process(nominal, experiment: str):
+    # the stage not flown over UDP: the daemon's supervisor and laws on the emulator's plant
+    # (sensor noise, one-tick delay), no sockets; the sweeps' other stage (rates) is flown in
+    # process by tests/test_not_antx.py (the whole catalogue, both stages, mismatch and wind)
+    cfg, model = nominal
+    output = "torque" if UDP_STAGE[experiment] == "rates" else "rates"
+    r = fly_in_process(replace(cfg, controller=replace(cfg.controller, output=output)), model,
+                       load_experiment(experiment))
+    safety = [(e.kind, e.message) for e in r.events if e.kind not in ("takeover", "flight_over")]
+    assert r.outcome == Outcome.COMPLETED and safety == [], safety
+    (axis, m), = r.tracking.items()
+    assert m["overshoot_pct"] < 10.0, (axis, m)
+    assert m["rise_time_s"] is not None and m["rise_time_s"] < 2.0, (axis, m)
 
 
 def _gcs_mode_switch_flight(tmp_path: Path, experiment: str, fly_args: tuple[str, ...] = ()):
@@ -99,7 +112,7 @@ def test_operator_mode_switch_stops_commanding_within_one_tick(tmp_path: Path):
     assert tx_modes and all(m["mode"] == "POSCTL" for m in tx_modes)
 
 
-def test_link_loss_hands_back_within_the_telemetry_timeout(tmp_path: Path):
+def test_link_loss_hands_back_on_stale_telemetry(tmp_path: Path):
     # the emulator's offboard link goes silent for 3 s once the experiment runs (sim time 14 s:
     # boot + take-off + settle is about 10 s); real time so the 0.3 s time-out is wall time
     r = run_fly("--experiment", "doublet_u", "--fault", "drop:14:3", "--no-land", log_dir=tmp_path, timeout_s=120)
@@ -112,16 +125,10 @@ def test_link_loss_hands_back_within_the_telemetry_timeout(tmp_path: Path):
     att = [pub for _lt, pub, _m in log["/vehicle/attitude"]]
     gaps = [b - a for a, b in zip(att, att[1:])]
     assert max(gaps) > 2.5e9  # the drop happened (vehicle time, ns)
-    # stale detected within the configured 0.3 s (+ one watchdog period) of the last sample
+    # the stale-telemetry event is logged after the last sample before the drop (how soon, in
+    # wall time, is bench/bench_timing_checks.py's: a wall-clock figure, not asserted here)
     ev_log = log["/safety/event"][0]
-    last_before = max(lt for lt, _p, _m in log["/vehicle/attitude"] if lt < ev_log[0])
-    assert (ev_log[0] - last_before) / 1e9 < 0.3 + 0.05
-
-
-def test_ten_percent_packet_loss_still_completes(tmp_path: Path):
-    r = run_fly("--experiment", "doublet_v", "--fault", "loss:10", "--no-land", log_dir=tmp_path, timeout_s=120)
-    assert r.summary.get("outcome") == "completed", (r.summary, r.stderr[-2000:])
-    assert r.summary["link"]["dropped"] > 0  # the loss was real: sequence gaps seen
+    assert [lt for lt, _p, _m in log["/vehicle/attitude"] if lt < ev_log[0]]
 
 
 def test_gust_soft_limit_aborts_the_excitation_and_holds(tmp_path: Path):
@@ -143,13 +150,16 @@ def test_gust_soft_limit_aborts_the_excitation_and_holds(tmp_path: Path):
     assert [pub for _lt, pub, _m in log["/command"] if pub > t_abort]
 
 
-def test_real_time_flight_reports_its_loop(tmp_path: Path):
-    # Real time (no lockstep): the flight completes and its loop statistics are there and
+def test_real_time_flight_with_ten_percent_packet_loss_completes_and_reports_its_loop(tmp_path: Path):
+    # Real time (no lockstep) at 100 Hz, 10 % of the packets lost both ways: the flight
+    # completes, the loss was real (sequence gaps seen), and the loop statistics are there and
     # consistent. How well the deadlines are met is a property of the machine, measured by
     # bench/bench_realtime.py, not asserted here.
-    r = run_fly("--experiment", "doublet_w", "--rate", "100", "--no-land", log_dir=tmp_path, timeout_s=120)
+    r = run_fly("--experiment", "doublet_v", "--rate", "100", "--fault", "loss:10", "--no-land",
+                log_dir=tmp_path, timeout_s=120)
     s = r.summary
-    assert s["outcome"] == "completed", (s, r.stderr[-2000:])
+    assert s.get("outcome") == "completed", (s, r.stderr[-2000:])
+    assert s["link"]["dropped"] > 0
     loop = s["loop"]
     assert loop["rate_hz"] > 0 and 0.0 <= loop["deadline_miss_pct"] <= 100.0
     assert 0 < loop["latency_ms_p50"] <= loop["latency_ms_p99"]
@@ -225,8 +235,9 @@ def test_kill_9_leaves_a_readable_log(tmp_path: Path):
     assert isinstance(rec, Footer)
     assert topics.get("/vehicle/attitude", 0) > 100 and topics.get("/command", 0) > 100, topics
     assert "/experiment/phase" in topics
-    # flushed at least every second: data up to within ~1 s of the kill
-    assert (t_kill - last) / 1e9 < 1.5
+    # data up to the kill: how close (flushed every second, wall time) is
+    # bench/bench_timing_checks.py's
+    assert 0 < last <= t_kill
 
 
 @pytest.mark.parametrize(
@@ -238,12 +249,13 @@ def test_kill_9_leaves_a_readable_log(tmp_path: Path):
         (("--experiment", "doublet_u", "--config", "MISSING"), "MISSING"),
     ],
 )
-def test_bad_input_is_one_line_nonzero_and_nothing_is_sent(tmp_path: Path, args, needle):
-    p = subprocess.run(fly_cmd(*args, "--log-dir", str(tmp_path / "logs")), capture_output=True, text=True,
-                       timeout=60, env=ENV, stdin=subprocess.DEVNULL)
-    assert p.returncode != 0
-    lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+def test_bad_input_is_one_line_nonzero_and_nothing_is_sent(tmp_path: Path, capsys, args, needle):
+    # in process (the CLI's main, as the console script calls it); the process exit code and
+    # stderr of a bad config file: the next test
+    assert main(["fly", *args, "--gcs-port", str(free_udp_port()), "--log-dir", str(tmp_path / "logs")]) != 0
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
     assert needle in lines[0] or needle.lstrip("-") in lines[0], lines[0]
     assert not (tmp_path / "logs").exists(), "nothing opened, no log written"
 
