@@ -7,6 +7,7 @@ import subprocess
 import pytest
 from e2e import EmulatorProcess, free_udp_port
 
+from antx_offboard.cli import main
 from antx_offboard.errors import LinkError
 from antx_offboard.runtime.embedded import emulate_command
 
@@ -27,13 +28,18 @@ def _cmd(*args: str, bind_offboard_port: int = 0) -> list[str]:
     (["--rate", "5"], "--rate"),
     (["--home", "1,2"], "LAT,LON,ALT"),
 ])
-def test_bad_input_is_one_line_error(args, needle):
-    r = subprocess.run(_cmd(*args), capture_output=True, text=True, timeout=30, stdin=subprocess.DEVNULL)
-    assert r.returncode != 0
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1, r.stderr
+def test_bad_input_is_one_line_error(capsys, args, needle):
+    # in process (the CLI's main, as the console script calls it); as a process: the next test
+    try:
+        code = main(_cmd(*args)[3:])
+    except SystemExit as e:  # argparse's own errors exit as the console script would
+        code = e.code
+    assert code not in (0, None)
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
     assert needle.lower() in lines[0].lower()
-    assert "Traceback" not in r.stderr
+    assert "Traceback" not in err
 
 
 def test_busy_port_is_one_line_error():

@@ -72,16 +72,14 @@ def test_default_stream_rates_on_both_links(rig):
 def test_realtime_heartbeat_and_attitude_rates(rig):
     ctl, gcs, emu = rig
     ctl.client.wait_type("HEARTBEAT", timeout=3)
-    t0 = time.monotonic()
     since = ctl.client.mark()
     ctl.client.wait(lambda m: m.get_type() == "HEARTBEAT", timeout=3, since=since)
     ctl.client.wait(lambda m: m.get_type() == "HEARTBEAT", timeout=3, since=ctl.client.mark())
-    wall = time.monotonic() - t0
     att = ctl.client.messages("ATTITUDE", since)
     span = (att[-1].time_boot_ms - att[0].time_boot_ms) / 1000.0
     # counted on the vehicle's own clock (time_boot_ms); how closely simulated time follows
-    # the wall clock is a machine property, measured by bench/bench_realtime.py
-    assert wall > 0.7                                    # two 1 Hz heartbeats cannot come sooner
+    # the wall clock (and the HEARTBEATs' wall spacing) is a machine property, measured by
+    # bench/bench_realtime.py and bench/bench_timing_checks.py
     assert len(att) / span == pytest.approx(100, rel=0.05)
 
 

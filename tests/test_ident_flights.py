@@ -3,7 +3,9 @@ model (every parameter changed by 10-30 %), the real daemon flying the four iden
 experiments in the torque stage, lockstep, sensor noise on (the emulator's default), then
 `antx-offboard identify` on the logs with validation flights of a second seed.
 
-Each experiment is flown once per seed for the module (8 lockstep flights)."""
+Each experiment is flown once per seed for the module (8 lockstep flights, two at a time): seed 1
+the catalogue experiment (for the fit, and the catalogue's end-to-end flight of it), seed 2 its
+excitation cut short (for validation)."""
 
 from __future__ import annotations
 
@@ -16,11 +18,11 @@ import pytest
 import yaml
 
 sys.path.insert(0, str(Path(__file__).parent))
-from e2e import ENV, EmulatorProcess, fly_cmd, free_udp_port  # noqa: E402
+from e2e import ENV, UDP_STAGE, EmulatorProcess, check_catalogue_flight, fly_cmd, free_udp_port
 
-from antx_offboard.model import load_model  # noqa: E402
-from antx_offboard.model.params import AXES, model_to_dict  # noqa: E402
-from antx_offboard.paths import default_model_path  # noqa: E402
+from antx_offboard.model import load_model
+from antx_offboard.model.params import AXES, model_to_dict
+from antx_offboard.paths import default_model_path, experiments_dir
 
 EXPERIMENTS = ("long_sweep", "lat_sweep", "dir_prbs", "vert_prbs")
 #: truth / default per parameter: each changed by 10-30 %, up and down (Y_p is 0 in the default
@@ -46,39 +48,78 @@ def truth(tmp_path_factory) -> Path:
     return p
 
 
-def _fly_once(experiment: str, seed: int, truth: Path, log_dir: Path
-              ) -> subprocess.CompletedProcess:
+def _start(experiment: str, seed: int, truth: Path, log_dir: Path):
     ours, gcs = free_udp_port(), free_udp_port()
     emu = EmulatorProcess(ours, gcs, ("--lockstep", "--seed", str(seed), "--model", str(truth))).start()
-    try:
-        return subprocess.run(
-            fly_cmd("--experiment", experiment, "--connect", f"udpin://127.0.0.1:{ours}",
-                    "--takeoff", "--lockstep", "--no-land", "--output", "torque",
-                    "--log-dir", str(log_dir), "--json"),
-            capture_output=True, text=True, env=ENV, stdin=subprocess.DEVNULL, timeout=600)
-    finally:
-        emu.stop()
+    proc = subprocess.Popen(
+        fly_cmd("--experiment", experiment, "--connect", f"udpin://127.0.0.1:{ours}",
+                "--takeoff", "--lockstep", "--no-land", "--output", "torque",
+                "--log-dir", str(log_dir), "--json"),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, stdin=subprocess.DEVNULL)
+    return emu, proc
 
 
-def _fly(experiment: str, seed: int, truth: Path, log_dir: Path) -> Path:
-    """One lockstep flight of the daemon (default model) against an emulator flying ``truth``.
-    A link that never came up (no HEARTBEAT: the free port was taken by another process on this
-    shared machine before the daemon bound it) is retried once on new ports."""
-    p = _fly_once(experiment, seed, truth, log_dir)
-    if p.returncode == 3 and "no HEARTBEAT" in p.stderr:
-        p = _fly_once(experiment, seed, truth, log_dir)
-    assert p.returncode == 0, p.stderr[-2000:]
-    (log,) = log_dir.glob(f"*_{experiment}.mcap")
-    return log
+def _fly_pair(runs: list[tuple[str, int, Path]], truth: Path) -> list[dict]:
+    """Lockstep flights of the daemon (default model) against emulators flying ``truth``, two at
+    a time (two cores); their JSON summaries. A link that never came up (no HEARTBEAT: the free
+    port was taken by another process on this shared machine before the daemon bound it) is
+    retried once on new ports."""
+    started = [_start(e, seed, truth, d) for e, seed, d in runs]
+    out = []
+    for (e, seed, d), (emu, proc) in zip(runs, started):
+        try:
+            so, se = proc.communicate(timeout=600)
+        finally:
+            emu.close()
+        if proc.returncode == 3 and "no HEARTBEAT" in se:
+            emu, proc = _start(e, seed, truth, d)
+            try:
+                so, se = proc.communicate(timeout=600)
+            finally:
+                emu.close()
+        assert proc.returncode == 0, se[-2000:]
+        out.append(json.loads(so))
+    return out
+
+
+def _short(experiment: str, d: Path) -> Path:
+    """The catalogue ``experiment`` with its excitation cut short (sweeps 30 s instead of 80,
+    PRBS one period instead of two): a validation flight needs the same band, not the length."""
+    raw = yaml.safe_load((experiments_dir() / f"{experiment}.yaml").read_text())
+    sig = raw["signal"]
+    if sig["type"] == "prbs":
+        sig["periods"] = 1
+    else:
+        sig["duration_s"] = 30.0
+    p = d / f"{experiment}.yaml"
+    p.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return p
 
 
 @pytest.fixture(scope="module")
 def flights(truth, tmp_path_factory) -> dict[tuple[str, int], Path]:
-    out = {}
-    for seed in (1, 2):
-        for e in EXPERIMENTS:
-            out[(e, seed)] = _fly(e, seed, truth, tmp_path_factory.mktemp(f"{e}_s{seed}"))
+    """Per experiment: the estimation flight (seed 1, the catalogue experiment) and a validation
+    flight (seed 2, the excitation cut short), flown at the same time."""
+    out, summaries = {}, {}
+    short = tmp_path_factory.mktemp("short")
+    for e in EXPERIMENTS:
+        runs = [(e, 1, tmp_path_factory.mktemp(f"{e}_s1")),
+                (str(_short(e, short)), 2, tmp_path_factory.mktemp(f"{e}_s2"))]
+        for (_e, seed, d), s in zip(runs, _fly_pair(runs, truth)):
+            (log,) = d.glob(f"*_{e}.mcap")
+            out[(e, seed)] = log
+            summaries[(e, seed)] = s
+    out["summaries"] = summaries
     return out
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_identification_flight_is_a_complete_catalogue_flight(flights, experiment):
+    # the catalogue's sweeps and PRBS flown end to end over UDP (torque stage, e2e.UDP_STAGE):
+    # the checks every catalogue flight gets (tests/test_fly_e2e.py for the doublets)
+    assert UDP_STAGE[experiment] == "torque"
+    s = flights["summaries"][(experiment, 1)]
+    check_catalogue_flight(s, experiment, "torque")
 
 
 @pytest.fixture(scope="module")
