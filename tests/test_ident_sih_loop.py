@@ -4,7 +4,7 @@ default quadrotor), the real daemon against the emulator in lockstep with sensor
 1. the four identification experiments flown under the baseline law (rates stage; the input
    rebuilt from the motor outputs and the CA_ROTOR* geometry the daemon logs);
 2. `antx-offboard identify` on the four logs into one model file (with its rate_loop block);
-3. the NDI doublets flown with that model.
+3. the NDI doublets flown with that model (doublet_u by the daemon over UDP, all four in process).
 
 Independent reference: the control derivatives computed by hand from the SIH physics and PX4's
 allocation (configs/models/sih_quadx.yaml comments): L_d = M_d = 4 (1/sqrt 2) l T / I =
@@ -24,7 +24,11 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from e2e import ENV, fly_cmd  # noqa: E402
 
+from antx_offboard.config import load_config  # noqa: E402
+from antx_offboard.experiments import load_experiment  # noqa: E402
 from antx_offboard.model import load_model  # noqa: E402
+from antx_offboard.supervisor import Outcome  # noqa: E402
+from antx_offboard.supervisor.inprocess import fly_in_process  # noqa: E402
 
 pytestmark = pytest.mark.timeout(1800)
 
@@ -87,16 +91,23 @@ def test_identified_control_derivatives_within_10_pct_of_the_physics(identified)
 
 
 def test_ndi_on_the_identified_model_flies_the_doublets(identified, tmp_path):
+    # doublet_u by the real daemon over UDP (it reads the model file and checks it against the
+    # vehicle); the four doublets in process on the same physics (sih_quadx, no sockets)
     model_path, _ = identified
-    flights = _fly_pairs([["--experiment", e, "--vehicle", "sih_quadx", "--model", str(model_path)]
-                          for e in DOUBLETS], tmp_path)
-    for e, s in zip(DOUBLETS, flights):
-        assert s.get("outcome") == "completed", (e, s)
-        assert not [x for x in s["safety_events"] if x["kind"] == "loss_of_control"]
-        (m,) = s["tracking"].values()
+    (s,) = _fly_pairs([["--experiment", "doublet_u", "--vehicle", "sih_quadx", "--model", str(model_path)]],
+                      tmp_path)
+    assert s.get("outcome") == "completed", s
+    assert not [x for x in s["safety_events"] if x["kind"] == "loss_of_control"]
+    assert s["tracking"]["u"]["overshoot_pct"] < 10.0, s["tracking"]
+    # identified on this vehicle: no "model probably not this vehicle" warning
+    assert "probably not this vehicle" not in s["_stderr"]
+    model, cfg = load_model(model_path), load_config()
+    for e in DOUBLETS:
+        r = fly_in_process(cfg, model, load_experiment(e), vehicle="sih_quadx")
+        assert r.outcome == Outcome.COMPLETED, (e, [(x.kind, x.message) for x in r.events])
+        assert not [x for x in r.events if x.kind == "loss_of_control"]
+        (m,) = r.tracking.values()
         assert m["overshoot_pct"] < 10.0, (e, m)
-        # identified on this vehicle: no "model probably not this vehicle" warning
-        assert "probably not this vehicle" not in s["_stderr"]
 
 
 def test_the_identified_model_loads_unchanged_in_emulate_and_analyze(identified):

@@ -1,5 +1,5 @@
 """Log tools on a log written by a real `antx-offboard fly` run (doublet_u, lockstep, bundled
-emulator over UDP; ~25 s of the ~35 s this module takes). The reference values come from the
+emulator over UDP, no landing). The reference values come from the
 mcap library's own reader (tests/e2e.py read_log), not from ours."""
 
 from __future__ import annotations
@@ -25,7 +25,9 @@ from antx_offboard.flightlog.tables import read_tables
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
     d = tmp_path_factory.mktemp("fly")
-    r = run_fly("--experiment", "doublet_u", "--lockstep", log_dir=d, timeout_s=240)
+    # --no-land: the landing after the hand-back runs in real time and adds nothing the log
+    # tools read (tests/test_fly_e2e.py flies the landing)
+    r = run_fly("--experiment", "doublet_u", "--lockstep", "--no-land", log_dir=d, timeout_s=240)
     assert r.returncode == 0, r.stderr[-2000:]
     path = Path(r.summary["log"])
     return path, read_log(path)
