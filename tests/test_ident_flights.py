@@ -4,8 +4,8 @@ experiments in the torque stage, lockstep, sensor noise on (the emulator's defau
 `antx-offboard identify` on the logs with validation flights of a second seed.
 
 Each experiment is flown once per seed for the module (8 lockstep flights, two at a time): seed 1
-the catalogue experiment (for the fit, and the catalogue's end-to-end flight of it), seed 2 its
-excitation cut short (for validation)."""
+the catalogue experiment (for the fit, and the catalogue's end-to-end flight of it), seed 2 for
+validation (a PRBS cut to one period)."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ FACTORS = {"X_u": 1.2, "X_q": 0.8, "X_d": 1.15, "M_u": 0.85, "M_q": 1.25, "M_d":
            "Y_v": 1.2, "Y_p": 1.0, "Y_d": 0.85, "L_v": 1.15, "L_p": 0.8, "L_d": 0.85,
            "N_r": 1.2, "N_d": 0.8, "Z_w": 1.25, "Z_d": 1.1}
 #: eight flights in the module fixture: more than the default per-test time-out
-pytestmark = pytest.mark.timeout(1500)
+pytestmark = [pytest.mark.timeout(1500), pytest.mark.xdist_group("ident_flights")]
 
 WITHIN_10_PCT = ("M_d", "L_d", "N_d", "Z_d", "N_r", "Z_w", "M_q", "L_p")
 
@@ -82,29 +82,28 @@ def _fly_pair(runs: list[tuple[str, int, Path]], truth: Path) -> list[dict]:
     return out
 
 
-def _short(experiment: str, d: Path) -> Path:
-    """The catalogue ``experiment`` with its excitation cut short (sweeps 30 s instead of 80,
-    PRBS one period instead of two): a validation flight needs the same band, not the length."""
+def _validation(experiment: str, d: Path) -> str:
+    """The validation flight's experiment: a PRBS cut to one period (it repeats: the same
+    spectrum; VAF 99.6-99.9 % as with two), a sweep as in the catalogue (cut to 30 s it dwells
+    too briefly at low frequency: VAF on u and v fell to 80-86 %)."""
     raw = yaml.safe_load((experiments_dir() / f"{experiment}.yaml").read_text())
-    sig = raw["signal"]
-    if sig["type"] == "prbs":
-        sig["periods"] = 1
-    else:
-        sig["duration_s"] = 30.0
+    if raw["signal"]["type"] != "prbs":
+        return experiment
+    raw["signal"]["periods"] = 1
     p = d / f"{experiment}.yaml"
     p.write_text(yaml.safe_dump(raw, sort_keys=False))
-    return p
+    return str(p)
 
 
 @pytest.fixture(scope="module")
 def flights(truth, tmp_path_factory) -> dict[tuple[str, int], Path]:
     """Per experiment: the estimation flight (seed 1, the catalogue experiment) and a validation
-    flight (seed 2, the excitation cut short), flown at the same time."""
+    flight (seed 2; a PRBS cut to one period), flown at the same time."""
     out, summaries = {}, {}
-    short = tmp_path_factory.mktemp("short")
+    vdir = tmp_path_factory.mktemp("validation")
     for e in EXPERIMENTS:
         runs = [(e, 1, tmp_path_factory.mktemp(f"{e}_s1")),
-                (str(_short(e, short)), 2, tmp_path_factory.mktemp(f"{e}_s2"))]
+                (_validation(e, vdir), 2, tmp_path_factory.mktemp(f"{e}_s2"))]
         for (_e, seed, d), s in zip(runs, _fly_pair(runs, truth)):
             (log,) = d.glob(f"*_{e}.mcap")
             out[(e, seed)] = log

@@ -30,7 +30,7 @@ from antx_offboard.model import load_model  # noqa: E402
 from antx_offboard.supervisor import Outcome  # noqa: E402
 from antx_offboard.supervisor.inprocess import fly_in_process  # noqa: E402
 
-pytestmark = pytest.mark.timeout(1800)
+pytestmark = [pytest.mark.timeout(1800), pytest.mark.xdist_group("ident_sih_loop")]
 
 L_T = 0.2 * 5.0
 PHYSICS = {"M_d": 4 * L_T / math.sqrt(2) / 0.025, "L_d": 4 * L_T / math.sqrt(2) / 0.025,

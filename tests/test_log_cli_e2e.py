@@ -22,6 +22,10 @@ from antx_offboard.flightlog.schemas import RAW_TOPICS, SCHEMAS, channel_name, v
 from antx_offboard.flightlog.tables import read_tables
 
 
+#: one worker flies the module's flight once (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("log_cli_e2e")
+
+
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
     d = tmp_path_factory.mktemp("fly")
