@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from e2e import ENV, fly_cmd  # noqa: E402
+from e2e import ENV, fly_cmd, read_log  # noqa: E402
 
 from antx_offboard.config import load_config  # noqa: E402
 from antx_offboard.experiments import load_experiment  # noqa: E402
@@ -73,6 +73,13 @@ def test_baseline_identification_flights_log_what_identify_needs(identified):
     _model, flights = identified
     for s in flights:
         assert s["law"] == "baseline" and not s["safety_events"]
+    # the baseline on sih_quadx end to end (was tests/test_not_antx.py's own doublet_v flight):
+    # only the baseline commanded, and the motor outputs and the rotor geometry are in the log
+    log = read_log(flights[0]["log"])
+    assert {m.get("law") for _lt, _pt, m in log["/command"]} == {"baseline"}
+    assert log["/vehicle/actuator_outputs"] and len(log["/vehicle/actuator_outputs"][0][2]["outputs"]) == 4
+    params = log["/vehicle/params"][0][2]["params"]
+    assert params["MPC_THR_HOVER"] == pytest.approx(0.5) and "CA_ROTOR0_PX" in params
 
 
 def test_identified_control_derivatives_within_10_pct_of_the_physics(identified):

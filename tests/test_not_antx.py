@@ -6,8 +6,9 @@ flew on real PX4 SIH is reproduced with the guard off, and handed back within 0.
 with it on; the baseline law completes the whole catalogue on both vehicles; the NDI with a
 sih_quadx model flies the doublets; the guard raises no false alarm over the catalogue on the
 ANT-X at 1 sigma mismatch in 5 m/s wind. End to end over UDP (the real daemon and emulator, in
-lockstep): the issue's `fly --experiment doublet_u --vehicle sih_quadx` with the default model,
-with the attitude gains tripled, and the baseline on sih_quadx.
+lockstep): the issue's `fly --experiment doublet_u --vehicle sih_quadx` with the default model
+(with the attitude gains tripled: in process); the baseline on sih_quadx over UDP, with the motor
+outputs and rotor geometry in its log: tests/test_ident_sih_loop.py's identification flights.
 """
 
 from __future__ import annotations
@@ -103,8 +104,14 @@ def test_antx_model_on_sih_flies_the_doublet_or_hands_back_never_a_limit_cycle(c
 # --------------------------------------------------------------------------- the baseline law
 
 
-@pytest.mark.parametrize("vehicle", ["antx", "sih_quadx"])
-@pytest.mark.parametrize("experiment", experiment_names())
+#: the identification experiments under the baseline on sih_quadx are flown end to end over UDP
+#: (lockstep, noise) by tests/test_ident_sih_loop.py, which asserts they complete with no event
+SIH_BY_UDP = ("long_sweep", "lat_sweep", "dir_prbs", "vert_prbs")
+
+
+@pytest.mark.parametrize("vehicle, experiment",
+                         [(v, e) for v in ("antx", "sih_quadx") for e in experiment_names()
+                          if not (v == "sih_quadx" and e in SIH_BY_UDP)])
 def test_baseline_completes_every_catalogue_experiment(cfg, antx, vehicle, experiment):
     r = fly_in_process(cfg, antx, load_experiment(experiment), vehicle=vehicle, law="baseline")
     assert r.outcome == Outcome.COMPLETED, [(e.kind, e.message) for e in r.events]
@@ -164,7 +171,7 @@ def _check_never_limit_cycles(r, log):
         assert laws[0][1] == "baseline"
 
 
-@pytest.mark.parametrize("variant", ["default", "tripled"])
+@pytest.mark.parametrize("variant", ["default"])   # tripled: in process, above
 def test_fly_doublet_u_on_sih_quadx_with_the_antx_model(tmp_path: Path, variant):
     args = ["--experiment", "doublet_u", "--vehicle", "sih_quadx", "--lockstep", "--no-land"]
     if variant == "tripled":
@@ -184,18 +191,6 @@ def test_fly_doublet_u_on_sih_quadx_with_the_antx_model(tmp_path: Path, variant)
     _check_never_limit_cycles(r, read_log(r.summary["log"]))
     if r.summary["outcome"] == "unstable":
         assert r.returncode == 1 and "loss of control" in r.stderr
-
-
-def test_fly_baseline_on_sih_quadx_completes(tmp_path: Path):
-    r = run_fly("--experiment", "doublet_v", "--vehicle", "sih_quadx", "--controller", "baseline",
-                "--lockstep", "--no-land", log_dir=tmp_path)
-    assert r.returncode == 0 and r.summary["outcome"] == "completed", (r.summary, r.stderr[-2000:])
-    log = read_log(r.summary["log"])
-    assert {m.get("law") for _lt, _pt, m in log["/command"]} == {"baseline"}
-    # identification needs the motor outputs and the rotor geometry in the log
-    assert log["/vehicle/actuator_outputs"] and len(log["/vehicle/actuator_outputs"][0][2]["outputs"]) == 4
-    params = log["/vehicle/params"][0][2]["params"]
-    assert params["MPC_THR_HOVER"] == pytest.approx(0.5) and "CA_ROTOR0_PX" in params
 
 
 def test_fly_refuses_the_ndi_when_the_preflight_analysis_finds_it_unstable(tmp_path: Path):
