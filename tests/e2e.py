@@ -216,13 +216,19 @@ class Gcs:
         self.sock.close()
 
 
-def read_log(path: str | Path) -> dict[str, list[Any]]:
-    """Every message of a flight log by topic, decoded with the mcap library's own reader."""
+def read_log(path: str | Path, topics: tuple[str, ...] | None = None) -> dict[str, list[Any]]:
+    """Every message of a flight log by topic (only ``topics`` if given; every channel of the
+    log is a key either way), decoded with the mcap library's own reader."""
     from mcap.reader import make_reader
 
     out: dict[str, list[Any]] = {}
     with open(path, "rb") as f:
-        for _schema, channel, message in make_reader(f).iter_messages():
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        if summary is not None:
+            for ch in summary.channels.values():
+                out.setdefault(ch.topic, [])
+        for _schema, channel, message in reader.iter_messages(topics=list(topics) if topics else None):
             data = message.data
             try:
                 decoded = json.loads(data)
@@ -251,7 +257,8 @@ def check_catalogue_flight(s: dict[str, Any], experiment: str, output: str, *, l
     (read with the mcap library); returns the log."""
     assert s["outcome"] == "completed" and s["experiment"] == experiment and s["output"] == output, s
     assert s["safety_events"] == []
-    log = read_log(s["log"]) if log is None else log
+    if log is None:
+        log = read_log(s["log"], ("/experiment/phase", "/command", "/vehicle/status"))
     assert CHANNELS <= set(log), CHANNELS - set(log)
     phases = [m[2]["phase"] for m in log["/experiment/phase"]]
     assert phases[-1] == "done" and {"settle", "excite", "recover"} <= set(phases)
