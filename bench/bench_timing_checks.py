@@ -60,7 +60,7 @@ def stale_detection_s() -> float | None:
     with tempfile.TemporaryDirectory() as d:
         p = subprocess.run(_fly_cmd("--experiment", "doublet_u", "--fault", "drop:14:3", "--no-land",
                                     "--json", "--log-dir", d),
-                           capture_output=True, text=True, timeout=180, stdin=subprocess.DEVNULL)
+                           check=False, capture_output=True, text=True, timeout=180, stdin=subprocess.DEVNULL)
         try:
             log = _messages(Path(json.loads(p.stdout)["log"]))
         except (ValueError, KeyError):
