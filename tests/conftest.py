@@ -3,6 +3,9 @@
 - ``free_port``: a factory of free localhost UDP ports (never PX4's 14540 / 14550), for both
   emulator links (the MAVLink vehicle link and the ground-station link).
 - ``emulator_ports``: one ``(offboard_port, gcs_port)`` pair of such ports.
+- ``doublet_u_flight``: the catalogue's doublet_u flown once by the real daemon against the
+  bundled emulator (lockstep, rates stage, landing), shared by tests/test_fly_e2e.py and
+  tests/test_log_cli_e2e.py (their tests using it are one xdist group: one worker flies it).
 - The session guard: when the run can bind UDP 14540 and 14550 (on 0.0.0.0: every local
   address), it holds them for the whole session and fails the session if any datagram arrived
   (a test vehicle would show up in a developer's ground station). A port already in use (a GCS
@@ -19,7 +22,7 @@ import socket
 from collections.abc import Callable
 
 import pytest
-from e2e import PX4_PORTS, free_udp_port
+from e2e import PX4_PORTS, FlyResult, free_udp_port, run_fly
 
 _GUARD_KEY = pytest.StashKey[list[socket.socket]]()
 
@@ -34,6 +37,19 @@ def free_port() -> Callable[[], int]:
 def emulator_ports() -> tuple[int, int]:
     """(offboard_port, gcs_port): where an emulator's two links send, both free."""
     return free_udp_port(), free_udp_port()
+
+
+#: the xdist group of the tests that use ``doublet_u_flight``
+DOUBLET_U_GROUP = "doublet_u_flight"
+
+
+@pytest.fixture(scope="session")
+def doublet_u_flight(tmp_path_factory) -> FlyResult:
+    """``fly --experiment doublet_u --lockstep --output rates --land`` (bundled emulator)."""
+    r = run_fly("--experiment", "doublet_u", "--lockstep", "--output", "rates", "--land",
+                log_dir=tmp_path_factory.mktemp("doublet_u"), timeout_s=240)
+    assert r.returncode == 0, (r.summary, r.stderr[-2000:])
+    return r
 
 
 def _is_xdist_worker(config: pytest.Config) -> bool:

@@ -37,16 +37,21 @@ from antx_offboard.supervisor.inprocess import fly_in_process
 DOUBLETS = ("doublet_u", "doublet_v", "doublet_w", "yaw_doublet")
 
 
-@pytest.mark.parametrize("experiment", DOUBLETS)
-def test_catalogue_doublet_completes_in_lockstep(tmp_path: Path, experiment: str):
+@pytest.mark.parametrize("experiment", [
+    pytest.param("doublet_u", marks=pytest.mark.xdist_group("doublet_u_flight")),
+    *DOUBLETS[1:]])
+def test_catalogue_doublet_completes_in_lockstep(request, tmp_path: Path, experiment: str):
     # each catalogue experiment is flown once over UDP, in one stage (e2e.UDP_STAGE; the sweeps
     # and PRBS: tests/test_ident_flights.py); the other stage in process (the next test).
     # Landing happens in real time after the hand-back (no more setpoints to lock on): one
-    # flight lands and checks the disarm, the rest stop at the hand-back to keep the suite short
+    # flight lands and checks the disarm (doublet_u: conftest's doublet_u_flight, whose log
+    # tests/test_log_cli_e2e.py reads too), the rest stop at the hand-back
     output = UDP_STAGE[experiment]
     land = experiment == "doublet_u"
-    r = run_fly("--experiment", experiment, "--lockstep", "--output", output,
-                "--land" if land else "--no-land", log_dir=tmp_path)
+    if land:
+        r = request.getfixturevalue("doublet_u_flight")
+    else:
+        r = run_fly("--experiment", experiment, "--lockstep", "--output", output, "--no-land", log_dir=tmp_path)
     assert r.returncode == 0, (r.summary, r.stderr[-2000:])
     check_catalogue_flight(r.summary, experiment, output, landed=land)
 

@@ -1,5 +1,5 @@
 """Log tools on a log written by a real `antx-offboard fly` run (doublet_u, lockstep, bundled
-emulator over UDP, no landing). The reference values come from the
+emulator over UDP: tests/conftest.py doublet_u_flight, the catalogue's doublet_u flight). The reference values come from the
 mcap library's own reader (tests/e2e.py read_log), not from ours."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from e2e import read_log, run_fly
+from e2e import read_log
 from scipy.io import loadmat
 
 from antx_offboard.cli import main
@@ -21,19 +21,14 @@ from antx_offboard.flightlog.reader import open_log
 from antx_offboard.flightlog.schemas import RAW_TOPICS, SCHEMAS, channel_name, validate_message
 from antx_offboard.flightlog.tables import read_tables
 
-
-#: one worker flies the module's flight once (pytest-xdist --dist loadgroup)
-pytestmark = pytest.mark.xdist_group("log_cli_e2e")
+#: the flight is conftest's doublet_u_flight, shared with tests/test_fly_e2e.py: one worker
+#: flies it once (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("doublet_u_flight")
 
 
 @pytest.fixture(scope="module")
-def flown(tmp_path_factory):
-    d = tmp_path_factory.mktemp("fly")
-    # --no-land: the landing after the hand-back runs in real time and adds nothing the log
-    # tools read (tests/test_fly_e2e.py flies the landing)
-    r = run_fly("--experiment", "doublet_u", "--lockstep", "--no-land", log_dir=d, timeout_s=240)
-    assert r.returncode == 0, r.stderr[-2000:]
-    path = Path(r.summary["log"])
+def flown(doublet_u_flight):
+    path = Path(doublet_u_flight.summary["log"])
     return path, read_log(path)
 
 
