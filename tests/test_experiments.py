@@ -156,7 +156,14 @@ def _edit(data: dict, path: str, value) -> dict:
     return data
 
 
-_DELETE = object()
+class _Delete:
+    """The marker "delete this field"; a stable repr keeps test ids equal across xdist workers."""
+
+    def __repr__(self) -> str:
+        return "<deleted>"
+
+
+_DELETE = _Delete()
 
 MALFORMED = [
     # (base, edited field, new value, field named in the error, problem fragment)
