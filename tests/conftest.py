@@ -52,6 +52,17 @@ def doublet_u_flight(tmp_path_factory) -> FlyResult:
     return r
 
 
+#: modules flown first, longest first: under pytest-xdist a module-long group (one worker flies
+#: its flights) that starts late is the run's critical path
+_FIRST = ("test_ident_flights.py", "test_ident_sih_loop.py", "test_fly_e2e.py", "test_log_cli_e2e.py",
+          "test_not_antx.py", "test_emulator_mavsdk.py")
+
+
+def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items: list[pytest.Item]) -> None:
+    rank = {name: i for i, name in enumerate(_FIRST)}
+    items.sort(key=lambda it: rank.get(it.path.name, len(_FIRST)))   # stable: the rest keep their order
+
+
 def _is_xdist_worker(config: pytest.Config) -> bool:
     return hasattr(config, "workerinput")
 
