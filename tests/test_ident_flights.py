@@ -50,10 +50,13 @@ def truth(tmp_path_factory) -> Path:
 
 def _start(experiment: str, seed: int, truth: Path, log_dir: Path):
     ours, gcs = free_udp_port(), free_udp_port()
+    # the validation flights (seed 2) at a 100 Hz control rate: VAF compares the model's
+    # response to the logged input with the logged output, whatever flew it (2.5x fewer ticks)
+    rate = ("--rate", "100") if seed == 2 else ()
     emu = EmulatorProcess(ours, gcs, ("--lockstep", "--seed", str(seed), "--model", str(truth))).start()
     proc = subprocess.Popen(
         fly_cmd("--experiment", experiment, "--connect", f"udpin://127.0.0.1:{ours}",
-                "--takeoff", "--lockstep", "--no-land", "--output", "torque",
+                "--takeoff", "--lockstep", "--no-land", "--output", "torque", *rate,
                 "--log-dir", str(log_dir), "--json"),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, stdin=subprocess.DEVNULL)
     return emu, proc
