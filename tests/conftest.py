@@ -7,9 +7,11 @@
   bundled emulator (lockstep, rates stage, landing), shared by tests/test_fly_e2e.py and
   tests/test_log_cli_e2e.py (their tests using it are one xdist group: one worker flies it).
 - The session guard: when the run can bind UDP 14540 and 14550 (on 0.0.0.0: every local
-  address), it holds them for the whole session and fails the session if any datagram arrived
-  (a test vehicle would show up in a developer's ground station). A port already in use (a GCS
-  is open) is skipped silently. Under pytest-xdist the controller process holds the ports.
+  address), it holds them for the whole session and fails the session if a datagram arrived
+  from this run (the session or a descendant: a test vehicle would show up in a developer's
+  ground station; a sender that cannot be told counts as this run's). Datagrams from other
+  processes on the machine are reported, not failed. A port already in use (a GCS is open) is
+  skipped silently. Under pytest-xdist the controller process holds the ports.
 
 Helpers (importable modules next to this file): ``e2e`` (the real ``fly`` / ``emulate`` as
 processes), ``mav_client`` (a pymavlink client and lockstep test client), ``flightlog_fixtures``
@@ -18,13 +20,83 @@ processes), ``mav_client`` (a pymavlink client and lockstep test client), ``flig
 
 from __future__ import annotations
 
+import os
+import select
 import socket
+import threading
 from collections.abc import Callable
+from typing import Any
 
 import pytest
 from e2e import PX4_PORTS, FlyResult, free_udp_port, run_fly
 
-_GUARD_KEY = pytest.StashKey[list[socket.socket]]()
+_GUARD_KEY = pytest.StashKey["_UdpGuard"]()
+
+
+class _UdpGuard:
+    """Hold UDP 14540 / 14550 (those free to bind) and note who sends there: a reader thread looks
+    up the sending socket's process when a new source port appears, while it still exists. A
+    sender that is this session or a descendant (an xdist worker, a test's emulator) is a test
+    bug; anything else on the machine (another run, a bench) is reported but not ours."""
+
+    def __init__(self) -> None:
+        self.socks: list[socket.socket] = []
+        for port in PX4_PORTS:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+                s.bind(("0.0.0.0", port))
+            except OSError:  # in use: a developer's GCS or PX4 SITL; nothing to guard on this port
+                s.close()
+                continue
+            self.socks.append(s)
+        #: (guarded port, source address) -> [datagrams, owner pid or None, ours, command line]
+        self.senders: dict[tuple[int, tuple[str, int]], list[Any]] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="udp-guard", daemon=True)
+        if self.socks:
+            self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            ready, _w, _x = select.select(self.socks, [], [], 0.2)
+            for s in ready:
+                try:
+                    _data, addr = s.recvfrom(65536)
+                except OSError:
+                    continue
+                key = (s.getsockname()[1], addr)
+                if key in self.senders:
+                    self.senders[key][0] += 1
+                else:
+                    self.senders[key] = [1, *_owner(addr[1])]
+
+    def close(self) -> list[list[Any]]:
+        """Stop; the senders that are this session's, as [port, address, count, pid, command]."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(2.0)
+        for s in self.socks:
+            s.close()
+        return [[port, addr, n, pid, cmd, ours] for (port, addr), (n, pid, ours, cmd) in self.senders.items()]
+
+
+def _owner(src_port: int) -> tuple[int | None, bool, str]:
+    """(pid, is this session or a descendant, command line) of the UDP socket bound to ``src_port``;
+    (None, True, "?") when it cannot be told (counted as ours: fail rather than miss a leak)."""
+    try:
+        import psutil
+    except ImportError:
+        return None, True, "?"
+    try:
+        for c in psutil.net_connections(kind="udp4"):
+            if c.laddr and c.laddr[1] == src_port and c.pid:
+                proc = psutil.Process(c.pid)
+                ours = any(p.pid == os.getpid() for p in [proc, *proc.parents()])
+                return c.pid, ours, " ".join(proc.cmdline())[:120]
+    except (psutil.Error, OSError):
+        pass
+    return None, True, "?"
 
 
 @pytest.fixture
@@ -68,45 +140,25 @@ def _is_xdist_worker(config: pytest.Config) -> bool:
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    if _is_xdist_worker(config):
-        return
-    socks = []
-    for port in PX4_PORTS:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-            s.bind(("0.0.0.0", port))
-        except OSError:  # in use: a developer's GCS or PX4 SITL; nothing to guard on this port
-            s.close()
-            continue
-        s.setblocking(False)
-        socks.append(s)
-    config.stash[_GUARD_KEY] = socks
-
-
-def _drain(s: socket.socket) -> list[tuple[int, tuple[str, int]]]:
-    got = []
-    while True:
-        try:
-            data, addr = s.recvfrom(65536)
-        except (BlockingIOError, InterruptedError):
-            return got
-        got.append((len(data), addr))
+    if not _is_xdist_worker(config):
+        config.stash[_GUARD_KEY] = _UdpGuard()
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
-    socks = session.config.stash.get(_GUARD_KEY, [])
-    hits = []
-    for s in socks:
-        port = s.getsockname()[1]
-        hits += [(port, n, addr) for n, addr in _drain(s)]
-        s.close()
-    session.config.stash[_GUARD_KEY] = []
-    if hits:
-        tr = session.config.pluginmanager.get_plugin("terminalreporter")
-        senders = sorted({f"{a[0]}:{a[1]} -> {p}" for p, _n, a in hits})
-        msg = (f"UDP guard: {len(hits)} datagram(s) reached PX4's ports during the tests "
-               f"(a test used the emulator's default ports): {', '.join(senders[:5])}")
+    guard = session.config.stash.get(_GUARD_KEY, None)
+    if guard is None:
+        return
+    del session.config.stash[_GUARD_KEY]
+    senders = guard.close()
+    if not senders:
+        return
+    tr = session.config.pluginmanager.get_plugin("terminalreporter")
+    ours = [x for x in senders if x[5]]
+    for port, addr, n, pid, cmd, mine in senders:
+        line = (f"UDP guard: {n} datagram(s) {addr[0]}:{addr[1]} -> {port} from "
+                f"{'another process' if not mine else 'this test run' if pid else 'a socket already closed'}"
+                f" (pid {pid}: {cmd})")
         if tr is not None:
-            tr.write_sep("=", msg, red=True, bold=True)
+            tr.write_sep("=" if mine else "-", line, red=mine, yellow=not mine, bold=mine)
+    if ours:
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
