@@ -156,7 +156,7 @@ class EmulatorProcess:
         if not self._loop.is_closed() and (self.emb.proc is None or self.emb.proc.returncode is not None):
             self._loop.close()
 
-    def __enter__(self) -> EmulatorProcess:
+    def __enter__(self) -> EmulatorProcess:  # noqa: PYI034
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

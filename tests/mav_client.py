@@ -89,7 +89,7 @@ class MavClient:
         self._thread.join(2.0)
         self.sock.close()
 
-    def __enter__(self) -> MavClient:
+    def __enter__(self) -> MavClient:  # noqa: PYI034
         return self
 
     def __exit__(self, *exc: object) -> None:

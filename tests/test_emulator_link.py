@@ -7,7 +7,6 @@ exact PX4 default rates (mavlink_main.cpp, MAVLINK_MODE_ONBOARD / NORMAL), not w
 """
 
 import struct
-import time
 
 import pytest
 from e2e import free_udp_port
