@@ -20,11 +20,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, ClassVar
 
-import pytest
-
-from websockets.sync.client import connect
-
 import flightlog_fixtures as fx
+import pytest
+from websockets.sync.client import connect
 
 from antx_offboard.errors import UsageError
 from antx_offboard.flightlog.live import DEFAULT_HOST, LiveView, TeeLog

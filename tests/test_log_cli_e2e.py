@@ -1,5 +1,5 @@
 """Log tools on a log written by a real `antx-offboard fly` run (doublet_u, lockstep, bundled
-emulator over UDP; ~25 s of the ~35 s this module takes). The reference values come from the
+emulator over UDP: tests/conftest.py doublet_u_flight, the catalogue's doublet_u flight). The reference values come from the
 mcap library's own reader (tests/e2e.py read_log), not from ours."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 import flightlog_fixtures as fx
 import numpy as np
 import pytest
-from e2e import read_log, run_fly
+from e2e import read_log
 from scipy.io import loadmat
 
 from antx_offboard.cli import main
@@ -22,13 +22,14 @@ from antx_offboard.flightlog.reader import open_log
 from antx_offboard.flightlog.schemas import RAW_TOPICS, SCHEMAS, channel_name
 from antx_offboard.flightlog.tables import read_tables
 
+#: the flight is conftest's doublet_u_flight, shared with tests/test_fly_e2e.py: one worker
+#: flies it once (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("doublet_u_flight")
+
 
 @pytest.fixture(scope="module")
-def flown(tmp_path_factory):
-    d = tmp_path_factory.mktemp("fly")
-    r = run_fly("--experiment", "doublet_u", "--lockstep", log_dir=d, timeout_s=240)
-    assert r.returncode == 0, r.stderr[-2000:]
-    path = Path(r.summary["log"])
+def flown(doublet_u_flight):
+    path = Path(doublet_u_flight.summary["log"])
     return path, read_log(path)
 
 
