@@ -55,8 +55,9 @@ def _fly_pairs(runs: list[list[str]], log_dir: Path) -> list[dict]:
 @pytest.fixture(scope="module")
 def identified(tmp_path_factory) -> tuple[Path, list[dict]]:
     logs = tmp_path_factory.mktemp("sih_ident")
-    flights = _fly_pairs([["--experiment", e, "--vehicle", "sih_quadx", "--controller", "baseline"]
-                          for e in IDENT], logs)
+    # at a 100 Hz control rate (the emulator's physics stays at 250 Hz): 2.5x fewer ticks to fly
+    flights = _fly_pairs([["--experiment", e, "--vehicle", "sih_quadx", "--controller", "baseline",
+                           "--rate", "100"] for e in IDENT], logs)
     for e, s in zip(IDENT, flights):
         assert s.get("outcome") == "completed", (e, s)
     model = logs / "sih_identified.yaml"
