@@ -120,6 +120,11 @@ def test_do_set_mode_params_is_px4_layout() -> None:
     assert vocab.do_set_mode_params(Px4Mode.AUTO_LOITER) == (1.0, 4.0, 3.0)
 
 
+def test_arm_disarm_force_is_px4s_magic_number() -> None:
+    # not in pymavlink: PX4 Commander::handle_command, ``cmd.param2 == 21196`` forces (dis)arming
+    assert vocab.ARM_DISARM_FORCE == 21196
+
+
 def test_enum_name_spells_out_unknown_values() -> None:
     assert vocab.enum_name(MavResult, 2) == "DENIED"
     assert vocab.enum_name(MavResult, 77) == "77"
