@@ -1024,9 +1024,12 @@ class Daemon:
 
     async def run(self) -> dict[str, Any]:
         t0 = time.monotonic()
-        # The flight-log writer thread holds the GIL for up to the switch interval (5 ms by
-        # default) whenever the loop thread releases it for a socket call: a convoy that cost
-        # ~0.8 ms per sendto. A 0.2 ms interval bounds that wait well inside one tick.
+        # A 0.2 ms GIL switch interval (default 5 ms). It was set against a flight-log writer
+        # thread, which is a process now; in flight the only other threads here are asyncio's
+        # (child watcher, executor), idle. It still helps, measured on the 2-core machine
+        # (250 Hz doublet_w in real time, bundled emulator, 4 alternated runs each): deadline
+        # misses 0.80 / 1.07 / 0.87 / 0.83 % with it, 2.62 / 1.89 / 2.30 / 3.29 % without.
+        # Why is not established; drop it only with a measurement that says it no longer helps.
         old_switch = sys.getswitchinterval()
         sys.setswitchinterval(2e-4)
         error: AntxError | None = None
