@@ -71,7 +71,7 @@ LAYERS: dict[str, Layer] = {
     # ^ no numpy in control and safety: they run every tick (Controller.step p99 < 50 us)
     "safety": _core("config errors state vocab", "scipy"),   # vocab: PLANNED
     "experiments": _core("config control errors excitation"),
-    "supervisor": _core("config control experiments metrics model safety sim"),
+    "supervisor": _core("config control experiments metrics model safety sim vocab"),
     "analysis": _core("config control experiments model sim state supervisor",
                       "numpy scipy control slycot"),
     # ---- shell: I/O; may import the core and the shell modules named

@@ -636,10 +636,12 @@ def _attitude_setpoint(msg: Any, t: float, prev: Setpoint | None) -> Setpoint | 
         return None
     thrust = min(1.0, max(0.0, thrust))
     rates = tuple(0.0 if (tm & bit) else float(r)
-                  for bit, r in ((1, msg.body_roll_rate), (2, msg.body_pitch_rate), (4, msg.body_yaw_rate)))
+                  for bit, r in ((M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE, msg.body_roll_rate),
+                                 (M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE, msg.body_pitch_rate),
+                                 (M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE, msg.body_yaw_rate)))
     if not all(math.isfinite(r) for r in rates):
         return None
-    if not tm & 128:                 # attitude setpoint
+    if not tm & M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:     # attitude setpoint
         q = tuple(float(x) for x in msg.q)
         n = math.sqrt(sum(x * x for x in q))
         if not math.isfinite(n) or n < 1e-6:

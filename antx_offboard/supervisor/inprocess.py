@@ -26,12 +26,10 @@ from ..model import Model
 from ..safety import SafetyInput, apply_overrides
 from ..sim import NoiseParams, Plant, PlantParams, QuadXParams, QuadXPlant, measure
 from ..sim.wind import Wind, WindParams, from_direction
+from ..vocab import Px4Mode
 from .policy import Inputs, Law, Outcome, PolicyConfig, Supervisor, guard_sample
 
 __all__ = ["InProcessResult", "fly_in_process"]
-
-OFFBOARD = 6 << 16
-
 
 @dataclass
 class InProcessResult:
@@ -118,7 +116,7 @@ def fly_in_process(cfg: Config, model: Model, exp: Experiment, *, vehicle: str =
             max_tilt = max(max_tilt, tilt)
             s = SafetyInput(now_s=t, state=vs, attitude_age_s=att_dt, position_age_s=pos_dt, engage_x_m=0.0,
                             engage_y_m=0.0, ground_z_m=0.0, battery_pct=80.0, engaged=t >= engage_s,
-                            expected_mode=OFFBOARD, vehicle_mode=OFFBOARD, armed=True)
+                            expected_mode=Px4Mode.OFFBOARD, vehicle_mode=Px4Mode.OFFBOARD, armed=True)
             d = sup.step(t, Inputs(s))
             if d.law is None:
                 over_at = t
