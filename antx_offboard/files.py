@@ -13,15 +13,17 @@ from __future__ import annotations
 import difflib
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from .config import Config, config_from_dict
 from .errors import ConfigError
-from .experiments import Experiment, experiment_from_dict
 from .model import Model, model_from_dict, model_to_dict
 from .paths import default_config_path, experiments_dir
+
+if TYPE_CHECKING:   # the experiments import scipy.signal (0.6 s): the emulator loads models only
+    from .experiments import Experiment
 
 __all__ = [
     "catalogue",
@@ -128,4 +130,6 @@ def load_experiment(name_or_path: str | Path) -> Experiment:
             path = d / f"{name}.yml"
     shown = _display(path)
     data = load_yaml(Path(shown), "experiment file")
+    from .experiments import experiment_from_dict
+
     return experiment_from_dict(data, shown, default_name=path.stem)
