@@ -11,7 +11,8 @@ from __future__ import annotations
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -228,3 +229,29 @@ class LockstepClient:
 def command_long(cmd: int, *params: float, target: tuple[int, int] = (1, 1)) -> Any:
     p = list(params) + [0.0] * (7 - len(params))
     return M.MAVLink_command_long_message(target[0], target[1], cmd, 0, *p)
+
+
+@contextmanager
+def emulator_rig(**config: Any) -> Iterator[tuple[LockstepClient, MavClient, Any]]:
+    """(lockstep controller on the offboard link, GCS client, EmulatorThread) on free ports.
+
+    ``config``: EmulatorConfig fields (lockstep on, 0.3 s lockstep time-out and seed 3 unless
+    given). The controller answers before the emulator's t = 0 frame goes out.
+    """
+    from antx_offboard.emulator import EmulatorConfig, EmulatorThread
+
+    off = MavClient(name="offboard")
+    gcs = MavClient(sysid=255, compid=190, name="gcs")
+    cfg = EmulatorConfig(**{"lockstep": True, "lockstep_timeout_s": 0.3, "seed": 3, **config,
+                            "offboard_port": off.port, "gcs_port": gcs.port,
+                            "bind_offboard_port": 0, "bind_gcs_port": 0})
+    ctl = LockstepClient(off)
+    emu = EmulatorThread(cfg).start()
+    off.connect(emu.ports["offboard"])
+    gcs.connect(emu.ports["gcs"])
+    try:
+        yield ctl, gcs, emu
+    finally:
+        emu.stop()
+        off.close()
+        gcs.close()

@@ -10,7 +10,7 @@ import struct
 
 import pytest
 from e2e import free_udp_port
-from mav_client import LockstepClient, MavClient
+from mav_client import MavClient, emulator_rig
 from pymavlink.dialects.v20 import common as M
 
 from antx_offboard.emulator import EmulatorConfig, EmulatorThread
@@ -22,21 +22,9 @@ POSCTL = 3 << 16
 @pytest.fixture
 def rig(request):
     kw = getattr(request, "param", {})
-    off = MavClient(name="offboard")
-    gcs = MavClient(sysid=255, compid=190, name="gcs")
-    cfg = EmulatorConfig(lockstep=kw.get("lockstep", True), lockstep_timeout_s=0.3, offboard_port=off.port,
-                         gcs_port=gcs.port, bind_offboard_port=0, bind_gcs_port=0, seed=5,
-                         home=(45.5, 9.2, 120.0), faults=tuple(kw.get("faults", ())))
-    ctl = LockstepClient(off)              # answering before the t = 0 frame goes out
-    emu = EmulatorThread(cfg).start()
-    off.connect(emu.ports["offboard"])
-    gcs.connect(emu.ports["gcs"])
-    try:
-        yield ctl, gcs, emu
-    finally:
-        emu.stop()
-        off.close()
-        gcs.close()
+    with emulator_rig(lockstep=kw.get("lockstep", True), seed=5, home=(45.5, 9.2, 120.0),
+                      faults=tuple(kw.get("faults", ()))) as r:
+        yield r
 
 
 def _count_between(client, t0_ms, t1_ms):

@@ -8,10 +8,8 @@ behaviour and parameter defaults, and from the thesis model by hand (hover thrus
 import math
 
 import pytest
-from mav_client import LockstepClient, MavClient
+from mav_client import emulator_rig
 from pymavlink.dialects.v20 import common as M
-
-from antx_offboard.emulator import EmulatorConfig, EmulatorThread
 
 G = 9.80665
 Z_D = -23.748                       # configs/models/antx.yaml, Table 4
@@ -28,20 +26,8 @@ ACCEPTED, TEMP_REJECTED = 0, 1
 @pytest.fixture
 def rig():
     """(controller on the offboard link, GCS client, emulator) in lockstep on free ports."""
-    off = MavClient(name="offboard")
-    gcs = MavClient(sysid=255, compid=190, name="gcs")
-    cfg = EmulatorConfig(lockstep=True, lockstep_timeout_s=0.3, offboard_port=off.port, gcs_port=gcs.port,
-                         bind_offboard_port=0, bind_gcs_port=0, seed=3)
-    ctl = LockstepClient(off)              # answering before the t = 0 frame goes out
-    emu = EmulatorThread(cfg).start()
-    off.connect(emu.ports["offboard"])
-    gcs.connect(emu.ports["gcs"])
-    try:
-        yield ctl, gcs, emu
-    finally:
-        emu.stop()
-        off.close()
-        gcs.close()
+    with emulator_rig(seed=3) as r:
+        yield r
 
 
 def _statustext(client, since, needle, timeout=3.0):

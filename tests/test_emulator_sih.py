@@ -9,11 +9,11 @@ by hand (hover command m g / (4 T_MAX)), the stream caps measured on SIH SITL.
 import math
 
 import pytest
-from mav_client import LockstepClient, MavClient
+from mav_client import emulator_rig
 from pymavlink.dialects.v20 import common as M
 
 from antx_offboard.cli import main
-from antx_offboard.emulator import EmulatorConfig, EmulatorThread, build_core
+from antx_offboard.emulator import EmulatorConfig, build_core
 from antx_offboard.errors import UsageError
 from antx_offboard.link import messages as LM
 from antx_offboard.link.codec import Codec
@@ -185,16 +185,8 @@ def test_actuator_output_status_carries_the_motor_commands(vehicle, hover):
 # --------------------------------------------------------------------------- lockstep flight over UDP
 
 def test_sih_lockstep_takeoff_and_hover_through_offboard_rates():
-    off = MavClient(name="offboard")
-    gcs = MavClient(sysid=255, compid=190, name="gcs")
-    cfg = EmulatorConfig(vehicle="sih_quadx", lockstep=True, lockstep_timeout_s=0.3, offboard_port=off.port,
-                         gcs_port=gcs.port, bind_offboard_port=0, bind_gcs_port=0, seed=3, wind="2@270",
-                         faults=("gust:2.5:3:0.5",))
-    ctl = LockstepClient(off)
-    emu = EmulatorThread(cfg).start()
-    off.connect(emu.ports["offboard"])
-    gcs.connect(emu.ports["gcs"])
-    try:
+    with emulator_rig(vehicle="sih_quadx", wind="2@270", faults=("gust:2.5:3:0.5",)) as (ctl, gcs, emu):
+        off = ctl.client
         ctl.wait_sim(1.2)
         assert off.set_mode(6).result == ACCEPTED
         assert off.arm().result == ACCEPTED
@@ -226,10 +218,6 @@ def test_sih_lockstep_takeoff_and_hover_through_offboard_rates():
         assert len(att) == pytest.approx(230, abs=3)        
         assert len(act) == pytest.approx(250, abs=2)
         assert all(abs(u - SIH_HOVER) < 0.1 for m in act for u in m.actuator[:4])
-    finally:
-        emu.stop()
-        off.close()
-        gcs.close()
 
 
 # --------------------------------------------------------------------------- determinism, faults
