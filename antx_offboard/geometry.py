@@ -101,22 +101,14 @@ def euler_to_dcm(roll: float, pitch: float, yaw: float) -> tuple[Vec3, Vec3, Vec
 
 def ned_to_body(roll: float, pitch: float, yaw: float, n: float, e: float, d: float) -> Vec3:
     """``R^T (n, e, d)``: a NED vector in the body frame of attitude (roll, pitch, yaw)."""
-    R = euler_to_dcm(roll, pitch, yaw)
-    return (
-        R[0][0] * n + R[1][0] * e + R[2][0] * d,
-        R[0][1] * n + R[1][1] * e + R[2][1] * d,
-        R[0][2] * n + R[1][2] * e + R[2][2] * d,
-    )
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = euler_to_dcm(roll, pitch, yaw)
+    return (r00 * n + r10 * e + r20 * d, r01 * n + r11 * e + r21 * d, r02 * n + r12 * e + r22 * d)
 
 
 def body_to_ned(roll: float, pitch: float, yaw: float, u: float, v: float, w: float) -> Vec3:
     """``R (u, v, w)``: a body vector in NED."""
-    R = euler_to_dcm(roll, pitch, yaw)
-    return (
-        R[0][0] * u + R[0][1] * v + R[0][2] * w,
-        R[1][0] * u + R[1][1] * v + R[1][2] * w,
-        R[2][0] * u + R[2][1] * v + R[2][2] * w,
-    )
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = euler_to_dcm(roll, pitch, yaw)
+    return (r00 * u + r01 * v + r02 * w, r10 * u + r11 * v + r12 * w, r20 * u + r21 * v + r22 * w)
 
 
 # --------------------------------------------------------------------------- quaternions
