@@ -20,7 +20,7 @@ import sys
 import tempfile
 import time
 
-from bench.emulator import BenchEmulator
+from bench.emulator import BenchEmulator, free_port
 
 #: (target rate Hz) -> verdict bounds, the ones the suite asserted before they moved here
 RATES = (100, 250)
@@ -30,7 +30,7 @@ MISS_PCT_MAX = 1.0
 
 def _fly(rate: int, log_dir: str) -> dict:
     cmd = [sys.executable, "-m", "antx_offboard", "fly", "--experiment", "doublet_w", "--rate", str(rate),
-           "--no-land", "--json", "--log-dir", log_dir]
+           "--no-land", "--json", "--log-dir", log_dir, "--gcs-port", str(free_port())]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=180, stdin=subprocess.DEVNULL)
     try:
         return json.loads(p.stdout)

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .emulator import BenchEmulator
+from .emulator import BenchEmulator, free_port
 from .procstats import Sampler, json_objects, log, stop_process, wait_quiet
 from .tap import Capture, Tap, analyse, pct
 
@@ -255,7 +255,7 @@ def lockstep_long_sweep() -> dict:
     with tempfile.TemporaryDirectory(prefix="antx-bench-") as td:
         t0 = time.monotonic()
         cmd = [sys.executable, "-m", "antx_offboard", "fly", "--experiment", "long_sweep", "--lockstep", "--json",
-               "--log-dir", td]
+               "--log-dir", td, "--gcs-port", str(free_port())]
         p, out, err, sampler = run_sampled(cmd, 900.0)
         wall = time.monotonic() - t0
         objs = json_objects(out)
