@@ -10,10 +10,7 @@ modules (:data:`PURE_STDLIB`) and the builtins ``open``/``print``/``input``/``__
 not called. A third-party import must be listed for the package that makes it (pymavlink: only
 link's and the emulator's generated ``v20.common`` codec, STYLE.md "pymavlink: wrap it").
 
-The table is what the code imports today, as strict as that allows. Entries marked PLANNED are
-edges that work in progress on issue 12 adds (the geometry and vocabulary modules, the shared
-MAVLink frame walker in link, allocation shared between sim and ident); they are allowed ahead
-of time and named as such.
+The table is what the code imports today, as strict as that allows.
 """
 
 from __future__ import annotations
@@ -59,17 +56,17 @@ LAYERS: dict[str, Layer] = {
     # ---- core: pure, imports only core
     "errors": _core(),
     "geometry": _core(),
-    "vocab": _core(),                                   # PLANNED: PX4/MAVLink vocabulary, stdlib
-    "state": _core("geometry"),                         # geometry: PLANNED
+    "vocab": _core(),                                   # PX4/MAVLink vocabulary, stdlib only
+    "state": _core("geometry"),
     "config": _core("errors"),
     "metrics": _core("geometry", "numpy scipy"),
     "excitation": _core("", "numpy scipy"),
     "model": _core("errors", "numpy scipy"),
-    "sim": _core("model state geometry ident", "numpy"),     # geometry, ident: PLANNED
-    "ident": _core("errors model sim", "numpy scipy"),       # sim: PLANNED (allocation)
-    "control": _core("config model state geometry"),         # geometry: PLANNED
+    "sim": _core("model state geometry", "numpy"),           # allocation: model/allocation.py
+    "ident": _core("errors model", "numpy scipy"),
+    "control": _core("config model state geometry"),
     # ^ no numpy in control and safety: they run every tick (Controller.step p99 < 50 us)
-    "safety": _core("config errors state vocab", "scipy"),   # vocab: PLANNED
+    "safety": _core("config errors state vocab", "scipy"),
     "experiments": _core("config control errors excitation"),
     "supervisor": _core("config control experiments metrics model safety sim vocab"),
     "analysis": _core("config control experiments model sim state supervisor",
@@ -81,15 +78,14 @@ LAYERS: dict[str, Layer] = {
     "paths": _shell(),
     "files": _shell("config errors experiments model paths", "yaml"),
     "link": _shell("errors state geometry vocab", "pymavlink.dialects.v20.common"),
-    # ^ geometry, vocab: PLANNED
     "flightlog": _shell(f"{ROOT} config errors experiments files ident link model",
                         "mcap lz4 zstandard numpy scipy matplotlib rich foxglove"),
-    # ^ link: the one MAVLink frame walker; model: PLANNED (allocation moved there); foxglove: the live view
+    # ^ link: the one MAVLink frame walker; model: allocation; foxglove: the live view
     "emulator": _shell("errors files model paths sim state geometry link vocab",
                        "numpy pymavlink.dialects.v20.common"),
-    # ^ geometry, link (framing), vocab: PLANNED
+    # ^ link: the one MAVLink framing module
     "runtime": _shell(f"{ROOT} analysis config control errors experiments flightlog link metrics "
-                      "model safety state supervisor vocab", "rich"),   # vocab: PLANNED
+                      "model safety state supervisor vocab", "rich"),
     "commands": _shell(f"{ROOT} analysis config emulator errors experiments files flightlog "
                        "ident link model paths runtime", "distributed matplotlib numpy rich"),
 }
