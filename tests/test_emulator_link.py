@@ -7,13 +7,13 @@ exact PX4 default rates (mavlink_main.cpp, MAVLINK_MODE_ONBOARD / NORMAL), not w
 """
 
 import struct
-import time
 
 import pytest
+from e2e import free_udp_port
+from mav_client import MavClient, emulator_rig
 from pymavlink.dialects.v20 import common as M
 
 from antx_offboard.emulator import EmulatorConfig, EmulatorThread
-from antx_offboard.emulator.testing import Controller, MavClient
 
 LOITER = (4 << 16) | (3 << 24)
 POSCTL = 3 << 16
@@ -22,21 +22,9 @@ POSCTL = 3 << 16
 @pytest.fixture
 def rig(request):
     kw = getattr(request, "param", {})
-    off = MavClient(name="offboard")
-    gcs = MavClient(sysid=255, compid=190, name="gcs")
-    cfg = EmulatorConfig(lockstep=kw.get("lockstep", True), lockstep_timeout_s=0.3, offboard_port=off.port,
-                         gcs_port=gcs.port, bind_offboard_port=0, bind_gcs_port=0, seed=5,
-                         home=(45.5, 9.2, 120.0), faults=tuple(kw.get("faults", ())))
-    ctl = Controller(off)              # answering before the t = 0 frame goes out
-    emu = EmulatorThread(cfg).start()
-    off.connect(emu.ports["offboard"])
-    gcs.connect(emu.ports["gcs"])
-    try:
-        yield ctl, gcs, emu
-    finally:
-        emu.stop()
-        off.close()
-        gcs.close()
+    with emulator_rig(lockstep=kw.get("lockstep", True), seed=5, home=(45.5, 9.2, 120.0),
+                      faults=tuple(kw.get("faults", ()))) as r:
+        yield r
 
 
 def _count_between(client, t0_ms, t1_ms):
@@ -71,16 +59,14 @@ def test_default_stream_rates_on_both_links(rig):
 def test_realtime_heartbeat_and_attitude_rates(rig):
     ctl, gcs, emu = rig
     ctl.client.wait_type("HEARTBEAT", timeout=3)
-    t0 = time.monotonic()
     since = ctl.client.mark()
     ctl.client.wait(lambda m: m.get_type() == "HEARTBEAT", timeout=3, since=since)
     ctl.client.wait(lambda m: m.get_type() == "HEARTBEAT", timeout=3, since=ctl.client.mark())
-    wall = time.monotonic() - t0
     att = ctl.client.messages("ATTITUDE", since)
     span = (att[-1].time_boot_ms - att[0].time_boot_ms) / 1000.0
     # counted on the vehicle's own clock (time_boot_ms); how closely simulated time follows
-    # the wall clock is a machine property, measured by bench/bench_realtime.py
-    assert wall > 0.7                                    # two 1 Hz heartbeats cannot come sooner
+    # the wall clock (and the HEARTBEATs' wall spacing) is a machine property, measured by
+    # bench/bench_realtime.py and bench/bench_timing_checks.py
     assert len(att) / span == pytest.approx(100, rel=0.05)
 
 
@@ -233,7 +219,9 @@ def test_gcs_and_offboard_links_at_once_with_forwarding(rig):
 
 def test_peer_is_learned_from_incoming_packets():
     listener = MavClient(name="late")
-    cfg = EmulatorConfig(offboard_port=9, gcs_port=9, bind_offboard_port=0, bind_gcs_port=0)   # nobody there
+    # both links send to free ports nobody listens on
+    cfg = EmulatorConfig(offboard_port=free_udp_port(), gcs_port=free_udp_port(), bind_offboard_port=0,
+                         bind_gcs_port=0)
     with EmulatorThread(cfg) as emu:
         listener.connect(emu.ports["offboard"])
         listener.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))

@@ -1,4 +1,4 @@
-"""A small pymavlink UDP client for tests and benchmarks of the emulator (not for flight code).
+"""A small pymavlink UDP client for the emulator's tests (a test helper, not for flight code).
 
 ``MavClient`` binds a free localhost port, collects every message it receives (reader thread)
 and can act as a lockstep controller: ``responder(msg) -> [messages]`` is called in the reader
@@ -11,11 +11,13 @@ from __future__ import annotations
 import socket
 import threading
 import time
-from typing import Any, Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-__all__ = ["Controller", "MavClient", "command_long"]
+__all__ = ["LockstepClient", "MavClient", "command_long"]
 
 M = mavlink2
 
@@ -42,7 +44,7 @@ class MavClient:
 
     # ------------------------------------------------------------------ io
 
-    def connect(self, port: int, host: str = "127.0.0.1") -> "MavClient":
+    def connect(self, port: int, host: str = "127.0.0.1") -> MavClient:
         self.remote = (host, port)
         return self
 
@@ -59,7 +61,7 @@ class MavClient:
         while not self._stop:
             try:
                 data, addr = self.sock.recvfrom(65536)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             except OSError:
                 return
@@ -88,7 +90,7 @@ class MavClient:
         self._thread.join(2.0)
         self.sock.close()
 
-    def __enter__(self) -> "MavClient":
+    def __enter__(self) -> MavClient:  # noqa: PYI034
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -141,8 +143,8 @@ class MavClient:
                             timeout=timeout)
 
 
-class Controller:
-    """Lockstep-friendly controller on a ``MavClient``: answers every ATTITUDE with a setpoint.
+class LockstepClient:
+    """A lockstep test client (not the NDI law) on a ``MavClient``: answers every ATTITUDE with a setpoint.
 
     ``policy(ctl) -> message | None`` builds the answer (default: body rates 0, ``thrust``);
     ``at(t_s, msg)`` schedules a message (a command, say) for the first frame at or after
@@ -157,7 +159,7 @@ class Controller:
         self.thrust = thrust
         self.rates = (0.0, 0.0, 0.0)
         self.streaming = True
-        self.policy: Callable[["Controller"], Any] | None = None
+        self.policy: Callable[[LockstepClient], Any] | None = None
         self.t = -1.0
         self.t_ms = 0
         self.z = 0.0
@@ -209,7 +211,7 @@ class Controller:
             self.client.cond.notify_all()
         return out
 
-    def wait_until(self, pred: Callable[["Controller"], bool], timeout: float = 10.0, what: str = "condition") -> None:
+    def wait_until(self, pred: Callable[[LockstepClient], bool], timeout: float = 10.0, what: str = "condition") -> None:
         deadline = time.monotonic() + timeout
         with self.client.cond:
             while not pred(self):
@@ -227,3 +229,29 @@ class Controller:
 def command_long(cmd: int, *params: float, target: tuple[int, int] = (1, 1)) -> Any:
     p = list(params) + [0.0] * (7 - len(params))
     return M.MAVLink_command_long_message(target[0], target[1], cmd, 0, *p)
+
+
+@contextmanager
+def emulator_rig(**config: Any) -> Iterator[tuple[LockstepClient, MavClient, Any]]:
+    """(lockstep controller on the offboard link, GCS client, EmulatorThread) on free ports.
+
+    ``config``: EmulatorConfig fields (lockstep on, 0.3 s lockstep time-out and seed 3 unless
+    given). The controller answers before the emulator's t = 0 frame goes out.
+    """
+    from antx_offboard.emulator import EmulatorConfig, EmulatorThread
+
+    off = MavClient(name="offboard")
+    gcs = MavClient(sysid=255, compid=190, name="gcs")
+    cfg = EmulatorConfig(**{"lockstep": True, "lockstep_timeout_s": 0.3, "seed": 3, **config,
+                            "offboard_port": off.port, "gcs_port": gcs.port,
+                            "bind_offboard_port": 0, "bind_gcs_port": 0})
+    ctl = LockstepClient(off)
+    emu = EmulatorThread(cfg).start()
+    off.connect(emu.ports["offboard"])
+    gcs.connect(emu.ports["gcs"])
+    try:
+        yield ctl, gcs, emu
+    finally:
+        emu.stop()
+        off.close()
+        gcs.close()
