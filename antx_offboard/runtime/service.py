@@ -715,7 +715,14 @@ def serve(sopts: ServeOptions) -> int:
     async def _main() -> int:
         return await Service(sopts).run_service()
 
-    return asyncio.run(_main())
+    import sys
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(2e-4)     # as Daemon.run: measured fewer deadline misses
+    try:
+        return asyncio.run(_main())
+    finally:
+        sys.setswitchinterval(old)
 
 
 def request(socket_path: Path, req: Mapping[str, Any], timeout_s: float = 5.0) -> dict[str, Any]:
