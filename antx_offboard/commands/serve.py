@@ -102,9 +102,9 @@ def _status(args: argparse.Namespace) -> int:
     if not st.get("ok"):
         raise UsageError(f"status: {st.get('error')}")
     v = st.get("vehicle") or {}
-    veh = f"{v.get('mode')}, {'armed' if v.get('armed') else 'disarmed'}" + (", in air" if v.get("in_air") else "") \
-        if v else "no vehicle"
-    print(f"{st['state']}: {st['experiment']} selected; vehicle {veh}; "
+    veh = (f"vehicle {v.get('mode')}, {'armed' if v.get('armed') else 'disarmed'}"
+           + (", in air" if v.get("in_air") else "")) if v else "no vehicle"
+    print(f"{st['state']}: {st['experiment']} selected; {veh}; "
           f"{st['experiments_run']} experiment(s) run, {st['flights']} flight(s)")
     if st.get("last"):
         print(f"  last: {st['last'].get('experiment')} {st['last'].get('outcome')}")
