@@ -104,10 +104,13 @@ class EmulatorProcess:
     listen on free ports (``bound_port``)."""
 
     def __init__(self, offboard_port: int, gcs_port: int, args: tuple[str, ...] = (), *,
-                 stdin: bool = False, ready_timeout_s: float = 30.0) -> None:
+                 stdin: bool = False, ready_timeout_s: float = 30.0, bind_offboard_port: int = 0,
+                 bind_gcs_port: int = 0) -> None:
+        # bind ports 0: free ports; fixed ones for a vehicle that restarts on the same address
         self.emb = EmbeddedEmulator(tuple(args), ready_timeout_s=ready_timeout_s,
                                     offboard_port=offboard_port, gcs_port=gcs_port,
-                                    bind_offboard_port=0, bind_gcs_port=0, stdin=stdin)
+                                    bind_offboard_port=bind_offboard_port,
+                                    bind_gcs_port=bind_gcs_port, stdin=stdin)
         self._loop = asyncio.new_event_loop()
 
     def _run(self, coro: Any) -> Any:

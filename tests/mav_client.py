@@ -23,10 +23,10 @@ M = mavlink2
 
 
 class MavClient:
-    def __init__(self, sysid: int = 1, compid: int = 191, name: str = "client") -> None:
+    def __init__(self, sysid: int = 1, compid: int = 191, name: str = "client", port: int = 0) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-        self.sock.bind(("127.0.0.1", 0))
+        self.sock.bind(("127.0.0.1", port))
         self.sock.settimeout(0.2)
         self.port: int = self.sock.getsockname()[1]
         self.name = name

@@ -185,7 +185,10 @@ def test_actuator_output_status_carries_the_motor_commands(vehicle, hover):
 # --------------------------------------------------------------------------- lockstep flight over UDP
 
 def test_sih_lockstep_takeoff_and_hover_through_offboard_rates():
-    with emulator_rig(vehicle="sih_quadx", wind="2@270", faults=("gust:2.5:3:0.5",)) as (ctl, gcs, emu):
+    # lockstep time-out 2 s: on a loaded machine a 0.3 s wait for the controller's answer can run
+    # out, the emulator free-runs, the offboard stream goes stale and arming is refused
+    with emulator_rig(vehicle="sih_quadx", wind="2@270", faults=("gust:2.5:3:0.5",),
+                      lockstep_timeout_s=2.0) as (ctl, gcs, emu):
         off = ctl.client
         ctl.wait_sim(1.2)
         assert off.set_mode(6).result == ACCEPTED

@@ -20,6 +20,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from e2e import EmulatorProcess
+from mav_client import MavClient
 from pymavlink.dialects.v20 import common as M
 from test_live_view import FoxgloveClient  # the Foxglove WebSocket client of the live view tests
 
@@ -59,106 +61,38 @@ def _free_udp_ports(n: int) -> list[int]:
     return ports
 
 
-class Emulator:
-    """``antx-offboard emulate --lockstep`` as a child process on fixed ports."""
-
-    def __init__(self, ports: dict[str, int]) -> None:
-        self.ports = ports
-        self.proc: subprocess.Popen | None = None
-
-    def start(self) -> Emulator:
-        p = self.ports
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "antx_offboard", "emulate", "--lockstep", "--lockstep-timeout", "0.2",
-             "--offboard-port", str(p["offboard"]), "--bind-offboard-port", str(p["bind_offboard"]),
-             "--gcs-port", str(p["gcs"]), "--bind-gcs-port", str(p["bind_gcs"]), "--seed", "1"],
-            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, text=True)
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            if '"ready"' in line:
-                return self
-        raise AssertionError("emulator exited before it was ready")
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(2)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self.proc = None
+def Emulator(ports: dict[str, int]) -> EmulatorProcess:
+    """The lockstep emulator (the one launcher) on fixed ports: a restart is the same vehicle
+    at the same address."""
+    return EmulatorProcess(ports["offboard"], ports["gcs"], ("--lockstep", "--lockstep-timeout", "0.2",
+                                                            "--seed", "1"),
+                           bind_offboard_port=ports["bind_offboard"], bind_gcs_port=ports["bind_gcs"])
 
 
-class Gcs:
-    """A ground station on the emulator's GCS port (pymavlink, reader thread, 1 Hz HEARTBEAT)."""
+class Gcs(MavClient):
+    """A ground station on the emulator's GCS link (tests/mav_client.py), with its 1 Hz HEARTBEAT."""
 
     def __init__(self, port: int, remote: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.settimeout(0.1)
-        self.remote = ("127.0.0.1", remote)
-        self.mav = M.MAVLink(None, 255, 190)
-        self.parser = M.MAVLink(None, 0, 0)
-        self.parser.robust_parsing = True
-        self.msgs: list = []
-        self.cond = threading.Condition()
-        self._stop = False
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        super().__init__(sysid=255, compid=190, name="gcs", port=port)
+        self.connect(remote)
+        self._beat = threading.Event()
+        self._hb_thread = threading.Thread(target=self._heartbeats, daemon=True)
+        self._hb_thread.start()
 
-    def _run(self) -> None:
-        last_hb = 0.0
-        while not self._stop:
-            if time.monotonic() - last_hb >= 1.0:
-                last_hb = time.monotonic()
-                self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
-            try:
-                data = self.sock.recv(65536)
-            except (TimeoutError, OSError):
-                continue
-            got = [m for m in (self.parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
-            if got:
-                with self.cond:
-                    self.msgs.extend(got)
-                    self.cond.notify_all()
+    def _heartbeats(self) -> None:
+        while True:
+            self.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+            if self._beat.wait(1.0):
+                return
 
-    def send(self, msg) -> None:
-        self.sock.sendto(msg.pack(self.mav), self.remote)
-
-    def mark(self) -> int:
-        with self.cond:
-            return len(self.msgs)
-
-    def wait(self, pred, timeout: float, since: int = 0, what: str = "message"):
-        end = time.monotonic() + timeout
-        i = since
-        with self.cond:
-            while True:
-                while i < len(self.msgs):
-                    m = self.msgs[i]
-                    i += 1
-                    if pred(m):
-                        return m
-                left = end - time.monotonic()
-                if left <= 0:
-                    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-                self.cond.wait(left)
+    def wait(self, pred, timeout: float, since: int = 0, what: str = "message"):  # type: ignore[override]
+        return super().wait(pred, timeout, since, what)
 
     def since(self, since: int, pred) -> list:
-        with self.cond:
-            return [m for m in self.msgs[since:] if pred(m)]
+        return [m for m in self.messages(since=since) if pred(m)]
 
-    def command(self, cmd: int, *params: float, timeout: float = 5.0):
-        k = self.mark()
-        p = list(params) + [0.0] * (7 - len(params))
-        self.send(M.MAVLink_command_long_message(1, 1, cmd, 0, *p))
-        return self.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, timeout, k,
-                         f"COMMAND_ACK {cmd}")
-
-    def set_mode(self, custom_mode: int):
-        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-        return self.command(M.MAV_CMD_DO_SET_MODE, 1, main, sub)
+    def set_mode(self, custom_mode: int):  # type: ignore[override]
+        return super().set_mode((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
 
     def vehicle_hb(self, pred, timeout: float, since: int = 0, what: str = "vehicle HEARTBEAT"):
         return self.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and pred(m),
@@ -173,9 +107,9 @@ class Gcs:
                          timeout, since, what)
 
     def close(self) -> None:
-        self._stop = True
-        self._thread.join(2)
-        self.sock.close()
+        self._beat.set()
+        self._hb_thread.join(2)
+        super().close()
 
 
 class Running:
