@@ -52,6 +52,22 @@ def test_every_message_the_daemon_wrote_matches_its_schema(flown):
         assert msgs == ref[t], t
 
 
+def test_the_log_records_the_experiment_as_flown(flown):
+    # axis, kind, channel and injection come from the log itself: no catalogue fallback warning
+    import warnings
+
+    from antx_offboard.flightlog.axes import experiment_record
+
+    path, _ref = flown
+    with open_log(path) as log:
+        metadata = log.metadata
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rec = experiment_record(metadata, log=path)
+    assert (rec["name"], rec["axis"], rec["kind"], rec["channel"], rec["injection"]) == (
+        "doublet_u", "longitudinal", "doublet", "u", "reference")
+
+
 def test_info_export_and_identification_arrays_on_the_real_log(flown, tmp_path):
     path, ref = flown
     info = log_info(path)

@@ -327,7 +327,9 @@ class Daemon:
                          "command_line": self.opts.command_line},
             "config": {"yaml": json.dumps(_asdict(self.cfg))},
             "model": {"path": self.opts.model_path, "yaml": json.dumps(model_to_dict(self.opts.model))},
-            "experiment": {"name": self.exp.name, "yaml": json.dumps(self.exp.raw) if getattr(self.exp, "raw", None) else self.exp.name},
+            # the experiment as flown (axis, kind, channel, signal, ...): a log never needs the
+            # catalogue file as it is later (flightlog/axes.py's fallback is for older logs)
+            "experiment": {"name": self.exp.name, "yaml": json.dumps(self.exp.to_dict(), default=str)},
         }
 
     # ------------------------------------------------------------------ reader
