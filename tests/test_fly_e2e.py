@@ -198,9 +198,9 @@ def test_kill_9_leaves_a_readable_log(tmp_path: Path):
     emu_pid = int(line.split("(pid ")[1].split(",")[0])
     try:
         err.wait_for("long_sweep: excite", 120)
-        t_kill = time.time_ns()
         proc.kill()
         proc.wait(10)
+        t_kill = time.time_ns()    # after it is gone: every time stamp it wrote is earlier
     finally:
         import os
 
