@@ -383,3 +383,69 @@ def test_message_ids_by_name() -> None:
     assert message_id(331) == 331
     with pytest.raises(ValueError):
         message_id("NOT_A_MESSAGE")
+
+
+# --------------------------------------------------------------------------- the receive fast path
+
+
+def _datagram(rng, with_others: bool) -> bytes:
+    """A datagram as PX4/the emulator sends it: several MAVLink 2 frames back to back, values
+    with zeros at the end of the payload (MAVLink 2 trims them) and NaN/huge floats."""
+    from pymavlink.dialects.v20 import common as mav
+
+    tx = mav.MAVLink(None, 1, 1)
+    tx.seq = int(rng.integers(0, 256))
+
+    def f():
+        return float(rng.choice([0.0, -0.0, 1e30, float("nan"), float(rng.normal())]))
+
+    msgs = [
+        mav.MAVLink_attitude_message(int(rng.integers(0, 2**32)), f(), f(), f(), f(), f(), 0.0),
+        mav.MAVLink_local_position_ned_message(int(rng.integers(0, 2**32)), f(), f(), f(), f(), 0.0, 0.0),
+        mav.MAVLink_actuator_output_status_message(int(rng.integers(0, 2**63)), int(rng.integers(0, 40)),
+                                                  [f() for _ in range(4)] + [0.0] * 28),
+    ]
+    if with_others:
+        msgs.insert(int(rng.integers(0, 4)), mav.MAVLink_heartbeat_message(2, 12, 0x9D, 6 << 16, 4, 3))
+    rng.shuffle(msgs)
+    return b"".join(m.pack(tx) for m in msgs)
+
+
+def _same(a, b) -> bool:
+    import math as _m
+
+    if type(a) is not type(b) or a.raw != b.raw:
+        return False
+    for k in a.__slots__:
+        x, y = getattr(a, k), getattr(b, k)
+        if isinstance(x, float) and _m.isnan(x) and isinstance(y, float) and _m.isnan(y):
+            continue
+        if isinstance(x, tuple):
+            if len(x) != len(y) or any(not (p == q or (p != p and q != q)) for p, q in zip(x, y)):
+                return False
+            continue
+        if x != y:
+            return False
+    return True
+
+
+def test_the_datagram_fast_path_decodes_as_pymavlinks_parser():
+    """ATTITUDE, LOCAL_POSITION_NED and ACTUATOR_OUTPUT_STATUS taken from their bytes give the
+    same messages, raw bytes and counters as pymavlink's robust parser; anything that is not
+    a clean datagram (garbage, a bad CRC, a cut frame) goes the parser's way, counted as before."""
+    import numpy as np
+
+    rng = np.random.default_rng(11)
+    fast, slow = Codec(), Codec()
+    for k in range(400):
+        d = _datagram(rng, with_others=k % 3 == 0)
+        if k % 10 == 7:       # garbage in front, a flipped CRC byte, a cut frame
+            d = [b"\x00\x55" + d, d[:-1] + bytes([d[-1] ^ 0xFF]), d[:-5]][k % 3]
+        a = fast.decode(d, k, datagram=True)
+        b = slow.decode(d, k)
+        if k % 10 == 7 and k % 3 == 2:
+            slow._reset_parser()          # the stream parser keeps a cut frame; a datagram does not
+        assert len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b)), k
+    fs, ss = fast.stats, slow.stats
+    assert (fs.received, fs.bad_crc, fs.dropped, fs.duplicate) == (ss.received, ss.bad_crc, ss.dropped, ss.duplicate)
+    assert fs.received > 1100 and fs.bad_crc > 0

@@ -34,6 +34,7 @@ from pymavlink.dialects.v20 import common as _mav
 from ..geometry import euler_to_quat
 from ..vocab import MavAutopilot, MavSeverity, MavState, MavType
 from . import messages as M
+from .framing import iter_frames
 
 __all__ = [
     "ATTITUDE_TYPE_MASK",
@@ -296,6 +297,45 @@ _DECODERS: dict[int, _Decoder] = {
 }
 
 
+# The fast path of the receive loop: the high-rate messages straight from their payload bytes
+# (struct, the generated class's own layout), without pymavlink's per-byte parser and message
+# objects. Only for datagrams that are whole, CRC-valid, unsigned frames end to end (what PX4
+# and the emulator send); anything else takes pymavlink's robust parser, which counts it.
+_ATT = struct.Struct(_mav.MAVLink_attitude_message.unpacker.format)
+_LPOS = struct.Struct(_mav.MAVLink_local_position_ned_message.unpacker.format)
+_AOS = struct.Struct(_mav.MAVLink_actuator_output_status_message.unpacker.format)
+
+
+def _padded(payload: bytes, size: int) -> bytes:
+    # MAVLink 2 trims trailing zero bytes of the payload
+    return payload if len(payload) >= size else payload + bytes(size - len(payload))
+
+
+def _fast_attitude(payload: bytes, env: dict[str, Any]) -> M.Message:
+    t, r, p, y, pr, qr, rr = _ATT.unpack_from(_padded(payload, _ATT.size))
+    return M.Attitude(time_boot_s=t * 1e-3, roll_rad=r, pitch_rad=p, yaw_rad=y, p_rad_s=pr,
+                      q_rad_s=qr, r_rad_s=rr, **env)
+
+
+def _fast_local_position(payload: bytes, env: dict[str, Any]) -> M.Message:
+    t, x, y, z, vx, vy, vz = _LPOS.unpack_from(_padded(payload, _LPOS.size))
+    return M.LocalPosition(time_boot_s=t * 1e-3, x_m=x, y_m=y, z_m=z, vx_m_s=vx, vy_m_s=vy,
+                           vz_m_s=vz, **env)
+
+
+def _fast_actuator_output_status(payload: bytes, env: dict[str, Any]) -> M.Message:
+    v = _AOS.unpack_from(_padded(payload, _AOS.size))
+    n = max(0, min(int(v[1]), 32))                       # as _actuator_output_status
+    return M.ActuatorOutputs(time_usec=v[0], active=v[1], outputs=v[2:2 + n], **env)
+
+
+_FAST: dict[int, Callable[[bytes, dict[str, Any]], M.Message]] = {
+    M.Attitude.msg_id: _fast_attitude,
+    M.LocalPosition.msg_id: _fast_local_position,
+    M.ActuatorOutputs.msg_id: _fast_actuator_output_status,
+}
+
+
 class Codec:
     """One MAVLink endpoint's parser, encoder and counters.
 
@@ -382,6 +422,10 @@ class Codec:
         so it cannot swallow the start of the next datagram; for streams (TCP, serial) partial
         frames wait for more bytes.
         """
+        if datagram and self._mav.buf_len() == 0:
+            fast = self._decode_frames(data, rx_time_ns)
+            if fast is not None:
+                return fast
         out: list[M.Message] = []
         mav = self._mav
         try:
@@ -397,6 +441,34 @@ class Codec:
         if datagram and mav.buf_len() > 0:
             self._bad_data += 1
             self._reset_parser()
+        return out
+
+    def _decode_frames(self, data: bytes, rx_time_ns: int) -> list[M.Message] | None:
+        """A datagram of whole, valid, unsigned frames, the high-rate ones decoded by hand;
+        None (nothing counted) for anything else, which the robust parser then takes."""
+        frames = []
+        end = 0
+        for f in iter_frames(data):
+            if f.offset != end or f.ok is not True or f.signed:
+                return None
+            frames.append(f)
+            end += f.length
+        if end != len(data) or not frames:
+            return None
+        out: list[M.Message] = []
+        for f in frames:
+            raw = bytes(data[f.offset:f.offset + f.length])
+            dec = _FAST.get(f.msgid)
+            if dec is None:
+                for m in self._mav.parse_buffer(raw) or ():
+                    msg = self._convert(m, rx_time_ns)
+                    if msg is not None:
+                        out.append(msg)
+                continue
+            self._received += 1
+            self._track_seq(f.sysid, f.compid, f.seq)
+            out.append(dec(f.payload, {"sysid": f.sysid, "compid": f.compid, "seq": f.seq,
+                                       "rx_time_ns": rx_time_ns, "raw": raw}))
         return out
 
     def _reset_parser(self) -> None:
