@@ -235,14 +235,16 @@ def command_long(cmd: int, *params: float, target: tuple[int, int] = (1, 1)) -> 
 def emulator_rig(**config: Any) -> Iterator[tuple[LockstepClient, MavClient, Any]]:
     """(lockstep controller on the offboard link, GCS client, EmulatorThread) on free ports.
 
-    ``config``: EmulatorConfig fields (lockstep on, 0.3 s lockstep time-out and seed 3 unless
-    given). The controller answers before the emulator's t = 0 frame goes out.
+    ``config``: EmulatorConfig fields (lockstep on and seed 3 unless given). The lockstep
+    time-out is the emulator's own (1 s): with 0.3 s, a client thread starved that long on a
+    loaded machine let the emulator free-run, and vehicle-time checks (the landing's duration)
+    saw its samples late. The controller answers before the emulator's t = 0 frame goes out.
     """
     from antx_offboard.emulator import EmulatorConfig, EmulatorThread
 
     off = MavClient(name="offboard")
     gcs = MavClient(sysid=255, compid=190, name="gcs")
-    cfg = EmulatorConfig(**{"lockstep": True, "lockstep_timeout_s": 0.3, "seed": 3, **config,
+    cfg = EmulatorConfig(**{"lockstep": True, "seed": 3, **config,
                             "offboard_port": off.port, "gcs_port": gcs.port,
                             "bind_offboard_port": 0, "bind_gcs_port": 0})
     ctl = LockstepClient(off)

@@ -400,18 +400,12 @@ def test_the_emulator_answers_ftp_on_its_gcs_port():
     """MAVProxy's first request, through the running emulator: pymavlink's MAVFTP on a real UDP
     connection gets "file not found" for @PARAM/param.pck (so it falls back to
     PARAM_REQUEST_LIST at once) and lists the SITL root."""
-    import socket
-
+    from e2e import free_udp_port
     from pymavlink import mavutil
 
     from antx_offboard.emulator import EmulatorConfig, EmulatorThread
 
-    def free_port() -> int:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            return s.getsockname()[1]
-
-    gcs_port, off_port = free_port(), free_port()
+    gcs_port, off_port = free_udp_port(), free_udp_port()
     master = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255,
                                         source_component=190)
     emu = EmulatorThread(EmulatorConfig(lockstep=False, offboard_port=off_port, gcs_port=gcs_port,

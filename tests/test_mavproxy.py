@@ -12,12 +12,12 @@ import os
 import queue
 import re
 import shutil
-import socket
 import subprocess
 import threading
 import time
 
 import pytest
+from e2e import free_udp_port
 
 from antx_offboard.emulator import EmulatorConfig, EmulatorThread
 
@@ -25,14 +25,8 @@ MAVPROXY = shutil.which("mavproxy.py")
 pytestmark = pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy is not installed (pip install MAVProxy)")
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_mavproxy_param_show_within_5_s_of_connecting(tmp_path):
-    gcs_port, off_port = _free_port(), _free_port()
+    gcs_port, off_port = free_udp_port(), free_udp_port()
     emu = EmulatorThread(EmulatorConfig(lockstep=False, offboard_port=off_port, gcs_port=gcs_port,
                                         bind_offboard_port=0, bind_gcs_port=0, seed=4)).start()
     proc = subprocess.Popen(

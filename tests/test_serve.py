@@ -61,7 +61,7 @@ def _free_udp_ports(n: int) -> list[int]:
     return ports
 
 
-def Emulator(ports: dict[str, int]) -> EmulatorProcess:
+def _emulator(ports: dict[str, int]) -> EmulatorProcess:
     """The lockstep emulator (the one launcher) on fixed ports: a restart is the same vehicle
     at the same address."""
     return EmulatorProcess(ports["offboard"], ports["gcs"], ("--lockstep", "--lockstep-timeout", "0.2",
@@ -227,7 +227,7 @@ def _run_experiment(gcs: Gcs, svc: Service, name: str, start_mode: int) -> None:
 
 
 def test_serve_cycle_two_experiments_reconnect_and_params(short_tmp, ports):
-    emu = Emulator(ports).start()
+    emu = _emulator(ports).start()
     gcs = Gcs(ports["gcs"], ports["bind_gcs"])
     svc = Service(_options(short_tmp, ports, live=("127.0.0.1", 0)))   # serve --live, a free port
     run = Running(svc)
@@ -300,7 +300,7 @@ def test_serve_cycle_two_experiments_reconnect_and_params(short_tmp, ports):
         emu.stop()
         _wait_for(lambda: svc.state == "connecting", 10, "vehicle lost")
         assert not svc.streaming and svc.log is None
-        emu = Emulator(ports).start()
+        emu = _emulator(ports).start()
         _wait_for(lambda: svc.state == "idle" and svc.connections == 2, 30, "reconnected")
         k = gcs.mark()
         gcs.send(M.MAVLink_param_request_read_message(1, 191, b"ANTX_EXP", -1))
@@ -378,7 +378,7 @@ class NotifySocket:
 
 def test_notify_ready_watchdog_gated_by_the_loop_and_the_unix_socket(short_tmp, ports, capsys):
     ns = NotifySocket(short_tmp / "notify")
-    emu = Emulator(ports).start()
+    emu = _emulator(ports).start()
     svc = Service(_options(short_tmp, ports, notify_env={"NOTIFY_SOCKET": str(ns.path),
                                                          "WATCHDOG_USEC": "200000"}))
     assert svc.gate.period_s == pytest.approx(0.1)   # half of WatchdogSec, as systemd recommends
