@@ -75,6 +75,8 @@ def _fly_pair(runs: list[tuple[str, int, Path]], truth: Path) -> list[dict]:
         finally:
             emu.close()
         if proc.returncode == 3 and "no HEARTBEAT" in se:
+            for stale in d.glob("*.mcap"):      # the failed attempt's log (it records the error)
+                stale.unlink()
             emu, proc = _start(e, seed, truth, d)
             try:
                 so, se = proc.communicate(timeout=600)

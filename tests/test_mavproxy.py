@@ -66,7 +66,17 @@ def test_mavproxy_param_show_within_5_s_of_connecting(tmp_path):
         assert shown is not None, "param show never printed COM_OF_LOSS_T:\n" + "\n".join(seen[-20:])
         # PX4 SITL: about a second; unanswered FTP: still nothing after 10 s
         assert shown - detected < 5.0, f"param show after {shown - detected:.1f} s"
-        assert any(re.search(r"Received \d+ parameters", s) for s in seen)
+        # the whole list arrives after the first values (a loaded machine: seconds later)
+        deadline = max(deadline, time.monotonic() + 30.0)
+        received = any(re.search(r"Received \d+ parameters", s) for s in seen)
+        while not received and time.monotonic() < deadline:
+            try:
+                _, line = lines.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            seen.append(line.rstrip())
+            received = re.search(r"Received \d+ parameters", line) is not None
+        assert received, "MAVProxy never received the whole list:\n" + "\n".join(seen[-20:])
     finally:
         try:
             proc.stdin.write("exit\n")      # type: ignore[union-attr]
