@@ -220,6 +220,9 @@ class LinkConfig:
     command_timeout_s: float = spec(1.0, 0.05, 30.0, "s", "COMMAND_ACK wait per try")
     command_retries: int = spec(3, 0, 20)
     heartbeat_timeout_s: float = spec(10.0, 0.5, 300.0, "s", "wait for the vehicle's first heartbeat")
+    signing_key: str = spec("", doc="MAVLink 2 signing key file (64 hex characters, mode 0600); empty: no signing")
+    signing_link_id: int = spec(0, 0, 255, "", "our link id in the signatures we send")
+    require_signed: bool = spec(True, doc="with a signing key: refuse unsigned vehicle messages (counted as link.unsigned)")
 
 
 @dataclass(frozen=True)

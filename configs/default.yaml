@@ -91,6 +91,9 @@ link:
   command_timeout_s: 1.0
   command_retries: 3
   heartbeat_timeout_s: 10.0
+  signing_key: ""          # MAVLink 2 signing key file (64 hex chars, chmod 600); empty: no signing
+  signing_link_id: 0       # our link id in the signatures
+  require_signed: true     # with a key: refuse unsigned vehicle messages
 
 runtime:
   engage_stream_s: 0.6

@@ -87,6 +87,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--control-stdin", action="store_true",
                    help="read control lines on stdin: 'fault SPEC', 'clear', 'stats', 'stop'")
     p.add_argument("--no-forwarding", action="store_true", help="do not forward messages between links")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing: sign what the vehicle sends, refuse unsigned setpoints and "
+                        "commands (HEARTBEAT and RADIO_STATUS are taken unsigned, as PX4); FILE holds "
+                        "64 hex characters on one line, mode 0600")
+    p.add_argument("--require-signed", action=argparse.BooleanOptionalAction, default=True,
+                   help="with --signing-key: refuse unsigned messages (default; --no-require-signed "
+                        "takes them and still signs)")
     p.set_defaults(func=run)
 
 
@@ -106,11 +113,16 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--model sets the antx vehicle's truth; sih_quadx is physics")
     if not (0.01 <= args.lockstep_timeout <= 60):
         raise UsageError("--lockstep-timeout must be in [0.01, 60] s")
+    if args.signing_key:
+        from ..link.signing import load_key
+
+        load_key(args.signing_key)      # a bad key file fails here, before anything binds
     cfg = EmulatorConfig(
         model_path=args.model, vehicle=args.vehicle, lockstep=args.lockstep, rate_hz=args.rate, seed=args.seed,
         mismatch_sigmas=args.mismatch, wind=args.wind, faults=tuple(args.fault),
         offboard_port=args.offboard_port, gcs_port=args.gcs_port,
         bind_offboard_port=args.bind_offboard_port, bind_gcs_port=args.bind_gcs_port,
         home=args.home, lockstep_timeout_s=args.lockstep_timeout, stats_interval_s=args.stats_interval,
-        control_stdin=args.control_stdin, forwarding=not args.no_forwarding)
+        control_stdin=args.control_stdin, forwarding=not args.no_forwarding,
+        signing_key=args.signing_key, require_signed=args.require_signed)
     return run_blocking(cfg)

@@ -6,10 +6,39 @@ import argparse
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from ..errors import UsageError
 
-__all__ = ["add_live_arguments", "live_endpoint", "register"]
+__all__ = ["add_live_arguments", "add_signing_arguments", "apply_signing_arguments", "live_endpoint",
+           "register"]
+
+
+def add_signing_arguments(p: argparse.ArgumentParser) -> None:
+    """``--signing-key FILE``, ``--require-signed/--no-require-signed`` (``fly`` and ``serve``)."""
+    g = p.add_argument_group("MAVLink 2 signing")
+    g.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="sign what we send and verify what we receive with this key (64 hex "
+                        "characters on one line, mode 0600; default: config link.signing_key)")
+    g.add_argument("--require-signed", action=argparse.BooleanOptionalAction, default=None,
+                   help="with a key: refuse unsigned vehicle messages (default: config "
+                        "link.require_signed, true)")
+
+
+def apply_signing_arguments(args: argparse.Namespace, cfg: Any) -> Any:
+    """``cfg`` with the signing options of ``args``; the key file is read once here, so a bad
+    one fails before anything is opened (one-line error naming the file)."""
+    from ..link.vehicle_link import signing_from_config
+
+    lk = cfg.link
+    if args.signing_key is not None:
+        lk = replace(lk, signing_key=str(args.signing_key))
+    if args.require_signed is not None:
+        if not lk.signing_key:
+            raise UsageError("--require-signed/--no-require-signed need a signing key (--signing-key)")
+        lk = replace(lk, require_signed=bool(args.require_signed))
+    signing_from_config(lk)
+    return replace(cfg, link=lk)
 
 
 def add_live_arguments(p: argparse.ArgumentParser) -> None:
@@ -75,6 +104,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log-dir", type=Path, metavar="DIR", help="flight log directory (default logs/)")
     p.add_argument("--json", action="store_true", help="print one JSON summary at the end instead of the live display")
     add_live_arguments(p)
+    add_signing_arguments(p)
     g = p.add_argument_group("bundled emulator (ignored with --connect)")
     g.add_argument("--vehicle", choices=("antx", "sih_quadx"),
                    help="emulated vehicle (default antx; see `antx-offboard emulate --help`)")
@@ -111,7 +141,7 @@ def _run(args: argparse.Namespace) -> int:
         if not 10.0 <= args.rate <= 2000.0:
             raise UsageError(f"--rate: {args.rate:g} Hz is outside 10..2000 Hz")
         ctl = replace(ctl, rate_hz=float(args.rate))
-    cfg = replace(cfg, controller=ctl)
+    cfg = apply_signing_arguments(args, replace(cfg, controller=ctl))
     connect = args.connect if args.connect is not None else (cfg.link.connect or None)
     if connect is not None:
         from ..link.connection import parse_endpoint
@@ -137,6 +167,9 @@ def _run(args: argparse.Namespace) -> int:
         emulator_args += ["--wind", args.wind]
     for f in args.fault:
         emulator_args += ["--fault", f]
+    if cfg.link.signing_key:
+        # the bundled emulator signs with the same key (its own process: an absolute path)
+        emulator_args += ["--signing-key", str(Path(cfg.link.signing_key).resolve())]
     opts = FlyOptions(
         config=cfg,
         model=model,

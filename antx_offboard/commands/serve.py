@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from ..errors import UsageError
-from .fly import add_live_arguments, live_endpoint
+from .fly import add_live_arguments, add_signing_arguments, apply_signing_arguments, live_endpoint
 
 __all__ = ["register"]
 
@@ -44,6 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lockstep", action="store_true", help="the vehicle is a lockstep simulator (bench)")
     _socket_arg(p)
     add_live_arguments(p)
+    add_signing_arguments(p)
     p.set_defaults(func=_serve)
 
     s = sub.add_parser("status", help="print the state of a running `serve`",
@@ -77,7 +78,7 @@ def _serve(args: argparse.Namespace) -> int:
     from ..runtime.service import ServeOptions, serve
 
     live = live_endpoint(args)
-    cfg = load_config(args.config)
+    cfg = apply_signing_arguments(args, load_config(args.config))
     model_path = args.model or default_model_path()
     model = load_model(model_path)
     names = experiment_names()

@@ -20,6 +20,16 @@ Per link (PX4 SITL: "offboard" = the onboard-mode instance bound to 14580 sendin
 - Forwarding like PX4 with ``-f`` (Mavlink::forward_message): a message received on one link is
   re-sent verbatim on the other unless it is addressed to this autopilot exactly.
 - Faults: loss, delay (simulated time), drop window, byte corruption, both directions.
+- MAVLink 2 signing (``signing``, or SETUP_SIGNING): both links sign what they send (pymavlink's
+  pack; link ids 0 offboard, 1 gcs; one replay table for both links, as PX4) and refuse unsigned
+  frames except HEARTBEAT and RADIO_STATUS (PX4 ``mavlink_sign_control.cpp``'s list), frames
+  whose signature does not verify and replays, counted per link (``unsigned``,
+  ``bad_signature``, ``replayed``). The peer address is learned from signed frames only.
+  SETUP_SIGNING (256) to this vehicle sets the key and the initial time stamp of both links
+  (the stamp never goes back). There is no USB link to trust here: it is taken while signing
+  is off (a first setup, as on PX4's USB port), and once a key is set only signed with it (an
+  unsigned one is refused like any other command); a blank key (all zero, time stamp 0) turns
+  signing off, again only signed. SETUP_SIGNING is never forwarded.
 """
 
 from __future__ import annotations
@@ -33,6 +43,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..link.framing import encode, first_frame
+from ..link.signing import SignatureGate, SigningConfig
 from ..vocab import (
     ARM_DISARM_FORCE,
     MavModeFlag,
@@ -56,6 +67,9 @@ _STATE_STREAMS = frozenset({"ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "L
 _SETPOINT_IDS = (M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
                  M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET)
 _LAT_KEEP = 20000
+#: Messages taken unsigned while signing is required (PX4 mavlink_sign_control.cpp: HEARTBEAT for
+#: link discovery, RADIO_STATUS from radios that cannot sign).
+UNSIGNED_ACCEPTED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS})
 @dataclass
 class EmulatorLinkStats:
     """Counters of one emulator link (the vehicle's side; ``link.LinkStats`` is the daemon's)."""
@@ -73,6 +87,9 @@ class EmulatorLinkStats:
     commands: int = 0
     setpoints: int = 0               # setpoints received and accepted (target matches)
     setpoints_rejected: int = 0      # wrong target, invalid values, unsupported type
+    unsigned: int = 0                # signing: unsigned frames refused (not on UNSIGNED_ACCEPTED)
+    bad_signature: int = 0           # signing: signature does not verify with the key
+    replayed: int = 0                # signing: authentic frame with an old time stamp
     setpoint_kinds: Counter = field(default_factory=Counter)
     rx_by_type: Counter = field(default_factory=Counter)
     lat_sim_s: deque = field(default_factory=lambda: deque(maxlen=_LAT_KEEP))
@@ -81,7 +98,8 @@ class EmulatorLinkStats:
     def as_dict(self, wall_s: float, sim_s: float) -> dict[str, Any]:
         d: dict[str, Any] = {k: getattr(self, k) for k in (
             "rx_datagrams", "rx_bytes", "rx_messages", "rx_bad", "rx_fault_dropped", "tx_messages", "tx_bytes",
-            "tx_fault_dropped", "tx_errors", "forwarded", "commands", "setpoints", "setpoints_rejected")}
+            "tx_fault_dropped", "tx_errors", "forwarded", "commands", "setpoints", "setpoints_rejected",
+            "unsigned", "bad_signature", "replayed")}
         d["setpoint_kinds"] = dict(self.setpoint_kinds)
         d["rx_by_type"] = dict(self.rx_by_type.most_common(20))
         d["setpoints_per_wall_s"] = self.setpoints / wall_s if wall_s > 0 else 0.0
@@ -113,6 +131,7 @@ class Link:
         self.tx = M.MAVLink(None, SYSID, COMPID)
         self.rx = M.MAVLink(None, 0, 0)
         self.rx.robust_parsing = True
+        self.gate: SignatureGate | None = None     # MAVLink 2 signing, once enabled
         self.faults = LinkFaults()
         self.stats = EmulatorLinkStats()
         self.streams: dict[str, list[float]] = {}
@@ -163,7 +182,8 @@ class EmulatorCore:
     """Vehicle + links. Call ``start()`` once, then ``receive``/``step``/``drain``."""
 
     def __init__(self, vehicle: Vehicle, geo: GeoRef, offboard_remote: tuple[str, int],
-                 gcs_remote: tuple[str, int], seed: int = 0, forwarding: bool = True) -> None:
+                 gcs_remote: tuple[str, int], seed: int = 0, forwarding: bool = True,
+                 signing: SigningConfig | None = None) -> None:
         self.vehicle = vehicle
         self.geo = geo
         dt = vehicle.dt
@@ -184,6 +204,49 @@ class EmulatorCore:
         self.frame_answerable = True         # ... and was not eaten or garbled by a fault
         self.wall_ns = 0
         self.started = False
+        self._sign_streams: dict[tuple[int, int, int], int] = {}
+        self._sign_wall0: int | None = None          # wall_ns when the signing stamp was set
+        self._sign_ts0 = 0
+        self._require_signed = True
+        if signing is not None:
+            self._require_signed = signing.require_signed
+            self.set_signing(signing.key, signing.initial_timestamp)
+
+    # ------------------------------------------------------------------ signing
+
+    @property
+    def signing(self) -> bool:
+        """Whether MAVLink 2 signing is on."""
+        return any(lk.gate is not None and lk.gate.mav.signing.secret_key for lk in self.links.values())
+
+    def set_signing(self, key: bytes, timestamp: int) -> None:
+        """Sign and verify on both links with ``key`` from ``timestamp`` [10 us since 2015 UTC]
+        on (SETUP_SIGNING, ``--signing-key``); the time stamp never goes back."""
+        accept = None if self._require_signed else (lambda _mid: True)
+        for i, link in enumerate(self.links.values()):
+            if link.gate is None:
+                link.rx.signing = link.tx.signing     # one signing state per link: one stamp
+                link.gate = SignatureGate(link.rx, key, link_id=i, timestamp=timestamp,
+                                          accept_unsigned=accept or UNSIGNED_ACCEPTED.__contains__,
+                                          streams=self._sign_streams)
+            else:
+                link.gate.set_key(key, timestamp)
+        self._sign_ts0 = max(lk.gate.timestamp for lk in self.links.values() if lk.gate is not None)
+        self._sign_wall0 = self.wall_ns if self.wall_ns else None
+
+    def clear_signing(self) -> None:
+        """Signing off on both links (a blank SETUP_SIGNING); the counters stay."""
+        for link in self.links.values():
+            if link.gate is not None:
+                link.gate.uninstall()
+
+    def _setup_signing(self, msg: Any) -> None:
+        key = bytes(msg.secret_key)       # uint8_t[32]: a list of 32 ints
+        ts = int(msg.initial_timestamp)
+        if ts == 0 and not any(key):
+            self.clear_signing()
+        else:
+            self.set_signing(key, ts)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -191,6 +254,8 @@ class EmulatorCore:
         """Emit the t = 0 telemetry (boot HEARTBEAT etc.)."""
         self.wall_ns = wall_ns
         self.started = True
+        if self._sign_wall0 is None and wall_ns:
+            self._sign_wall0 = wall_ns        # the signing stamp follows the wall clock from here
         self._emit_streams()
 
     def step(self, wall_ns: int = 0) -> None:
@@ -314,21 +379,26 @@ class EmulatorCore:
             link.rx.buf_index = 0
             link.rx.expected_length = M.HEADER_LEN_V1 + 2
             link.rx.have_prefix_error = False
+        gate = link.gate
         for msg in msgs:
             if msg.get_msgId() == M.MAVLINK_MSG_ID_BAD_DATA:
-                st.rx_bad += 1
+                if gate is None or not gate.refused(msg):   # refused by signing: counted below
+                    st.rx_bad += 1
                 continue
             if msg.get_srcSystem() == SYSID and msg.get_srcComponent() == COMPID:
                 continue       # our own packets echoed back
             st.rx_messages += 1
             st.rx_by_type[msg.get_type()] += 1
-            link.peer = addr
+            if gate is None or msg.get_signed() or not gate.mav.signing.secret_key:
+                link.peer = addr       # with signing: only an authenticated sender moves the peer
             try:
                 self._dispatch(link, msg, wall_ns)
             except Exception:   # noqa: BLE001 - a malformed field must not crash the vehicle
                 st.rx_bad += 1
-            if self.forwarding:
+            if self.forwarding and msg.get_msgId() != M.MAVLINK_MSG_ID_SETUP_SIGNING:
                 self._forward(link, msg)
+        if gate is not None:
+            st.unsigned, st.bad_signature, st.replayed = gate.unsigned, gate.bad_signature, gate.replayed
         self._flush_texts()
 
     def _forward(self, src: Link, msg: Any) -> None:
@@ -389,6 +459,10 @@ class EmulatorCore:
         elif mid == M.MAVLINK_MSG_ID_TIMESYNC:
             if msg.tc1 == 0:
                 self._send(link, M.MAVLink_timesync_message(self.vehicle.t_us * 1000, msg.ts1))
+        elif mid == M.MAVLINK_MSG_ID_SETUP_SIGNING:
+            # the gate let it through: signing is off, or it is signed with the current key
+            if msg.target_system == SYSID and msg.target_component in (0, COMPID):
+                self._setup_signing(msg)
         elif mid == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
             # PX4's MAVLink FTP (emulator/ftp.py): the reply goes to the requester, from us
             if _for_us(msg):
@@ -560,7 +634,13 @@ class EmulatorCore:
         """Pack and queue ``msg``; False if a fault dropped or corrupted it."""
         tx = link.tx
         try:
-            buf = msg.pack(tx) if tx.signing.sign_outgoing else encode(msg, tx.seq, tx.srcSystem, tx.srcComponent)
+            if tx.signing.sign_outgoing:
+                if self._sign_wall0 is not None and self.wall_ns > self._sign_wall0:
+                    # the signing time stamp follows the wall clock (and +1 per frame)
+                    link.gate.advance(self._sign_ts0 + (self.wall_ns - self._sign_wall0) // 10_000)  # type: ignore[union-attr]
+                buf = msg.pack(tx)      # pymavlink packs and signs
+            else:
+                buf = encode(msg, tx.seq, tx.srcSystem, tx.srcComponent)
         except Exception:     # noqa: BLE001 - a builder bug must not stop the vehicle
             link.stats.tx_errors += 1
             return False
@@ -611,6 +691,7 @@ class EmulatorCore:
             "links": {n: {"peer": list(lk.peer) if lk.peer else None, **lk.stats.as_dict(wall_s, v.t_s)}
                       for n, lk in self.links.items()},
             "faults": [f.spec for f in self.faults],
+            "signing": self.signing,
         }
 
 

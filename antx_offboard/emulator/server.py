@@ -79,6 +79,8 @@ class EmulatorConfig:
     control_stdin: bool = False         # read "fault SPEC" / "clear" / "stats" / "stop" lines
     forwarding: bool = True
     print_lines: bool = True            # ready/stats lines on stdout
+    signing_key: str | None = None      # MAVLink 2 signing key file (link.signing.load_key)
+    require_signed: bool = True         # with a key: refuse unsigned setpoints and commands
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -147,13 +149,21 @@ def build_core(cfg: EmulatorConfig, offboard_remote: tuple[str, int] | None = No
     import random
 
     model, plant, wind_params, faults = _load(cfg)
+    signing = None
+    if cfg.signing_key:
+        from ..link.signing import load_signing, signing_timestamp
+
+        # the first signing time stamp: the emulator's epoch (wall clock at start), if given
+        signing = load_signing(cfg.signing_key, require_signed=cfg.require_signed,
+                               initial_timestamp=signing_timestamp(epoch_us * 1000) if epoch_us else None)
     wind = Wind(wind_params, random.Random(cfg.seed * 31 + 7))
     params = vehicle_params(model, plant)
     vehicle = Vehicle(model, EmulatedVehicleConfig(rate_hz=cfg.rate_hz, seed=cfg.seed, ekf_init_s=cfg.ekf_init_s),
                       wind, params, plant=plant)
     core = EmulatorCore(vehicle, GeoRef(*cfg.home, epoch_us=epoch_us),
                         offboard_remote or (cfg.host, cfg.offboard_port),
-                        gcs_remote or (cfg.host, cfg.gcs_port), seed=cfg.seed, forwarding=cfg.forwarding)
+                        gcs_remote or (cfg.host, cfg.gcs_port), seed=cfg.seed, forwarding=cfg.forwarding,
+                        signing=signing)
     for f in faults:
         core.add_fault(f)
     return core
@@ -220,6 +230,7 @@ class Emulator:
                 "offboard": {"bind": [cfg.host, self.ports["offboard"]], "remote": list(self.core.links["offboard"].default_remote)},
                 "gcs": {"bind": [cfg.host, self.ports["gcs"]], "remote": list(self.core.links["gcs"].default_remote)},
                 "lockstep": cfg.lockstep, "rate_hz": cfg.rate_hz, "seed": cfg.seed, "vehicle": cfg.vehicle,
+                "signing": self.core.signing,
             }))
         self.ready.set()
 

@@ -35,6 +35,7 @@ from ..geometry import euler_to_quat
 from ..vocab import MavAutopilot, MavSeverity, MavState, MavType
 from . import messages as M
 from .framing import iter_frames
+from .signing import SignatureGate, SigningConfig
 
 __all__ = [
     "ATTITUDE_TYPE_MASK",
@@ -128,6 +129,13 @@ class CodecStats:
     sent: int = 0
     statustext_incomplete: int = 0
     """STATUSTEXT chunk sequences dropped before their last chunk arrived."""
+    # MAVLink 2 signing (a key given; see .signing): frames refused, not counted as received
+    unsigned: int = 0
+    """Frames without a signature, refused because signing is required."""
+    bad_signature: int = 0
+    """Signed frames whose signature does not verify with our key."""
+    replayed: int = 0
+    """Authentic signed frames whose time stamp is not newer than their stream's last one."""
 
 
 def _finite(name: str, value: float) -> float:
@@ -347,10 +355,17 @@ class Codec:
         The vehicle we address in SET_* and COMMAND_* messages.
     param_bytewise
         Decode integer PARAM_VALUEs bytewise (PX4). False: C-cast floats (ArduPilot).
+    signing, signing_clock
+        MAVLink 2 signing: every frame we encode is signed, and received frames are verified
+        (unsigned ones refused when ``signing.require_signed``). ``signing_clock()`` returns
+        the signing time stamp of now (:func:`.signing.timestamp_now`; injected: the codec
+        reads no clock) and keeps ours with the clock; None: it only counts up per frame.
     """
 
     def __init__(self, sysid: int = 1, compid: int = 191, target_sysid: int = 1,
-                 target_compid: int = 1, *, param_bytewise: bool = True) -> None:
+                 target_compid: int = 1, *, param_bytewise: bool = True,
+                 signing: SigningConfig | None = None,
+                 signing_clock: Callable[[], int] | None = None) -> None:
         for name, v in (("sysid", sysid), ("compid", compid), ("target_sysid", target_sysid),
                         ("target_compid", target_compid)):
             if not 0 <= int(v) <= 255:
@@ -362,6 +377,8 @@ class Codec:
         self.param_bytewise = param_bytewise
         self._mav = _mav.MAVLink(None, self.sysid, self.compid)
         self._mav.robust_parsing = True
+        self._gate = SignatureGate.install(self._mav, signing) if signing is not None else None
+        self._signing_clock = signing_clock if signing is not None else None
         self._last_seq: dict[tuple[int, int], int] = {}
         self._chunks: dict[tuple[int, int, int], dict[int, bytes]] = {}
         self._statustext_id = 0
@@ -384,7 +401,18 @@ class Codec:
             received=self._received, bad_crc=self._bad_crc, bad_data=self._bad_data,
             dropped=self._dropped, out_of_order=self._out_of_order, duplicate=self._duplicate,
             unknown=self._unknown, sent=self._sent,
-            statustext_incomplete=self._statustext_incomplete)
+            statustext_incomplete=self._statustext_incomplete, **self.signing_counts)
+
+    @property
+    def signing_counts(self) -> dict[str, int]:
+        """``unsigned``, ``bad_signature``, ``replayed`` (all 0 without signing)."""
+        g = self._gate
+        return g.counts if g is not None else {"unsigned": 0, "bad_signature": 0, "replayed": 0}
+
+    @property
+    def signing(self) -> SignatureGate | None:
+        """The signing gate (key, time stamp, counters), None without signing."""
+        return self._gate
 
     @property
     def seq(self) -> int:
@@ -422,7 +450,8 @@ class Codec:
         so it cannot swallow the start of the next datagram; for streams (TCP, serial) partial
         frames wait for more bytes.
         """
-        if datagram and self._mav.buf_len() == 0:
+        # with signing every frame is verified by pymavlink's parser (no fast path)
+        if datagram and self._gate is None and self._mav.buf_len() == 0:
             fast = self._decode_frames(data, rx_time_ns)
             if fast is not None:
                 return fast
@@ -483,6 +512,8 @@ class Codec:
     def _convert(self, m: Any, rx_time_ns: int) -> M.Message | None:
         mid = m.get_msgId()
         if mid == _mav.MAVLINK_MSG_ID_BAD_DATA:
+            if self._gate is not None and self._gate.refused(m):
+                return None          # refused by signing: counted by the gate
             if "CRC" in getattr(m, "reason", ""):
                 self._bad_crc += 1
             else:
@@ -549,6 +580,8 @@ class Codec:
 
     def _pack(self, msg: Any) -> bytes:
         mav = self._mav
+        if self._signing_clock is not None:
+            self._gate.advance(self._signing_clock())  # type: ignore[union-attr]
         buf = msg.pack(mav)
         mav.seq = (mav.seq + 1) & 0xFF
         self._sent += 1

@@ -46,6 +46,7 @@ from ..vocab import (
 from . import messages as M
 from .codec import Codec, command_name, message_id
 from .connection import Endpoint, parse_endpoint
+from .signing import SigningConfig, load_signing, timestamp_now
 from .transport import Transport, open_transport
 
 __all__ = [
@@ -58,6 +59,7 @@ __all__ = [
     "VehicleLink",
     "open_link",
     "setpoint_values",
+    "signing_from_config",
 ]
 
 log = logging.getLogger(__name__)
@@ -134,6 +136,13 @@ class LinkStats:
     """Of those, exceptions raised while decoding received bytes (a bug; the bytes are lost)."""
     queue_overflows: int = 0
     """Messages a full MessageStream had to discard (oldest first)."""
+    # MAVLink 2 signing (``signing_key``): received frames refused, by reason
+    unsigned: int = 0
+    """Unsigned frames refused (signing required)."""
+    bad_signature: int = 0
+    """Signed frames whose signature does not verify with our key."""
+    replayed: int = 0
+    """Authentic signed frames with an old time stamp (a replay)."""
     last_error: str = ""
 
 
@@ -310,16 +319,21 @@ class VehicleLink:
                    rx_hook: Hook | None = None, tx_hook: Hook | None = None,
                    clock_ns: Callable[[], int] = time.monotonic_ns, param_bytewise: bool = True,
                    connect_timeout_s: float = 5.0, command_timeout_s: float = 1.0,
-                   command_retries: int = 3) -> VehicleLink:
+                   command_retries: int = 3,
+                   signing: SigningConfig | None = None) -> VehicleLink:
         """Open the transport for ``endpoint`` (a connection string or :class:`Endpoint`).
 
         ``sysid``/``compid`` are ours (default 1/191, onboard computer); ``target_sysid``/
         ``target_compid`` the vehicle's (``target_compid = 0``: any component of that system).
         ``command_timeout_s``/``command_retries`` are the defaults of :meth:`command_long`.
+        ``signing``: sign everything we send with MAVLink 2 signing (time stamps from the
+        wall clock) and verify what we receive (see :mod:`.signing`; refusals are counted in
+        ``stats.unsigned``/``bad_signature``/``replayed``).
         Raises :class:`LinkError` if the string is bad or the transport cannot be opened.
         """
         ep = parse_endpoint(endpoint)
-        codec = Codec(sysid, compid, target_sysid, target_compid, param_bytewise=param_bytewise)
+        codec = Codec(sysid, compid, target_sysid, target_compid, param_bytewise=param_bytewise,
+                      signing=signing, signing_clock=timestamp_now if signing else None)
         holder: list[VehicleLink] = []
         early: list[tuple[bytes, int]] = []  # e.g. TCP bytes sent on accept, before we exist
         early_lost: list[BaseException | None] = []
@@ -360,6 +374,7 @@ class VehicleLink:
         target = endpoint if endpoint is not None else cfg.connect
         if isinstance(target, str) and not target.strip():
             raise LinkError("no connection string: link.connect is empty and none was given")
+        kw.setdefault("signing", signing_from_config(cfg))
         return await cls.open(target, cfg.sysid, cfg.compid, cfg.target_sysid,
                               cfg.target_compid, command_timeout_s=cfg.command_timeout_s,
                               command_retries=cfg.command_retries, **kw)
@@ -461,6 +476,7 @@ class VehicleLink:
             tx_no_peer=t.tx_no_peer, tx_dropped=t.tx_dropped,
             callback_errors=self._callback_errors, decode_errors=self._decode_errors,
             queue_overflows=self._queue_overflows,
+            unsigned=c.unsigned, bad_signature=c.bad_signature, replayed=c.replayed,
             last_error=self._last_error or t.last_error)
 
     # --- receive path ----------------------------------------------------------------------------
@@ -840,6 +856,17 @@ class _MultiSubscription(Subscription):
             self._active = False
             for s in self._subs:
                 s.cancel()
+
+
+def signing_from_config(cfg: Any) -> SigningConfig | None:
+    """The :class:`~.signing.SigningConfig` of a :class:`antx_offboard.config.LinkConfig`
+    (``signing_key`` file, ``signing_link_id``, ``require_signed``), None without a key file.
+    A bad key file is a one-line ConfigError naming it."""
+    path = getattr(cfg, "signing_key", "") or ""
+    if not path:
+        return None
+    return load_signing(path, link_id=getattr(cfg, "signing_link_id", 0),
+                        require_signed=getattr(cfg, "require_signed", True))
 
 
 async def open_link(endpoint: Endpoint | str, sysid: int = 1, compid: int = 191,

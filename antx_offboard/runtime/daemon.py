@@ -49,7 +49,7 @@ from ..link.messages import (
     LocalPosition,
     SysStatus,
 )
-from ..link.vehicle_link import LinkTimeout, VehicleLink, setpoint_values
+from ..link.vehicle_link import LinkTimeout, VehicleLink, setpoint_values, signing_from_config
 from ..metrics import axis_samples, tracking_metrics
 from ..model import Model, model_to_dict
 from ..model.vehicle_check import vehicle_mismatch
@@ -283,7 +283,7 @@ class Daemon:
         self.link = await VehicleLink.open(connect, sysid=lc.sysid, compid=lc.compid,
                                        target_sysid=lc.target_sysid, target_compid=lc.target_compid,
                                        command_timeout_s=lc.command_timeout_s, command_retries=lc.command_retries,
-                                       **hooks)
+                                       signing=signing_from_config(lc), **hooks)
         self.connect_url = connect
         self.link.on_message(self._on_message)
         if self.opts.connect is None:

@@ -53,7 +53,7 @@ from ..flightlog.live import TeeLog
 from ..flightlog.writer import FlightLog, flight_log_path
 from ..link.codec import fields_of
 from ..link.messages import Attitude, Heartbeat, RawMessage
-from ..link.vehicle_link import VehicleLink
+from ..link.vehicle_link import VehicleLink, signing_from_config
 from ..model import Model
 from ..params_table import INT32, REAL32, Param, ParamServer
 from ..supervisor import Law, Outcome
@@ -542,7 +542,8 @@ class Service(Daemon):
                 link = await VehicleLink.open(so.connect, sysid=lc.sysid, compid=lc.compid,
                                               target_sysid=lc.target_sysid, target_compid=lc.target_compid,
                                               command_timeout_s=lc.command_timeout_s,
-                                              command_retries=lc.command_retries, **hooks)
+                                              command_retries=lc.command_retries,
+                                              signing=signing_from_config(lc), **hooks)
             except AntxError as exc:
                 self.terminal.event(f"connect {so.connect}: {exc}; again in {backoff:g} s")
                 await self._pause(backoff)
