@@ -459,10 +459,10 @@ class EmulatorCore:
         elif mid == M.MAVLINK_MSG_ID_TIMESYNC:
             if msg.tc1 == 0:
                 self._send(link, M.MAVLink_timesync_message(self.vehicle.t_us * 1000, msg.ts1))
-        elif mid == M.MAVLINK_MSG_ID_SETUP_SIGNING:
+        elif (mid == M.MAVLINK_MSG_ID_SETUP_SIGNING and msg.target_system == SYSID
+              and msg.target_component in (0, COMPID)):
             # the gate let it through: signing is off, or it is signed with the current key
-            if msg.target_system == SYSID and msg.target_component in (0, COMPID):
-                self._setup_signing(msg)
+            self._setup_signing(msg)
         elif mid == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
             # PX4's MAVLink FTP (emulator/ftp.py): the reply goes to the requester, from us
             if _for_us(msg):
