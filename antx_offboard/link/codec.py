@@ -8,7 +8,8 @@ the generated codec ``pymavlink.dialects.v20.common``: ``MAVLink(None, sysid, co
 
 Counters kept here (see :class:`CodecStats`): frames received, bad CRC, other bad data, sequence
 gaps ("dropped") per (sysid, compid), out-of-order and duplicate frames, unknown message ids,
-frames sent.
+frames sent; with MAVLink 2 signing (``signing=``, :mod:`.signing`) the frames refused as
+``unsigned``, ``bad_signature`` or ``replayed`` (pymavlink's parser verifies; no fast path then).
 
 PX4 behaviour the encoders follow (PX4 ``src/modules/mavlink/mavlink_receiver.cpp``,
 ``handle_message_set_attitude_target`` and ``fill_thrust``):
