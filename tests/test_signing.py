@@ -10,9 +10,8 @@ own output; time stamps against the spec's epoch (2015-01-01 00:00:00 UTC) by ha
 from __future__ import annotations
 
 import hashlib
-import json
+import itertools
 import os
-import secrets
 import struct
 import subprocess
 import sys
@@ -148,14 +147,15 @@ def test_emulate_process_refuses_world_readable_key_in_one_line(tmp_path: Path):
     p = subprocess.run([sys.executable, "-m", "antx_offboard", "emulate", "--signing-key", str(key),
                         "--bind-offboard-port", "0", "--bind-gcs-port", "0",
                         "--offboard-port", str(free_udp_port()), "--gcs-port", str(free_udp_port())],
-                       capture_output=True, text=True, timeout=60, env=ENV, stdin=subprocess.DEVNULL)
+                       capture_output=True, text=True, timeout=60, env=ENV, stdin=subprocess.DEVNULL,
+                       check=False)
     assert p.returncode != 0 and p.stdout == ""               # no "ready": nothing was bound
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and str(key) in lines[0] and "0644" in lines[0], p.stderr
 
 
 def test_fly_passes_the_key_to_the_bundled_emulator(tmp_path: Path, monkeypatch):
-    import antx_offboard.runtime.daemon as daemon
+    from antx_offboard.runtime import daemon
 
     seen = {}
     monkeypatch.setattr(daemon, "fly", lambda opts: seen.setdefault("opts", opts) and 0)
@@ -193,7 +193,7 @@ def test_codec_signs_every_frame_as_the_spec_says():
         assert link_id == 9
         stamps.append(ts)
     # monotonic: strictly increasing, starting at (or just after, by the clock) the initial stamp
-    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    assert all(b > a for a, b in itertools.pairwise(stamps))
     assert ts0 <= stamps[0] < ts0 + 100_000 * 5
     # CRC: the X.25 over header (without magic) + payload + CRC extra, as unsigned frames have
     f = frames[1]
@@ -253,7 +253,7 @@ def test_codec_replay_inside_a_datagram_and_across_a_stream_of_bytes():
 
 
 def test_codec_not_required_takes_unsigned_but_never_a_wrong_signature():
-    daemon, vehicle = _codecs(require_signed=False)
+    daemon, _vehicle = _codecs(require_signed=False)
     plain = Codec(1, 1, 1, 191)
     assert len(daemon.decode(plain.encode_heartbeat(), 1, datagram=True)) == 1
     forger = Codec(1, 1, 1, 191, signing=SigningConfig(OTHER_KEY, 0, True, 1000))
@@ -324,7 +324,7 @@ def test_emulator_signs_what_it_sends(signed_emulator):
         assert f[-6:] == _spec_signature(KEY, f)
         assert _signed_fields(f)[0] == 0                     # the offboard link's link id
     stamps = [_signed_fields(f)[1] for f in frames]
-    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    assert all(b > a for a, b in itertools.pairwise(stamps))
     now = signing_timestamp(time.time_ns())
     assert now - 60 * 100_000 < stamps[-1] < now + 60 * 100_000   # with the clock, +-1 min
     assert emu.stats()["signing"] is True
@@ -483,3 +483,32 @@ def test_signed_daemon_and_emulator_fly_in_lockstep_and_the_wire_is_signed(tmp_p
                 n += 1
         counts[topic] = n
     assert counts["/mavlink/rx"] > 1000 and counts["/mavlink/tx"] > 1000, counts
+
+
+def test_a_vehicle_with_another_key_is_named_in_the_heartbeat_time_out():
+    import asyncio
+
+    from antx_offboard.link.vehicle_link import LinkTimeout, VehicleLink
+
+    async def scenario() -> str:
+        cfg = SigningConfig(KEY, 0, True, signing_timestamp(time.time_ns()))
+        link = await VehicleLink.open("udpin://127.0.0.1:0", signing=cfg)
+        try:
+            port = link.local_address[1]
+            vehicle = _peer(OTHER_KEY, sysid=1, compid=1)
+            loop = asyncio.get_running_loop()
+            transport, _ = await loop.create_datagram_endpoint(asyncio.DatagramProtocol,
+                                                               remote_addr=("127.0.0.1", port))
+            transport.sendto(_pack(vehicle, M.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3)))
+            try:
+                await link.wait_heartbeat(timeout_s=0.5)
+            except LinkTimeout as exc:
+                return str(exc)
+            finally:
+                transport.close()
+            return "heartbeat taken"
+        finally:
+            link.close()
+
+    msg = asyncio.run(scenario())
+    assert "no HEARTBEAT" in msg and "1 bad signature" in msg and "key" in msg, msg

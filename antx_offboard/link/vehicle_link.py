@@ -602,10 +602,19 @@ class VehicleLink:
     async def wait_heartbeat(self, timeout_s: float = 10.0) -> M.Heartbeat:
         """Wait for the next HEARTBEAT from the vehicle (target ids); :class:`LinkTimeout`."""
         tc = self.target_compid
-        return await self.wait_message(
-            M.Heartbeat, predicate=self._is_target, timeout_s=timeout_s,
-            what=f"HEARTBEAT from sysid {self.target_sysid}"
-                 + (f" compid {tc}" if tc else ""))
+        try:
+            return await self.wait_message(
+                M.Heartbeat, predicate=self._is_target, timeout_s=timeout_s,
+                what=f"HEARTBEAT from sysid {self.target_sysid}"
+                     + (f" compid {tc}" if tc else ""))
+        except LinkTimeout as exc:
+            refused = {k: v for k, v in self._codec.signing_counts.items() if v}
+            if not refused:
+                raise
+            # the vehicle may be there with another key (or none): say so
+            detail = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in refused.items())
+            raise LinkTimeout(f"{exc}; signing refused frames meanwhile ({detail}): "
+                              "is the vehicle's key the same?") from None
 
     # --- send path -------------------------------------------------------------------------------
 
