@@ -136,7 +136,8 @@ class CodecStats:
     bad_signature: int = 0
     """Signed frames whose signature does not verify with our key."""
     replayed: int = 0
-    """Authentic signed frames whose time stamp is not newer than their stream's last one."""
+    """Authentic signed frames whose time stamp is not newer than their stream's last one (a
+    replay), or that open a new stream more than one minute behind our time stamp."""
 
 
 def _finite(name: str, value: float) -> float:

@@ -178,7 +178,7 @@ class SignatureGate:
         self.accept_unsigned = accept_unsigned or _all_unsigned_refused
         self.unsigned = 0            #: unsigned frames refused
         self.bad_signature = 0       #: signed frames whose signature does not verify
-        self.replayed = 0            #: authentic frames with an old time stamp (replays)
+        self.replayed = 0            #: authentic frames with an old time stamp (replays, stale streams)
         self.unsigned_accepted = 0   #: unsigned frames taken (``accept_unsigned``)
         self._pending: str | None = None
         self._sign_outgoing = bool(sign_outgoing)

@@ -142,7 +142,8 @@ class LinkStats:
     bad_signature: int = 0
     """Signed frames whose signature does not verify with our key."""
     replayed: int = 0
-    """Authentic signed frames with an old time stamp (a replay)."""
+    """Authentic signed frames with an old time stamp: a replay, or a new stream more than one
+    minute behind ours."""
     last_error: str = ""
 
 
