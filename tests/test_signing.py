@@ -264,6 +264,18 @@ def test_codec_not_required_takes_unsigned_but_never_a_wrong_signature():
     assert f[2] & 0x01 and f[-6:] == _spec_signature(KEY, f)
 
 
+def test_codec_time_stamp_follows_the_clock_and_never_goes_back():
+    clock = [5_000_000]
+    c = Codec(1, 191, signing=SigningConfig(KEY, 0, True, 1_000), signing_clock=lambda: clock[0])
+    ts = [_signed_fields(c.encode_heartbeat())[1]]
+    ts.append(_signed_fields(c.encode_heartbeat())[1])      # same clock: +1 per frame
+    clock[0] = 9_000_000                                       # the clock moves on
+    ts.append(_signed_fields(c.encode_heartbeat())[1])
+    clock[0] = 100                                             # and jumps back (NTP, a bad RTC)
+    ts.append(_signed_fields(c.encode_heartbeat())[1])
+    assert ts == [5_000_000, 5_000_001, 9_000_000, 9_000_001]
+
+
 def test_codec_without_a_key_is_unchanged():
     c = Codec(1, 191)
     f = c.encode_heartbeat()
