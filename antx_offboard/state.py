@@ -7,16 +7,49 @@ Pure data: the link decodes MAVLink into this; the sim produces it directly.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import MISSING, dataclass, fields
+from typing import Any, TypeVar
 
 # The rotation maths lives in ``geometry``; its names are re-exported here only for the
 # importers not yet moved to ``antx_offboard.geometry`` (control/). New code imports geometry.
 from .geometry import body_to_ned, euler_to_dcm, euler_to_quat, ned_to_body, quat_to_euler, wrap_pi
 
-__all__ = ["VehicleState", "body_to_ned", "euler_to_dcm", "euler_to_quat", "ned_to_body", "quat_to_euler",
-           "wrap_pi"]
+__all__ = ["VehicleState", "body_to_ned", "euler_to_dcm", "euler_to_quat", "fast_init", "ned_to_body",
+           "quat_to_euler", "wrap_pi"]
+
+T = TypeVar("T")
 
 
+def fast_init(cls: type[T]) -> type[T]:
+    """Give a frozen slots dataclass an ``__init__`` that stores each field through its slot
+    descriptor: the same signature, defaults and immutability, at about half the cost of the
+    generated one (which calls ``object.__setattr__`` per field). For the records the control
+    tick builds (vehicle state, controller state, decisions); written here, in the core every
+    layer may import, because dataclasses offers no such option. Apply it above ``@dataclass``."""
+    env: dict[str, Any] = {}
+    params = []
+    body = []
+    for f in fields(cls):  # type: ignore[arg-type]
+        if f.default_factory is not MISSING:  # type: ignore[misc]
+            raise TypeError(f"fast_init: {cls.__name__}.{f.name} has a default_factory")
+        if not f.init:
+            raise TypeError(f"fast_init: {cls.__name__}.{f.name} is not an __init__ field")
+        env[f"_set_{f.name}"] = getattr(cls, f.name).__set__
+        if f.default is not MISSING:
+            env[f"_default_{f.name}"] = f.default
+            params.append(f"{f.name}=_default_{f.name}")
+        else:
+            params.append(f.name)
+        body.append(f"    _set_{f.name}(self, {f.name})\n")
+    exec(f"def __init__(self, {', '.join(params)}):\n{''.join(body)}", env)  # noqa: S102
+    init = env["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    init.__doc__ = cls.__init__.__doc__
+    cls.__init__ = init  # type: ignore[misc]
+    return cls
+
+
+@fast_init
 @dataclass(frozen=True, slots=True)
 class VehicleState:
     """Kinematic state of the vehicle at vehicle time ``t_s``.

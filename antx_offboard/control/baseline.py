@@ -56,7 +56,7 @@ from ..geometry import (
     quat_to_euler,
     wrap_pi,
 )
-from ..state import VehicleState
+from ..state import VehicleState, fast_init
 from .law import ControlLaw, clamp_dt, inputs_finite
 from .stages import limit_velocity
 from .types import (
@@ -74,6 +74,7 @@ __all__ = ["BaselineController", "BaselineState"]
 G = 9.80665
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class BaselineState:
     """What the baseline remembers between ticks.
@@ -307,54 +308,55 @@ class BaselineController(ControlLaw[BaselineState]):
         u, v, w = ned_to_body(phi, th, psi, vn, ve, vd)
         u_c, v_c = cpsi * sn + spsi * se, -spsi * sn + cpsi * se  # heading frame
         nu_u, nu_v = cpsi * acc_n + spsi * acc_e, -spsi * acc_n + cpsi * acc_e
+        # positional, in field order: 48 keyword arguments cost ten times as much (bench_control)
         status = ControllerStatus(
-            u_cmd_m_s=u_c,
-            v_cmd_m_s=v_c,
-            w_cmd_m_s=sd,
-            u_f_m_s=u_c,  # no command filter: filtered = raw
-            v_f_m_s=v_c,
-            w_f_m_s=sd,
-            u_ref_m_s=u_c,
-            v_ref_m_s=v_c,
-            u_f_dot_m_s2=0.0,
-            v_f_dot_m_s2=0.0,
-            w_f_dot_m_s2=0.0,
-            u_m_s=u,
-            v_m_s=v,
-            w_m_s=w,
-            nu_u=nu_u,
-            nu_v=nu_v,
-            nu_w=acc_d,
-            roll_cmd_rad=roll_sp,
-            pitch_cmd_rad=pitch_sp,
-            roll_f_rad=roll_sp,
-            pitch_f_rad=pitch_sp,
-            yaw_ref_rad=yaw_sp,
-            yaw_f_rad=yaw_sp,
-            yaw_rate_cmd_rad_s=rr,
-            nu_roll=pr,  # nu_roll/nu_pitch: the attitude loop's rate commands [rad/s]
-            nu_pitch=qr,
-            nu_yaw=0.0,
-            thrust_ctrl=t_ctrl,
-            i_u=cpsi * i_n + spsi * i_e,
-            i_v=-spsi * i_n + cpsi * i_e,
-            i_w=i_d,
-            i_roll=0.0,
-            i_pitch=0.0,
-            i_yaw_rate=0.0,
-            z_roll=0.0,
-            z_pitch=0.0,
-            sat_velocity=sat_vel,
-            sat_tilt_roll=sat_tilt,
-            sat_tilt_pitch=sat_tilt,
-            sat_yaw_rate_cmd=y3 != o3,
-            sat_roll=y1 != o1,
-            sat_pitch=y2 != o2,
-            sat_yaw=y3 != o3,
-            sat_thrust=sat_thr,
-            dt_s=dt,
-            dt_clamped=dt_clamped,
-            z_yaw=0.0,
-            law="baseline",
+            u_c,  # u_cmd_m_s
+            v_c,  # v_cmd_m_s
+            sd,  # w_cmd_m_s
+            u_c,  # u_f_m_s (no command filter: filtered = raw)
+            v_c,  # v_f_m_s
+            sd,  # w_f_m_s
+            u_c,  # u_ref_m_s
+            v_c,  # v_ref_m_s
+            0.0,  # u_f_dot_m_s2
+            0.0,  # v_f_dot_m_s2
+            0.0,  # w_f_dot_m_s2
+            u,  # u_m_s
+            v,  # v_m_s
+            w,  # w_m_s
+            nu_u,
+            nu_v,
+            acc_d,  # nu_w
+            roll_sp,  # roll_cmd_rad
+            pitch_sp,  # pitch_cmd_rad
+            roll_sp,  # roll_f_rad
+            pitch_sp,  # pitch_f_rad
+            yaw_sp,  # yaw_ref_rad
+            yaw_sp,  # yaw_f_rad
+            rr,  # yaw_rate_cmd_rad_s
+            pr,  # nu_roll (nu_roll, nu_pitch: the attitude loop's rate commands [rad/s])
+            qr,  # nu_pitch
+            0.0,  # nu_yaw
+            t_ctrl,  # thrust_ctrl
+            cpsi * i_n + spsi * i_e,  # i_u
+            -spsi * i_n + cpsi * i_e,  # i_v
+            i_d,  # i_w
+            0.0,  # i_roll
+            0.0,  # i_pitch
+            0.0,  # i_yaw_rate
+            0.0,  # z_roll
+            0.0,  # z_pitch
+            sat_vel,  # sat_velocity
+            sat_tilt,  # sat_tilt_roll
+            sat_tilt,  # sat_tilt_pitch
+            y3 != o3,  # sat_yaw_rate_cmd
+            y1 != o1,  # sat_roll
+            y2 != o2,  # sat_pitch
+            y3 != o3,  # sat_yaw
+            sat_thr,  # sat_thrust
+            dt,  # dt_s
+            dt_clamped,
+            0.0,  # z_yaw
+            "baseline",  # law
         )
         return new, ControlOutput(RatesCommand(y1, y2, y3, thrust), status)

@@ -642,79 +642,81 @@ class Controller(ControlLaw[ControllerState]):
             yaw_f, yaw_f_dot, yaw_f_ddot, yaw_f + yaw_step, self._yaw_wn2, self._yaw_c1, dt, n_yaw
         )
 
+        # the records positionally, in field order (the comments name the fields): keyword
+        # arguments cost ten times as much for ControllerStatus's 48 fields (bench_control)
         new = ControllerState(
-            u_f_m_s=u_cmd + (u_f - u_cmd) * velocity_decay,
-            v_f_m_s=v_cmd + (v_f - v_cmd) * velocity_decay,
-            w_f_m_s=w_cmd + (w_f - w_cmd) * velocity_decay,
-            u_ref_m_s=u_ref_next,
-            u_ref_dot_m_s2=u_ref_dot_next,
-            v_ref_m_s=v_ref_next,
-            v_ref_dot_m_s2=v_ref_dot_next,
-            i_u=i_u,
-            i_v=i_v,
-            i_w=i_w,
-            roll_f_rad=roll_f_next,
-            roll_f_dot_rad_s=roll_f_dot_next,
-            pitch_f_rad=pitch_f_next,
-            pitch_f_dot_rad_s=pitch_f_dot_next,
-            yaw_f_rad=wrap_pi(yaw_f_next),
-            yaw_f_dot_rad_s=yaw_f_dot_next,
-            i_roll=i_roll,
-            i_pitch=i_pitch,
-            i_yaw_rate=i_yaw_rate,
-            z_roll=z_roll,
-            z_pitch=z_pitch,
-            z_yaw=z_yaw,
-            last_thrust=thrust,
-            ticks=st.ticks + 1,
+            u_cmd + (u_f - u_cmd) * velocity_decay,  # u_f_m_s
+            v_cmd + (v_f - v_cmd) * velocity_decay,  # v_f_m_s
+            w_cmd + (w_f - w_cmd) * velocity_decay,  # w_f_m_s
+            u_ref_next,  # u_ref_m_s
+            u_ref_dot_next,  # u_ref_dot_m_s2
+            v_ref_next,  # v_ref_m_s
+            v_ref_dot_next,  # v_ref_dot_m_s2
+            i_u,
+            i_v,
+            i_w,
+            roll_f_next,  # roll_f_rad
+            roll_f_dot_next,  # roll_f_dot_rad_s
+            pitch_f_next,  # pitch_f_rad
+            pitch_f_dot_next,  # pitch_f_dot_rad_s
+            wrap_pi(yaw_f_next),  # yaw_f_rad
+            yaw_f_dot_next,  # yaw_f_dot_rad_s
+            i_roll,
+            i_pitch,
+            i_yaw_rate,
+            z_roll,
+            z_pitch,
+            z_yaw,
+            thrust,  # last_thrust
+            st.ticks + 1,  # ticks
         )
         status = ControllerStatus(
-            u_cmd_m_s=u_cmd,
-            v_cmd_m_s=v_cmd,
-            w_cmd_m_s=w_cmd,
-            u_f_m_s=u_f,
-            v_f_m_s=v_f,
-            w_f_m_s=w_f,
-            u_ref_m_s=u_ref,
-            v_ref_m_s=v_ref,
-            u_f_dot_m_s2=u_f_dot,
-            v_f_dot_m_s2=v_f_dot,
-            w_f_dot_m_s2=w_f_dot,
-            u_m_s=u,
-            v_m_s=v,
-            w_m_s=w,
-            nu_u=nu_u,
-            nu_v=nu_v,
-            nu_w=nu_w,
-            roll_cmd_rad=roll_cmd,
-            pitch_cmd_rad=pitch_cmd,
-            roll_f_rad=roll_f,
-            pitch_f_rad=pitch_f,
-            yaw_ref_rad=yaw_ref,
-            yaw_f_rad=yaw_f,
-            yaw_rate_cmd_rad_s=r_cmd,
-            nu_roll=nu_roll,
-            nu_pitch=nu_pitch,
-            nu_yaw=nu_yaw,
-            thrust_ctrl=t_ctrl,
-            i_u=i_u,
-            i_v=i_v,
-            i_w=i_w,
-            i_roll=i_roll,
-            i_pitch=i_pitch,
-            i_yaw_rate=i_yaw_rate,
-            z_roll=z_roll,
-            z_pitch=z_pitch,
-            sat_velocity=sat_velocity,
-            sat_tilt_roll=sat_tilt_roll,
-            sat_tilt_pitch=sat_tilt_pitch,
-            sat_yaw_rate_cmd=sat_r_cmd,
-            sat_roll=sat_roll,
-            sat_pitch=sat_pitch,
-            sat_yaw=sat_yaw,
-            sat_thrust=sat_thrust,
-            dt_s=dt,
-            dt_clamped=dt_clamped,
-            z_yaw=z_yaw,
+            u_cmd,  # u_cmd_m_s
+            v_cmd,  # v_cmd_m_s
+            w_cmd,  # w_cmd_m_s
+            u_f,  # u_f_m_s
+            v_f,  # v_f_m_s
+            w_f,  # w_f_m_s
+            u_ref,  # u_ref_m_s
+            v_ref,  # v_ref_m_s
+            u_f_dot,  # u_f_dot_m_s2
+            v_f_dot,  # v_f_dot_m_s2
+            w_f_dot,  # w_f_dot_m_s2
+            u,  # u_m_s
+            v,  # v_m_s
+            w,  # w_m_s
+            nu_u,
+            nu_v,
+            nu_w,
+            roll_cmd,  # roll_cmd_rad
+            pitch_cmd,  # pitch_cmd_rad
+            roll_f,  # roll_f_rad
+            pitch_f,  # pitch_f_rad
+            yaw_ref,  # yaw_ref_rad
+            yaw_f,  # yaw_f_rad
+            r_cmd,  # yaw_rate_cmd_rad_s
+            nu_roll,
+            nu_pitch,
+            nu_yaw,
+            t_ctrl,  # thrust_ctrl
+            i_u,
+            i_v,
+            i_w,
+            i_roll,
+            i_pitch,
+            i_yaw_rate,
+            z_roll,
+            z_pitch,
+            sat_velocity,
+            sat_tilt_roll,
+            sat_tilt_pitch,
+            sat_r_cmd,  # sat_yaw_rate_cmd
+            sat_roll,
+            sat_pitch,
+            sat_yaw,
+            sat_thrust,
+            dt,  # dt_s
+            dt_clamped,
+            z_yaw,
         )
         return new, ControlOutput(cmd, status)

@@ -13,10 +13,10 @@ Units: SI (m, s, rad, rad/s), NED world frame, FRD body frame, ZYX Euler angles.
 
 from __future__ import annotations
 
-from dataclasses import MISSING, dataclass, fields
-from typing import Any, TypeVar
+from dataclasses import dataclass, fields
+from typing import Any
 
-from ..state import VehicleState
+from ..state import VehicleState, fast_init
 
 __all__ = [
     "ControlOutput",
@@ -30,35 +30,10 @@ __all__ = [
 ]
 
 
-T = TypeVar("T")
-
-
-def _fast_init(cls: type[T]) -> type[T]:
-    """Give a frozen slots dataclass an ``__init__`` that stores each field through its slot
-    descriptor: the same signature, defaults and immutability, at about 60 % of the cost of the
-    generated one (which calls ``object.__setattr__`` per field). For the records built every
-    control tick; written here because dataclasses offers no such option."""
-    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
-    env: dict[str, Any] = {f"_set_{n}": getattr(cls, n).__set__ for n in names}
-    params = []
-    for f in fields(cls):  # type: ignore[arg-type]
-        if f.default is not MISSING:
-            env[f"_default_{f.name}"] = f.default
-            params.append(f"{f.name}=_default_{f.name}")
-        else:
-            params.append(f.name)
-    body = "".join(f"    _set_{n}(self, {n})\n" for n in names)
-    exec(f"def __init__(self, {', '.join(params)}):\n{body}", env)  # noqa: S102
-    init = env["__init__"]
-    init.__qualname__ = f"{cls.__qualname__}.__init__"
-    init.__doc__ = cls.__init__.__doc__
-    cls.__init__ = init  # type: ignore[misc]
-    return cls
-
-
 # --------------------------------------------------------------------------- inputs
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Reference:
     """Reference offsets from the hover trim.
@@ -73,6 +48,7 @@ class Reference:
     yaw_offset_rad: float = 0.0
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Injection:
     """Excitation added at the output stage, after the control law.
@@ -87,6 +63,7 @@ class Injection:
     thrust: float = 0.0
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class HoldPoint:
     """The hover trim captured at engage: NED hold position [m] and trim yaw [rad].
@@ -110,6 +87,7 @@ class HoldPoint:
 # --------------------------------------------------------------------------- commands
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class RatesCommand:
     """``rates`` output stage: FRD body-rate setpoints [rad/s] and normalized thrust [0, 1]
@@ -121,6 +99,7 @@ class RatesCommand:
     thrust: float
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class TorqueCommand:
     """``torque`` output stage: normalized torques [-1, 1] and thrust [0, 1]
@@ -135,7 +114,7 @@ class TorqueCommand:
 # --------------------------------------------------------------------------- state
 
 
-@_fast_init
+@fast_init
 @dataclass(frozen=True, slots=True)
 class ControllerState:
     """Everything the controller remembers between ticks.
@@ -332,6 +311,7 @@ class ControllerStatus:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class ControlOutput:
     """What one ``Controller.step`` returns besides the new state.

@@ -81,42 +81,6 @@ class GuardTrip:
     oscillation_hz: float
 
 
-class _Biquad:
-    """Direct form II transposed, one second-order section."""
-
-    __slots__ = ("a1", "a2", "b0", "b1", "b2", "z1", "z2")
-
-    def __init__(self, sos: tuple[float, ...]) -> None:
-        self.b0, self.b1, self.b2, _a0, self.a1, self.a2 = sos
-        self.z1 = self.z2 = 0.0
-
-    def start(self, x: float, zi: tuple[float, float]) -> None:
-        self.z1, self.z2 = zi[0] * x, zi[1] * x
-
-    def __call__(self, x: float) -> float:
-        y = self.b0 * x + self.z1
-        self.z1 = self.b1 * x - self.a1 * y + self.z2
-        self.z2 = self.b2 * x - self.a2 * y
-        return y
-
-
-class _Window:
-    """Running sum over the last ``n`` values (a ring, O(1) per push)."""
-
-    __slots__ = ("buf", "i", "sum")
-
-    def __init__(self, n: int) -> None:
-        self.buf = [0.0] * n
-        self.i = 0
-        self.sum = 0.0
-
-    def push(self, x: float) -> None:
-        b = self.buf
-        self.sum += x - b[self.i]
-        b[self.i] = x
-        self.i = (self.i + 1) % len(b)
-
-
 class Guard:
     """The guard of one flight. ``rate_hz``: the control rate (sets the window in ticks and the
     band-pass design). Call :meth:`restart` when a law takes over, :meth:`update` every tick."""
@@ -147,19 +111,32 @@ class Guard:
         """A law took over at ``t_s``: empty windows, filters restart on the next sample."""
         self.t0 = t_s
         self._fresh = True
-        # roll err, pitch err, p, q, p_sp - p, q_sp - q
-        self._f = [_Biquad(self._sos) for _ in range(6)]
         n = self.n
-        self._sq = [_Window(n) for _ in range(6)]
-        self._sat = _Window(n)
-        self._beyond = [_Window(n), _Window(n)]
-        self._dsq = [_Window(n), _Window(n)]
+        # six signals k: roll err, pitch err, p, q, p_sp - p, q_sp - q. Per signal the
+        # band-pass biquad's state (direct form II transposed), the ring of its squared output
+        # and the ring's sum; the rings of the saturation flag, of |err| beyond the tracking
+        # limit (roll, pitch), and of the squared derivative of the band-passed roll/pitch
+        # errors. Flat lists of floats, no object per signal (the guard runs every tick).
+        self._z1 = [0.0] * 6
+        self._z2 = [0.0] * 6
+        self._sq_buf = [[0.0] * n for _ in range(6)]
+        self._sq_sum = [0.0] * 6
+        self._sat_buf = [0.0] * n
+        self._sat_sum = 0.0
+        self._beyond_buf = ([0.0] * n, [0.0] * n)
+        self._beyond_sum = [0.0, 0.0]
+        self._i = 0                           # ring index of the rings above
+        self._dsq_buf = ([0.0] * n, [0.0] * n)
+        self._dsq_sum = [0.0, 0.0]
+        self._di = 0                          # ring index of the derivative rings (one behind)
         self._prev: tuple[float, float] | None = None
         # swings: per signal, the sign of the current half-cycle, its peak, and the end times
         # of the recent half-cycles whose peak was large (an oscillation, not a transient)
         self._sign = [0.0] * 6
         self._peak = [0.0] * 6
         self._swings: list[deque[float]] = [deque() for _ in range(6)]
+        self._amp_scale = math.nan
+        self._amp = (0.0,) * 6
         self.tripped: GuardTrip | None = None
 
     def update(self, s: GuardSample, scale: float = 1.0) -> GuardTrip | None:
@@ -168,32 +145,73 @@ class Guard:
         excitation moves the vehicle on purpose)."""
         if self.tripped is not None or not self.cfg.enabled:
             return None
-        xs4 = (s.roll_err_rad, s.pitch_err_rad, s.p_rad_s, s.q_rad_s)
-        if not all(math.isfinite(x) for x in xs4):
+        e_roll, e_pitch, p, q = s.roll_err_rad, s.pitch_err_rad, s.p_rad_s, s.q_rad_s
+        acc = e_roll + e_pitch + p + q
+        if acc - acc != 0.0 and not (
+            math.isfinite(e_roll) and math.isfinite(e_pitch) and math.isfinite(p)
+            and math.isfinite(q)
+        ):
             return None          # non-finite input is the interlocks' business (non_finite)
-        ep = s.p_sp_rad_s - s.p_rad_s
-        eq = s.q_sp_rad_s - s.q_rad_s
-        xs = (*xs4, ep if math.isfinite(ep) else 0.0, eq if math.isfinite(eq) else 0.0)   # NaN (torque stage): 0
-        f = self._f
+        ep = s.p_sp_rad_s - p
+        eq = s.q_sp_rad_s - q
+        # NaN (torque stage): 0
+        xs = (e_roll, e_pitch, p, q, ep if ep - ep == 0.0 else 0.0, eq if eq - eq == 0.0 else 0.0)
+        z1, z2 = self._z1, self._z2
         if self._fresh:
-            for filt, x in zip(f, xs):
-                filt.start(x, self._zi)
+            zi0, zi1 = self._zi
+            for k in range(6):
+                x = xs[k]
+                z1[k], z2[k] = zi0 * x, zi1 * x
             self._fresh = False
-        ys = [filt(x) for filt, x in zip(f, xs)]
-        for w, y in zip(self._sq, ys):
-            w.push(y * y)
+        b0, b1, b2, _a0, a1, a2 = self._sos
+        i = self._i
+        sq_buf, sq_sum = self._sq_buf, self._sq_sum
+        ys = [0.0] * 6
+        for k in range(6):
+            x = xs[k]
+            y = b0 * x + z1[k]
+            z1[k] = b1 * x - a1 * y + z2[k]
+            z2[k] = b2 * x - a2 * y
+            ys[k] = y
+            yy = y * y
+            buf = sq_buf[k]
+            sq_sum[k] += yy - buf[i]
+            buf[i] = yy
         self._count_swings(s.t_s, ys, scale)
-        self._sat.push(1.0 if s.saturated else 0.0)
+        x = 1.0 if s.saturated else 0.0
+        buf = self._sat_buf
+        self._sat_sum += x - buf[i]
+        buf[i] = x
         lim = self._track_lim
-        self._beyond[0].push(1.0 if abs(s.roll_err_rad) > lim else 0.0)
-        self._beyond[1].push(1.0 if abs(s.pitch_err_rad) > lim else 0.0)
+        bsum = self._beyond_sum
+        x = 1.0 if abs(e_roll) > lim else 0.0
+        buf = self._beyond_buf[0]
+        bsum[0] += x - buf[i]
+        buf[i] = x
+        x = 1.0 if abs(e_pitch) > lim else 0.0
+        buf = self._beyond_buf[1]
+        bsum[1] += x - buf[i]
+        buf[i] = x
+        n = self.n
+        self._i = i + 1 if i + 1 < n else 0
         # derivative of the band-passed attitude errors, for the dominant frequency
-        if self._prev is not None:
+        y0, y1 = ys[0], ys[1]
+        prev = self._prev
+        if prev is not None:
             r = self.rate_hz
-            d0, d1 = (ys[0] - self._prev[0]) * r, (ys[1] - self._prev[1]) * r
-            self._dsq[0].push(d0 * d0)
-            self._dsq[1].push(d1 * d1)
-        self._prev = (ys[0], ys[1])
+            d0, d1 = (y0 - prev[0]) * r, (y1 - prev[1]) * r
+            j = self._di
+            dsum = self._dsq_sum
+            buf = self._dsq_buf[0]
+            x = d0 * d0
+            dsum[0] += x - buf[j]
+            buf[j] = x
+            buf = self._dsq_buf[1]
+            x = d1 * d1
+            dsum[1] += x - buf[j]
+            buf[j] = x
+            self._di = j + 1 if j + 1 < n else 0
+        self._prev = (y0, y1)
         if s.t_s - self.t0 < self.cfg.arm_delay_s:
             return None
         return self._verdict(s.t_s, scale)
@@ -201,19 +219,25 @@ class Guard:
     def _count_swings(self, t: float, ys: list[float], scale: float) -> None:
         # a half-cycle counts when its peak reaches half the amplitude of a sinusoid whose RMS
         # is the limit (sqrt(2)/2 limit)
-        a, r, e = (x * scale * _HALF_SQRT2 for x in (self._att_lim, self._rate_lim, self._rerr_lim))
-        amp = (a, a, r, r, e, e)
+        if scale != self._amp_scale:
+            a, r, e = (x * scale * _HALF_SQRT2 for x in (self._att_lim, self._rate_lim, self._rerr_lim))
+            self._amp = (a, a, r, r, e, e)
+            self._amp_scale = scale
+        amp = self._amp
         horizon = t - self.cfg.swing_window_s
-        for k, y in enumerate(ys):
+        signs, peaks, swings = self._sign, self._peak, self._swings
+        for k in range(6):
+            y = ys[k]
             sign = 1.0 if y > 0.0 else -1.0
-            if sign != self._sign[k]:
-                if self._peak[k] >= amp[k]:
-                    self._swings[k].append(t)
-                self._sign[k] = sign
-                self._peak[k] = 0.0
-            a = abs(y)
-            self._peak[k] = max(self._peak[k], a)
-            q = self._swings[k]
+            if sign != signs[k]:
+                if peaks[k] >= amp[k]:
+                    swings[k].append(t)
+                signs[k] = sign
+                peaks[k] = 0.0
+            a = -y if y < 0.0 else y
+            if a > peaks[k]:
+                peaks[k] = a
+            q = swings[k]
             while q and q[0] < horizon:
                 q.popleft()
 
@@ -223,22 +247,38 @@ class Guard:
     def _verdict(self, t: float, scale: float) -> GuardTrip | None:
         n, cfg = self.n, self.cfg
         window_s = n / self.rate_hz
-        sat_frac = self._sat.sum / n
-        att_rms = math.sqrt(max(self._sq[0].sum, self._sq[1].sum, 0.0) / n)
-        rate_rms = math.sqrt(max(self._sq[2].sum, self._sq[3].sum, 0.0) / n)
-        rerr_rms = math.sqrt(max(self._sq[4].sum, self._sq[5].sum, 0.0) / n)
-        beyond = max(self._beyond[0].sum, self._beyond[1].sum) / n
-        # dominant frequency of the larger attitude error: rms(y')/rms(y) = omega for a sinusoid
-        k = 0 if self._sq[0].sum >= self._sq[1].sum else 1
-        y2 = self._sq[k].sum
-        freq = math.sqrt(max(self._dsq[k].sum, 0.0) / y2) / (2.0 * math.pi) if y2 > 0.0 else 0.0
-        sat_s = self._sat.sum / self.rate_hz
+        sq = self._sq_sum
+        sq0, sq1 = sq[0], sq[1]
+        sat_frac = self._sat_sum / n
+        att_rms = math.sqrt(max(sq0, sq1, 0.0) / n)
+        rate_rms = math.sqrt(max(sq[2], sq[3], 0.0) / n)
+        rerr_rms = math.sqrt(max(sq[4], sq[5], 0.0) / n)
+        b0, b1 = self._beyond_sum
+        beyond = (b0 if b0 >= b1 else b1) / n
         pk = self.peaks
-        pk["saturation"] = max(pk["saturation"], sat_frac)
-        pk["attitude_oscillation"] = max(pk["attitude_oscillation"], att_rms)
-        pk["rate_oscillation"] = max(pk["rate_oscillation"], rate_rms)
-        pk["rate_error_oscillation"] = max(pk["rate_error_oscillation"], rerr_rms)
-        pk["tracking_error"] = max(pk["tracking_error"], beyond)
+        if sat_frac > pk["saturation"]:
+            pk["saturation"] = sat_frac
+        if att_rms > pk["attitude_oscillation"]:
+            pk["attitude_oscillation"] = att_rms
+        if rate_rms > pk["rate_oscillation"]:
+            pk["rate_oscillation"] = rate_rms
+        if rerr_rms > pk["rate_error_oscillation"]:
+            pk["rate_error_oscillation"] = rerr_rms
+        if beyond > pk["tracking_error"]:
+            pk["tracking_error"] = beyond
+        if not (
+            sat_frac > cfg.saturation_fraction
+            or att_rms > self._att_lim * scale
+            or rate_rms > self._rate_lim * scale
+            or rerr_rms > self._rerr_lim * scale
+            or beyond >= 1.0 - 1e-9
+        ):
+            return None      # no detector is beyond its limit (the every-tick case)
+        # dominant frequency of the larger attitude error: rms(y')/rms(y) = omega for a sinusoid
+        k = 0 if sq0 >= sq1 else 1
+        y2 = sq[k]
+        freq = math.sqrt(max(self._dsq_sum[k], 0.0) / y2) / (2.0 * math.pi) if y2 > 0.0 else 0.0
+        sat_s = self._sat_sum / self.rate_hz
         kind = ""
         if sat_frac > cfg.saturation_fraction:
             kind, value, limit = "saturation", sat_frac, cfg.saturation_fraction
