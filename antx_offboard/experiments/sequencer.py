@@ -29,6 +29,7 @@ from ..errors import ConfigError
 from ..excitation import Sweep
 from .experiment import OUTPUT_STAGES, Experiment
 from ..control.types import Injection, Reference
+from ..state import fast_init
 
 __all__ = ["BOUNDARY_TOL_S", "ZERO_INJECTION", "ZERO_REFERENCE", "Injection", "Phase", "Reference",
            "Sequencer", "SequencerState", "Tick"]
@@ -85,7 +86,8 @@ class SequencerState:
     aborted_in: Phase | None = None
 
 
-@dataclass(frozen=True)
+@fast_init
+@dataclass(frozen=True, slots=True)
 class Tick:
     """What the experiment asks for at one control tick.
 
@@ -109,15 +111,16 @@ class Tick:
 
 
 def _make_output(channel: str) -> Callable[[float], Reference | Injection]:
+    # positional (u, v, w, yaw_offset) and (roll, pitch, yaw, thrust): built every tick
     return {
-        "u": lambda x: Reference(u_m_s=x),
-        "v": lambda x: Reference(v_m_s=x),
-        "w": lambda x: Reference(w_m_s=x),
-        "yaw_angle": lambda x: Reference(yaw_offset_rad=x),
-        "roll": lambda x: Injection(roll=x),
-        "pitch": lambda x: Injection(pitch=x),
-        "yaw": lambda x: Injection(yaw=x),
-        "thrust": lambda x: Injection(thrust=x),
+        "u": lambda x: Reference(x, 0.0, 0.0, 0.0),
+        "v": lambda x: Reference(0.0, x, 0.0, 0.0),
+        "w": lambda x: Reference(0.0, 0.0, x, 0.0),
+        "yaw_angle": lambda x: Reference(0.0, 0.0, 0.0, x),
+        "roll": lambda x: Injection(x, 0.0, 0.0, 0.0),
+        "pitch": lambda x: Injection(0.0, x, 0.0, 0.0),
+        "yaw": lambda x: Injection(0.0, 0.0, x, 0.0),
+        "thrust": lambda x: Injection(0.0, 0.0, 0.0, x),
     }[channel]
 
 

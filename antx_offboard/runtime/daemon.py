@@ -471,12 +471,12 @@ class Daemon:
         if not self.streaming or self.link is None or vs is None:
             self._after_tick(now)
             return
-        d = self.sup.step(now, Inputs(self._safety_input(now, vs), finite=self._last_finite))
+        d = self.sup.step(now, Inputs(self._safety_input(now, vs), self._last_finite))
         self._apply(now, d)
         if d.law is None or not self.streaming:
             self._after_tick(now)
             return
-        if d.law == Law.IDLE:
+        if d.law is Law.IDLE:
             self._send_idle()
         else:
             law = self.laws[d.law]
@@ -560,19 +560,23 @@ class Daemon:
 
     def _safety_input(self, now: float, vs: VehicleState) -> SafetyInput:
         wall = time.monotonic()
+        tel = self.tel
         if self.opts.lockstep:
             # vehicle time only moves with telemetry: staleness is a wall-clock matter here
-            att_age = 0.0 if wall - self.tel.att_wall < self.cfg.runtime.lockstep_timeout_s else math.inf
-            pos_age = 0.0 if wall - self.tel.pos_wall < self.cfg.runtime.lockstep_timeout_s else math.inf
+            timeout = self.cfg.runtime.lockstep_timeout_s
+            att_age = 0.0 if wall - tel.att_wall < timeout else math.inf
+            pos_age = 0.0 if wall - tel.pos_wall < timeout else math.inf
         else:
-            att_age, pos_age = wall - self.tel.att_wall, wall - self.tel.pos_wall
-        hb = self.tel.hb
+            att_age, pos_age = wall - tel.att_wall, wall - tel.pos_wall
+        hb = tel.hb
+        ex, ey = self.engage_xy
+        # positionally, in field order (now_s, state, attitude_age_s, position_age_s,
+        # engage_x_m, engage_y_m, ground_z_m, battery_pct, engaged, expected_mode, pending_mode,
+        # vehicle_mode, armed): keyword arguments cost more, every tick
         return SafetyInput(
-            now_s=now, state=vs, attitude_age_s=att_age, position_age_s=pos_age,
-            engage_x_m=self.engage_xy[0], engage_y_m=self.engage_xy[1], ground_z_m=self.ground_z,
-            battery_pct=self._battery_pct(), engaged=self.engaged, expected_mode=self.expected_mode,
-            pending_mode=self.pending_mode, vehicle_mode=hb.custom_mode if hb else None,
-            armed=hb.armed if hb else True,
+            now, vs, att_age, pos_age, ex, ey, self.ground_z, self._battery_pct(), self.engaged,
+            self.expected_mode, self.pending_mode, hb.custom_mode if hb else None,
+            hb.armed if hb else True,
         )
 
     def _send(self, cmd: Any) -> None:

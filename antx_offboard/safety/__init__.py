@@ -15,6 +15,7 @@ from .interlocks import (
     SafetyInput,
     Verdict,
     evaluate,
+    evaluate_in,
 )
 from .latch import Latch, latch, new_events
 from .overrides import SOFT_HARD_PAIRS, apply_overrides
@@ -30,6 +31,7 @@ __all__ = [
     "Verdict",
     "apply_overrides",
     "evaluate",
+    "evaluate_in",
     "latch",
     "new_events",
 ]

@@ -47,12 +47,14 @@ from collections import deque
 from dataclasses import dataclass
 
 from ..config import GuardConfig
+from ..state import fast_init
 
 __all__ = ["Guard", "GuardSample", "GuardTrip"]
 
 _HALF_SQRT2 = 0.5 * math.sqrt(2.0)
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class GuardSample:
     """One tick as the guard sees it. Errors are commanded minus measured [rad]."""

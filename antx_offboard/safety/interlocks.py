@@ -52,13 +52,13 @@ data-driven kinds tripping at once (``tests/test_safety.py`` bounds them).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import IntEnum
 from types import MappingProxyType
 from typing import Mapping
 
 from ..config import SafetyLimits
-from ..state import VehicleState
+from ..state import VehicleState, fast_init
 from ..vocab import mode_name
 
 __all__ = [
@@ -69,6 +69,7 @@ __all__ = [
     "SafetyInput",
     "Verdict",
     "evaluate",
+    "evaluate_in",
 ]
 
 
@@ -156,6 +157,7 @@ class Verdict:
 NOMINAL = Verdict(Action.NONE, ())
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class SafetyInput:
     """Everything one evaluation looks at. SI units; times in seconds of the daemon's clock.
@@ -270,15 +272,37 @@ def evaluate(inp: SafetyInput, limits: SafetyLimits) -> Verdict:
     wrong type), returns HANDBACK with one ``invalid_input`` event.
     """
     try:
-        return _evaluate(inp, limits)
+        return _evaluate(inp, limits, inp.climbing, inp.armed, inp.experiment_elapsed_s,
+                         inp.experiment_total_s)
     except Exception as exc:  # noqa: BLE001 - the guarantee is "never raises"
-        return Verdict(
-            Action.HANDBACK,
-            (_event("invalid_input", 0.0, 0.0, f"safety check failed: {type(exc).__name__}"),),
-        )
+        return _invalid(exc)
 
 
-def _evaluate(inp: SafetyInput, lim: SafetyLimits) -> Verdict:
+def evaluate_in(
+    inp: SafetyInput, limits: SafetyLimits, climbing: bool, armed: bool,
+    experiment_elapsed_s: float | None, experiment_total_s: float | None,
+) -> Verdict:
+    """:func:`evaluate` of ``inp`` with these four fields in place of its own, without building
+    the record (``dataclasses.replace`` costs more than the evaluation): what the supervisor
+    knows of the flight (climbing, the takeoff's "disarmed is fine", the experiment's times)
+    on the daemon's telemetry input, every tick. Pure; never raises."""
+    try:
+        return _evaluate(inp, limits, climbing, armed, experiment_elapsed_s, experiment_total_s)
+    except Exception as exc:  # noqa: BLE001 - the guarantee is "never raises"
+        return _invalid(exc)
+
+
+def _invalid(exc: Exception) -> Verdict:
+    return Verdict(
+        Action.HANDBACK,
+        (_event("invalid_input", 0.0, 0.0, f"safety check failed: {type(exc).__name__}"),),
+    )
+
+
+def _evaluate(
+    inp: SafetyInput, lim: SafetyLimits, climbing: bool, armed: bool, elapsed: float | None,
+    total: float | None,
+) -> Verdict:
     s = inp.state
     events: list[Event] = []
     add = events.append
@@ -286,8 +310,6 @@ def _evaluate(inp: SafetyInput, lim: SafetyLimits) -> Verdict:
     # -- non-finite numbers: one sum is NaN/inf iff some term is (or on overflow of absurd
     # values, which the slow path then clears). Ages may legitimately be +inf (never received).
     battery = inp.battery_pct
-    elapsed = inp.experiment_elapsed_s
-    total = inp.experiment_total_s
     acc = (s.t_s + s.roll_rad + s.pitch_rad + s.yaw_rad + s.p_rad_s + s.q_rad_s + s.r_rad_s
            + s.x_m + s.y_m + s.z_m + s.vx_m_s + s.vy_m_s + s.vz_m_s
            + inp.now_s + inp.engage_x_m + inp.engage_y_m + inp.ground_z_m)
@@ -301,6 +323,8 @@ def _evaluate(inp: SafetyInput, lim: SafetyLimits) -> Verdict:
     p_age = inp.position_age_s
     if (acc - acc != 0.0 or not (_NEG_INF < a_age) or not (_NEG_INF < p_age)
             or not inp.command_finite):  # `not (-inf < age)`: NaN or -inf
+        if elapsed is not inp.experiment_elapsed_s or total is not inp.experiment_total_s:
+            inp = replace(inp, experiment_elapsed_s=elapsed, experiment_total_s=total)
         names = _non_finite_names(inp)
         if names:
             add(_event("non_finite", float(len(names)), 0.0,
@@ -357,7 +381,7 @@ def _evaluate(inp: SafetyInput, lim: SafetyLimits) -> Verdict:
     if height > lim.altitude_max_m:
         add(_event("altitude_high", height, lim.altitude_max_m,
                    f"height {height:.2f} > {lim.altitude_max_m:.2f} m: hand back"))
-    elif height < lim.altitude_min_m and not inp.climbing:
+    elif height < lim.altitude_min_m and not climbing:
         add(_event("altitude_low", height, lim.altitude_min_m,
                    f"height {height:.2f} < {lim.altitude_min_m:.2f} m: hand back"))
 
@@ -397,7 +421,7 @@ def _evaluate(inp: SafetyInput, lim: SafetyLimits) -> Verdict:
                 and mode != inp.pending_mode):
             add(_event("mode_change", float(mode), float(expected),
                        f"mode {mode_name(mode)} not ours ({mode_name(expected)}): stop"))
-        if not inp.armed:
+        if not armed:
             add(_event("disarmed", 0.0, 1.0, "vehicle disarmed under us: stop"))
 
     if not events:

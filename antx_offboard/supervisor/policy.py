@@ -42,8 +42,9 @@ from enum import StrEnum
 from ..config import ControllerLimits, GuardConfig, SafetyLimits
 from ..control.types import ControlOutput, HoldPoint, Injection, RatesCommand, Reference
 from ..experiments import Phase, Sequencer
-from ..safety import Action, Latch, SafetyInput, evaluate
+from ..safety import Action, Latch, SafetyInput, evaluate_in
 from ..safety.guard import Guard, GuardSample
+from ..state import fast_init
 
 __all__ = [
     "OUTCOME_EXIT",
@@ -123,6 +124,7 @@ class SupervisorEvent:
     message: str
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Inputs:
     """One tick's inputs. ``safety``: the interlock input the daemon built from its telemetry
@@ -134,6 +136,7 @@ class Inputs:
     interrupted: bool = False
 
 
+@fast_init
 @dataclass(frozen=True, slots=True)
 class Decision:
     """What the daemon does this tick.
@@ -166,6 +169,12 @@ class Decision:
 
 _NO_REF = Reference()
 _NO_INJ = Injection()
+# Enum members as module globals: the tick compares with these (``is``), no metaclass lookup.
+_ENGAGE, _CLIMB, _EXPERIMENT, _HOLD_PHASE = (
+    FlightPhase.ENGAGE, FlightPhase.CLIMB, FlightPhase.EXPERIMENT, FlightPhase.HOLD)
+_A_HOLD, _A_HANDBACK, _A_LAND, _A_STOP = Action.HOLD, Action.HANDBACK, Action.LAND, Action.STOP
+_LAW_IDLE, _LAW_BASELINE, _LAW_NDI = Law.IDLE, Law.BASELINE, Law.NDI
+_P_EXCITE, _P_RECOVER, _P_DONE = Phase.EXCITE, Phase.RECOVER, Phase.DONE
 
 
 class Supervisor:
@@ -177,7 +186,9 @@ class Supervisor:
         if cfg.law not in (Law.NDI, Law.BASELINE):
             raise ValueError(f"law must be 'ndi' or 'baseline', got {cfg.law!r}")
         self.cfg = cfg
+        self._law_cfg = Law(cfg.law)          # the experiment's law
         self.seq = sequencer
+        self._total_s = sequencer.total_s
         self.limits = limits                  # in force during the experiment (its overrides applied)
         self.base_limits = base_limits or limits   # before it: engage and climb
         self.guard = Guard(guard, rate_hz)
@@ -214,26 +225,33 @@ class Supervisor:
         if self._final is not None:
             return self._after
         ev: list[SupervisorEvent] = []
-        elapsed = self.experiment_elapsed(now)
-        climbing = self.cfg.takeoff and self.phase in (FlightPhase.ENGAGE, FlightPhase.CLIMB)
+        phase = self.phase
+        t_exp0 = self.t_exp0
+        elapsed = None if t_exp0 is None else now - t_exp0
+        before = phase is _ENGAGE or phase is _CLIMB
+        takeoff = self.cfg.takeoff
+        climbing = takeoff and before
         s = inp.safety
         # on the ground before arming (--takeoff) "disarmed" is the normal state, not a stop
-        armed = s.armed or (self.cfg.takeoff and self.phase == FlightPhase.ENGAGE)
+        armed = s.armed or (takeoff and phase is _ENGAGE)
+        # what the policy knows of the flight goes into the evaluation (evaluate_in: no new
+        # SafetyInput per tick); the input's own values stand when they already agree
         if s.climbing != climbing or s.experiment_elapsed_s != elapsed or armed != s.armed:
-            s = replace(s, climbing=climbing, experiment_elapsed_s=elapsed, armed=armed,
-                        experiment_total_s=self.seq.total_s if elapsed is not None else None)
+            total = self._total_s if elapsed is not None else None
+        else:
+            climbing, elapsed, armed, total = s.climbing, s.experiment_elapsed_s, s.armed, s.experiment_total_s
         prev = self.latch.action
-        before = self.phase in (FlightPhase.ENGAGE, FlightPhase.CLIMB)
-        self.latch = self.latch.update(evaluate(s, self.base_limits if before else self.limits))
-        for e in self.latch.new:
+        latch = self.latch = self.latch.update(
+            evaluate_in(s, self.base_limits if before else self.limits, climbing, armed, elapsed, total))
+        for e in latch.new:
             ev.append(SupervisorEvent(now, e.kind, e.action.name.lower(), e.value, e.limit, e.message))
-        a = self.latch.action
-        if a == Action.STOP:
+        a = latch.action
+        if a == _A_STOP:
             return self._end(now, Outcome.OVERRIDE, ev, stop=True)
-        if a >= Action.HANDBACK:
-            lost = "stale_telemetry" in self.latch.reported
+        if a >= _A_HANDBACK:
+            lost = "stale_telemetry" in latch.reported
             return self._end(now, Outcome.LINK_LOST if lost else Outcome.ABORTED, ev,
-                             land_now=a == Action.LAND)
+                             land_now=a == _A_LAND)
         if not inp.finite:
             ev.append(SupervisorEvent(now, "non_finite", "handback", math.nan, 0.0, "non-finite controller output"))
             return self._end(now, Outcome.ABORTED, ev)
@@ -242,75 +260,82 @@ class Supervisor:
         vs = s.state
         ref, inj, excite, takeover = _NO_REF, _NO_INJ, False, False
         seq_phase, seq_changed = None, False
-        if self.phase == FlightPhase.ENGAGE:
-            if self.cfg.takeoff:
-                law = Law.IDLE
+        if phase is _EXPERIMENT:
+            law = self._law_cfg
+        elif phase is _ENGAGE:
+            if takeoff:
+                law = _LAW_IDLE
                 if s.engaged and inp.safety.armed:
                     self.phase = FlightPhase.CLIMB
-                    law = Law.BASELINE
+                    law = _LAW_BASELINE
                     ev.append(SupervisorEvent(now, "takeover", "none", 0.0, 0.0, "armed: climbing under the baseline law"))
             else:
-                law = Law.BASELINE
+                law = _LAW_BASELINE
                 if s.engaged:
                     law = self._start_experiment(now, ev)
-        elif self.phase == FlightPhase.CLIMB:
-            law = Law.BASELINE
-            if a == Action.HOLD and prev < Action.HOLD:      # a soft limit while climbing
+        elif phase is _CLIMB:
+            law = _LAW_BASELINE
+            if a == _A_HOLD and prev < _A_HOLD:      # a soft limit while climbing
                 return self._enter_hold(now, ev, vs)
             h = self.hold
             if h is not None and abs(vs.z_m - h.z_m) < self.cfg.climb_tol_m and abs(vs.vz_m_s) < self.cfg.climb_vz_tol_m_s:
                 law = self._start_experiment(now, ev)
-        elif self.phase == FlightPhase.HOLD:
-            law = Law.BASELINE
-            if self.latch.new and any(e.action == Action.HOLD for e in self.latch.new):
+        else:  # HOLD
+            law = _LAW_BASELINE
+            if latch.new and any(e.action == _A_HOLD for e in latch.new):
                 ev.append(SupervisorEvent(now, "escalate", "handback", 0.0, 0.0,
                                           "second soft limit while holding: handing back"))
                 return self._end(now, Outcome.ABORTED, ev)
             assert self.abort_t is not None
             if now - self.abort_t >= self.cfg.hold_s:
-                recovered = a < Action.HOLD or not _soft_active(s, self.limits)
+                recovered = a < _A_HOLD or not _soft_active(s, self.limits)
                 ev.append(SupervisorEvent(now, "flight_over", "handback", 0.0, self.cfg.hold_s,
                                           "held after the abort: handing back" if recovered
                                           else "no recovery within the hold time: handing back"))
                 return self._end(now, Outcome.ABORTED, ev)
-        else:  # EXPERIMENT
-            law = Law(self.cfg.law)
-        if self.phase == FlightPhase.EXPERIMENT:
-            if a == Action.HOLD and prev < Action.HOLD:
+        if self.phase is _EXPERIMENT:
+            if a == _A_HOLD and prev < _A_HOLD:
                 return self._enter_hold(now, ev, vs)
-            assert self.t_exp0 is not None and self.seq_state is not None
-            tick = self.seq.step(self.seq_state, now - self.t_exp0)
+            t_exp0 = self.t_exp0
+            assert t_exp0 is not None and self.seq_state is not None
+            tick = self.seq.step(self.seq_state, now - t_exp0)
             self.seq_state = tick.state
             ref, inj = tick.reference, tick.injection
             seq_phase, seq_changed = tick.phase, tick.changed
-            excite = tick.phase == Phase.EXCITE or (tick.phase == Phase.RECOVER and self.cfg.reference_experiment)
-            if tick.changed and tick.phase == Phase.RECOVER and self.hold is not None:
+            excite = seq_phase is _P_EXCITE or (seq_phase is _P_RECOVER and self.cfg.reference_experiment)
+            if seq_changed and seq_phase is _P_RECOVER and self.hold is not None:
                 # position feedback was off during the excitation: hold where it left the
                 # vehicle (a pure velocity-zero recovery, no dash back across the box)
                 self.hold = HoldPoint(vs.x_m, vs.y_m, vs.z_m, self.hold.yaw_rad)
-            if tick.phase == Phase.DONE:
-                done = Outcome.COMPLETED if a < Action.HOLD else Outcome.ABORTED
+            if seq_phase is _P_DONE:
+                done = Outcome.COMPLETED if a < _A_HOLD else Outcome.ABORTED
                 ev.append(SupervisorEvent(now, "flight_over", "handback", 0.0, 0.0, "experiment done: handing back"))
-                return self._end(now, done, ev, seq_phase=tick.phase, seq_changed=tick.changed)
-        if law != self.law:
-            takeover = law in (Law.BASELINE, Law.NDI)
+                return self._end(now, done, ev, seq_phase=seq_phase, seq_changed=seq_changed)
+        if law is not self.law:
+            takeover = law is _LAW_BASELINE or law is _LAW_NDI
             self.law = law
             if takeover:
                 self.guard.restart(now)
-        d = Decision(self.phase, law, ref, inj, self.hold, excite, takeover, events=tuple(ev),
-                     seq_phase=seq_phase, seq_changed=seq_changed,
-                     experiment_elapsed_s=self.experiment_elapsed(now))
-        self.events.extend(ev)
-        return d
+        t_exp0 = self.t_exp0
+        if ev:
+            self.events.extend(ev)
+            events: tuple[SupervisorEvent, ...] = tuple(ev)
+        else:
+            events = ()
+        # positionally, in field order (a keyword call costs more)
+        return Decision(self.phase, law, ref, inj, self.hold, excite, takeover, False, False, False, None,
+                        events, seq_phase, seq_changed, None if t_exp0 is None else now - t_exp0)
 
     def observe(self, now: float, sample: GuardSample) -> Decision | None:
         """After the law ran: the loss-of-control guard. A trip ends the flight (hand back,
         outcome unstable); the caller must not send this tick's command."""
-        if self._final is not None or self.law not in (Law.BASELINE, Law.NDI):
+        law = self.law
+        if self._final is not None or not (law is _LAW_NDI or law is _LAW_BASELINE):
             return None
         # an output-stage excitation (sweep, PRBS) moves the vehicle on purpose
-        exciting = (self.phase == FlightPhase.EXPERIMENT and not self.cfg.reference_experiment
-                    and self.seq_state is not None and self.seq_state.phase == Phase.EXCITE)
+        seq_state = self.seq_state
+        exciting = (self.phase is _EXPERIMENT and not self.cfg.reference_experiment
+                    and seq_state is not None and seq_state.phase is _P_EXCITE)
         trip = self.guard.update(sample, self.guard.cfg.excitation_factor if exciting else 1.0)
         if trip is None:
             return None
@@ -430,10 +455,12 @@ def guard_sample(now: float, vs, out: ControlOutput, limits: ControllerLimits) -
     """What the guard sees of one tick: the measured rates, the attitude error (the law's
     filtered attitude command minus the attitude), whether the roll/pitch output is at its
     limit, and the rate setpoints (rates stage)."""
-    ref = out.status.reference if out.status is not None else {}
+    st = out.status
     cmd = out.command
-    roll_err = ref.get("roll_f_rad", vs.roll_rad) - vs.roll_rad
-    pitch_err = ref.get("pitch_f_rad", vs.pitch_rad) - vs.pitch_rad
+    roll, pitch = vs.roll_rad, vs.pitch_rad
+    # the status record's filtered attitude command (no /reference dict built per tick)
+    roll_err = (st.roll_f_rad if st is not None else roll) - roll
+    pitch_err = (st.pitch_f_rad if st is not None else pitch) - pitch
     if isinstance(cmd, RatesCommand):
         sat = max(abs(cmd.roll_rate_rad_s), abs(cmd.pitch_rate_rad_s)) >= 0.995 * limits.max_rate_rad_s
         return GuardSample(now, vs.p_rad_s, vs.q_rad_s, roll_err, pitch_err, sat,
