@@ -25,6 +25,7 @@ from antx_offboard.control.stages import (
     attitude_errors,
     attitude_pseudo_commands,
     body_rates_of,
+    body_velocity_of,
     clip_output,
     cos_floor,
     euler_accel_of,
@@ -228,6 +229,26 @@ def test_euler_rates_and_body_rates_at_a_tilt():
     assert cos_floor(0.0) == 1e-3 and cos_floor(-1e-5) == -1e-3 and cos_floor(0.5) == 0.5
 
 
+def test_body_velocity_is_the_ned_velocity_rotated_into_the_body_frame():
+    # heading 90 deg (east), level: north is the body's left (-v), east its front (+u)
+    assert body_velocity_of(0.0, 1.0, 0.0, 1.0, 1.0, 0.0, 1.0, 2.0, 0.5) == approx((2.0, -1.0, 0.5))
+    # pitch 30 deg nose up, heading north: a NED (1, 0, 0) is u = cos 30, w = sin 30 (body z down
+    # tilts forward); NED down (0, 0, 1) is u = -sin 30, w = cos 30
+    s, c = 0.5, math.sqrt(3) / 2
+    assert body_velocity_of(0.0, 1.0, s, c, 0.0, 1.0, 1.0, 0.0, 0.0) == approx((c, 0.0, s))
+    assert body_velocity_of(0.0, 1.0, s, c, 0.0, 1.0, 0.0, 0.0, 1.0) == approx((-s, 0.0, c))
+    # a general attitude: R^T of scipy's ZYX rotation, and the same bits as geometry.ned_to_body
+    from scipy.spatial.transform import Rotation
+
+    from antx_offboard.geometry import ned_to_body
+
+    phi, th, psi, vel = 0.3, -0.2, 2.5, (1.2, -0.7, 0.4)
+    trig = (math.sin(phi), math.cos(phi), math.sin(th), math.cos(th), math.sin(psi), math.cos(psi))
+    expected = Rotation.from_euler("ZYX", [psi, th, phi]).as_matrix().T @ vel
+    assert body_velocity_of(*trig, *vel) == approx(tuple(expected), abs=1e-12)
+    assert body_velocity_of(*trig, *vel) == ned_to_body(phi, th, psi, *vel)
+
+
 def test_torque_stage_inverts_the_rotational_model():
     # p' = L_v v + L_p p + L_d d: d = (p' - L_v v - L_p p) / L_d, the same for q (M_u u, M_q q)
     # and r (N_r r)
@@ -299,6 +320,6 @@ def test_controller_step_is_made_of_the_stage_functions(monkeypatch):
         "velocity_commands", "velocity_pseudo_commands", "outer_loop_tilt", "vertical_thrust",
         "second_order_accel", "advance_second_order", "attitude_errors", "yaw_rate_command",
         "attitude_pseudo_commands", "euler_accel_of", "torque_stage", "euler_rate_commands",
-        "rate_setpoints", "clip_output", "integrator_holds", "euler_rates_of",
+        "rate_setpoints", "clip_output", "integrator_holds", "euler_rates_of", "body_velocity_of",
     }
     assert expected <= called

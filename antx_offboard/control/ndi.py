@@ -142,6 +142,7 @@ from .stages import (
     advance_second_order,
     attitude_errors,
     attitude_pseudo_commands,
+    body_velocity_of,
     clip_output,
     cos_floor,
     euler_accel_of,
@@ -497,7 +498,7 @@ class Controller(ControlLaw[ControllerState]):
         sth, cth = math.sin(th), math.cos(th)
         spsi, cpsi = math.sin(psi), math.cos(psi)
         cth_floored = cos_floor(cth)
-        u, v, w = ned_to_body(phi, th, psi, veh.vx_m_s, veh.vy_m_s, veh.vz_m_s)
+        u, v, w = body_velocity_of(sphi, cphi, sth, cth, spsi, cpsi, veh.vx_m_s, veh.vy_m_s, veh.vz_m_s)
         phi_d, th_d, psi_d = euler_rates_of(sphi, cphi, sth, cth_floored, p, q, r)
 
         # ---- velocity commands, filters, PI -> pseudo-commands nu_u, nu_v, nu_w

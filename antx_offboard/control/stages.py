@@ -17,7 +17,7 @@ arrays, no objects built), SI units, NED world frame, FRD body frame, ZYX Euler 
    :func:`rate_setpoints` (rates stage ``ideal`` or ``inversion``).
 7. :func:`clip_output` (final limits) and :func:`integrator_holds` (conditional integration).
 
-The kinematics (body <-> Euler rates and accelerations) come twice: on the sines and cosines the
+The kinematics (body <-> Euler rates and accelerations, the body velocity) come twice: on the sines and cosines the
 tick has already computed (``*_of``), and, for callers with angles, as
 :func:`body_rates_to_euler_rates`, :func:`euler_rates_to_body`, :func:`euler_accel_to_body`.
 ZYX Euler angles (phi, theta, psi), FRD body rates (p, q, r)::
@@ -46,6 +46,7 @@ __all__ = [
     "attitude_errors",
     "attitude_pseudo_commands",
     "body_rates_of",
+    "body_velocity_of",
     "body_rates_to_euler_rates",
     "clip_output",
     "cos_floor",
@@ -92,6 +93,21 @@ def euler_rates_of(
     """(phi', theta', psi') [rad/s] from body rates [rad/s]; ``cth_floored`` = cos_floor(cos th)."""
     a = sphi * q + cphi * r
     return p + a * sth / cth_floored, cphi * q - sphi * r, a / cth_floored
+
+
+def body_velocity_of(
+    sphi: float, cphi: float, sth: float, cth: float, spsi: float, cpsi: float,
+    vn: float, ve: float, vd: float,
+) -> tuple[float, float, float]:
+    """Body velocity (u, v, w) = R^T (vn, ve, vd) [m/s] on the sines and cosines of (phi,
+    theta, psi) the tick has computed: :func:`antx_offboard.geometry.ned_to_body` term for
+    term (the same products in the same order, so the same bits), without its six trig calls."""
+    sr_sp, cr_sp = sphi * sth, cphi * sth
+    return (
+        cth * cpsi * vn + cth * spsi * ve + -sth * vd,
+        (sr_sp * cpsi - cphi * spsi) * vn + (sr_sp * spsi + cphi * cpsi) * ve + sphi * cth * vd,
+        (cr_sp * cpsi + sphi * spsi) * vn + (cr_sp * spsi - sphi * cpsi) * ve + cphi * cth * vd,
+    )
 
 
 def body_rates_of(
