@@ -1116,11 +1116,18 @@ class _FlightOver(Exception):
 _TRACK_KEY = {"u": "u", "v": "v", "w": "w", "yaw_angle": "yaw", "yaw": "yaw"}
 
 
+#: experiment channel -> (on the Reference, field name) of its excitation value
+_CHANNEL_FIELD = {
+    "roll": (False, "roll"), "pitch": (False, "pitch"), "yaw": (False, "yaw"), "thrust": (False, "thrust"),
+    "u": (True, "u_m_s"), "v": (True, "v_m_s"), "w": (True, "w_m_s"), "yaw_angle": (True, "yaw_offset_rad"),
+}
+
+
 def _inj_value(channel: str, ref: Reference, inj: Injection) -> float:
-    return {
-        "roll": inj.roll, "pitch": inj.pitch, "yaw": inj.yaw, "thrust": inj.thrust,
-        "u": ref.u_m_s, "v": ref.v_m_s, "w": ref.w_m_s, "yaw_angle": ref.yaw_offset_rad,
-    }.get(channel, 0.0)
+    spec = _CHANNEL_FIELD.get(channel)
+    if spec is None:
+        return 0.0
+    return getattr(ref if spec[0] else inj, spec[1])
 
 
 def _link_stats(link: VehicleLink | None) -> dict[str, int]:

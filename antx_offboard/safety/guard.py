@@ -168,8 +168,18 @@ class Guard:
         b0, b1, b2, _a0, a1, a2 = self._sos
         i = self._i
         sq_buf, sq_sum = self._sq_buf, self._sq_sum
+        # swings: a half-cycle counts when its peak reaches half the amplitude of a sinusoid
+        # whose RMS is the limit (sqrt(2)/2 limit)
+        if scale != self._amp_scale:
+            a, r, e = (x * scale * _HALF_SQRT2 for x in (self._att_lim, self._rate_lim, self._rerr_lim))
+            self._amp = (a, a, r, r, e, e)
+            self._amp_scale = scale
+        amp = self._amp
+        horizon = s.t_s - self.cfg.swing_window_s
+        signs, peaks, swings = self._sign, self._peak, self._swings
         ys = [0.0] * 6
         for k in range(6):
+            # band-pass, its square into the window
             x = xs[k]
             y = b0 * x + z1[k]
             z1[k] = b1 * x - a1 * y + z2[k]
@@ -179,7 +189,20 @@ class Guard:
             buf = sq_buf[k]
             sq_sum[k] += yy - buf[i]
             buf[i] = yy
-        self._count_swings(s.t_s, ys, scale)
+            # half-cycles: a sign change ends one (kept if its peak was large), peak so far
+            sign = 1.0 if y > 0.0 else -1.0
+            if sign != signs[k]:
+                if peaks[k] >= amp[k]:
+                    swings[k].append(s.t_s)
+                signs[k] = sign
+                peaks[k] = 0.0
+            if y < 0.0:
+                y = -y
+            if y > peaks[k]:
+                peaks[k] = y
+            q = swings[k]
+            while q and q[0] < horizon:
+                q.popleft()
         x = 1.0 if s.saturated else 0.0
         buf = self._sat_buf
         self._sat_sum += x - buf[i]
@@ -217,31 +240,6 @@ class Guard:
         if s.t_s - self.t0 < self.cfg.arm_delay_s:
             return None
         return self._verdict(s.t_s, scale)
-
-    def _count_swings(self, t: float, ys: list[float], scale: float) -> None:
-        # a half-cycle counts when its peak reaches half the amplitude of a sinusoid whose RMS
-        # is the limit (sqrt(2)/2 limit)
-        if scale != self._amp_scale:
-            a, r, e = (x * scale * _HALF_SQRT2 for x in (self._att_lim, self._rate_lim, self._rerr_lim))
-            self._amp = (a, a, r, r, e, e)
-            self._amp_scale = scale
-        amp = self._amp
-        horizon = t - self.cfg.swing_window_s
-        signs, peaks, swings = self._sign, self._peak, self._swings
-        for k in range(6):
-            y = ys[k]
-            sign = 1.0 if y > 0.0 else -1.0
-            if sign != signs[k]:
-                if peaks[k] >= amp[k]:
-                    swings[k].append(t)
-                signs[k] = sign
-                peaks[k] = 0.0
-            a = -y if y < 0.0 else y
-            if a > peaks[k]:
-                peaks[k] = a
-            q = swings[k]
-            while q and q[0] < horizon:
-                q.popleft()
 
     def _oscillating(self, k0: int, k1: int) -> int:
         return max(len(self._swings[k0]), len(self._swings[k1]))
