@@ -91,6 +91,8 @@ class Guard:
         from scipy.signal import butter, sosfilt_zi
 
         self.cfg = cfg
+        self._enabled, self._swing_window_s, self._arm_delay_s = (
+            cfg.enabled, cfg.swing_window_s, cfg.arm_delay_s)
         self.rate_hz = float(rate_hz)
         self.n = max(2, round(cfg.window_s * rate_hz))
         lo, hi = cfg.band_hz
@@ -145,7 +147,7 @@ class Guard:
         """Feed one tick; the trip (once, then latched) or None. ``scale`` multiplies the
         oscillation limits (the supervisor passes ``excitation_factor`` while an output-stage
         excitation moves the vehicle on purpose)."""
-        if self.tripped is not None or not self.cfg.enabled:
+        if self.tripped is not None or not self._enabled:
             return None
         e_roll, e_pitch, p, q = s.roll_err_rad, s.pitch_err_rad, s.p_rad_s, s.q_rad_s
         acc = e_roll + e_pitch + p + q
@@ -175,7 +177,7 @@ class Guard:
             self._amp = (a, a, r, r, e, e)
             self._amp_scale = scale
         amp = self._amp
-        horizon = s.t_s - self.cfg.swing_window_s
+        horizon = s.t_s - self._swing_window_s
         signs, peaks, swings = self._sign, self._peak, self._swings
         ys = [0.0] * 6
         for k in range(6):
@@ -237,7 +239,7 @@ class Guard:
             buf[j] = x
             self._di = j + 1 if j + 1 < n else 0
         self._prev = (y0, y1)
-        if s.t_s - self.t0 < self.cfg.arm_delay_s:
+        if s.t_s - self.t0 < self._arm_delay_s:
             return None
         return self._verdict(s.t_s, scale)
 

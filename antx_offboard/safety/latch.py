@@ -17,6 +17,8 @@ from .interlocks import Action, Event, Verdict
 
 __all__ = ["Latch", "latch", "new_events"]
 
+_NONE, _HOLD = Action.NONE, Action.HOLD
+
 
 def latch(previous: Action, verdict: Verdict | Action) -> Action:
     """The action in force after this verdict, given the one in force before it.
@@ -63,7 +65,11 @@ class Latch:
     new: tuple[Event, ...] = ()
 
     def update(self, verdict: Verdict) -> "Latch":
-        action = latch(self.action, verdict)
+        prev = self.action
+        if (not verdict.events and verdict.action == _NONE and not self.changed and not self.new
+                and (prev == _NONE or prev >= _HOLD)):
+            return self  # a nominal tick with nothing in flight: what the general path returns
+        action = latch(prev, verdict)
         fresh = new_events(self.reported, verdict)
         if not fresh and action == self.action and not self.changed and not self.new:
             return self  # nothing happened (the every-tick case): no allocation
