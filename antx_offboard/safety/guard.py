@@ -40,6 +40,10 @@ dominant frequency reported is rms(y')/rms(y)/(2 pi) of the band-passed attitude
 Pure: no clock, no I/O; one :meth:`Guard.update` per tick (a few microseconds).
 """
 
+# Maxima are written as comparisons, not max(): a builtin call costs more than the comparison
+# in this per-tick path.
+# ruff: noqa: FURB136, PLR1730
+
 from __future__ import annotations
 
 import math
