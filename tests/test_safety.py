@@ -24,6 +24,7 @@ from antx_offboard.safety import (
     Verdict,
     apply_overrides,
     evaluate,
+    evaluate_in,
     latch,
     new_events,
 )
@@ -278,6 +279,31 @@ def test_telemetry_never_received_is_stale_not_non_finite():
 def test_experiment_timeout_only_while_an_experiment_runs():
     assert evaluate(inp(experiment_elapsed_s=500.0, experiment_total_s=None), LIMITS) is NOMINAL
     assert evaluate(inp(experiment_elapsed_s=None, experiment_total_s=60.0), LIMITS) is NOMINAL
+
+
+def test_evaluate_in_is_evaluate_with_the_four_fields_replaced():
+    # the supervisor's per-tick call: the flight's context instead of the input's own fields
+    base = inp(hover(z_m=-0.5), climbing=False, armed=False, experiment_elapsed_s=None,
+               experiment_total_s=None)
+    cases = [
+        (True, True, None, None),            # climbing from the ground, disarmed is fine
+        (False, False, 20.0, 60.0),          # altitude_low and disarmed
+        (True, True, 80.0, 60.0),            # experiment_timeout
+        (True, True, math.nan, 60.0),        # a non-finite elapsed time is named
+    ]
+    for climbing, armed, elapsed, total in cases:
+        got = evaluate_in(base, LIMITS, climbing, armed, elapsed, total)
+        want = evaluate(dataclasses.replace(base, climbing=climbing, armed=armed,
+                                            experiment_elapsed_s=elapsed, experiment_total_s=total),
+                        LIMITS)
+        assert got == want
+    assert kinds(evaluate_in(base, LIMITS, False, False, 20.0, 60.0)) == {"altitude_low", "disarmed"}
+    assert kinds(evaluate_in(base, LIMITS, True, True, 80.0, 60.0)) == {"experiment_timeout"}
+    assert "experiment_elapsed_s" in event(
+        evaluate_in(base, LIMITS, True, True, math.nan, 60.0), "non_finite").message
+    assert evaluate_in(base, LIMITS, True, True, None, None) is NOMINAL
+    # bad input: one invalid_input event, never raised
+    assert kinds(evaluate_in(base, LIMITS, True, True, "x", 60.0)) == {"invalid_input"}  # type: ignore[arg-type]
 
 
 # --------------------------------------------------------------------------- mode, arming
