@@ -170,8 +170,7 @@ class Decision:
 _NO_REF = Reference()
 _NO_INJ = Injection()
 # Enum members as module globals: the tick compares with these (``is``), no metaclass lookup.
-_ENGAGE, _CLIMB, _EXPERIMENT, _HOLD_PHASE = (
-    FlightPhase.ENGAGE, FlightPhase.CLIMB, FlightPhase.EXPERIMENT, FlightPhase.HOLD)
+_ENGAGE, _CLIMB, _EXPERIMENT = FlightPhase.ENGAGE, FlightPhase.CLIMB, FlightPhase.EXPERIMENT
 _A_HOLD, _A_HANDBACK, _A_LAND, _A_STOP = Action.HOLD, Action.HANDBACK, Action.LAND, Action.STOP
 _LAW_IDLE, _LAW_BASELINE, _LAW_NDI = Law.IDLE, Law.BASELINE, Law.NDI
 _P_EXCITE, _P_RECOVER, _P_DONE = Phase.EXCITE, Phase.RECOVER, Phase.DONE
