@@ -68,8 +68,8 @@ LAYERS: dict[str, Layer] = {
     "control": _core("config model state geometry"),
     # ^ no numpy in control and safety: they run every tick (Controller.step p99 < 50 us)
     "safety": _core("config errors state vocab", "scipy"),
-    "experiments": _core("config control errors excitation state"),
-    "supervisor": _core("config control experiments metrics model safety sim state vocab"),
+    "experiments": _core("config control errors excitation"),
+    "supervisor": _core("config control experiments metrics model safety sim vocab"),
     "analysis": _core("config control experiments model sim state supervisor",
                       "numpy scipy control slycot"),
     # ---- shell: I/O; may import the core and the shell modules named

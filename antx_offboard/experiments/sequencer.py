@@ -29,7 +29,6 @@ from ..errors import ConfigError
 from ..excitation import Sweep
 from .experiment import OUTPUT_STAGES, Experiment
 from ..control.types import Injection, Reference
-from ..state import fast_init
 
 __all__ = ["BOUNDARY_TOL_S", "ZERO_INJECTION", "ZERO_REFERENCE", "Injection", "Phase", "Reference",
            "Sequencer", "SequencerState", "Tick"]
@@ -86,8 +85,10 @@ class SequencerState:
     aborted_in: Phase | None = None
 
 
-@fast_init
-@dataclass(frozen=True, slots=True)
+# Not frozen, like control.types.ControllerStatus: built once per tick and only read after;
+# a frozen dataclass's __init__ stores each field through object.__setattr__ (several times the
+# cost of a slot store, bench/bench_control.py). Treat it as immutable.
+@dataclass(slots=True)
 class Tick:
     """What the experiment asks for at one control tick.
 

@@ -51,15 +51,16 @@ from collections import deque
 from dataclasses import dataclass
 
 from ..config import GuardConfig
-from ..state import fast_init
 
 __all__ = ["Guard", "GuardSample", "GuardTrip"]
 
 _HALF_SQRT2 = 0.5 * math.sqrt(2.0)
 
 
-@fast_init
-@dataclass(frozen=True, slots=True)
+# Not frozen, like control.types.ControllerStatus: built once per tick and only read after;
+# a frozen dataclass's __init__ stores each field through object.__setattr__ (several times the
+# cost of a slot store, bench/bench_control.py). Treat it as immutable.
+@dataclass(slots=True)
 class GuardSample:
     """One tick as the guard sees it. Errors are commanded minus measured [rad]."""
 

@@ -58,7 +58,7 @@ from types import MappingProxyType
 from typing import Mapping
 
 from ..config import SafetyLimits
-from ..state import VehicleState, fast_init
+from ..state import VehicleState
 from ..vocab import mode_name
 
 __all__ = [
@@ -157,8 +157,10 @@ class Verdict:
 NOMINAL = Verdict(Action.NONE, ())
 
 
-@fast_init
-@dataclass(frozen=True, slots=True)
+# Not frozen, like control.types.ControllerStatus: built once per tick and only read after;
+# a frozen dataclass's __init__ stores each field through object.__setattr__ (several times the
+# cost of a slot store, bench/bench_control.py). Treat it as immutable.
+@dataclass(slots=True)
 class SafetyInput:
     """Everything one evaluation looks at. SI units; times in seconds of the daemon's clock.
 

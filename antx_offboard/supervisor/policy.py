@@ -44,7 +44,6 @@ from ..control.types import ControlOutput, HoldPoint, Injection, RatesCommand, R
 from ..experiments import Phase, Sequencer
 from ..safety import Action, Latch, SafetyInput, evaluate_in
 from ..safety.guard import Guard, GuardSample
-from ..state import fast_init
 
 __all__ = [
     "OUTCOME_EXIT",
@@ -124,8 +123,10 @@ class SupervisorEvent:
     message: str
 
 
-@fast_init
-@dataclass(frozen=True, slots=True)
+# Not frozen, like control.types.ControllerStatus: built once per tick and only read after;
+# a frozen dataclass's __init__ stores each field through object.__setattr__ (several times the
+# cost of a slot store, bench/bench_control.py). Treat it as immutable.
+@dataclass(slots=True)
 class Inputs:
     """One tick's inputs. ``safety``: the interlock input the daemon built from its telemetry
     cache (the policy fills in ``climbing`` and the experiment times itself). ``finite``: the
@@ -136,8 +137,10 @@ class Inputs:
     interrupted: bool = False
 
 
-@fast_init
-@dataclass(frozen=True, slots=True)
+# Not frozen, like control.types.ControllerStatus: built once per tick and only read after;
+# a frozen dataclass's __init__ stores each field through object.__setattr__ (several times the
+# cost of a slot store, bench/bench_control.py). Treat it as immutable.
+@dataclass(slots=True)
 class Decision:
     """What the daemon does this tick.
 
