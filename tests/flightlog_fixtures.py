@@ -9,7 +9,7 @@ at the end. Deterministic (seeded), so a child process and the test generate the
 Imported by tests/test_flightlog*.py and tests/test_log_cli*.py (not a conftest); also used by
 bench/bench_flightlog.py. Run as a script it is the child of the kill -9 tests:
 
-    python tests/flightlog_fixtures.py child PATH timer|flushes
+    python tests/flightlog_fixtures.py child PATH timer|flushes|batch
 """
 
 from __future__ import annotations
@@ -293,6 +293,21 @@ def _child(path: str, mode: str) -> None:
             i += len(chunk)
             log.flush(10.0)
             print(f"flushed {i}", file=out, flush=True)
+        sys.stdin.read()
+    elif mode == "batch":
+        # the daemon's hand-off: one commit per tick (a tick starts with its received datagram);
+        # then a tick written but not committed when the kill comes
+        log.batch()
+        cut = len(events) * 2 // 3
+        while events[cut][0] != "raw" or events[cut][1] != "rx":
+            cut += 1
+        for i, (kind, name, msg, lt, pt) in enumerate(events[:cut]):
+            if kind == "raw" and name == "rx" and i:
+                log.commit()
+            write_events(log, [(kind, name, msg, lt, pt)])
+        log.commit()
+        write_events(log, events[cut:cut + 5])
+        print(f"wrote {cut}", file=out, flush=True)
         sys.stdin.read()
     raise SystemExit(0)
 

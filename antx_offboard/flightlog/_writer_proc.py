@@ -1,8 +1,8 @@
 """The flight-log writer process: ``python -m antx_offboard.flightlog._writer_proc DATA STATUS FILE``.
 
 Started by ``FlightLog`` (``writer.py``), never by hand. It owns the MCAP file: it reads framed
-records from the ``DATA`` pipe (the daemon's side only serialises each message with ``pickle``
-and hands it over), JSON-encodes them, builds the MCAP records with ``mcap.writer.Writer``,
+records from the ``DATA`` pipe (the daemon's side only serialises each message, or each
+tick's batch of them, with ``pickle`` and hands it over), JSON-encodes them, builds the MCAP records with ``mcap.writer.Writer``,
 compresses the chunks and, at least every ``flush_interval_s``, closes the chunk and flushes the
 file. It reports its counters on the ``STATUS`` pipe (after every flush, on a flush request and
 at the end).
@@ -18,14 +18,22 @@ full, ...) is reported on ``STATUS`` and the process exits 1; the daemon then se
 Frames (both pipes): ``<u32 length little endian><body>``, ``pickle`` bodies on ``DATA``
 (builtin types; numpy scalars and enums are rebuilt here and JSON-encoded as before), ``marshal``
 dicts on ``STATUS``. Data bodies:
-``(topic_index >= 0, sequence, log_time_ns, publish_time_ns, message)`` for messages,
-``(-1, name, record)`` metadata, ``(-2, token)`` flush request. The first frame is the start
-record: ``{"chunk_size", "compression", "library", "metadata", "topics", "flush_interval_s"}``.
+``(topic_index >= 0, sequence, log_time_ns, publish_time_ns, message)`` for messages, a
+``list`` of those for a batch (``FlightLog.commit()``: one control tick), ``(-1, name,
+record)`` metadata, ``(-2, token)`` flush request. The first frame is the start record:
+``{"chunk_size", "compression", "library", "metadata", "topics", "flush_interval_s"}``.
+
+Encoding: orjson, with the standard library's ``json`` for what orjson refuses; the stored
+values are the ones ``json`` gives (shortest round-trip floats, NaN/Inf as null, numpy via
+``item``/``tolist``, plain enums by name: ``_Unpickler``). Raw MAVLink bytes become
+``schemas.raw_message``'s dict (``_raw_message``, without importing pymavlink here).
 """
 
 from __future__ import annotations
 
+import base64
 import contextlib
+import io
 import json
 import marshal
 import math
@@ -38,7 +46,7 @@ import sys
 import time
 from collections.abc import Mapping
 from enum import Enum
-from typing import Any
+from typing import Any, Self
 
 _HDR = struct.Struct("<I")
 _READ = 1 << 20
@@ -83,11 +91,111 @@ _json_encode = json.JSONEncoder(separators=(",", ":"), allow_nan=False,
                                 default=_json_default).encode
 
 
-def _encode(msg: Any) -> bytes:
+def _encode_json(msg: Any) -> bytes:
+    """``msg`` as compact JSON with the standard library (non-finite floats as null)."""
     try:
         return _json_encode(msg).encode()
     except ValueError:  # NaN / Inf somewhere
         return _json_encode(_finite(msg)).encode()
+
+
+try:
+    import orjson as _orjson
+except ImportError:  # pragma: no cover - declared dependency; the standard library then
+    _orjson = None
+
+if _orjson is not None:
+    _orjson_dumps = _orjson.dumps
+    _ORJSON_OPTS = _orjson.OPT_NON_STR_KEYS
+
+    def _encode(msg: Any) -> bytes:
+        """``msg`` as compact JSON: orjson (~10x faster than ``json`` for our flat float dicts;
+        the same values: shortest round-trip floats, non-finite floats as null, numpy and sets
+        through ``_json_default``), the standard library for what orjson refuses (integers
+        beyond 64 bit, lone surrogates, deep nesting), so the same messages encode as before."""
+        try:
+            return _orjson_dumps(msg, default=_json_default, option=_ORJSON_OPTS)
+        except TypeError:  # orjson.JSONEncodeError is a TypeError
+            return _encode_json(msg)
+else:  # pragma: no cover
+    _encode = _encode_json
+
+
+_b64encode = base64.b64encode
+
+
+def _raw_message(data: bytes) -> dict[str, Any]:
+    """``schemas.raw_message(data)``, the same dict, without importing ``link`` (and pymavlink)
+    here and ~4x cheaper: the message ids are read off the frame headers the way
+    ``link.framing.iter_frames(data, check=False)`` walks them (garbage skipped up to a magic
+    byte, a truncated frame ends the walk). Written by hand: the walker in ``link.framing``
+    builds a ``Frame`` per frame, and importing it costs the writer 0.2 s of pymavlink."""
+    ids = []
+    n = len(data)
+    i = 0
+    while i < n:
+        b = data[i]
+        if b == 0xFD:
+            if i + 3 > n:
+                break
+            size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+            if i + size > n:
+                break
+            ids.append(data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16)
+        elif b == 0xFE:
+            if i + 3 > n:
+                break
+            size = 8 + data[i + 1]
+            if i + size > n:
+                break
+            ids.append(data[i + 5])
+        else:
+            j = data.find(b"\xfd", i + 1)
+            k = data.find(b"\xfe", i + 1)
+            i = (min(j, k) if j >= 0 and k >= 0 else max(j, k)) if j >= 0 or k >= 0 else n
+            continue
+        i += size
+    return {"data_b64": _b64encode(data).decode("ascii"), "len": n, "msgids": ids}
+
+
+def _enum_name(cls: type) -> Any:
+    def name(*args: Any) -> Any:
+        return cls(*args).name
+    return name
+
+
+class _Unknown:
+    """An object of a class this process cannot import (e.g. one of the daemon's ``__main__``):
+    it unpickles as this and fails to encode, so only its message is lost (counted), not the
+    rest of the batch it came in."""
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> Self:
+        return object.__new__(cls)
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    def __setstate__(self, state: Any) -> None:
+        pass
+
+
+class _Unpickler(pickle.Unpickler):
+    """Plain ``Enum`` members come back as their names: what ``_json_default`` encodes them
+    as (orjson would encode their values); ``str`` / ``int`` enums stay (both encoders give the
+    value, as ``json`` always did). Classes that cannot be imported here: ``_Unknown``."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        try:
+            obj = super().find_class(module, name)
+        except (ImportError, AttributeError):
+            return _Unknown
+        if isinstance(obj, type) and issubclass(obj, Enum) and not issubclass(obj, (str, int, float)):
+            return _enum_name(obj)
+        return obj
+
+
+def _loads(frame: bytes) -> Any:
+    return _Unpickler(io.BytesIO(frame)).load()
 
 
 class _Proc:
@@ -186,8 +294,6 @@ class _Proc:
 def _run(proc: _Proc) -> int:
     from mcap.writer import CompressionType, Writer
 
-    from .schemas import raw_message
-
     frames: list[bytes] = []
     while not frames:
         frames = proc.read_frames(1.0)
@@ -231,7 +337,24 @@ def _run(proc: _Proc) -> int:
     proc.bytes = proc.file.tell()
     proc.status()  # ready
     next_flush = time.monotonic() + interval
-    loads = pickle.loads
+    loads = _loads
+    encode = _encode
+    raw = _raw_message
+
+    def add_one(tid: int, seq: int, log_time: int, publish_time: int, msg: Any) -> None:
+        try:
+            data = encode(raw(msg) if type(msg) is bytes else msg)
+        except (TypeError, ValueError, RecursionError):
+            proc.encode_errors += 1
+            return
+        cid = channels.get(tid)
+        if cid is None:
+            cid = channel(tid)
+        add(cid, log_time, data, publish_time, seq & 0xFFFFFFFF)
+        proc.written += 1
+        topic = topics[tid][0]
+        by_topic[topic] = by_topic.get(topic, 0) + 1
+
     while True:
         for k, frame in enumerate(frames, 1):
             if k % _PULL_EVERY == 0:
@@ -240,6 +363,10 @@ def _run(proc: _Proc) -> int:
                 item = loads(frame)
             except Exception:  # noqa: BLE001 - a class this process cannot import
                 proc.encode_errors += 1
+                continue
+            if type(item) is list:  # a batch: (tid, seq, log_time, publish_time, msg) each
+                for rec in item:
+                    add_one(*rec)
                 continue
             tid = item[0]
             if tid < 0:
@@ -251,19 +378,7 @@ def _run(proc: _Proc) -> int:
                     proc.status(wait=True)
                     next_flush = time.monotonic() + interval
                 continue
-            msg = item[4]
-            try:
-                data = _encode(raw_message(msg) if type(msg) is bytes else msg)
-            except (TypeError, ValueError, RecursionError):
-                proc.encode_errors += 1
-                continue
-            cid = channels.get(tid)
-            if cid is None:
-                cid = channel(tid)
-            add(cid, item[2], data, item[3], item[1] & 0xFFFFFFFF)
-            proc.written += 1
-            topic = topics[tid][0]
-            by_topic[topic] = by_topic.get(topic, 0) + 1
+            add_one(*item)
         now = time.monotonic()
         if now >= next_flush:
             flush()

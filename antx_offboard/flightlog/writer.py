@@ -13,6 +13,14 @@ When the pipe is full (the writer is behind) frames wait in a bounded in-process
 ``queue_size`` messages, sent (several per ``os.write``) by the next calls; when that is full
 too the message is dropped and counted; the loop is never blocked.
 
+Per-tick hand-off (``batch()`` / ``commit()``, what the daemon uses): the records of one
+control tick (telemetry, reference, controller, command, raw MAVLink of both directions)
+collect in a list and ``commit()`` hands them over as one frame: one ``pickle`` and one
+``os.write`` per tick instead of one each per message (~10 per tick), decoded by the writer
+process into the same channels, schemas and messages. A batch is serialised at ``commit()``.
+Crash semantics then hold per commit: a SIGKILL loses only the records not yet committed (the
+daemon commits at the end of every tick and of every event-loop callback that logged).
+
 The writer process registers the schema and channel of a topic on its first message, adds the
 messages to the current MCAP chunk and, at least every ``flush_interval_s``, closes the chunk and
 flushes the file (``Writer.flush()``: finalize the chunk + message indexes, then
@@ -47,7 +55,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from enum import Enum
@@ -79,6 +87,7 @@ _RAW_TOPICS = {"rx": MAVLINK_RX, "tx": MAVLINK_TX}
 _PIPE_SIZE = 1 << 20  # bytes; /proc/sys/fs/pipe-max-size is 1 MiB by default
 _START_TIMEOUT_S = 30.0
 _JOIN_BYTES = 1 << 16  # queued frames joined into one os.write up to this size
+_BATCH_MAX = 4096  # records: a batch this long is committed by the write() that fills it
 _HDR = struct.Struct("<I")
 _pack_len = _HDR.pack
 _PROTOCOL = pickle.HIGHEST_PROTOCOL
@@ -239,7 +248,11 @@ class FlightLog:
         self._maxlen = int(cfg.queue_size)
         self._interval = float(cfg.flush_interval_s)
         self._raw = bool(cfg.raw_mavlink)
-        self._pending: deque[list[Any]] = deque()  # [frame bytes, is a message]
+        self._pending: deque[list[Any]] = deque()  # [frame bytes, messages in it]
+        self._batching = False  # batch(): records collect in _batch until commit()
+        self._batch: list[tuple[int, int, int, int, Any]] = []
+        self._on_first: Callable[[], None] | None = None
+        self._batch_max = max(1, min(_BATCH_MAX, self._maxlen))
         self._pending_msgs = 0
         self._accepted = 0  # messages handed over (pipe or pending)
         self._dropped = 0  # refused here (full, closed, failed, unencodable)
@@ -318,7 +331,7 @@ class FlightLog:
         os.set_blocking(self._sfd, False)
         deadline = time.monotonic() + _START_TIMEOUT_S
         body = _dumps(start)
-        self._enqueue(_pack_len(len(body)) + body, False)
+        self._enqueue(_pack_len(len(body)) + body, 0)
         self._push(deadline)
         if self._pending:
             raise LogError("the writer process does not read")
@@ -395,6 +408,17 @@ class FlightLog:
         if self._closing or self._failed:
             self._dropped += 1
             return False
+        if self._batching:
+            with self._lock:
+                batch = self._batch
+                batch.append((tid, seq, log_time_ns, publish_time_ns, msg))
+                self._accepted += 1
+                n = len(batch)
+            if n == 1 and self._on_first is not None:
+                self._on_first()
+            elif n >= self._batch_max:
+                self.commit()
+            return True
         try:
             body = _dumps((tid, seq, log_time_ns, publish_time_ns, msg))
         except Exception:  # noqa: BLE001 - unpicklable (local class, lambda...): plain types
@@ -407,12 +431,9 @@ class FlightLog:
         frame = _pack_len(len(body)) + body
         with self._lock:
             if self._pending:
-                if self._pending_msgs >= self._maxlen:
-                    self._dropped += 1
+                if not self._send(frame, 1):
                     return False
-                self._enqueue(frame, True)
-                self._drain()
-            else:
+            else:  # _send's common case inline: one os.write, no other call
                 try:
                     n = os.write(self._wfd, frame)
                 except BlockingIOError:
@@ -422,16 +443,99 @@ class FlightLog:
                     self._writer_gone()
                     return False
                 if n < len(frame):
-                    self._enqueue(frame[n:], True)
+                    self._enqueue(frame[n:], 1)
             self._accepted += 1
         return not self._failed
 
-    def _enqueue(self, frame: bytes, is_msg: bool) -> None:
-        self._pending.append([frame, is_msg])
-        if is_msg:
-            self._pending_msgs += 1
-            if self._pending_msgs > self._high_water:
-                self._high_water = self._pending_msgs
+    def _send(self, frame: bytes, count: int) -> bool:
+        """One frame of ``count`` messages into the pipe at once, or behind the queued ones;
+        False (counted as dropped) when the queue is full or the writer is gone. Lock held."""
+        if self._pending:
+            if self._pending_msgs + count > self._maxlen and count:
+                self._dropped += count
+                return False
+            self._enqueue(frame, count)
+            self._drain()
+            return True
+        try:
+            n = os.write(self._wfd, frame)
+        except BlockingIOError:
+            n = 0
+        except OSError:  # EPIPE: the writer process is gone
+            self._dropped += count
+            self._writer_gone()
+            return False
+        if n < len(frame):
+            self._enqueue(frame[n:], count)
+        return True
+
+    # ------------------------------------------------------------------ batches
+
+    def batch(self, on_first: Callable[[], None] | None = None) -> None:
+        """From now on ``write()`` / ``write_raw()`` collect their records in this process and
+        ``commit()`` hands them to the writer process together: one ``pickle`` and one
+        ``os.write`` per batch (the daemon commits once per control tick) instead of one per
+        message.
+
+        ``on_first()`` is called by the ``write()`` that starts a new batch (the daemon
+        schedules a commit with it, so that records written outside a tick go out too). A
+        batch of 4096 records (or ``queue_size``) is committed by the write that fills it.
+        In batch mode a message is serialised at ``commit()``, not at ``write()``: do not
+        mutate it in between. Records not yet committed are lost if the process is killed;
+        ``flush()``, ``add_metadata()`` and ``finish()`` commit first.
+        """
+        self._on_first = on_first
+        self._batching = True
+
+    def commit(self) -> bool:
+        """Hand the records written since the last commit to the writer process as one frame
+        (never blocks). Returns False when they were dropped (and counted): pipe and queue
+        full, or the writer gone. Nothing to commit: True."""
+        with self._lock:
+            batch = self._batch
+            if not batch:
+                return True
+            self._batch = []
+            if self._failed:
+                self._accepted -= len(batch)
+                self._dropped += len(batch)
+                return False
+            try:
+                body = _dumps(batch)
+            except Exception:  # noqa: BLE001 - a record pickle refuses: clean them one by one
+                batch = self._picklable(batch)
+                if not batch:
+                    return True
+                body = _dumps(batch)
+            if not self._send(_pack_len(len(body)) + body, len(batch)):
+                self._accepted -= len(batch)
+                return False
+        return not self._failed
+
+    def _picklable(self, batch: list[Any]) -> list[Any]:
+        """``batch`` with unpicklable messages as plain types (dropped, counted, if even that
+        fails)."""
+        out = []
+        for rec in batch:
+            try:
+                _dumps(rec)
+            except Exception:  # noqa: BLE001
+                try:
+                    rec = (*rec[:4], _plain(rec[4]))
+                    _dumps(rec)
+                except Exception:  # noqa: BLE001 - not encodable at all
+                    self._encode_errors += 1
+                    self._dropped += 1
+                    self._accepted -= 1
+                    continue
+            out.append(rec)
+        return out
+
+    def _enqueue(self, frame: bytes, count: int) -> None:
+        self._pending.append([frame, count])
+        if count:
+            self._pending_msgs += count
+            self._high_water = max(self._high_water, self._pending_msgs)
 
     def _drain(self) -> None:
         """Send queued frames, several per ``os.write``, until the pipe is full (lock held)."""
@@ -487,9 +591,10 @@ class FlightLog:
         record = _metadata_record(data)
         if self._closing or self._failed:
             raise LogError(f"{self.path}: flight log is closed")
+        self.commit()
         body = _dumps((_proc.META, str(name), record))
         with self._lock:
-            self._enqueue(_pack_len(len(body)) + body, False)
+            self._enqueue(_pack_len(len(body)) + body, 0)
             self._drain()
 
     def flush(self, timeout_s: float = 5.0) -> bool:
@@ -500,12 +605,13 @@ class FlightLog:
         """
         if self._closing or self._failed:
             return False
+        self.commit()
         deadline = time.monotonic() + timeout_s
         with self._lock:
             self._flush_token += 1
             token = self._flush_token
             body = _dumps((_proc.FLUSH, token))
-            self._enqueue(_pack_len(len(body)) + body, False)
+            self._enqueue(_pack_len(len(body)) + body, 0)
             self._drain()
         if not self._push(deadline):
             return False
@@ -599,6 +705,7 @@ class FlightLog:
         with self._finish_lock:
             if self._stats is not None:
                 return self._stats
+            self.commit()
             self._closing = True
             deadline = time.monotonic() + timeout_s
             if not self._failed:

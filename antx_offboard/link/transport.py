@@ -19,6 +19,7 @@ one is counted, kept as ``last_error``, handed to the optional ``on_error`` call
 from __future__ import annotations
 
 import asyncio
+import collections
 import errno
 import logging
 import os
@@ -96,8 +97,9 @@ class Transport:
 
     # --- public surface ------------------------------------------------------------------------
 
-    def pending(self) -> bool:
-        """True if received data is already waiting to be delivered (datagram transports)."""
+    def pending(self, peek: bool = True) -> bool:
+        """True if received data is already waiting to be delivered (datagram transports;
+        ``peek=False``: only what is known without a system call)."""
         return False
 
     def send(self, data: bytes) -> None:  # pragma: no cover - abstract
@@ -180,104 +182,168 @@ class Transport:
 
 # --- UDP ----------------------------------------------------------------------------------------
 
-class _DatagramProtocol(asyncio.DatagramProtocol):
-    def __init__(self, owner: _UdpTransport) -> None:
-        self.owner = owner
-
-    def datagram_received(self, data: bytes, addr: Any) -> None:
-        self.owner._datagram(data, addr)
-
-    def error_received(self, exc: Exception) -> None:
-        # asyncio routes both failed sendto() and ICMP errors (e.g. ECONNREFUSED) here.
-        self.owner._error(exc, "socket")
-
-    def connection_lost(self, exc: Exception | None) -> None:
-        if exc is not None:
-            self.owner._lost(exc)
+_DGRAM_MAX = 65535          # bytes: the largest UDP payload
+_DRAIN_MAX = 64             # datagrams read per wake-up before the loop runs other callbacks
+_UDP_TX_LIMIT = 256         # frames queued while the socket's send buffer is full
 
 
 class _UdpTransport(Transport):
+    """UDP on a socket of our own, read with ``loop.add_reader``: each wake-up drains the
+    socket (``recvfrom`` until it would block, at most ``_DRAIN_MAX`` datagrams), where
+    asyncio's datagram transport reads one datagram per event-loop iteration; a tick scheduled
+    by a sample then runs after every datagram that was already queued has been dispatched,
+    so it answers the newest sample. Sends go straight to ``sendto`` (queued, bounded, and
+    flushed with ``add_writer`` only when the send buffer is full)."""
+
     is_datagram = True
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self._tr: asyncio.DatagramTransport | None = None
-        self._peek_sock: socket.socket | None = None
+        self._sock: socket.socket | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
         self._peer: Any = None
         self._fixed_peer = False
+        self._backlog = False           # the last drain stopped at _DRAIN_MAX
+        self._txq: collections.deque[tuple[bytes, Any]] = collections.deque()
 
     async def _open(self) -> None:
         ep = self.endpoint
         loop = asyncio.get_running_loop()
+        sock = None
         try:
             if ep.kind is EndpointKind.UDPIN:
                 family = socket.AF_INET6 if ":" in ep.host else socket.AF_INET
-                tr, _ = await loop.create_datagram_endpoint(
-                    lambda: _DatagramProtocol(self), local_addr=(ep.host, ep.port), family=family)
+                infos = await loop.getaddrinfo(ep.host, ep.port, family=family,
+                                               type=socket.SOCK_DGRAM)
+                if not infos:
+                    raise OSError(f"cannot resolve {ep.host!r}")
+                local = infos[0][4]
             else:
                 infos = await loop.getaddrinfo(ep.host, ep.port, type=socket.SOCK_DGRAM)
                 if not infos:
                     raise OSError(f"cannot resolve {ep.host!r}")
                 family, _, _, _, addr = infos[0]
                 local = ("::", 0) if family == socket.AF_INET6 else ("0.0.0.0", 0)
-                tr, _ = await loop.create_datagram_endpoint(
-                    lambda: _DatagramProtocol(self), local_addr=local, family=family)
                 self._peer = addr
                 self._fixed_peer = True
+            sock = socket.socket(family, socket.SOCK_DGRAM)
+            sock.setblocking(False)
+            sock.bind(local)
         except OSError as exc:
+            if sock is not None:
+                sock.close()
             what = "cannot bind" if ep.kind is EndpointKind.UDPIN else "cannot open"
             raise LinkError(f"{ep}: {what}: {exc}") from exc
-        self._tr = tr  # type: ignore[assignment]
+        self._sock = sock
+        self._loop = loop
+        loop.add_reader(sock.fileno(), self._readable)
 
-    def _datagram(self, data: bytes, addr: Any) -> None:
-        if not self._fixed_peer:
-            self._peer = addr  # reply to whoever talked to us last (mavutil udpin)
-        self._deliver(data)
+    def _readable(self) -> None:
+        sock = self._sock
+        if sock is None:
+            return
+        recvfrom = sock.recvfrom
+        deliver = self._deliver
+        for _ in range(_DRAIN_MAX):
+            try:
+                data, addr = recvfrom(_DGRAM_MAX)
+            except (BlockingIOError, InterruptedError):
+                self._backlog = False
+                return
+            except OSError as exc:  # e.g. an ICMP error reported on the socket
+                self._error(exc, "socket")
+                self._backlog = False
+                return
+            if not self._fixed_peer:
+                self._peer = addr  # reply to whoever talked to us last (mavutil udpin)
+            deliver(data)
+            if self._closed:
+                return
+        self._backlog = True
 
     def send(self, data: bytes) -> None:
-        if self._closed or self._tr is None:
+        sock = self._sock
+        if self._closed or sock is None:
             self.tx_dropped += 1
             return
-        if self._peer is None:
+        peer = self._peer
+        if peer is None:
             self.tx_no_peer += 1
             return
-        self._tr.sendto(data, self._peer)  # OSErrors come back through error_received
+        if self._txq:
+            self._queue(data, peer)
+            return
+        try:
+            sock.sendto(data, peer)
+        except (BlockingIOError, InterruptedError):
+            self._queue(data, peer)
+            assert self._loop is not None
+            self._loop.add_writer(sock.fileno(), self._writable)
+            return
+        except OSError as exc:
+            self._error(exc, "socket")
+            return
         self.bytes_tx += len(data)
         self.writes += 1
 
+    def _queue(self, data: bytes, peer: Any) -> None:
+        if len(self._txq) >= _UDP_TX_LIMIT:
+            self.tx_dropped += 1
+            return
+        self._txq.append((data, peer))
+
+    def _writable(self) -> None:
+        sock, q = self._sock, self._txq
+        while q and sock is not None:
+            data, peer = q[0]
+            try:
+                sock.sendto(data, peer)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                self._error(exc, "socket")
+            else:
+                self.bytes_tx += len(data)
+                self.writes += 1
+            q.popleft()
+        if sock is not None and self._loop is not None:
+            self._loop.remove_writer(sock.fileno())
+
     def _do_close(self) -> None:
-        if self._tr is not None:
-            self._tr.close()
-        if self._peek_sock is not None:
-            self._peek_sock.close()
-            self._peek_sock = None
-
-    def pending(self) -> bool:
-        """True if another datagram is already waiting in the socket (a non-blocking peek).
-
-        asyncio delivers one datagram per event-loop turn: after a stall, a burst of queued
-        samples would each be answered in turn, and in lockstep every stale answer steps the
-        simulator, so the loop would run that many frames behind for good. The daemon asks
-        this before it answers a sample, and answers the newest one instead."""
-        sock = self._peek_sock
+        sock, self._sock = self._sock, None
+        self._txq.clear()
         if sock is None:
-            ts = None if self._tr is None or self._closed else self._tr.get_extra_info("socket")
-            if ts is None:
-                return False
-            # asyncio's socket wrapper refuses recv: peek on a duplicate of the descriptor
-            # (same socket, same receive queue), closed with the transport
-            sock = self._peek_sock = socket.socket(fileno=os.dup(ts.fileno()))
+            return
+        if self._loop is not None and not self._loop.is_closed():
+            self._loop.remove_reader(sock.fileno())
+            self._loop.remove_writer(sock.fileno())
+        sock.close()
+
+    def pending(self, peek: bool = True) -> bool:
+        """True if another datagram is already waiting in the socket.
+
+        asyncio's datagram transport delivered one datagram per event-loop turn: after a
+        stall, a burst of queued samples would each be answered in turn, and in lockstep every
+        stale answer steps the simulator, so the loop would run that many frames behind for
+        good. The daemon asks this before it answers a sample, and answers the newest one
+        instead. Each wake-up drains the socket now, so a tick that runs after it has seen
+        every datagram that was queued; ``peek=False`` answers from that drain alone (no system
+        call: True only when it stopped at its limit with more to read), ``peek=True`` also
+        looks into the socket's receive queue (``MSG_PEEK``, consumes nothing)."""
+        if self._backlog:
+            return True
+        sock = self._sock
+        if not peek or sock is None or self._closed:
+            return False
         try:
             sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT)
-        except (BlockingIOError, InterruptedError):
-            return False
-        except OSError:
+        except OSError:  # BlockingIOError: nothing queued
             return False
         return True
 
     @property
     def local_address(self) -> Any:
-        return None if self._tr is None else self._tr.get_extra_info("sockname")
+        return None if self._sock is None else self._sock.getsockname()
 
     @property
     def peer(self) -> Any:

@@ -40,6 +40,7 @@ from ..errors import AntxError, LinkError
 from ..experiments import Experiment, Phase, Sequencer
 from ..flightlog.live import TeeLog
 from ..flightlog.writer import FlightLog, flight_log_path
+from ..geometry import ned_to_body
 from ..link.messages import (
     ActuatorOutputs,
     Attitude,
@@ -210,6 +211,7 @@ class Daemon:
         self.stats_skipped_stale = 0          # samples not answered because a newer one was queued
         self._intervals_set: list[str] = []     # messages whose interval we changed
         self._wakers: set[asyncio.Event] = set()  # one per pending _wait
+        self._commit_scheduled = False          # a log commit is scheduled (call_soon)
 
     def _new_flight(self) -> None:
         """The per-experiment state from ``self.opts`` (experiment, law): a fresh supervisor and
@@ -273,6 +275,11 @@ class Daemon:
         if self.live is not None:
             self.log = TeeLog(self.log, self.live)
         self.log.__enter__()
+        # one hand-off to the writer process per tick: the tick's records (and the raw MAVLink
+        # of both directions) collect in the log and go in one frame at the end of the tick
+        # (_fresh_tick, control_loop); what is logged outside a tick goes at the end of the
+        # event-loop callback that logged it (_commit_soon)
+        self.log.batch(self._commit_soon)
         lc = self.cfg.link
         hooks = {}
         if self.cfg.log.raw_mavlink:
@@ -350,8 +357,10 @@ class Daemon:
             if msg.sysid != self.cfg.link.target_sysid:
                 return
             t.pos, t.pos_wall = msg, wall
-            vs = self._state()
-            u, v, w = vs.body_velocity if vs is not None else (math.nan,) * 3
+            a = t.att
+            # VehicleState.body_velocity without building the state
+            u, v, w = (ned_to_body(a.roll_rad, a.pitch_rad, a.yaw_rad, msg.vx_m_s, msg.vy_m_s, msg.vz_m_s)
+                       if a is not None else (math.nan,) * 3)
             self._log("/vehicle/local_position", {
                 "t_s": msg.time_boot_s, "x_m": msg.x_m, "y_m": msg.y_m, "z_m": msg.z_m, "vx_m_s": msg.vx_m_s,
                 "vy_m_s": msg.vy_m_s, "vz_m_s": msg.vz_m_s, "u_m_s": u, "v_m_s": v, "w_m_s": w}, msg.time_boot_s)
@@ -408,14 +417,33 @@ class Daemon:
     def _fresh_tick(self) -> None:
         self._tick_pending = False
         if self.done.is_set():
+            self._commit_log()
             return
-        if self.link is not None and self.link.transport.pending():
+        if self.link is not None and self.link.transport.pending(peek=False):
             # a newer datagram is already queued (we were stalled): answer the newest sample,
             # not this one (a backlog answered sample by sample would stay a backlog in lockstep)
             self._tick_deferred = True
             self.stats_skipped_stale += 1
+            self._commit_log()
             return
         self._tick(True)
+        self._commit_log()
+
+    def _commit_soon(self) -> None:
+        """The log's first record since its last commit: hand it over at the end of this
+        event-loop callback, unless a tick is scheduled (it commits, with its own records)."""
+        if not self._commit_scheduled:
+            self._commit_scheduled = True
+            asyncio.get_running_loop().call_soon(self._scheduled_commit)
+
+    def _scheduled_commit(self) -> None:
+        self._commit_scheduled = False
+        if not self._tick_pending:
+            self._commit_log()
+
+    def _commit_log(self) -> None:
+        if self.log is not None:
+            self.log.commit()
 
     def _battery_pct(self) -> float | None:
         if self.tel.battery is not None and getattr(self.tel.battery, "remaining_pct", -1) >= 0:
@@ -447,6 +475,7 @@ class Daemon:
                 await asyncio.sleep(delay)
                 continue
             self._tick(False)
+            self._commit_log()
 
     def _tick(self, fresh: bool) -> None:
         start = time.monotonic()
