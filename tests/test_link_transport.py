@@ -121,6 +121,44 @@ async def test_udp_pending_sees_a_queued_datagram_before_it_is_delivered() -> No
 
 
 @arun
+async def test_udp_drains_every_queued_datagram_in_one_wake_up() -> None:
+    # a callback scheduled (call_soon) by the first datagram runs after every datagram that
+    # was already queued: the daemon's tick answers the newest sample, never a stale one
+    import socket as _socket
+
+    from antx_offboard.link import transport as T
+
+    loop = asyncio.get_running_loop()
+    order: list[str] = []
+
+    def on_bytes(data: bytes, _t: int) -> None:
+        order.append(data.decode())
+        if data == b"0":
+            loop.call_soon(order.append, "tick")
+
+    tr = await open_transport("udpin://127.0.0.1:0", on_bytes)
+    raw = _socket.socket(_socket.AF_INET, _socket.SOCK_DGRAM)
+    try:
+        port = tr.local_address[1]
+        n = T._DRAIN_MAX + 3
+        for i in range(n):
+            raw.sendto(str(i).encode(), ("127.0.0.1", port))
+        deadline = time.monotonic() + 2.0
+        while not tr.pending():  # queued in the kernel before the loop runs
+            assert time.monotonic() < deadline, "datagram never queued"
+        while len(order) < n + 1:
+            await asyncio.sleep(0)
+        # one wake-up: _DRAIN_MAX datagrams, then the tick; the rest on the next wake-up
+        assert order[:T._DRAIN_MAX + 1] == [*(str(i) for i in range(T._DRAIN_MAX)), "tick"]
+        assert order[T._DRAIN_MAX + 1:] == [str(i) for i in range(T._DRAIN_MAX, n)]
+        assert tr.pending(peek=False) is False and tr.stats.reads == n
+        assert tr.peer[1] == raw.getsockname()[1]
+    finally:
+        raw.close()
+        tr.close()
+
+
+@arun
 async def test_udpin_binds_free_port_and_replies_to_last_sender() -> None:
     inbox = Inbox()
     tr = await open_transport("udpin://127.0.0.1:0", inbox)

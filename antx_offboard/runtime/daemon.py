@@ -1157,10 +1157,12 @@ def _link_stats(link: VehicleLink | None) -> dict[str, int]:
 
 
 def _finite(d: Any) -> Any:
+    # floats as builtin floats: a numpy float64 in the summary made the log's writer process
+    # import numpy to unpickle it (0.2-0.4 s of CPU at the end of every flight)
     if isinstance(d, dict):
         return {k: _finite(v) for k, v in d.items()}
-    if isinstance(d, float) and not math.isfinite(d):
-        return None
+    if isinstance(d, float):
+        return float(d) if math.isfinite(d) else None
     return d
 
 
