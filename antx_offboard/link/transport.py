@@ -10,6 +10,10 @@ one is counted, kept as ``last_error``, handed to the optional ``on_error`` call
   ``udpin`` (PX4 SITL sends its offboard stream to 14540 from its own port). Before anyone has
   sent, ``send`` has no peer: the frame is dropped and counted in ``tx_no_peer``.
 - **udpout** sends to a fixed ``host:port`` from an ephemeral local port and accepts replies.
+- Both UDP kinds use a socket of their own, read with ``loop.add_reader``: one wake-up drains
+  every queued datagram (``recvfrom`` until it would block, at most 64), and ``send`` calls
+  ``sendto`` directly (asyncio's datagram transport delivered one datagram per loop iteration
+  and cost ~2.5 us more per round trip).
 - **tcp** is a client; a connection failure raises :class:`LinkError`; no reconnect.
 - **serial** opens the tty with ``os.open`` in termios raw mode (8N1, no flow control) and reads
   it with ``loop.add_reader``; no extra dependency. Writes that would block are queued (bounded)
