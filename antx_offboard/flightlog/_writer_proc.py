@@ -50,7 +50,8 @@ from typing import Any, Self
 
 _HDR = struct.Struct("<I")
 _READ = 1 << 20
-_BATCH_S = 0.002  # after a read, let the pipe fill this long: ~500 wake-ups/s at most
+_BATCH_S = 0.02  # after a busy read, let the pipe fill this long: <= 50 wake-ups/s (at 2 ms,
+# one per tick at 250 Hz in real time cost the writer ~90 us of CPU per tick)
 _STATUS_TIMEOUT_S = 5.0
 _PULL_EVERY = 256  # frames processed between two reads of the pipe while busy
 _BACKLOG_BYTES = 256 << 20  # read-ahead bound in this process
