@@ -855,9 +855,15 @@ class Daemon:
         self._statustext(f"antx: OFFBOARD engaged, {self.exp.name}", MavSeverity.NOTICE)
         self.terminal.event("OFFBOARD engaged")
         if self.opts.takeoff:
-            ack = await link.arm(timeout_s=cfg.link.command_timeout_s, retries=cfg.link.command_retries)
-            if not ack.accepted:
-                raise LinkError(f"arming refused ({ack.result_name})")
+            try:
+                ack = await link.arm(timeout_s=cfg.link.command_timeout_s, retries=cfg.link.command_retries)
+            except LinkTimeout:
+                # every ACK lost (a lossy link; the vehicle may well have armed): as for the
+                # mode, the vehicle's HEARTBEAT is the authority, waited for below
+                self.terminal.event("arming: no COMMAND_ACK, waiting for the armed HEARTBEAT")
+            else:
+                if not ack.accepted:
+                    raise LinkError(f"arming refused ({ack.result_name})")
             await self._wait(lambda: self.tel.hb is not None and self.tel.hb.armed, 3.0, "armed HEARTBEAT")
             self.terminal.event(f"armed, climbing to {alt:.1f} m")
         # from here the supervisor flies the flight (climb, experiment, hold, hand-back)
