@@ -239,12 +239,21 @@ def test_smoke_sigterm_on_antx_in_lockstep(tmp_path):
 # --------------------------------------------------------------------------- the bug it found
 
 
-class _AckEater:
-    """A UDP relay between the emulator's offboard link and the daemon that removes every
-    COMMAND_ACK of COMPONENT_ARM_DISARM (400) on its way to the daemon: the vehicle arms, the
-    daemon never hears so (what 20 % loss did to one campaign run: 4 ACKs lost in a row)."""
+def _frames(data: bytes):
+    """The MAVLink 2 frames of a datagram: (frame bytes, msgid, payload)."""
+    i = 0
+    while i + 12 <= len(data) and data[i] == 0xFD:
+        n = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        frame = data[i:i + n]
+        yield frame, int.from_bytes(frame[7:10], "little"), frame[10:10 + data[i + 1]]
+        i += n
 
-    def __init__(self, daemon_port: int) -> None:
+
+class _Relay:
+    """A UDP relay between the emulator's offboard link and the daemon that removes the frames
+    ``eat(direction, msgid, payload)`` says (direction "down": to the daemon, "up": to the vehicle)."""
+
+    def __init__(self, daemon_port: int, eat) -> None:
         import socket
         import threading
 
@@ -255,23 +264,20 @@ class _AckEater:
         self.port = self.vehicle_side.getsockname()[1]
         self.daemon = ("127.0.0.1", daemon_port)
         self.vehicle: tuple[str, int] | None = None
+        self.eat = eat
         self.eaten = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
-    def _strip(self, data: bytes) -> bytes:
-        out, i = bytearray(), 0
-        while i + 12 <= len(data) and data[i] == 0xFD:       # MAVLink 2 frames only (the emulator's)
-            n = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
-            frame = data[i:i + n]
-            msgid = int.from_bytes(frame[7:10], "little")
-            if msgid == 77 and int.from_bytes(frame[10:12].ljust(2, b"\0"), "little") == 400:
+    def _strip(self, data: bytes, direction: str) -> bytes:
+        out = bytearray()
+        for frame, msgid, payload in _frames(data):
+            if self.eat(direction, msgid, payload.ljust(33, b"\0")):
                 self.eaten += 1
             else:
                 out += frame
-            i += n
-        return bytes(out + data[i:])
+        return bytes(out)
 
     def _run(self) -> None:
         import selectors
@@ -285,11 +291,13 @@ class _AckEater:
                     data, addr = key.fileobj.recvfrom(65536)
                     if key.fileobj is self.vehicle_side:
                         self.vehicle = addr
-                        data = self._strip(data)
+                        data = self._strip(data, "down")
                         if data:
                             self.daemon_side.sendto(data, self.daemon)
                     elif self.vehicle is not None:
-                        self.vehicle_side.sendto(data, self.vehicle)
+                        data = self._strip(data, "up")
+                        if data:
+                            self.vehicle_side.sendto(data, self.vehicle)
                 except OSError:
                     pass
 
@@ -300,30 +308,80 @@ class _AckEater:
         self.daemon_side.close()
 
 
-@pytest.mark.timeout(180)
-def test_arming_with_every_ack_lost_flies_on_the_armed_heartbeat(tmp_path):
-    # GIVEN a vehicle whose arming ACKs never reach the daemon (it does arm)
+def _fly_through(relay_eat, tmp_path, *args: str, experiment: str = "doublet_u", gcs: bool = False):
+    """``fly --connect`` through a :class:`_Relay` to an emulator; (process, summary, relay, ground station)."""
     import json
     import subprocess
 
     from e2e import ENV, EmulatorProcess, free_udp_port
 
-    daemon_port = free_udp_port()
-    relay = _AckEater(daemon_port)
-    emu = EmulatorProcess(relay.port, free_udp_port(), ("--lockstep",)).start()
+    from bench.faults_run import GroundStation
+
+    daemon_port, gcs_port = free_udp_port(), free_udp_port()
+    relay = _Relay(daemon_port, relay_eat)
+    station = GroundStation(gcs_port, Path(experiment).stem)
+    emu = EmulatorProcess(relay.port, gcs_port, args).start()
+    station.start(emu.gcs_bind_port)
     try:
-        # WHEN the daemon takes off
-        p = subprocess.run([sys.executable, "-m", "antx_offboard", "fly", "--experiment", "doublet_u",
+        p = subprocess.run([sys.executable, "-m", "antx_offboard", "fly", "--experiment", experiment,
                             "--connect", f"udpin://127.0.0.1:{daemon_port}", "--takeoff", "--no-land",
-                            "--lockstep", "--json", "--log-dir", str(tmp_path)],
-                           capture_output=True, text=True, timeout=150, env=ENV, stdin=subprocess.DEVNULL,
-                           check=False)
+                            *(("--lockstep",) if "--lockstep" in args else ()), "--json", "--log-dir",
+                            str(tmp_path)], capture_output=True, text=True, timeout=150, env=ENV,
+                           stdin=subprocess.DEVNULL, check=False)
+        if not gcs:
+            return p, json.loads(p.stdout), relay, station
+        # the vehicle after the daemon: a second of its HEARTBEATs
+        import time
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            time.sleep(0.05)
+        return p, json.loads(p.stdout), relay, station
     finally:
+        station.stop()
         emu.stop()
         emu.close()
         relay.close()
+
+
+@pytest.mark.timeout(180)
+def test_arming_with_every_ack_lost_flies_on_the_armed_heartbeat(tmp_path):
+    # GIVEN a vehicle whose arming ACKs never reach the daemon (it does arm), what 20 % loss
+    # did to one campaign run (4 ACKs lost in a row)
+    def eat(direction, msgid, payload):
+        return direction == "down" and msgid == 77 and int.from_bytes(payload[0:2], "little") == 400
+
+    # WHEN the daemon takes off
+    p, s, relay, _gcs = _fly_through(eat, tmp_path, "--lockstep")
     # THEN the armed HEARTBEAT is taken for the missing ACK and the experiment is flown
     # (before: "COMPONENT_ARM_DISARM (400): no COMMAND_ACK after 4 tries", outcome error)
     assert relay.eaten >= 4
-    s = json.loads(p.stdout)
     assert p.returncode == 0 and s["outcome"] == "completed", (s.get("error"), p.stderr[-1500:])
+
+
+@pytest.mark.timeout(180)
+def test_a_lost_handback_request_is_resent_before_px4s_offboard_loss_failsafe(tmp_path):
+    # GIVEN a link that loses the first hand-back request (DO_SET_MODE AUTO.LOITER), in real time
+    import struct
+
+    first = {"done": False}
+
+    def eat(direction, msgid, payload):
+        if direction != "up" or msgid != 76 or first["done"]:
+            return False
+        _p1, p2, p3 = struct.unpack_from("<3f", payload, 0)
+        cmd = int.from_bytes(payload[28:30], "little")
+        if cmd == 176 and p2 == 4.0 and p3 == 3.0:
+            first["done"] = True
+            return True
+        return False
+
+    short = tmp_path / "short_doublet.yaml"
+    short.write_text("name: short_doublet\naxis: longitudinal\nchannel: u\ninjection: reference\n"
+                     "trim: hover_hold\nsignal:\n  type: doublet\n  pulse_s: 0.5\namplitude: 0.3\n"
+                     "settle_s: 0.5\nrecover_s: 1.0\n")
+    p, s, relay, gcs = _fly_through(eat, tmp_path, experiment=str(short), gcs=True)
+    # THEN the resent request hands back before PX4's COM_OF_LOSS_T (1 s) failsafe could act
+    assert relay.eaten == 1 and s["outcome"] == "completed", (s, p.stderr[-1500:])
+    texts = [t for _t, comp, t in gcs.rec.texts if comp == 1]
+    assert not any("Failsafe" in t for t in texts), texts
+    assert gcs.rec.heartbeats[-1][1] == "AUTO.LOITER"

@@ -653,7 +653,10 @@ class Daemon:
         self.pending_mode = mode
         self._statustext(f"antx: handing back to {mode_name(mode)}", MavSeverity.NOTICE)
         try:
-            ack = asyncio.ensure_future(self._set_mode(mode))
+            # we stop streaming now, so a lost request must be resent well within PX4's
+            # offboard-loss time (COM_OF_LOSS_T, 1 s by default) or its failsafe takes the vehicle
+            # first (the fault campaign at 20 % loss: bench/faults.py)
+            ack = asyncio.ensure_future(self._set_mode(mode, retry_s=HANDBACK_RETRY_S))
             await asyncio.sleep(0)          # the request is on the wire: stop streaming now
             self.streaming = False
             self.sup.released()
@@ -705,11 +708,16 @@ class Daemon:
 
     # ------------------------------------------------------------------ mission
 
-    async def _set_mode(self, custom_mode: int) -> None:
+    async def _set_mode(self, custom_mode: int, retry_s: float | None = None) -> None:
+        """DO_SET_MODE, retried as link.command_timeout_s/command_retries say; ``retry_s``: resend
+        this often instead, for as long in total (the hand-back)."""
         assert self.link is not None
+        timeout_s, retries = self.cfg.link.command_timeout_s, self.cfg.link.command_retries
+        if retry_s is not None and retry_s < timeout_s:
+            retries = math.ceil((retries + 1) * timeout_s / retry_s) - 1
+            timeout_s = retry_s
         try:
-            ack = await self.link.set_mode(custom_mode, timeout_s=self.cfg.link.command_timeout_s,
-                                           retries=self.cfg.link.command_retries)
+            ack = await self.link.set_mode(custom_mode, timeout_s=timeout_s, retries=retries)
         except LinkTimeout:
             # every ACK lost (a lossy link): the vehicle's HEARTBEAT is the authority on its mode
             hb = self.tel.hb
@@ -1099,6 +1107,11 @@ class Daemon:
         if error is not None and not self.engaged:
             raise error
         return summary
+
+
+#: The hand-back's DO_SET_MODE is resent this often [s] while unacknowledged: five requests
+#: within PX4's default COM_OF_LOSS_T (1 s) after the stream stopped.
+HANDBACK_RETRY_S = 0.2
 
 
 class PreflightRefused(AntxError):
