@@ -253,7 +253,7 @@ class _Relay:
     """A UDP relay between the emulator's offboard link and the daemon that removes the frames
     ``eat(direction, msgid, payload)`` says (direction "down": to the daemon, "up": to the vehicle)."""
 
-    def __init__(self, daemon_port: int, eat) -> None:
+    def __init__(self, daemon_port: int, eat, after=None) -> None:
         import socket
         import threading
 
@@ -265,7 +265,9 @@ class _Relay:
         self.daemon = ("127.0.0.1", daemon_port)
         self.vehicle: tuple[str, int] | None = None
         self.eat = eat
+        self.after = after          # (direction, datagram) -> an extra datagram to send, or None
         self.eaten = 0
+        self.injected = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
@@ -294,6 +296,10 @@ class _Relay:
                         data = self._strip(data, "down")
                         if data:
                             self.daemon_side.sendto(data, self.daemon)
+                            extra = self.after("down", data) if self.after else None
+                            if extra:
+                                self.injected += 1
+                                self.daemon_side.sendto(extra, self.daemon)
                     elif self.vehicle is not None:
                         data = self._strip(data, "up")
                         if data:
@@ -308,7 +314,16 @@ class _Relay:
         self.daemon_side.close()
 
 
-def _fly_through(relay_eat, tmp_path, *args: str, experiment: str = "doublet_u", gcs: bool = False):
+def _short_doublet(directory: Path) -> str:
+    path = directory / "short_doublet.yaml"
+    path.write_text("name: short_doublet\naxis: longitudinal\nchannel: u\ninjection: reference\n"
+                    "trim: hover_hold\nsignal:\n  type: doublet\n  pulse_s: 0.5\namplitude: 0.3\n"
+                    "settle_s: 0.5\nrecover_s: 1.0\n")
+    return str(path)
+
+
+def _fly_through(relay_eat, tmp_path, *args: str, experiment: str = "doublet_u", gcs: bool = False,
+                 after=None, stats: dict | None = None):
     """``fly --connect`` through a :class:`_Relay` to an emulator; (process, summary, relay, ground station)."""
     import json
     import subprocess
@@ -318,7 +333,7 @@ def _fly_through(relay_eat, tmp_path, *args: str, experiment: str = "doublet_u",
     from bench.faults_run import GroundStation
 
     daemon_port, gcs_port = free_udp_port(), free_udp_port()
-    relay = _Relay(daemon_port, relay_eat)
+    relay = _Relay(daemon_port, relay_eat, after)
     station = GroundStation(gcs_port, Path(experiment).stem)
     emu = EmulatorProcess(relay.port, gcs_port, args).start()
     station.start(emu.gcs_bind_port)
@@ -339,6 +354,13 @@ def _fly_through(relay_eat, tmp_path, *args: str, experiment: str = "doublet_u",
     finally:
         station.stop()
         emu.stop()
+        if stats is not None:        # the emulator's exit line: its counters
+            try:
+                while (line := emu.read_json(5.0)).get("event") != "stats":
+                    pass
+                stats.update(line)
+            except Exception:  # noqa: BLE001, S110 - the assertion below says what is missing
+                pass
         emu.close()
         relay.close()
 
@@ -375,13 +397,32 @@ def test_a_lost_handback_request_is_resent_before_px4s_offboard_loss_failsafe(tm
             return True
         return False
 
-    short = tmp_path / "short_doublet.yaml"
-    short.write_text("name: short_doublet\naxis: longitudinal\nchannel: u\ninjection: reference\n"
-                     "trim: hover_hold\nsignal:\n  type: doublet\n  pulse_s: 0.5\namplitude: 0.3\n"
-                     "settle_s: 0.5\nrecover_s: 1.0\n")
-    p, s, relay, gcs = _fly_through(eat, tmp_path, experiment=str(short), gcs=True)
+    p, s, relay, gcs = _fly_through(eat, tmp_path, experiment=_short_doublet(tmp_path), gcs=True)
     # THEN the resent request hands back before PX4's COM_OF_LOSS_T (1 s) failsafe could act
     assert relay.eaten == 1 and s["outcome"] == "completed", (s, p.stderr[-1500:])
     texts = [t for _t, comp, t in gcs.rec.texts if comp == 1]
     assert not any("Failsafe" in t for t in texts), texts
     assert gcs.rec.heartbeats[-1][1] == "AUTO.LOITER"
+
+
+@pytest.mark.timeout(180)
+def test_a_garbage_datagram_after_a_sample_does_not_stall_the_lockstep_tick(tmp_path):
+    # GIVEN garbage (a datagram that decodes to nothing) right behind every 20th ATTITUDE
+    # datagram: the daemon defers that sample's tick for the queued datagram, which brings no
+    # message (what 10 % corruption did to the sih_quadx campaign run: 99 stalls of 1 s)
+    count = {"n": 0}
+
+    def after(direction, data):
+        if not any(msgid == 30 for _f, msgid, _p in _frames(data)):
+            return None
+        count["n"] += 1
+        return b"\xfd\x09garbage-not-a-frame" if count["n"] % 20 == 0 else None
+
+    stats: dict = {}
+    p, s, relay, _gcs = _fly_through(lambda *a: False, tmp_path, "--lockstep", experiment=_short_doublet(tmp_path),
+                                     after=after, stats=stats)
+    assert p.returncode == 0 and s["outcome"] == "completed", (s, p.stderr[-1500:])
+    # THEN the emulator never waited out its 1 s lockstep time-out for an answer once flying
+    # (start-up has a few: nobody streams yet; before the fix one per injected datagram)
+    assert relay.injected >= 20
+    assert stats["lockstep"]["timeouts"] <= 3, (stats["lockstep"], relay.injected)

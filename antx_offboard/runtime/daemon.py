@@ -414,8 +414,18 @@ class Daemon:
             # not this one (a backlog answered sample by sample would stay a backlog in lockstep)
             self._tick_deferred = True
             self.stats_skipped_stale += 1
+            # the next decoded message runs the tick (_on_message); a queued datagram that
+            # decodes to nothing (corrupt, garbage) brings none: look again once it is read
+            asyncio.get_running_loop().call_soon(self._deferred_check)
             return
         self._tick(True)
+
+    def _deferred_check(self) -> None:
+        """A deferred tick whose queued datagram brought no message: tick now (in lockstep the
+        vehicle waits for this answer; the fault campaign's 10 % corruption stalled it 1 s each)."""
+        if self._tick_deferred and not self._tick_pending:
+            self._tick_deferred = False
+            self._fresh_tick()
 
     def _battery_pct(self) -> float | None:
         if self.tel.battery is not None and getattr(self.tel.battery, "remaining_pct", -1) >= 0:
