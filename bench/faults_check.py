@@ -35,6 +35,7 @@ from .faults_cases import (
     FLUSH_INTERVAL_S,
     HANDBACK_MODE,
     LAND_MODE,
+    TELEMETRY_TIMEOUT_S,
     Case,
 )
 
@@ -42,6 +43,7 @@ __all__ = ["GcsRecord", "LogDigest", "RunRecord", "RunResult", "check_run"]
 
 MAV_STATE_CRITICAL = 5
 _STOP_ACTIONS = frozenset({"hold", "handback", "land", "stop"})
+_LOG_SLACK_S = 0.02      # a sample's log time is taken after its receipt time
 
 
 @dataclass
@@ -100,6 +102,7 @@ class LogDigest:
     link: dict[str, float] = field(default_factory=dict)
     link_messages: int = 0
     last_ns: int | None = None
+    stale_gap_s: float | None = None     # telemetry silence before the first stale_telemetry event
 
 
 @dataclass
@@ -181,7 +184,11 @@ def check_outcome(rec: RunRecord, outcome: str) -> list[str]:
     """Invariant 2, the daemon's side: outcome, exit code, events, consistency."""
     exp = rec.case.expected
     v: list[str] = []
-    if outcome not in exp.outcomes and outcome != "hang":
+    gap = rec.log.stale_gap_s if rec.log is not None else None
+    # the reaction table applies to what the daemon saw: a real telemetry silence beyond the
+    # time-out (e.g. a stall of the loaded machine) is stale telemetry whatever the fault
+    seen_stale = gap is not None and gap > TELEMETRY_TIMEOUT_S - _LOG_SLACK_S
+    if outcome not in exp.outcomes and outcome != "hang" and not (outcome == "link_lost" and seen_stale):
         v.append(f"outcome {outcome} is not the documented reaction ({', '.join(sorted(exp.outcomes))})")
     if outcome in EXIT_OF_OUTCOME and rec.summary is not None and rec.exit_code != EXIT_OF_OUTCOME[outcome]:
         v.append(f"exit code {rec.exit_code} for outcome {outcome} (documented {EXIT_OF_OUTCOME[outcome]})")
@@ -208,6 +215,8 @@ def check_outcome(rec: RunRecord, outcome: str) -> list[str]:
         v.append("outcome override without a mode_change/disarmed event")
     if outcome == "link_lost" and "stale_telemetry" not in kinds:
         v.append("outcome link_lost without a stale_telemetry event")
+    if "stale_telemetry" in kinds and gap is not None and gap <= TELEMETRY_TIMEOUT_S - _LOG_SLACK_S:
+        v.append(f"stale_telemetry after a silence of only {gap:.3f} s (time-out {TELEMETRY_TIMEOUT_S} s)")
     if outcome == "interrupted" and rec.case.signal is None:
         v.append("outcome interrupted without a signal")
     return v
@@ -376,5 +385,7 @@ def check_run(rec: RunRecord) -> RunResult:
         detail["log"] = rec.summary.get("log")
     if rec.log is not None:
         detail["link_counters"] = rec.log.link
+        if rec.log.stale_gap_s is not None:
+            detail["stale_gap_s"] = round(rec.log.stale_gap_s, 3)
     return RunResult(rec.case.name, rec.case.kind, rec.vehicle, rec.case.clock, outcome, v,
                      None if r is None else round(r, 3), how, rec.wall_s, detail)

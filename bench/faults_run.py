@@ -144,8 +144,11 @@ def read_log_digest(path: Path | None) -> LogDigest:
             d = LogDigest(True, truncated=lg.truncated, topics=frozenset(lg.topics), last_ns=lg.last_log_time_ns)
             parser = M.MAVLink(None, 0, 0)
             parser.robust_parsing = True
-            for m in lg.iter_messages(["/safety/event", "/flight/summary", "/stats/link", "/mavlink/tx"]):
-                if m.topic == "/mavlink/tx":
+            rx: dict[str, list[int]] = {"/vehicle/attitude": [], "/vehicle/local_position": []}
+            for m in lg.iter_messages(["/safety/event", "/flight/summary", "/stats/link", "/mavlink/tx", *rx]):
+                if m.topic in rx:
+                    rx[m.topic].append(m.log_time_ns)
+                elif m.topic == "/mavlink/tx":
                     raw = base64.b64decode(m.data["data_b64"])
                     for msg in parser.parse_buffer(raw) or []:
                         mid = msg.get_msgId()
@@ -164,6 +167,11 @@ def read_log_digest(path: Path | None) -> LogDigest:
                             d.link[k] = max(d.link.get(k, 0), val)
                 else:
                     d.has_summary = True
+            stale = [t for t, k, _a in d.events if k == "stale_telemetry"]
+            if stale:
+                # the silence the daemon saw: from the last sample before the event to the event
+                ages = [stale[0] - max((t for t in ts if t <= stale[0]), default=stale[0]) for ts in rx.values()]
+                d.stale_gap_s = max(ages) / 1e9
             return d
     except (AntxError, OSError, ValueError, KeyError) as exc:
         return LogDigest(False, error=f"{type(exc).__name__}: {exc}")

@@ -177,6 +177,20 @@ def test_failsafe_is_allowed_only_when_the_daemon_was_cut_off_or_killed():
     assert any("failsafe took the vehicle" in v for v in check_run(late).violations)
 
 
+def test_link_lost_is_the_documented_reaction_to_a_real_silence_under_any_fault():
+    # loss 50 %: a 0.36 s silence of all telemetry (a stall of the loaded machine) -> stale
+    ev = [(15.36, "stale_telemetry", "handback")]
+    rec = RunRecord(_case("loss 50 %"), "antx", 1, summary=_summary("link_lost", [("stale_telemetry", "handback")]),
+                    log=replace(_log(ev, [(2.0, "OFFBOARD"), (15.36, "AUTO.LOITER")], last_sp_s=15.36,
+                                     counters={"rx_dropped": 900}), stale_gap_s=0.36),
+                    gcs=_gcs([(0.0, "AUTO.LOITER"), (2.0, "OFFBOARD"), (15.4, "AUTO.LOITER")]))
+    assert check_run(rec).violations == []
+    # a stale_telemetry event after telemetry that was not silent that long is not in order
+    short = replace(rec, log=replace(rec.log, stale_gap_s=0.1))
+    v = check_run(short).violations
+    assert any("silence of only 0.100 s" in x for x in v) and any("not the documented" in x for x in v)
+
+
 def test_left_in_offboard_is_a_violation():
     rec = replace(_clean(), gcs=_gcs([(0.0, "AUTO.LOITER"), (2.0, "OFFBOARD")]))
     assert any("still in OFFBOARD" in v for v in check_run(rec).violations)
@@ -323,7 +337,7 @@ def _short_doublet(directory: Path) -> str:
 
 
 def _fly_through(relay_eat, tmp_path, *args: str, experiment: str = "doublet_u", gcs: bool = False,
-                 after=None, stats: dict | None = None):
+                 after=None, stats: dict | None = None, fly_args: tuple[str, ...] = ()):
     """``fly --connect`` through a :class:`_Relay` to an emulator; (process, summary, relay, ground station)."""
     import json
     import subprocess
@@ -340,7 +354,7 @@ def _fly_through(relay_eat, tmp_path, *args: str, experiment: str = "doublet_u",
     try:
         p = subprocess.run([sys.executable, "-m", "antx_offboard", "fly", "--experiment", experiment,
                             "--connect", f"udpin://127.0.0.1:{daemon_port}", "--takeoff", "--no-land",
-                            *(("--lockstep",) if "--lockstep" in args else ()), "--json", "--log-dir",
+                            *(("--lockstep",) if "--lockstep" in args else ()), *fly_args, "--json", "--log-dir",
                             str(tmp_path)], capture_output=True, text=True, timeout=150, env=ENV,
                            stdin=subprocess.DEVNULL, check=False)
         if not gcs:
@@ -372,8 +386,11 @@ def test_arming_with_every_ack_lost_flies_on_the_armed_heartbeat(tmp_path):
     def eat(direction, msgid, payload):
         return direction == "down" and msgid == 77 and int.from_bytes(payload[0:2], "little") == 400
 
-    # WHEN the daemon takes off
-    p, s, relay, _gcs = _fly_through(eat, tmp_path, "--lockstep")
+    # WHEN the daemon takes off (ACK time-out 0.25 s: the four tries take 1 s, not 4)
+    cfg = tmp_path / "fast_acks.yaml"
+    cfg.write_text("link:\n  command_timeout_s: 0.25\n")
+    p, s, relay, _gcs = _fly_through(eat, tmp_path, "--lockstep", experiment=_short_doublet(tmp_path),
+                                     fly_args=("--config", str(cfg)))
     # THEN the armed HEARTBEAT is taken for the missing ACK and the experiment is flown
     # (before: "COMPONENT_ARM_DISARM (400): no COMMAND_ACK after 4 tries", outcome error)
     assert relay.eaten >= 4
