@@ -67,6 +67,10 @@ def _one(case: Case, vehicle: str, experiment: str, exp_label: str, work: Path, 
     if res.violations:
         res.detail["stderr_tail"] = rec.stderr.strip().splitlines()[-8:]
         res.detail["workdir"] = str(wd)
+        g = rec.gcs     # what the ground station saw, for the post-mortem
+        (wd / "gcs.json").write_text(json.dumps({"heartbeats": g.heartbeats, "texts": g.texts,
+                                                 "samples": g.samples[::10], "onset_sim_s": rec.onset_sim_s,
+                                                 "onset_ns": rec.onset_ns}))
     elif not keep:
         shutil.rmtree(wd, ignore_errors=True)
     mark = "ok" if not res.violations else f"{len(res.violations)} VIOLATION(S): " + "; ".join(res.violations)

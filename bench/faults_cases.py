@@ -126,6 +126,10 @@ EXPECTED: dict[str, Expected] = {
         reaction_bound_s=BATTERY_PERIOD_S + TICK_S + MARGIN_S,
         why="battery below safety.battery_land_pct 15 %: LAND = hand back, then AUTO.LAND, outcome "
             "aborted (README: low battery lands; policy.py)"),
+    "any_end": Expected(
+        _o("completed", "aborted", "unstable", "override", "link_lost", "error"), failsafe_if_cut=True,
+        why="the daemon ended the flight before the timed fault's onset (a limit, the guard): only "
+            "the invariants that do not depend on the fault are checked"),
     "gust": Expected(
         _o("completed", "aborted"),
         why="a disturbance: the loops reject it (completed) or a soft limit aborts the excitation and "

@@ -25,10 +25,11 @@ time with the ground station's ATTITUDE samples (``GcsRecord.sim_at``).
 from __future__ import annotations
 
 import bisect
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from .faults_cases import (
+    COM_OF_LOSS_T_S,
     DOCUMENTED_EXIT_CODES,
     EXIT_OF_OUTCOME,
     FAILSAFE_MODE,
@@ -305,11 +306,13 @@ def check_vehicle(rec: RunRecord, outcome: str) -> tuple[list[str], str]:
 
 
 def _daemon_was_cut(rec: RunRecord) -> bool:
-    """The daemon's last setpoint went out while the link was silent (the drop window)."""
+    """The link went silent (the drop window) less than COM_OF_LOSS_T after the daemon's last
+    setpoint: the offboard-loss time-out ran out while nothing the daemon sent (its hand-back
+    included) could reach the vehicle."""
     if rec.case.drop_s is None or rec.onset_sim_s is None or rec.log is None:
         return False
     t = rec.gcs.sim_at(rec.log.last_setpoint_ns)
-    return t is not None and rec.onset_sim_s <= t <= rec.onset_sim_s + rec.case.drop_s
+    return t is not None and rec.onset_sim_s - COM_OF_LOSS_T_S <= t <= rec.onset_sim_s + rec.case.drop_s
 
 
 def check_log(rec: RunRecord, outcome: str) -> list[str]:
@@ -363,10 +366,25 @@ def reaction_s(rec: RunRecord, how_ns: int | None) -> float | None:
     return t1 - t0
 
 
+def ended_before_fault(rec: RunRecord) -> bool:
+    """The daemon had ended the flight (hand-back, land or stop) before the timed fault's onset
+    (e.g. a soft limit in the excitation): the fault's own reaction cannot be checked."""
+    if rec.onset_sim_s is None or rec.log is None or rec.case.signal is not None:
+        return False
+    ends = [t for t, _k, a in rec.log.events if a in ("handback", "land", "stop")]
+    t = rec.gcs.sim_at(ends[0]) if ends else None
+    return t is not None and t < rec.onset_sim_s
+
+
 def check_run(rec: RunRecord) -> RunResult:
-    """Every invariant on one run's record."""
+    """Every invariant on one run's record. A flight the daemon ended before a timed fault's
+    onset keeps every invariant but the fault's own (outcome, events, reaction): its outcome is
+    shown as ``<outcome> before fault``."""
     outcome = outcome_of(rec)
     v = check_process(rec)
+    early = ended_before_fault(rec)
+    if early:
+        rec = replace(rec, case=replace(rec.case, expected_key="any_end"))
     v += check_outcome(rec, outcome)
     vv, how = check_vehicle(rec, outcome)
     v += vv
@@ -387,5 +405,7 @@ def check_run(rec: RunRecord) -> RunResult:
         detail["link_counters"] = rec.log.link
         if rec.log.stale_gap_s is not None:
             detail["stale_gap_s"] = round(rec.log.stale_gap_s, 3)
+    if early:
+        outcome = f"{outcome} before fault"
     return RunResult(rec.case.name, rec.case.kind, rec.vehicle, rec.case.clock, outcome, v,
                      None if r is None else round(r, 3), how, rec.wall_s, detail)

@@ -191,6 +191,23 @@ def test_link_lost_is_the_documented_reaction_to_a_real_silence_under_any_fault(
     assert any("silence of only 0.100 s" in x for x in v) and any("not the documented" in x for x in v)
 
 
+def test_a_flight_ended_before_the_fault_keeps_only_the_faults_independent_invariants():
+    # a soft limit aborted the sweep 1 s before the drop's onset; the hand-back went out 0.4 s
+    # before the link went silent and only got through after it: the failsafe fired in the drop
+    ev = [(14.0, "tilt_soft", "hold"), (14.6, "escalate", "handback")]
+    gcs = _gcs([(0.0, "AUTO.LOITER"), (2.0, "OFFBOARD"), (15.6, "POSCTL"), (17.1, "AUTO.LOITER")],
+               status={"POSCTL": 5}, texts=[(15.6, 1, "Failsafe activated")])
+    rec = RunRecord(_case("drop 2 s"), "antx", 1, summary=_summary("aborted", [(k, a) for _t, k, a in ev]),
+                    log=_log(ev, [(2.0, "OFFBOARD"), (14.6, "AUTO.LOITER")], last_sp_s=14.6), gcs=gcs,
+                    onset_sim_s=15.0)
+    r = check_run(rec)
+    assert r.violations == [] and r.outcome == "aborted before fault" and r.vehicle_exit == "failsafe"
+    # the same failsafe with the link silent only from 1.5 s after the last setpoint: the
+    # offboard-loss time-out ran out while the link worked
+    late = replace(rec, onset_sim_s=16.2)
+    assert any("failsafe took the vehicle" in v for v in check_run(late).violations)
+
+
 def test_left_in_offboard_is_a_violation():
     rec = replace(_clean(), gcs=_gcs([(0.0, "AUTO.LOITER"), (2.0, "OFFBOARD")]))
     assert any("still in OFFBOARD" in v for v in check_run(rec).violations)
