@@ -425,6 +425,9 @@ class Daemon:
             self._tick_deferred = True
             self.stats_skipped_stale += 1
             self._commit_log()
+            # the next decoded message runs the tick (_on_message); a queued datagram that
+            # decodes to nothing (corrupt, garbage) brings none: look again once it is read
+            asyncio.get_running_loop().call_soon(self._deferred_check)
             return
         self._tick(True)
         self._commit_log()
@@ -444,6 +447,13 @@ class Daemon:
     def _commit_log(self) -> None:
         if self.log is not None:
             self.log.commit()
+
+    def _deferred_check(self) -> None:
+        """A deferred tick whose queued datagram brought no message: tick now (in lockstep the
+        vehicle waits for this answer; the fault campaign's 10 % corruption stalled it 1 s each)."""
+        if self._tick_deferred and not self._tick_pending:
+            self._tick_deferred = False
+            self._fresh_tick()
 
     def _battery_pct(self) -> float | None:
         if self.tel.battery is not None and getattr(self.tel.battery, "remaining_pct", -1) >= 0:
@@ -686,7 +696,10 @@ class Daemon:
         self.pending_mode = mode
         self._statustext(f"antx: handing back to {mode_name(mode)}", MavSeverity.NOTICE)
         try:
-            ack = asyncio.ensure_future(self._set_mode(mode))
+            # we stop streaming now, so a lost request must be resent well within PX4's
+            # offboard-loss time (COM_OF_LOSS_T, 1 s by default) or its failsafe takes the vehicle
+            # first (the fault campaign at 20 % loss: bench/faults.py)
+            ack = asyncio.ensure_future(self._set_mode(mode, retry_s=HANDBACK_RETRY_S))
             await asyncio.sleep(0)          # the request is on the wire: stop streaming now
             self.streaming = False
             self.sup.released()
@@ -738,11 +751,16 @@ class Daemon:
 
     # ------------------------------------------------------------------ mission
 
-    async def _set_mode(self, custom_mode: int) -> None:
+    async def _set_mode(self, custom_mode: int, retry_s: float | None = None) -> None:
+        """DO_SET_MODE, retried as link.command_timeout_s/command_retries say; ``retry_s``: resend
+        this often instead, for as long in total (the hand-back)."""
         assert self.link is not None
+        timeout_s, retries = self.cfg.link.command_timeout_s, self.cfg.link.command_retries
+        if retry_s is not None and retry_s < timeout_s:
+            retries = math.ceil((retries + 1) * timeout_s / retry_s) - 1
+            timeout_s = retry_s
         try:
-            ack = await self.link.set_mode(custom_mode, timeout_s=self.cfg.link.command_timeout_s,
-                                           retries=self.cfg.link.command_retries)
+            ack = await self.link.set_mode(custom_mode, timeout_s=timeout_s, retries=retries)
         except LinkTimeout:
             # every ACK lost (a lossy link): the vehicle's HEARTBEAT is the authority on its mode
             hb = self.tel.hb
@@ -888,9 +906,15 @@ class Daemon:
         self._statustext(f"antx: OFFBOARD engaged, {self.exp.name}", MavSeverity.NOTICE)
         self.terminal.event("OFFBOARD engaged")
         if self.opts.takeoff:
-            ack = await link.arm(timeout_s=cfg.link.command_timeout_s, retries=cfg.link.command_retries)
-            if not ack.accepted:
-                raise LinkError(f"arming refused ({ack.result_name})")
+            try:
+                ack = await link.arm(timeout_s=cfg.link.command_timeout_s, retries=cfg.link.command_retries)
+            except LinkTimeout:
+                # every ACK lost (a lossy link; the vehicle may well have armed): as for the
+                # mode, the vehicle's HEARTBEAT is the authority, waited for below
+                self.terminal.event("arming: no COMMAND_ACK, waiting for the armed HEARTBEAT")
+            else:
+                if not ack.accepted:
+                    raise LinkError(f"arming refused ({ack.result_name})")
             await self._wait(lambda: self.tel.hb is not None and self.tel.hb.armed, 3.0, "armed HEARTBEAT")
             self.terminal.event(f"armed, climbing to {alt:.1f} m")
         # from here the supervisor flies the flight (climb, experiment, hold, hand-back)
@@ -1126,6 +1150,11 @@ class Daemon:
         if error is not None and not self.engaged:
             raise error
         return summary
+
+
+#: The hand-back's DO_SET_MODE is resent this often [s] while unacknowledged: five requests
+#: within PX4's default COM_OF_LOSS_T (1 s) after the stream stopped.
+HANDBACK_RETRY_S = 0.2
 
 
 class PreflightRefused(AntxError):
