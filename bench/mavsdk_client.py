@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import math
 import sys
@@ -120,10 +121,8 @@ class NativeApi:
         return self.telemetry.subscribe_health()
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(Exception):    # already gone: nothing to release
             self.mavsdk.destroy()
-        except Exception:
-            pass
 
 
 async def _drain_attitude(api, latest: Latest) -> None:
@@ -176,7 +175,7 @@ async def fly(api, args: argparse.Namespace) -> dict:
                 latest.event.clear()
                 try:
                     await asyncio.wait_for(latest.event.wait(), 1.5 * period)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     misses += 1
             last_seen = latest.att_count
         else:
@@ -192,15 +191,13 @@ async def fly(api, args: argparse.Namespace) -> dict:
         t0 = time.perf_counter()
         try:
             await api.offboard.set_attitude_rate(api.AttitudeRate(p, q, r, thrust))
-        except Exception:
+        except Exception:  # noqa: BLE001 - counted: a refused setpoint is a figure, not a crash
             errors += 1
         calls.append(time.perf_counter() - t0)
         n += 1
     span = time.monotonic() - (t_end - args.climb - args.duration)
-    try:
+    with contextlib.suppress(Exception):        # the result is printed whatever stop() says
         await asyncio.wait_for(api.offboard.stop(), 5.0)
-    except Exception:
-        pass
     for t in tasks:
         t.cancel()
     return {
@@ -229,7 +226,7 @@ def main(api_factory, argv: list[str] | None = None) -> int:
     api = api_factory()
     try:
         result = asyncio.run(fly(api, args))
-    except Exception as e:  # one line, the harness records it
+    except Exception as e:  # noqa: BLE001 - one line, the harness records it
         emit({"event": "error", "api": api.name, "error": f"{type(e).__name__}: {e}"})
         return 1
     finally:

@@ -8,13 +8,14 @@ the harness) since it must not share one with the native ``mavsdk`` >= 4 package
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from mavsdk_client import main  # noqa: E402
+from mavsdk_client import main
 
 
 def _free_tcp_port() -> int:
@@ -60,10 +61,8 @@ class GrpcApi:
         return self.telemetry.health()
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(Exception):    # already gone: nothing to stop
             self.drone._stop_mavsdk_server()
-        except Exception:
-            pass
 
 
 if __name__ == "__main__":

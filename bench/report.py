@@ -1,4 +1,5 @@
-"""The report: verdicts against the targets, ratios to MAVSDK, and the Markdown table.
+"""The report: the headline rows (targets, each against its baseline of the same run), ratios to
+MAVSDK and to the pymavlink floor, and the Markdown table.
 
 Everything here reads the results dict ``run.py`` builds (after :func:`clean`); nothing measures.
 """
@@ -9,7 +10,7 @@ import json
 import math
 from typing import Any
 
-__all__ = ["clean", "fmt", "ratios", "sustained", "table", "verdicts"]
+__all__ = ["all_of", "clean", "fmt", "headline", "ratio", "ratios", "sustained", "table", "verdict"]
 
 
 def clean(obj: Any) -> Any:
@@ -34,18 +35,22 @@ def sustained(rows: list[dict]) -> float:
 
 
 def ratios(ours: list[dict], other: list[dict]) -> dict:
-    """Ours / theirs per target rate (achieved rate, p99 latency) and the sustained rates."""
+    """Ours / theirs per target rate (achieved rate, p50 and p99 latency, CPU) and the sustained
+    rates (rows that failed are left out)."""
     per_rate = []
-    by = {r["target_hz"]: r for r in other}
+    by = {r["target_hz"]: r for r in other if isinstance(r, dict) and not r.get("error")}
     for r in ours:
+        if not isinstance(r, dict) or r.get("error"):
+            continue
         o = by.get(r["target_hz"])
         if o is None:
             continue
         a1, a2 = r.get("achieved_hz"), o.get("achieved_hz")
-        l1, l2 = r.get("latency_ms_p99"), o.get("latency_ms_p99")
         per_rate.append({"target_hz": r["target_hz"],
-                         "achieved_hz": a1 / a2 if a1 and a2 else None,
-                         "latency_p99": l1 / l2 if l1 and l2 else None})
+                         "achieved_hz": ratio(a1, a2) if a1 else None,
+                         "latency_p50": ratio(r.get("latency_ms_p50"), o.get("latency_ms_p50")),
+                         "latency_p99": ratio(r.get("latency_ms_p99"), o.get("latency_ms_p99")),
+                         "cpu": ratio(r.get("cpu_pct"), o.get("cpu_pct"))})
     s1, s2 = sustained(ours), sustained(other)
     return {"per_rate": per_rate, "sustained_hz": {"ours": s1, "theirs": s2},
             "sustained_rate": (s1 / s2) if s2 else None}
@@ -60,40 +65,125 @@ def fmt(v: Any, nd: int = 1, unit: str = "") -> str:
     return f"{v}{unit}"
 
 
-def verdicts(res: dict) -> list[tuple[str, str, str]]:
-    """(target, measured, PASS/MISS) for the project's performance targets."""
-    out = []
-    cl = {r["target_hz"]: r for r in res.get("closed_loop", [])}
-    r250 = cl.get(250.0)
-    if r250:
-        p99 = r250.get("latency_ms_p99")
-        out.append(("p99 latency < 2 ms at 250 Hz", f"{fmt(p99, 3)} ms",
-                    "PASS" if p99 is not None and p99 < 2.0 else "MISS"))
-    s = sustained(res.get("closed_loop", []))
-    if res.get("closed_loop"):
-        out.append((">= 500 Hz sustained with < 1 % misses", f"{s:g} Hz", "PASS" if s >= 500 else "MISS"))
-    for key, label in (("mavsdk", "MAVSDK native"), ("mavsdk_grpc", "MAVSDK gRPC")):
-        rt = res.get("ratios", {}).get(key)
-        if not rt or not res.get(key):
-            continue
-        s_us, s_them = rt["sustained_hz"]["ours"], rt["sustained_hz"]["theirs"]
-        ratio = rt.get("sustained_rate")
-        txt = f"sustained {s_us:g} vs {s_them:g} Hz" + (f" ({ratio:.1f}x)" if ratio else "")
-        lat = [x.get("latency_p99") for x in rt["per_rate"] if x["target_hz"] <= s_them]
-        lat_ok = bool(lat) and all(v is not None and v < 1.0 for v in lat)
-        if s_them:
-            txt += f"; p99 latency ours/theirs {max(v or math.inf for v in lat):.2f} at rates {label} keeps up with"
-        else:
-            allr = [x.get("latency_p99") for x in rt["per_rate"] if x.get("latency_p99") is not None]
-            if allr:
-                txt += f"; neither sustains a rate here; p99 latency ours/theirs {min(allr):.2f}..{max(allr):.2f}"
-        ok = (ratio is not None and ratio >= 5.0) or lat_ok
-        out.append((f">= 5x {label} sustained rate, or lower p99 latency where it keeps up", txt, "PASS" if ok else "MISS"))
-    cs = res.get("controller_step_us", {})
-    p99s = [v.get("p99") for v in (cs.get("per_stage") or {}).values()] if cs.get("per_stage") else [cs.get("p99")]
-    p99s = [x for x in p99s if x is not None]
-    if p99s:
-        out.append(("control tick (controller + safety + sequencer) p99 < 100 us, worst stage", f"{max(p99s):.1f} us", "PASS" if max(p99s) < 100 else "MISS"))
+def ratio(a: Any, b: Any) -> float | None:
+    """a / b, or None when either is missing or not finite, or b is 0."""
+    if not isinstance(a, (int, float)) or not isinstance(b, (int, float)):
+        return None
+    if not (math.isfinite(a) and math.isfinite(b)) or b == 0:
+        return None
+    return a / b
+
+
+def verdict(value: Any, op: str, limit: float) -> str:
+    """"PASS" when ``value op limit`` holds (op one of <, <=, >, >=), "MISS" when it does not,
+    "-" when there is no value."""
+    if not isinstance(value, (int, float)) or not math.isfinite(value):
+        return "-"
+    ok = {"<": value < limit, "<=": value <= limit, ">": value > limit, ">=": value >= limit}[op]
+    return "PASS" if ok else "MISS"
+
+
+def all_of(*vs: str) -> str:
+    """The verdict of several conditions: MISS if any misses, "-" if any is unmeasured."""
+    if "MISS" in vs:
+        return "MISS"
+    return "-" if "-" in vs else "PASS"
+
+
+def _row_at(rows: Any, hz: float) -> dict:
+    if not isinstance(rows, list):
+        return {}
+    for r in rows:
+        if isinstance(r, dict) and r.get("target_hz") == hz and not r.get("error"):
+            return r
+    return {}
+
+
+def _x(v: float | None, of: str) -> str:
+    return "-" if v is None else f"{v:.2f}x {of}"
+
+
+def _load(*rows: dict) -> str:
+    vals = [fmt(r.get("background_cpu_pct"), 0) for r in rows if r]
+    return " / ".join(vals) if vals else "-"
+
+
+def headline(res: dict) -> list[dict]:
+    """The issue-15 targets, each measured against its baseline of the same run.
+
+    One dict per row: ``figure``, ``target``, ``measured``, ``baseline``, ``ratio`` (text:
+    "0.45x MAVSDK", "1.8x floor", or measured / target where there is no baseline to run),
+    ``verdict`` (PASS / MISS / "-" when not measured), ``load`` (other load % of one core of
+    the runs, ours / baseline's; the 1-min load average for the in-process rows) and
+    ``value`` / ``baseline_value`` / ``ratio_value`` (the numbers).
+    """
+    out: list[dict] = []
+
+    def add(figure, target, measured, baseline, ratio_txt, ok, load="-", value=None, base=None, rv=None):
+        out.append({"figure": figure, "target": target, "measured": measured, "baseline": baseline,
+                    "ratio": ratio_txt, "verdict": ok, "load": load, "value": value,
+                    "baseline_value": base, "ratio_value": rv})
+
+    ours, floor, nat = (_row_at(res.get(k), 250.0) for k in ("closed_loop", "floor", "mavsdk"))
+    cpu, cpu_nat, cpu_fl = ours.get("cpu_pct"), nat.get("cpu_pct"), floor.get("cpu_pct")
+
+    def cpu_txt(r: dict) -> str:
+        return (f"{fmt(r.get('cpu_pct'))} % ({fmt(r.get('cpu_ms_per_tick'), 3)} ms/tick)"
+                if r.get("cpu_pct") is not None else "-")
+
+    r_nat = ratio(cpu, cpu_nat)
+    add("CPU at 250 Hz, daemon + log writer", "<= 10 % of a core (<= 0.4 ms/tick)", cpu_txt(ours),
+        "MAVSDK native " + cpu_txt(nat), _x(r_nat, "MAVSDK"), verdict(cpu, "<=", 10.0),
+        _load(ours, nat), cpu, cpu_nat, r_nat)
+    add("CPU at 250 Hz vs MAVSDK native, same run", "<= 0.5x", cpu_txt(ours), "MAVSDK native " + cpu_txt(nat),
+        _x(r_nat, "MAVSDK"), verdict(r_nat, "<=", 0.5), _load(ours, nat), cpu, cpu_nat, r_nat)
+    r_fl = ratio(cpu, cpu_fl)
+    add("CPU at 250 Hz vs the pymavlink floor (no target)", "-", cpu_txt(ours), "floor " + cpu_txt(floor),
+        _x(r_fl, "floor"), "-", _load(ours, floor), cpu, cpu_fl, r_fl)
+    p50, p50_fl = ours.get("latency_ms_p50"), floor.get("latency_ms_p50")
+    r50 = ratio(p50, p50_fl)
+    add("latency p50 at 250 Hz vs the pymavlink floor", "<= 2x floor", f"{fmt(p50, 3)} ms", f"floor {fmt(p50_fl, 3)} ms",
+        _x(r50, "floor"), verdict(r50, "<=", 2.0), _load(ours, floor), p50, p50_fl, r50)
+    p99, p99_fl = ours.get("latency_ms_p99"), floor.get("latency_ms_p99")
+    r99 = ratio(p99, p99_fl)
+    add("latency p99 at 250 Hz", "<= 0.5 ms", f"{fmt(p99, 3)} ms", f"floor {fmt(p99_fl, 3)} ms",
+        _x(r99, "floor"), verdict(p99, "<=", 0.5), _load(ours, floor), p99, p99_fl, r99)
+    o5, f5 = _row_at(res.get("closed_loop"), 500.0), _row_at(res.get("floor"), 500.0)
+    m5, m5_fl = o5.get("deadline_miss_pct"), f5.get("deadline_miss_pct")
+    r5 = ratio(m5, m5_fl)
+    add("500 Hz real time: deadline misses", "< 1 %", f"{fmt(m5, 2)} % (achieved {fmt(o5.get('achieved_hz'))} Hz)",
+        f"floor {fmt(m5_fl, 2)} %", _x(r5, "floor"), verdict(m5, "<", 1.0), _load(o5, f5), m5, m5_fl, r5)
+    ls = _row_at(res.get("lockstep"), 1000.0)
+    keep = ls.get("keep_up")
+    add("1000 Hz in lockstep: the loop keeps up (vehicle time)", ">= 0.99 of 1000 Hz",
+        f"{fmt(ls.get('achieved_hz'))} Hz, {fmt(ls.get('unanswered_pct'), 1)} % unanswered, "
+        f"x{fmt(ls.get('realtime_factor'), 2)} real time, {fmt(ls.get('cpu_ms_per_tick'), 3)} ms CPU/tick",
+        "1000 Hz (target)", _x(keep, "target"), verdict(keep, ">=", 0.99), _load(ls), ls.get("achieved_hz"), 1000.0, keep)
+    cs = res.get("controller_step_us") or {}
+    rates = (cs.get("per_stage") or {}).get("rates") or {}
+    la = f"avg {fmt(cs.get('load_avg_1min'), 2)}" if cs.get("load_avg_1min") is not None else "-"
+    tick = rates.get("p99", cs.get("p99"))
+    add("control tick p99 (safety + sequencer + controller), rates stage", "< 40 us", f"{fmt(tick)} us",
+        f"CPU clock {fmt(rates.get('cpu_p99'))} us", _x(ratio(tick, 40.0), "target"), verdict(tick, "<", 40.0),
+        la, tick, rates.get("cpu_p99"), ratio(tick, 40.0))
+    step = rates.get("controller_only_p99")
+    add("Controller.step p99, rates stage", "< 25 us", f"{fmt(step)} us",
+        f"tick {fmt(tick)} us", _x(ratio(step, 25.0), "target"), verdict(step, "<", 25.0), la, step, tick,
+        ratio(step, 25.0))
+    lsw = res.get("long_sweep_lockstep") or {}
+    wall, rtf, flown = lsw.get("wall_s"), lsw.get("realtime_factor"), lsw.get("flight_s")
+    add("fly --experiment long_sweep --lockstep, end to end", "<= 7 s wall, >= x15",
+        f"{fmt(wall)} s wall" + (f" ({lsw['outcome']})" if lsw.get("outcome") else ""),
+        f"{fmt(flown)} s flown (real time)", f"x{fmt(rtf)} real time" if rtf is not None else "-",
+        all_of(verdict(wall, "<=", 7.0), verdict(rtf, ">=", 15.0)), _load(lsw), wall, flown, rtf)
+    emu = next((c for c in (res.get("emulator") or {}).get("cases") or []
+                if isinstance(c, dict) and c.get("rate_hz") == 250.0 and c.get("ctrl_hz") == 250.0), {})
+    rtf_e = emu.get("rtf")
+    add("emulator alone, lockstep, physics 250 Hz / control 250 Hz", ">= x40",
+        f"x{fmt(rtf_e)} ({fmt(emu.get('sim_s'))} s in {fmt(emu.get('wall_s'), 2)} s)" if rtf_e is not None else "-",
+        "real time", f"x{fmt(rtf_e)} real time" if rtf_e is not None else "-", verdict(rtf_e, ">=", 40.0),
+        f"avg {fmt(emu.get('load_avg_1min'), 2)}" if emu.get("load_avg_1min") is not None else "-",
+        rtf_e, 1.0, rtf_e)
     return out
 
 
@@ -117,42 +207,73 @@ def _scalars(name: str, row: dict) -> list[str]:
     return out
 
 
+CLIENTS = (("closed_loop", "antx (ours)"), ("floor", "pymavlink floor"), ("mavsdk", "MAVSDK native 4.x"),
+           ("mavsdk_grpc", "MAVSDK gRPC"))
+
+
 def table(res: dict) -> str:
     """The Markdown table printed at the end of ``python -m bench`` (from the cleaned results)."""
     m = res["machine"]
-    L = [f"Machine: {m['cpu']}, {m['cores']} cores, {m['memory_gb']} GB, {m['os']}, Python {m['python']}. "
-         f"Date: {res['date']}. Command: `{res['command']}`.", ""]
-    L += ["| target | measured | verdict |", "|---|---|---|"]
-    for t, v, ok in verdicts(res):
-        L.append(f"| {t} | {v} | **{ok}** |")
-    L += ["", "Closed loop, real time over UDP, measured at the emulator's port (same for every client):", "",
-          "| client | target Hz | achieved Hz | misses % | latency p50 ms | latency p99 ms | unanswered % "
-          "| jitter p99 ms | telemetry Hz | CPU % | other load % |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for key, name in (("closed_loop", "antx (ours)"), ("mavsdk", "MAVSDK native 4.x"), ("mavsdk_grpc", "MAVSDK gRPC")):
+    L = [(f"Machine: {m['cpu']}, {m['cores']} cores, {m['memory_gb']} GB, {m['os']}, Python {m['python']}. "
+         f"Date: {res['date']}. Command: `{res['command']}`."), ""]
+    L += [("Headline (issue 15): each figure against its baseline flown in the same run; ratio = measured / "
+          "baseline (or / target where nothing else is run); other load % = CPU of the rest of the machine "
+          "during the run, % of one core (ours / baseline's)."), "",
+          "| figure | target | measured | baseline | ratio | verdict | other load % |",
+          "|---|---|---|---|---|---|---|"]
+    for h in res.get("headline") or headline(res):
+        L.append(f"| {h['figure']} | {h['target']} | {h['measured']} | {h['baseline']} | {h['ratio']} "
+                 f"| **{h['verdict']}** | {h['load']} |")
+    L += ["", ("Closed loop, real time over UDP, measured at the emulator's port (same for every client); "
+          "x floor / x native: this row's p50 latency over the pymavlink floor's and its CPU over MAVSDK "
+          "native's at the same rate:"), "",
+          ("| client | target Hz | achieved Hz | misses % | latency p50 ms | p50 x floor | latency p99 ms "
+          "| unanswered % | jitter p99 ms | telemetry Hz | CPU % | CPU x native | ms CPU/tick | other load % |"),
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    blank = " |" * 12
+    for key, name in CLIENTS:
         rows = res.get(key)
-        if isinstance(rows, dict) and rows.get("error"):
-            L.append(f"| {name} | - | {rows['error']} | | | | | | | |")
+        if isinstance(rows, dict) and (rows.get("error") or rows.get("note")):
+            L.append(f"| {name} | - | {rows.get('error') or rows.get('note')} |" + blank[:-2])
             continue
         for r in rows or []:
             if r.get("error"):
-                L.append(f"| {name} | {r['target_hz']:g} | failed: {r['error'][:80]} | | | | | | | |")
+                L.append(f"| {name} | {r['target_hz']:g} | failed: {r['error'][:80]} |" + blank[:-2])
                 continue
+            fl, nat = _row_at(res.get("floor"), r["target_hz"]), _row_at(res.get("mavsdk"), r["target_hz"])
             L.append(f"| {name} | {r['target_hz']:g} | {fmt(r.get('achieved_hz'))} | {fmt(r.get('deadline_miss_pct'), 2)} "
-                     f"| {fmt(r.get('latency_ms_p50'), 3)} | {fmt(r.get('latency_ms_p99'), 3)} | {fmt(r.get('unanswered_pct'), 1)} "
-                     f"| {fmt(r.get('period_jitter_ms_p99'), 3)} | {fmt(r.get('telemetry_hz'))} | {fmt(r.get('cpu_pct'))} | {fmt(r.get('background_cpu_pct'))} |")
-    rt = res.get("ratios", {})
+                     f"| {fmt(r.get('latency_ms_p50'), 3)} | {fmt(ratio(r.get('latency_ms_p50'), fl.get('latency_ms_p50')), 2)} "
+                     f"| {fmt(r.get('latency_ms_p99'), 3)} | {fmt(r.get('unanswered_pct'), 1)} "
+                     f"| {fmt(r.get('period_jitter_ms_p99'), 3)} | {fmt(r.get('telemetry_hz'))} | {fmt(r.get('cpu_pct'))} "
+                     f"| {fmt(ratio(r.get('cpu_pct'), nat.get('cpu_pct')), 2)} | {fmt(r.get('cpu_ms_per_tick'), 3)} "
+                     f"| {fmt(r.get('background_cpu_pct'))} |")
+    lock = res.get("lockstep")
+    if isinstance(lock, list) and lock:
+        L += ["", "Closed loop in lockstep (the emulator waits for each answer; rates in vehicle time):", "",
+              ("| client | target Hz | achieved Hz | keeps up (achieved / target) | unanswered % | x real time "
+              "| CPU % | ms CPU/tick | emulator lockstep time-outs |"), "|---|---|---|---|---|---|---|---|---|"]
+        for r in lock:
+            if r.get("error"):
+                L.append(f"| antx (ours) | {r['target_hz']:g} | failed: {r['error'][:80]} | | | | | | |")
+                continue
+            L.append(f"| antx (ours) | {r['target_hz']:g} | {fmt(r.get('achieved_hz'))} | {fmt(r.get('keep_up'), 3)} "
+                     f"| {fmt(r.get('unanswered_pct'), 1)} | {fmt(r.get('realtime_factor'), 2)} | {fmt(r.get('cpu_pct'))} "
+                     f"| {fmt(r.get('cpu_ms_per_tick'), 3)} | {fmt((r.get('emulator') or {}).get('lockstep_timeouts'))} |")
+    rt = {k: v for k, v in (res.get("ratios") or {}).items() if v}
     if rt:
-        L += ["", "| ratio ours / MAVSDK | " + " | ".join(f"{x['target_hz']:g} Hz" for x in
-                                                          (rt.get('mavsdk') or rt.get('mavsdk_grpc') or {}).get('per_rate', [])) + " | sustained |"]
-        n = len((rt.get('mavsdk') or rt.get('mavsdk_grpc') or {}).get('per_rate', []))
-        L.append("|---" * (n + 2) + "|")
-        for key, name in (("mavsdk", "native"), ("mavsdk_grpc", "gRPC")):
+        cols = sorted({x["target_hz"] for r in rt.values() for x in r.get("per_rate", [])})
+        L += ["", "| ratio ours / baseline | " + " | ".join(f"{hz:g} Hz" for hz in cols) + " | sustained |",
+              "|---" * (len(cols) + 2) + "|"]
+        for key, name in (("floor", "pymavlink floor"), ("mavsdk", "MAVSDK native"), ("mavsdk_grpc", "MAVSDK gRPC")):
             r = rt.get(key)
             if not r:
                 continue
-            L.append(f"| achieved rate vs {name} | " + " | ".join(fmt(x['achieved_hz'], 2) for x in r['per_rate'])
-                     + f" | {r['sustained_hz']['ours']:g} / {r['sustained_hz']['theirs']:g} Hz |")
-            L.append(f"| p99 latency vs {name} | " + " | ".join(fmt(x['latency_p99'], 2) for x in r['per_rate']) + " | |")
+            by = {x["target_hz"]: x for x in r["per_rate"]}
+            for what, label in (("achieved_hz", "achieved rate"), ("latency_p50", "p50 latency"),
+                                ("latency_p99", "p99 latency"), ("cpu", "CPU")):
+                sus = f" {r['sustained_hz']['ours']:g} / {r['sustained_hz']['theirs']:g} Hz |" if what == "achieved_hz" else " |"
+                L.append(f"| {label} vs {name} | " + " | ".join(fmt((by.get(hz) or {}).get(what), 2) for hz in cols)
+                         + f" |{sus}")
     L += ["", "| other rows | value |", "|---|---|"]
     cs = res.get("controller_step_us", {})
     if isinstance(cs.get("per_stage"), dict):

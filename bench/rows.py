@@ -10,22 +10,25 @@
 
 from __future__ import annotations
 
+import bisect
 import importlib
+import inspect
 import math
 import os
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from .emulator import BenchEmulator, free_port
 from .procstats import Sampler, json_objects, log, stop_process, wait_quiet
-from .tap import Capture, Tap, analyse, pct
+from .tap import Capture, Tap, analyse, analyse_lockstep, pct, window_done
 
-__all__ = ["closed_loop_run", "controller_step", "flightlog_row", "grpc_python", "lockstep_long_sweep",
-           "long_flight", "module_row", "post_flight", "run_sampled"]
+__all__ = ["call_run", "client_command", "closed_loop_run", "controller_step", "emulator_row", "flightlog_row",
+           "grpc_python", "lockstep_long_sweep", "long_flight", "module_row", "post_flight", "run_sampled"]
 
 BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
@@ -36,35 +39,50 @@ ROOT = BENCH.parent
 
 
 def run_sampled(cmd: list[str], timeout_s: float, every_s: float = 0.25,
-                others: tuple[int, ...] = ()) -> tuple[subprocess.Popen, str, str, Sampler]:
+                others: tuple[int, ...] = (),
+                stop_when: Callable[[], bool] | None = None) -> tuple[subprocess.Popen, str, str, Sampler]:
     """Run ``cmd`` (in ROOT, its own session) to its end while a :class:`Sampler` polls it.
 
-    Past ``timeout_s`` [s] it is stopped (SIGINT, then SIGKILL). Returns (process, stdout,
-    stderr, sampler).
+    Past ``timeout_s`` [s], or once ``stop_when()`` is true (polled every 0.1 s), it is stopped
+    (SIGINT, then SIGKILL). Returns (process, stdout, stderr, sampler).
     """
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
                             cwd=ROOT, text=True, start_new_session=True)
     sampler = Sampler(proc.pid, every_s=every_s, others=others)
-    try:
-        out, err = proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        stop_process(proc)
-        out, err = proc.communicate()
+    t_end = time.monotonic() + timeout_s
+    while True:
+        try:
+            out, err = proc.communicate(timeout=0.1 if stop_when is not None else timeout_s)
+            break
+        except subprocess.TimeoutExpired:    # communicate() may be called again: nothing is lost
+            if time.monotonic() >= t_end or (stop_when is not None and stop_when()):
+                stop_process(proc)
+                out, err = proc.communicate()
+                break
     sampler.stop()
     return proc, out, err, sampler
 
 
+CLIMB_S = 3.0      # OFFBOARD time before the window (climb to the hover height)
+
+
 def client_command(client: str, target_hz: float, duration_s: float, url: str, workdir: Path,
-                   grpc_python: str | None) -> list[str]:
-    climb = 3.0
+                   grpc_python: str | None, lockstep: bool = False) -> list[str]:
+    """The command line of one closed-loop client (antx, floor, mavsdk, mavsdk_grpc)."""
+    climb = CLIMB_S
     if client == "antx":
         exp = hover_experiment(workdir, settle_s=climb + duration_s + 1.0)
         return [sys.executable, "-m", "antx_offboard", "fly", "--connect", url, "--takeoff", "--no-land",
-                "--rate", f"{target_hz:g}", "--experiment", str(exp), "--json", "--log-dir", str(workdir / "logs")]
+                "--rate", f"{target_hz:g}", "--experiment", str(exp), "--json", "--log-dir", str(workdir / "logs"),
+                *(["--lockstep"] if lockstep else [])]
+    if lockstep:
+        raise ValueError(f"{client}: only our daemon is flown in lockstep")
     common = ["--connect", url, "--rate", f"{target_hz:g}", "--duration", f"{duration_s + 1.0:g}",
               "--climb", f"{climb:g}"]
     if client == "mavsdk":
         return [sys.executable, str(BENCH / "mavsdk_client.py"), *common]
+    if client == "floor":
+        return [sys.executable, str(BENCH / "pymavlink_floor.py"), *common]
     if client == "mavsdk_grpc":
         assert grpc_python is not None
         return [grpc_python, str(BENCH / "mavsdk_grpc_client.py"), *common]
@@ -85,22 +103,31 @@ def hover_experiment(workdir: Path, settle_s: float) -> Path:
 
 
 def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_python: str | None,
-                    quiet_wait_s: float = 0.0) -> dict:
-    """Fly one client at one target rate; the row at the emulator's port (module doc)."""
+                    quiet_wait_s: float = 0.0, lockstep: bool = False) -> dict:
+    """Fly one client at one target rate; the row at the emulator's port (module doc).
+
+    ``lockstep``: the emulator in lockstep (our daemon only) and the figures in vehicle time
+    (``tap.analyse_lockstep``: does the loop keep up); the window is then vehicle seconds.
+    The client is stopped (SIGINT) once the window is over (``tap.window_done``).
+    """
     phys = max(250.0, target_hz)
-    if quiet_wait_s > 0:
+    if quiet_wait_s > 0 and not lockstep:
         wait_quiet(quiet_wait_s)
-    with tempfile.TemporaryDirectory(prefix="antx-bench-") as td, BenchEmulator(phys) as emu:
+    with tempfile.TemporaryDirectory(prefix="antx-bench-") as td, BenchEmulator(phys, lockstep=lockstep) as emu:
         work = Path(td)
         tap = Tap(emu.port).start() if emu.port else None
         url = f"udpin://0.0.0.0:{emu.client_port}"
-        cmd = client_command(client, target_hz, duration_s, url, work, grpc_python)
+        cmd = client_command(client, target_hz, duration_s, url, work, grpc_python, lockstep)
+        stop_when = (lambda: window_done(tap.cap, time.time_ns(), duration_s, CLIMB_S, lockstep)) if tap else None
         t_start = time.time_ns()
-        proc, out, err, sampler = run_sampled(cmd, duration_s + 90.0, others=(emu.pid, os.getpid()))
+        proc, out, err, sampler = run_sampled(cmd, duration_s + 90.0, every_s=0.05 if lockstep else 0.25,
+                                              others=(emu.pid, os.getpid()), stop_when=stop_when)
         t_end = time.time_ns()
         cap = tap.stop() if tap else Capture()
     emu_lines = emu.lines()
     row: dict[str, Any] = {"target_hz": target_hz, "physics_hz": phys, "exit_code": proc.returncode}
+    if lockstep:
+        row["lockstep"] = True
     client_json = json_objects(out)
     if client == "antx":
         summary = client_json[-1] if client_json else {}
@@ -115,6 +142,7 @@ def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_pytho
         row["emulator"] = {"overruns": st.get("overruns"), "rtf": st.get("rtf"), "setpoints": off.get("setpoints"),
                            "setpoints_rejected": off.get("setpoints_rejected"),
                            "cpu_pct": 100.0 * st["cpu_s"] / st["wall_s"] if st.get("cpu_s") and st.get("wall_s") else None,
+                           "lockstep_timeouts": (st.get("lockstep") or {}).get("timeouts"),
                            }
     span = cap.offboard_span()
     if span is None:
@@ -122,25 +150,47 @@ def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_pytho
                    cpu_pct=None, error="never reached OFFBOARD: " + (err.strip().splitlines()[-1] if err.strip() else
                                                                     f"exit {proc.returncode}"))
         return row
-    t0 = span[0] + int(3.0e9)
-    t1 = min(span[1], t0 + int(duration_s * 1e9))
-    row.update(analyse(cap, target_hz, t0, t1))
+    if lockstep:
+        row.update(analyse_lockstep(cap, target_hz, duration_s, CLIMB_S))
+        if "wall_s" not in row:
+            return row
+        t0, t1 = _lockstep_wall_window(cap, span, duration_s)
+    else:
+        t0 = span[0] + int(CLIMB_S * 1e9)
+        t1 = min(span[1], t0 + int(duration_s * 1e9))
+        row.update(analyse(cap, target_hz, t0, t1))
     row["cpu_pct"] = sampler.cpu_pct(t0, t1)
+    if row.get("achieved_hz") and math.isfinite(row["cpu_pct"]):
+        # CPU per setpoint; in lockstep per vehicle second of control: cpu [s/wall s] / (Hz * rtf)
+        per_wall_hz = row["achieved_hz"] * (row.get("realtime_factor") or 1.0)
+        row["cpu_ms_per_tick"] = 10.0 * row["cpu_pct"] / per_wall_hz
     row["background_cpu_pct"] = sampler.background_pct(t0, t1)
     row["rss_mb"] = max((s[2] for s in sampler.samples), default=math.nan)
     row["tap_cpu_pct"] = 100.0 * tap.cpu_s / ((t_end - t_start) * 1e-9) if tap else math.nan
-    if row["window_s"] < 0.8 * duration_s:
+    if not lockstep and row["window_s"] < 0.8 * duration_s:
         row["note"] = f"OFFBOARD window only {row['window_s']:.1f} s"
+    if lockstep and row.get("sim_s", 0.0) < 0.8 * duration_s:
+        row["note"] = f"OFFBOARD window only {row['sim_s']:.1f} vehicle s"
     return row
+
+
+def _lockstep_wall_window(cap: Capture, span: tuple[int, int], duration_s: float) -> tuple[int, int]:
+    """Wire times [ns] of the first and last ATTITUDE of ``analyse_lockstep``'s window."""
+    i0 = bisect.bisect_left(cap.attitude, span[0])
+    b_start = cap.attitude_boot_ms[i0] + CLIMB_S * 1e3
+    b_stop = b_start + duration_s * 1e3
+    ts = [t for t, b in zip(cap.attitude[i0:], cap.attitude_boot_ms[i0:], strict=False)
+          if b_start <= b <= b_stop and t <= span[1]]
+    return ts[0], ts[-1]
 
 
 def grpc_python(log_failure: list) -> str | None:
     """bench/.venv-grpc/bin/python with mavsdk-grpc installed (created on first use), or None."""
     venv = BENCH / ".venv-grpc"
     py = venv / "bin" / "python"
-    check = [str(py), "-c", "import mavsdk_grpc, mavsdk_grpc.bin, os; "
-             "d=os.path.dirname(mavsdk_grpc.bin.__file__); assert os.path.exists(os.path.join(d,'mavsdk_server'))"]
-    if py.exists() and subprocess.run(check, capture_output=True).returncode == 0:
+    check = [str(py), "-c", ("import mavsdk_grpc, mavsdk_grpc.bin, os; "
+             "d=os.path.dirname(mavsdk_grpc.bin.__file__); assert os.path.exists(os.path.join(d,'mavsdk_server'))")]
+    if py.exists() and subprocess.run(check, check=False, capture_output=True).returncode == 0:
         return str(py)
     log("creating bench/.venv-grpc (python -m venv + pip install mavsdk-grpc) ...")
     try:
@@ -148,12 +198,12 @@ def grpc_python(log_failure: list) -> str | None:
         subprocess.run([base, "-m", "venv", str(venv)], check=True, capture_output=True, text=True, timeout=300)
         (venv / ".gitignore").write_text("*\n")
         r = subprocess.run([str(py), "-m", "pip", "install", "-q", "--disable-pip-version-check", "mavsdk-grpc"],
-                           capture_output=True, text=True, timeout=900)
+                           check=False, capture_output=True, text=True, timeout=900)
         if r.returncode != 0:
             raise RuntimeError("pip install mavsdk-grpc failed: " + (r.stderr.strip().splitlines() or ["?"])[-1])
-        if subprocess.run(check, capture_output=True).returncode != 0:
+        if subprocess.run(check, check=False, capture_output=True).returncode != 0:
             raise RuntimeError("mavsdk-grpc installed but mavsdk_grpc / its mavsdk_server is missing")
-    except Exception as e:  # recorded in the JSON and the table, never a crash
+    except Exception as e:  # noqa: BLE001 - recorded in the JSON and the table, never a crash
         log_failure.append(f"{type(e).__name__}: {e}")
         return None
     return str(py)
@@ -214,7 +264,7 @@ def _time_chain(stage: str, n: int, repeats: int) -> dict:
             latch = latch.update(evaluate(inp, limits))
             tick = seq.step(sst, now)
             sst = tick.state
-            st, out = step(st, vs, tick.reference, tick.injection, dt, hold, tick.phase.name == "EXCITE")
+            st, _out = step(st, vs, tick.reference, tick.injection, dt, hold, tick.phase.name == "EXCITE")
             samples[i] = clock() - t0
         if rep == repeats + 1:
             cpu_runs.append(_chain_stats(samples))
@@ -225,19 +275,31 @@ def _time_chain(stage: str, n: int, repeats: int) -> dict:
     return best
 
 
-def controller_step(n: int = 10000, repeats: int = 3) -> dict:
+def call_run(mod: Any, **kwargs: Any) -> dict:
+    """``mod.run(**kwargs)`` with only the keyword arguments its ``run`` takes (the per-area
+    modules are owned by other areas and may change their options)."""
+    params = inspect.signature(mod.run).parameters
+    if not any(p.kind == p.VAR_KEYWORD for p in params.values()):
+        kwargs = {k: v for k, v in kwargs.items() if k in params}
+    return mod.run(**kwargs)
+
+
+def controller_step(n: int = 10000, repeats: int = 3, quick: bool = False) -> dict:
     """controller_step_us: {p50, p99} of the full pure tick chain (rates stage, the default) and
-    per_stage {rates, torque}: that chain plus bench/bench_control.py's Controller.step alone."""
+    per_stage {rates, torque}: that chain plus bench/bench_control.py's Controller.step alone.
+    ``quick``: fewer calls (5000 x 3 repeats)."""
     mod = _bench_module("bench_control")
     if mod is None:
         return {"p50": None, "p99": None, "note": "bench/bench_control.py not present yet"}
-    alone = mod.run()
+    if quick:
+        n, repeats = 5000, 3
+    alone = call_run(mod, n=n, repeats=repeats) if quick else mod.run()
     out: dict[str, Any] = {"per_stage": {}, "load_avg_1min": alone.get("load_avg_1min")}
     for stage in ("rates", "torque"):
         row: dict[str, Any] = {}
         try:
             row.update(_time_chain(stage, n, repeats))
-        except Exception as e:  # chain timing needs bench_control internals; keep controller-only
+        except Exception as e:  # noqa: BLE001 - chain timing needs bench_control internals; keep controller-only
             row["chain_error"] = f"{type(e).__name__}: {e}"
         best = (alone.get(stage) or {}).get("best") or {}
         row["controller_only_p50"] = best.get("median_us")
@@ -248,11 +310,27 @@ def controller_step(n: int = 10000, repeats: int = 3) -> dict:
     out["p50"] = out["per_stage"]["rates"]["p50"]
     out["p99"] = out["per_stage"]["rates"]["p99"]
     out["what"] = "safety evaluate + latch + sequencer step + controller step (one tick's pure chain)"
+    out["calls"], out["repeats"] = n, repeats
     return out
 
 
-def lockstep_long_sweep() -> dict:
-    with tempfile.TemporaryDirectory(prefix="antx-bench-") as td:
+def emulator_row(quick: bool = False) -> dict:
+    """bench/bench_emulator.py's lockstep real-time factors; ``quick``: the 250/250 case only,
+    10 simulated s."""
+    mod = _bench_module("bench_emulator")
+    if mod is None:
+        return {"note": "bench/bench_emulator.py not present yet"}
+    if not quick:
+        return mod.run()
+    return call_run(mod, sim_s=10.0, cases=((250.0, 250.0),))
+
+
+def lockstep_long_sweep(exports: bool = True, log_dir: Path | None = None) -> dict:
+    """``fly --experiment long_sweep --lockstep`` (bundled emulator) end to end: wall time,
+    simulated time from the log, real-time factor; ``exports``: then time ``log export``.
+    The log is written to ``log_dir`` (kept, for :func:`post_flight`) or a temporary one."""
+    with tempfile.TemporaryDirectory(prefix="antx-bench-") as tmp:
+        td = str(log_dir or tmp)
         t0 = time.monotonic()
         cmd = [sys.executable, "-m", "antx_offboard", "fly", "--experiment", "long_sweep", "--lockstep", "--json",
                "--log-dir", td, "--gcs-port", str(free_port())]
@@ -273,7 +351,8 @@ def lockstep_long_sweep() -> dict:
             res["error"] = (err.strip().splitlines() or [f"exit {p.returncode}"])[-1]
         if logs:
             res["_log"] = str(logs[-1])
-            res.update(export_times(logs[-1]))
+            if exports:
+                res.update(export_times(logs[-1]))
         return res
 
 
@@ -296,7 +375,7 @@ def export_times(log_path: Path) -> dict:
         with tempfile.TemporaryDirectory(prefix="antx-bench-export-") as td:
             t0 = time.monotonic()
             r = subprocess.run([sys.executable, "-m", "antx_offboard", "log", "export", str(log_path),
-                                "--format", fmt, "--out", td], capture_output=True, text=True, cwd=ROOT)
+                                "--format", fmt, "--out", td], check=False, capture_output=True, text=True, cwd=ROOT)
             if r.returncode == 0:
                 out[f"export_{fmt}_s"] = time.monotonic() - t0
             else:
@@ -349,7 +428,7 @@ def post_flight(log_path: str | None) -> dict:
         with tempfile.TemporaryDirectory() as td:
             t0 = time.monotonic()
             r = subprocess.run([sys.executable, "-m", "antx_offboard", "identify", log_path, "--out",
-                                str(Path(td) / "m.yaml")], capture_output=True, text=True, cwd=ROOT)
+                                str(Path(td) / "m.yaml")], check=False, capture_output=True, text=True, cwd=ROOT)
             out["identify"] = {"wall_s": time.monotonic() - t0, "exit_code": r.returncode, "log": Path(log_path).name}
             if r.returncode:
                 out["identify"]["error"] = (r.stderr.strip().splitlines() or ["?"])[-1]
@@ -357,7 +436,7 @@ def post_flight(log_path: str | None) -> dict:
         out["analyze"] = {"note": "skipped: `antx-offboard analyze` not present yet"}
     else:
         t0 = time.monotonic()
-        r = subprocess.run([sys.executable, "-m", "antx_offboard", "analyze"], capture_output=True, text=True, cwd=ROOT)
+        r = subprocess.run([sys.executable, "-m", "antx_offboard", "analyze"], check=False, capture_output=True, text=True, cwd=ROOT)
         out["analyze"] = {"wall_s": time.monotonic() - t0, "exit_code": r.returncode}
         if r.returncode:
             out["analyze"]["error"] = (r.stderr.strip().splitlines() or ["?"])[-1]

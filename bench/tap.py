@@ -9,6 +9,7 @@ turns that into a row (achieved rate, deadline misses, latency, jitter). Frames 
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import math
 import socket
@@ -21,7 +22,7 @@ from typing import Any
 from antx_offboard.link.framing import iter_frames
 from antx_offboard.vocab import MainMode, split_custom_mode
 
-__all__ = ["Capture", "Tap", "analyse", "pct", "tap_available"]
+__all__ = ["Capture", "Tap", "analyse", "analyse_lockstep", "pct", "tap_available", "window_done"]
 
 ETH_P_IP = 0x0800
 SOL_PACKET = 263
@@ -48,6 +49,7 @@ class Capture:
     """Kernel timestamps [ns, CLOCK_REALTIME] of what crossed the emulator's offboard port."""
 
     attitude: list[int] = field(default_factory=list)
+    attitude_boot_ms: list[int] = field(default_factory=list)   # each sample's time_boot_ms
     setpoints: list[int] = field(default_factory=list)
     heartbeats: list[tuple[int, int]] = field(default_factory=list)   # (t_ns, custom_mode)
     datagrams: int = 0
@@ -55,6 +57,18 @@ class Capture:
     def offboard_span(self) -> tuple[int, int] | None:
         on = [t for t, m in self.heartbeats if split_custom_mode(m)[0] == MainMode.OFFBOARD]
         return (on[0], on[-1]) if on else None
+
+    def offboard_start(self) -> int | None:
+        """Wire time [ns] of the first OFFBOARD heartbeat (None before it)."""
+        for t, m in self.heartbeats:
+            if split_custom_mode(m)[0] == MainMode.OFFBOARD:
+                return t
+        return None
+
+    def boot_ms_after(self, t_ns: int) -> int | None:
+        """time_boot_ms of the first ATTITUDE sample sent at or after wire time ``t_ns``."""
+        i = bisect.bisect_left(self.attitude, t_ns)
+        return self.attitude_boot_ms[i] if i < len(self.attitude_boot_ms) else None
 
 
 class Tap:
@@ -99,6 +113,7 @@ class Tap:
         t_cpu = time.thread_time()
         port, cap = self.port, self.cap
         att, sp, hb = cap.attitude.append, cap.setpoints.append, cap.heartbeats.append
+        boot = cap.attitude_boot_ms.append
         recvmsg = self._sock.recvmsg
         unpack_ts = struct.Struct("@qq").unpack_from
         while not self._stop.is_set():
@@ -128,6 +143,7 @@ class Tap:
             if sport == port:
                 for f in iter_frames(payload, check=False):
                     if f.msgid == MSG_ATTITUDE:
+                        boot(int.from_bytes(f.payload[:4], "little"))
                         att(t_ns)
                     elif f.msgid == MSG_HEARTBEAT and f.compid == 1:
                         pl = f.payload + bytes(4)        # MAVLink 2 trims trailing zeros
@@ -199,3 +215,69 @@ def analyse(cap: Capture, target_hz: float, t0_ns: int, t1_ns: int) -> dict:
     )
     return out
 
+
+
+def window_done(cap: Capture, now_ns: int, duration_s: float, skip_s: float = 3.0,
+                lockstep: bool = False, margin_s: float = 1.5) -> bool:
+    """True once the measured window (OFFBOARD start + ``skip_s``, ``duration_s`` long) is over
+    by ``margin_s``: in wire time, or in lockstep in vehicle time (ATTITUDE time_boot_ms).
+
+    The harness then stops a client that would fly on (our daemon's hover experiment outlasts
+    the window by its take-off); a client that ends on its own within the margin is left alone.
+    """
+    t_on = cap.offboard_start()
+    if t_on is None:
+        return False
+    if not lockstep:
+        return now_ns >= t_on + int((skip_s + duration_s + margin_s) * 1e9)
+    b0 = cap.boot_ms_after(t_on)
+    if b0 is None or not cap.attitude_boot_ms:
+        return False
+    return cap.attitude_boot_ms[-1] >= b0 + (skip_s + duration_s + margin_s) * 1e3
+
+
+def analyse_lockstep(cap: Capture, target_hz: float, duration_s: float, skip_s: float = 3.0) -> dict:
+    """Row figures of a lockstep run, in vehicle time (the emulator's ATTITUDE time_boot_ms).
+
+    Window: the ATTITUDE samples from the first one after OFFBOARD + ``skip_s`` vehicle seconds,
+    ``duration_s`` vehicle seconds long (or to the end of OFFBOARD).
+
+    - achieved_hz: setpoints received per vehicle second (the emulator waits for each answer,
+      so a loop that keeps up answers every frame: achieved = target);
+    - keep_up: achieved_hz / target_hz;
+    - unanswered_pct: samples with no setpoint before the next sample;
+    - realtime_factor: vehicle seconds per wall second over the window;
+    - telemetry_hz: ATTITUDE samples per vehicle second.
+    """
+    span = cap.offboard_span()
+    out: dict[str, Any] = {"target_hz": target_hz}
+    if span is None or not cap.attitude:
+        return out | {"achieved_hz": 0.0, "keep_up": 0.0, "error": "never reached OFFBOARD"}
+    i0 = bisect.bisect_left(cap.attitude, span[0])
+    i_end = bisect.bisect_right(cap.attitude, span[1])
+    if i0 >= i_end:
+        return out | {"achieved_hz": 0.0, "keep_up": 0.0, "error": "no ATTITUDE in OFFBOARD"}
+    b_start = cap.attitude_boot_ms[i0] + skip_s * 1e3
+    b_stop = b_start + duration_s * 1e3
+    idx = [i for i in range(i0, i_end) if b_start <= cap.attitude_boot_ms[i] <= b_stop]
+    if len(idx) < 2:
+        return out | {"achieved_hz": 0.0, "keep_up": 0.0, "error": "OFFBOARD window too short"}
+    a, b = idx[0], idx[-1]
+    w0, w1 = cap.attitude[a], cap.attitude[b]
+    sim_s = (cap.attitude_boot_ms[b] - cap.attitude_boot_ms[a]) * 1e-3
+    wall_s = (w1 - w0) * 1e-9
+    j0 = bisect.bisect_right(cap.setpoints, w0)     # answers to samples a .. b-1
+    j1 = bisect.bisect_right(cap.setpoints, w1)
+    answered = 0
+    for i in range(a, b):
+        k = bisect.bisect_right(cap.setpoints, cap.attitude[i])
+        if k < len(cap.setpoints) and cap.setpoints[k] <= cap.attitude[i + 1]:
+            answered += 1
+    achieved = (j1 - j0) / sim_s if sim_s > 0 else 0.0
+    return out | {
+        "sim_s": sim_s, "wall_s": wall_s, "setpoints": j1 - j0,
+        "achieved_hz": achieved, "keep_up": achieved / target_hz,
+        "telemetry_hz": (b - a) / sim_s if sim_s > 0 else math.nan,
+        "unanswered_pct": 100.0 * (1.0 - answered / (b - a)),
+        "realtime_factor": sim_s / wall_s if wall_s > 0 else math.nan,
+    }
