@@ -64,6 +64,7 @@ def run_sampled(cmd: list[str], timeout_s: float, every_s: float = 0.25,
 
 
 CLIMB_S = 3.0      # OFFBOARD time before the window (climb to the hover height)
+LOCKSTEP_SKIP_S = 1.0   # in lockstep, vehicle s before the window (keeping up while climbing counts too)
 
 
 def client_command(client: str, target_hz: float, duration_s: float, url: str, workdir: Path,
@@ -118,7 +119,9 @@ def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_pytho
         tap = Tap(emu.port).start() if emu.port else None
         url = f"udpin://0.0.0.0:{emu.client_port}"
         cmd = client_command(client, target_hz, duration_s, url, work, grpc_python, lockstep)
-        stop_when = (lambda: window_done(tap.cap, time.time_ns(), duration_s, CLIMB_S, lockstep)) if tap else None
+        skip_s, margin_s = (LOCKSTEP_SKIP_S, 0.5) if lockstep else (CLIMB_S, 1.5)
+        stop_when = ((lambda: window_done(tap.cap, time.time_ns(), duration_s, skip_s, lockstep, margin_s))
+                     if tap else None)
         t_start = time.time_ns()
         proc, out, err, sampler = run_sampled(cmd, duration_s + 90.0, every_s=0.05 if lockstep else 0.25,
                                               others=(emu.pid, os.getpid()), stop_when=stop_when)
@@ -151,7 +154,7 @@ def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_pytho
                                                                     f"exit {proc.returncode}"))
         return row
     if lockstep:
-        row.update(analyse_lockstep(cap, target_hz, duration_s, CLIMB_S))
+        row.update(analyse_lockstep(cap, target_hz, duration_s, LOCKSTEP_SKIP_S))
         if "wall_s" not in row:
             return row
         t0, t1 = _lockstep_wall_window(cap, span, duration_s)
@@ -177,7 +180,7 @@ def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_pytho
 def _lockstep_wall_window(cap: Capture, span: tuple[int, int], duration_s: float) -> tuple[int, int]:
     """Wire times [ns] of the first and last ATTITUDE of ``analyse_lockstep``'s window."""
     i0 = bisect.bisect_left(cap.attitude, span[0])
-    b_start = cap.attitude_boot_ms[i0] + CLIMB_S * 1e3
+    b_start = cap.attitude_boot_ms[i0] + LOCKSTEP_SKIP_S * 1e3
     b_stop = b_start + duration_s * 1e3
     ts = [t for t, b in zip(cap.attitude[i0:], cap.attitude_boot_ms[i0:], strict=False)
           if b_start <= b <= b_stop and t <= span[1]]
