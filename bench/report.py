@@ -162,14 +162,13 @@ def headline(res: dict) -> list[dict]:
     cs = res.get("controller_step_us") or {}
     rates = (cs.get("per_stage") or {}).get("rates") or {}
     la = f"avg {fmt(cs.get('load_avg_1min'), 2)}" if cs.get("load_avg_1min") is not None else "-"
-    tick = rates.get("p99", cs.get("p99"))
-    add("control tick p99 (safety + sequencer + controller), rates stage", "< 40 us", f"{fmt(tick)} us",
-        f"CPU clock {fmt(rates.get('cpu_p99'))} us", _x(ratio(tick, 40.0), "target"), verdict(tick, "<", 40.0),
-        la, tick, rates.get("cpu_p99"), ratio(tick, 40.0))
-    step = rates.get("controller_only_p99")
-    add("Controller.step p99, rates stage", "< 25 us", f"{fmt(step)} us",
-        f"tick {fmt(tick)} us", _x(ratio(step, 25.0), "target"), verdict(step, "<", 25.0), la, step, tick,
-        ratio(step, 25.0))
+    tick, step = rates.get("p99", cs.get("p99")), rates.get("controller_only_p99")
+    r_ts = ratio(tick, step)
+    add("control tick p99 (safety + sequencer + controller), rates stage", "< 40 us",
+        f"{fmt(tick)} us wall (thread CPU clock {fmt(rates.get('cpu_p99'))} us)", f"Controller.step alone {fmt(step)} us",
+        _x(r_ts, "step"), verdict(tick, "<", 40.0), la, tick, step, r_ts)
+    add("Controller.step p99, rates stage", "< 25 us", f"{fmt(step)} us wall", "-",
+        _x(ratio(step, 25.0), "target"), verdict(step, "<", 25.0), la, step, None, ratio(step, 25.0))
     lsw = res.get("long_sweep_lockstep") or {}
     wall, rtf, flown = lsw.get("wall_s"), lsw.get("realtime_factor"), lsw.get("flight_s")
     add("fly --experiment long_sweep --lockstep, end to end", "<= 7 s wall, >= x15",

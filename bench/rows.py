@@ -337,8 +337,9 @@ def lockstep_long_sweep(exports: bool = True, log_dir: Path | None = None) -> di
         t0 = time.monotonic()
         cmd = [sys.executable, "-m", "antx_offboard", "fly", "--experiment", "long_sweep", "--lockstep", "--json",
                "--log-dir", td, "--gcs-port", str(free_port())]
-        p, out, err, sampler = run_sampled(cmd, 900.0)
+        p, out, err, sampler = run_sampled(cmd, 900.0, others=(os.getpid(),))
         wall = time.monotonic() - t0
+        smp = sampler.samples
         objs = json_objects(out)
         summary: dict = objs[-1] if objs else {}
         logs = sorted(Path(td).glob("*.mcap"))
@@ -346,7 +347,8 @@ def lockstep_long_sweep(exports: bool = True, log_dir: Path | None = None) -> di
         sim_s = _log_vehicle_span_s(logs[-1]) if logs else math.nan
         res = {"wall_s": wall, "exit_code": p.returncode, "outcome": summary.get("outcome"),
                "flight_s": sim_s, "daemon_duration_s": summary.get("duration_s"), "log_mb": size / 1e6,
-               "cpu_s_fly_and_emulator": (sampler.samples[-1][1] if sampler.samples else math.nan)}
+               "cpu_s_fly_and_emulator": (smp[-1][1] if smp else math.nan),
+               "background_cpu_pct": sampler.background_pct(smp[0][0], smp[-1][0]) if smp else math.nan}
         if math.isfinite(sim_s):
             res["realtime_factor"] = sim_s / wall
             res["log_mb_per_sim_min"] = size / 1e6 / (sim_s / 60.0)

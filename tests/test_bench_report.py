@@ -74,7 +74,7 @@ def test_headline_rows() -> None:
     assert m5["verdict"] == "MISS" and m5["ratio_value"] == pytest.approx(3.0)   # 1.5 % vs 0.5 %
     assert rows["1000 Hz in lockstep: the loop keeps up (vehicle time)"]["verdict"] == "PASS"
     tick = rows["control tick p99 (safety + sequencer + controller), rates stage"]
-    assert tick["verdict"] == "MISS" and tick["ratio_value"] == pytest.approx(41.0 / 40.0)
+    assert tick["verdict"] == "MISS" and tick["ratio_value"] == pytest.approx(41.0 / 24.0)   # over the step
     assert rows["Controller.step p99, rates stage"]["verdict"] == "PASS"      # 24 < 25
     ls = rows["fly --experiment long_sweep --lockstep, end to end"]
     assert ls["verdict"] == "PASS"                        # 6.5 s <= 7 s and x16.3 >= x15
