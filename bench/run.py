@@ -1,31 +1,37 @@
 """The benchmark harness: ``python -m bench`` (or ``python bench/run.py``). Not part of the tests.
 
-Runs every row on this machine in a few minutes, writes ``bench/results.json`` and prints a
-Markdown table. This module only orchestrates: the rows are in ``rows.py``, the wire tap in
-``tap.py``, CPU / memory sampling in ``procstats.py``, the emulator launcher in ``emulator.py``
-and the table in ``report.py``. Rows:
+Runs every row on this machine in a few minutes (``--quick``: the headline rows in < 3 minutes),
+writes ``bench/results.json`` and prints Markdown tables, the first one the headline: each of
+issue 15's targets against its baseline measured in the same run (``report.headline``). This
+module only orchestrates: the rows are in ``rows.py``, the wire tap in ``tap.py``, CPU / memory
+sampling in ``procstats.py``, the emulator launcher in ``emulator.py`` and the tables in
+``report.py``. Rows:
 
 1. control core: one controller step with safety and sequencer (``bench/bench_control.py``)
    and one safety evaluation (``bench/bench_safety.py``);
 2. closed loop over UDP against the emulator in real time at 100/250/500/1000 Hz: our daemon as
    users run it (``antx-offboard fly --connect udpin://0.0.0.0:PORT --takeoff --json``);
-3. the same attitude-rate + thrust stream from MAVSDK-Python: the native binding (``mavsdk`` >= 4,
+3. the same attitude-rate + thrust stream from the Python floor (a bare pymavlink asyncio loop,
+   ``bench/pymavlink_floor.py``) and from MAVSDK-Python: the native binding (``mavsdk`` >= 4,
    ``bench/mavsdk_client.py``) and the classic gRPC API (``mavsdk-grpc`` + ``mavsdk_server``,
-   ``bench/mavsdk_grpc_client.py``, in ``bench/.venv-grpc``, created on first use);
-4. emulator real-time factor in lockstep (``bench/bench_emulator.py``) and a full ``long_sweep``
+   ``bench/mavsdk_grpc_client.py``, in ``bench/.venv-grpc``, created on first use); per rate,
+   the clients fly one after the other;
+4. our daemon in lockstep at 1000 Hz: does it keep up (setpoints per vehicle second);
+5. emulator real-time factor in lockstep (``bench/bench_emulator.py``) and a full ``long_sweep``
    flown in lockstep (wall time);
-5. flight log writer (``bench/bench_flightlog.py``);
-6. post-flight ``identify`` / ``analyze`` times when those commands exist;
-7. loop CPU vs control rate, and memory of the daemon over a long real-time flight.
+6. flight log writer (``bench/bench_flightlog.py``);
+7. post-flight ``identify`` / ``analyze`` times;
+8. loop CPU vs control rate, and memory of the daemon over a long real-time flight.
 
-How rows 2-3 are measured (the same way for every client): one fresh emulator per run, in real
+How rows 2-4 are measured (the same way for every client): one fresh emulator per run, in real
 time at physics rate max(250, target) Hz, streaming to the client's UDP port like PX4 SITL; a
 passive raw-socket tap on loopback (``tap.Tap``) records the kernel receive time of every
 ATTITUDE sample the emulator's offboard link sends and every setpoint it receives, and the
 vehicle's HEARTBEAT mode. The window is the OFFBOARD span (from the heartbeats) minus the first
-3 s (climb) and capped at ``--duration``. See ``tap.analyse`` for the figure definitions. CPU %
-of one core: utime+stime deltas from /proc of the client's process tree (the gRPC client
-includes its mavsdk_server child) over the same window.
+3 s (climb) and capped at ``--duration``; then a client still flying is stopped. See
+``tap.analyse`` / ``tap.analyse_lockstep`` for the figure definitions. CPU % of one core:
+utime+stime deltas from /proc of the client's process tree (our daemon includes its log writer,
+the gRPC client its mavsdk_server child) over the same window.
 """
 
 from __future__ import annotations
