@@ -119,7 +119,9 @@ def closed_loop_run(client: str, target_hz: float, duration_s: float, grpc_pytho
         tap = Tap(emu.port).start() if emu.port else None
         url = f"udpin://0.0.0.0:{emu.client_port}"
         cmd = client_command(client, target_hz, duration_s, url, work, grpc_python, lockstep)
-        skip_s, margin_s = (LOCKSTEP_SKIP_S, 0.5) if lockstep else (CLIMB_S, 1.5)
+        # our daemon's hover outlasts the window: stopped 0.5 s after it; the other clients end
+        # on their own 1 s after it (their --duration), stopped only if they do not
+        skip_s, margin_s = (LOCKSTEP_SKIP_S, 0.5) if lockstep else (CLIMB_S, 0.5 if client == "antx" else 3.0)
         stop_when = ((lambda: window_done(tap.cap, time.time_ns(), duration_s, skip_s, lockstep, margin_s))
                      if tap else None)
         t_start = time.time_ns()
