@@ -223,6 +223,12 @@ def table(res: dict) -> str:
     for h in res.get("headline") or headline(res):
         L.append(f"| {h['figure']} | {h['target']} | {h['measured']} | {h['baseline']} | {h['ratio']} "
                  f"| **{h['verdict']}** | {h['load']} |")
+    loads = sorted(r["background_cpu_pct"] for k, _ in CLIENTS for r in (res.get(k) or [])
+                   if isinstance(r, dict) and isinstance(r.get("background_cpu_pct"), (int, float)))
+    if loads and loads[len(loads) // 2] > 25.0:
+        L += ["", (f"Note: the rest of the machine used {loads[len(loads) // 2]:.0f} % of a core (median over "
+                   "the real-time runs; quiet < 25 %): the real-time figures of this run are those of a "
+                   "loaded machine.")]
     L += ["", ("Closed loop, real time over UDP, measured at the emulator's port (same for every client); "
           "x floor / x native: this row's p50 latency over the pymavlink floor's and its CPU over MAVSDK "
           "native's at the same rate:"), "",
