@@ -7,7 +7,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
-from antx_offboard.sim.rigid_body import derivative, rk4
+from antx_offboard.sim.rigid_body import derivative, rk4, rk4_step
 
 G = 9.80665
 R0 = Rotation.from_euler("ZYX", [0.7, -0.3, 0.2])          # yaw, pitch, roll
@@ -36,3 +36,18 @@ def test_rk4_step_matches_solve_ivp():
 
     ref = solve_ivp(f, (0.0, 0.004), STATE, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
     np.testing.assert_allclose(rk4(lambda y: derivative(y, *ACC, G), STATE, 0.004), ref, atol=1e-11)
+
+
+def test_rk4_step_matches_solve_ivp_and_rk4_bit_for_bit():
+    # the plants' written-out integrator: the same step as rk4 of derivative, to the last bit
+    def acc(u, v, w, p, q, r):
+        return (ACC[0] - 0.3 * u + 0.1 * q, ACC[1] - 0.3 * v, ACC[2] - 0.5 * w,
+                ACC[3] - 2.0 * p, ACC[4] - 2.0 * q * r, ACC[5] - 0.7 * r)
+
+    def f(_t, y):
+        return derivative(list(y), *acc(*y[3:9]), G)
+
+    ref = solve_ivp(f, (0.0, 0.004), STATE, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+    got = rk4_step(STATE, acc, 0.004, G)
+    np.testing.assert_allclose(got, ref, atol=1e-11)
+    assert list(got) == rk4(lambda y: derivative(y, *acc(*y[3:9]), G), STATE, 0.004)

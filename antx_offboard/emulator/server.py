@@ -8,9 +8,11 @@ Time (``EmulatorConfig.lockstep``):
   to and including the next step at which ATTITUDE goes out on the offboard link (every step if
   its interval equals the physics step; default 100 Hz), then waits until a setpoint
   (SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED or SET_ACTUATOR_CONTROL_TARGET) has
-  arrived on the offboard link since that frame went out. If none arrives within
-  ``lockstep_timeout_s`` of wall time (default 1 s) it free-runs in real time until the next
-  setpoint arrives, then locks again. The t = 0 frame (boot HEARTBEAT, streams) is sent at start
+  arrived on the offboard link since that frame went out. The wait is the event loop's own
+  wait for the socket: the datagram callback that brings the setpoint steps the next frame and
+  sends it (no task switch, future or timer per frame); a watchdog task wakes about once per
+  wall second. If no setpoint arrives within ``lockstep_timeout_s`` of wall time (default 1 s)
+  it free-runs in real time until the next setpoint arrives, then locks again. The t = 0 frame (boot HEARTBEAT, streams) is sent at start
   and the HEARTBEAT is repeated each wall second while waiting, so a controller that streams
   from its first frame on gets a fully deterministic run from t = 0 (same seed, same bytes);
   a session with no controller (ground station only, or a controller that has not started
@@ -51,7 +53,8 @@ from .params import rotor_params as rotor_params_list
 from .streams import GeoRef
 from .vehicle import EmulatedVehicleConfig, Vehicle
 
-__all__ = ["VEHICLES", "Emulator", "EmulatorConfig", "EmulatorThread", "build_core", "vehicle_params"]
+__all__ = ["VEHICLES", "Emulator", "EmulatorConfig", "EmulatorThread", "build_core", "datagrams",
+           "vehicle_params"]
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)      # PX4 SITL's default home
 _MTU = 1400                                       # bytes per datagram when batching
@@ -183,7 +186,10 @@ class Emulator:
         self.core = build_core(cfg, epoch_us=int(time.time() * 1e6))
         self._out = out or _print_line
         self._stop = asyncio.Event()
-        self._sp_future: asyncio.Future[bool] | None = None
+        self._ls_waiting = False             # lockstep: a frame is out, no setpoint for it yet
+        self._ls_mark = 0                    # core.offboard_setpoints when that frame went out
+        self._ls_t_wait = 0.0                # ... and the wall time [s] it went out
+        self._failure: BaseException | None = None
         self._endpoints: dict[str, _Endpoint] = {}
         self.ports: dict[str, int] = {}
         self.ready = threading.Event()
@@ -212,8 +218,11 @@ class Emulator:
         self._t0 = time.monotonic()
         self._cpu0 = time.process_time()
         self.core.start(time.monotonic_ns())
-        self._frame_mark = self.core.offboard_setpoints
         self._flush()
+        if cfg.lockstep:
+            # the t = 0 frame is out: from now on a setpoint datagram steps the next one
+            self.lockstep_stats["frames"] += 1
+            self._ls_begin_wait()
         if cfg.print_lines:
             self._out(json.dumps({
                 "event": "ready", "pid": os.getpid(),
@@ -239,6 +248,8 @@ class Emulator:
         for t in done:
             if t is not stop and t.exception() is not None:
                 raise t.exception()  # type: ignore[misc]
+        if self._failure is not None:
+            raise self._failure
 
     async def shutdown(self) -> None:
         if self.cfg.print_lines:
@@ -287,37 +298,32 @@ class Emulator:
     # ------------------------------------------------------------------ I/O
 
     def _on_datagram(self, link: str, data: bytes, addr: tuple[str, int]) -> None:
-        before = self.core.offboard_setpoints
-        self.core.receive(link, data, addr, time.monotonic_ns())
-        if self.core.offboard_setpoints != before:
-            fut = self._sp_future
-            if fut is not None and not fut.done():
-                fut.set_result(True)
+        core = self.core
+        core.receive(link, data, addr, time.monotonic_ns())
+        if self._ls_waiting and core.offboard_setpoints != self._ls_mark:
+            # lockstep: this datagram answered the frame; step and send the next one from here
+            self._ls_waiting = False
+            self.lockstep_stats["wait_s"] += time.monotonic() - self._ls_t_wait
+            try:
+                self._ls_next_frame()
+            except BaseException as exc:     # noqa: BLE001 - surfaced by main_loop, as a task's
+                self._fail(exc)
+            return
         self._flush()
+
+    def _fail(self, exc: BaseException) -> None:
+        """An error in a callback-driven frame: stop, and let ``main_loop`` raise it."""
+        if self._failure is None:
+            self._failure = exc
+        self._stop.set()
 
     def _flush(self) -> None:
         """Send what the core produced, several messages per datagram like PX4's UDP transport
         (Mavlink::send_bytes fills a network buffer, send_finish sends it once per loop)."""
         out = self.core.drain()
-        if not out:
-            return
-        bufs: dict[tuple[str, tuple[str, int]], bytearray] = {}
-        for link, data, addr, solo in out:
-            if solo:
+        if out:
+            for link, data, addr in datagrams(out, _MTU):
                 self._sendto(link, data, addr)
-                continue
-            key = (link, addr)
-            buf = bufs.get(key)
-            if buf is None:
-                bufs[key] = bytearray(data)
-                continue
-            if len(buf) + len(data) > _MTU:
-                self._sendto(link, bytes(buf), addr)
-                buf.clear()
-            buf += data
-        for (link, addr), buf in bufs.items():
-            if buf:
-                self._sendto(link, bytes(buf), addr)
 
     def _sendto(self, link: str, data: bytes, addr: tuple[str, int]) -> None:
         ep = self._endpoints.get(link)
@@ -351,67 +357,100 @@ class Emulator:
             delay = t0 + (k + 1) * dt - time.monotonic()
             await asyncio.sleep(delay if delay > 0 else 0)
 
-    async def _lockstep(self) -> None:
+    def _ls_step_frame(self) -> None:
+        """Physics up to and including the next offboard ATTITUDE step; send it all."""
         core = self.core
-        dt = core.vehicle.dt
+        step = core.step
+        monotonic_ns = time.monotonic_ns
+        while True:
+            step(monotonic_ns())
+            if core.frame_boundary:
+                break
+        self._flush()
+        self.lockstep_stats["frames"] += 1
+
+    def _ls_begin_wait(self) -> None:
+        """The frame just sent waits for its setpoint (``_on_datagram`` ends the wait), unless a
+        fault ate its ATTITUDE: then the next frame follows after one pass of the event loop."""
+        core = self.core
+        if not core.frame_answerable:
+            # an injected fault ate this frame's ATTITUDE: nobody can answer it
+            ls = self.lockstep_stats
+            ls["lost_frames"] = ls.get("lost_frames", 0) + 1
+            assert self.loop is not None
+            self.loop.call_soon(self._ls_after_lost)
+            return
+        self._ls_mark = core.offboard_setpoints
+        self._ls_t_wait = time.monotonic()
+        self._ls_waiting = True
+
+    def _ls_after_lost(self) -> None:
+        if self._stop.is_set():
+            return
+        try:
+            self._ls_next_frame()
+        except BaseException as exc:     # noqa: BLE001 - surfaced by main_loop
+            self._fail(exc)
+
+    def _ls_next_frame(self) -> None:
+        self._ls_step_frame()
+        self._ls_begin_wait()
+
+    async def _lockstep(self) -> None:
+        """The lockstep watchdog: frames advance in ``_on_datagram``; this task sends the
+        HEARTBEAT each wall second while a frame waits, and after ``lockstep_timeout_s``
+        without a setpoint runs the free-running clock (``_free_run``) until one comes."""
+        core = self.core
         timeout = self.cfg.lockstep_timeout_s
         ls = self.lockstep_stats
-        free = False
         last_hb = time.monotonic()
-        mark = self._frame_mark          # taken when the t = 0 frame went out (startup)
-        first = True
+        first_wake = min(timeout, 1.0)
         while True:
-            if not first:
-                # one frame: up to and including the next offboard ATTITUDE
-                while True:
-                    core.step(time.monotonic_ns())
-                    if core.frame_boundary:
-                        break
+            if not self._ls_waiting:
+                # between frames (a lost frame's next one is queued): look again shortly
+                await asyncio.sleep(first_wake)
+                continue
+            t_wait = self._ls_t_wait
+            now = time.monotonic()
+            if now < t_wait + first_wake:
+                await asyncio.sleep(t_wait + first_wake - now)
+                continue
+            # the same frame has waited a while: heartbeat each wall second, then time out
+            if now - last_hb >= 1.0:
+                last_hb = now
+                core._send(core.links["offboard"], _heartbeat(core))
+                core._send(core.links["gcs"], _heartbeat(core))
                 self._flush()
-            first = False
-            ls["frames"] += 1
+            if now - t_wait < timeout:
+                await asyncio.sleep(min(timeout - (now - t_wait), 1.0))
+                continue
+            self._ls_waiting = False
+            ls["wait_s"] += now - t_wait
+            ls["timeouts"] += 1
+            ls["free_running"] = True
+            await self._free_run()
+            ls["free_running"] = False
+            self._ls_next_frame()
+
+    async def _free_run(self) -> None:
+        """Real-time pacing of frames until a setpoint comes in (then the caller relocks)."""
+        core = self.core
+        dt = core.vehicle.dt
+        mark = core.offboard_setpoints
+        free_wall, free_t_sim = time.monotonic(), core.vehicle.t_s
+        while True:
+            self._ls_step_frame()
             if not core.frame_answerable:
-                # an injected fault ate this frame's ATTITUDE: nobody can answer it
+                ls = self.lockstep_stats
                 ls["lost_frames"] = ls.get("lost_frames", 0) + 1
                 await asyncio.sleep(0)
                 mark = core.offboard_setpoints
                 continue
-            if free:
-                # real-time pacing of this frame, then relock as soon as a setpoint came in
-                n = max(1, int(round((core.vehicle.t_s - self._free_t_sim) / dt)))
-                target = self._free_wall + n * dt
-                delay = target - time.monotonic()
-                await asyncio.sleep(delay if delay > 0 else 0)
-                if core.offboard_setpoints != mark:
-                    free = False
-                    ls["free_running"] = False
-                    mark = core.offboard_setpoints
-                continue
-            t_wait = time.monotonic()
-            loop = asyncio.get_running_loop()
-            while core.offboard_setpoints == mark:
-                remaining = timeout - (time.monotonic() - t_wait)
-                if remaining <= 0:
-                    break
-                fut = loop.create_future()
-                self._sp_future = fut
-                handle = loop.call_later(min(remaining, 1.0), _resolve, fut)
-                await fut
-                handle.cancel()
-                self._sp_future = None
-                if time.monotonic() - last_hb >= 1.0 and core.offboard_setpoints == mark:
-                    last_hb = time.monotonic()
-                    core._send(core.links["offboard"], _heartbeat(core))
-                    core._send(core.links["gcs"], _heartbeat(core))
-                    self._flush()
-            ls["wait_s"] += time.monotonic() - t_wait
-            if core.offboard_setpoints == mark:
-                ls["timeouts"] += 1
-                free = True
-                ls["free_running"] = True
-                self._free_wall = time.monotonic()
-                self._free_t_sim = core.vehicle.t_s
-            mark = core.offboard_setpoints
+            n = max(1, int(round((core.vehicle.t_s - free_t_sim) / dt)))
+            delay = free_wall + n * dt - time.monotonic()
+            await asyncio.sleep(delay if delay > 0 else 0)
+            if core.offboard_setpoints != mark:
+                return
 
     async def _stats_printer(self) -> None:
         while True:
@@ -419,9 +458,33 @@ class Emulator:
             self._out(json.dumps({"event": "stats", **self.stats()}))
 
 
-def _resolve(fut: "asyncio.Future[bool]") -> None:
-    if not fut.done():
-        fut.set_result(False)
+def datagrams(out: list[tuple[str, bytes, tuple[str, int], bool]],
+              mtu: int = _MTU) -> list[tuple[str, bytes, tuple[str, int]]]:
+    """The datagrams for ``EmulatorCore.drain()``'s packets, in send order: per (link,
+    address) the packets joined up to ``mtu`` bytes (a full batch goes out when the next packet
+    would overflow it, the rest after the last packet); a solo packet alone, at once."""
+    sent: list[tuple[str, bytes, tuple[str, int]]] = []
+    batches: dict[tuple[str, tuple[str, int]], tuple[list[bytes], list[int]]] = {}
+    for link, data, addr, solo in out:
+        if solo:
+            sent.append((link, data, addr))
+            continue
+        key = (link, addr)
+        batch = batches.get(key)
+        if batch is None:
+            batches[key] = ([data], [len(data)])
+            continue
+        parts, size = batch
+        if size[0] + len(data) > mtu:
+            sent.append((link, b"".join(parts), addr))
+            parts.clear()
+            size[0] = 0
+        parts.append(data)
+        size[0] += len(data)
+    for (link, addr), (parts, _) in batches.items():
+        if parts:
+            sent.append((link, parts[0] if len(parts) == 1 else b"".join(parts), addr))
+    return sent
 
 
 def _heartbeat(core: EmulatorCore) -> Any:

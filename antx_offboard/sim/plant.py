@@ -16,8 +16,9 @@ Gyroscopic coupling is not modelled: the thesis models are decoupled and give no
 Attitude is a unit quaternion (Hamilton, body-to-NED), position NED. Actuators are first-order
 lags (exact discretisation); the rigid body (``rigid_body``: gravity, Coriolis, R(q) [u v w],
 quaternion kinematics) is integrated with classic RK4 over one fixed step with the actuator
-outputs held. Written in plain float arithmetic, not numpy: at this size (13 states) numpy's
-per-call overhead would dominate (the emulator runs it at >= 250 Hz).
+outputs held (``rigid_body.rk4_step``, the plant supplying its body accelerations as a closure
+over the held inputs). Written in plain float arithmetic, not numpy: at this size (13 states)
+numpy's per-call overhead would dominate (the emulator runs it at >= 250 Hz).
 
 A PX4-like body-rate loop (src/lib/rate_control: P, I with anti-windup, D on the measured
 angular acceleration, output clipped to [-1, 1]) closes the loop for body-rate setpoints.
@@ -34,7 +35,7 @@ from ..geometry import euler_to_quat, quat_rotate, quat_rotate_inv, quat_to_eule
 from ..model import Model
 from ..model.allocation import QUADX_10040, allocation_matrix, mix
 from ..state import VehicleState
-from .rigid_body import derivative, rk4
+from .rigid_body import Accel, rk4_step
 
 __all__ = ["NoiseParams", "Plant", "PlantParams", "PlantState", "RateGains", "RateLoop", "measure"]
 
@@ -105,6 +106,15 @@ class RateLoop:
         self.integral = [0.0, 0.0, 0.0]
         self._prev_rate: tuple[float, float, float] | None = None
 
+    @property
+    def gains(self) -> tuple[RateGains, RateGains, RateGains]:
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains: tuple[RateGains, RateGains, RateGains]) -> None:
+        self._gains = gains
+        self._k = tuple((g.p, g.i, g.d, g.int_lim) for g in gains)   # read per step
+
     def reset(self) -> None:
         self.integral = [0.0, 0.0, 0.0]
         self._prev_rate = None
@@ -113,20 +123,30 @@ class RateLoop:
                dt: float, landed: bool) -> tuple[float, float, float]:
         prev = self._prev_rate or rate
         self._prev_rate = rate
-        out = []
-        for i in range(3):
-            g = self.gains[i]
-            err = sp[i] - rate[i]
-            accel = (rate[i] - prev[i]) / dt
-            u = g.p * err + self.integral[i] - g.d * accel
-            out.append(max(-1.0, min(1.0, u)))
-            if not landed:
-                # PX4: integrate only while not saturated in the direction of the error
-                if not ((u >= 1.0 and err > 0) or (u <= -1.0 and err < 0)):
-                    # PX4 attenuates the I gain for large errors (i_factor); kept as PX4 does
-                    i_factor = max(0.0, 1.0 - (err / math.radians(400.0)) ** 2)
-                    self.integral[i] = max(-g.int_lim, min(g.int_lim, self.integral[i] + i_factor * g.i * err * dt))
-        return out[0], out[1], out[2]
+        integ = self.integral
+        kr, kp, ky = self._k
+        o0, integ[0] = _rate_axis(kr, sp[0] - rate[0], (rate[0] - prev[0]) / dt, integ[0], dt, landed)
+        o1, integ[1] = _rate_axis(kp, sp[1] - rate[1], (rate[1] - prev[1]) / dt, integ[1], dt, landed)
+        o2, integ[2] = _rate_axis(ky, sp[2] - rate[2], (rate[2] - prev[2]) / dt, integ[2], dt, landed)
+        return o0, o1, o2
+
+
+_I_ERR_SCALE = math.radians(400.0)      # PX4's i_factor: integral attenuated for large errors
+
+
+def _rate_axis(k: tuple[float, float, float, float], err: float, accel: float, integral: float,
+               dt: float, landed: bool) -> tuple[float, float]:
+    """One axis of ``RateLoop.update``: (output in [-1, 1], new integral). ``k`` = (P, I, D,
+    integral limit), ``err`` = setpoint - rate, ``accel`` the measured angular acceleration."""
+    gp, gi, gd, lim = k
+    u = gp * err + integral - gd * accel
+    out = max(-1.0, min(1.0, u))
+    # PX4: integrate (in the air) only while not saturated in the direction of the error
+    if not landed and not ((u >= 1.0 and err > 0) or (u <= -1.0 and err < 0)):
+        # PX4 attenuates the I gain for large errors (i_factor); kept as PX4 does
+        i_factor = max(0.0, 1.0 - (err / _I_ERR_SCALE) ** 2)
+        integral = max(-lim, min(lim, integral + i_factor * gi * err * dt))
+    return out, integral
 
 
 #: Nominal quad-X allocation for the ANT-X's motor outputs (the thesis gives no geometry: PX4's
@@ -182,7 +202,7 @@ class Plant:
 
     def _actuate(self, roll: float, pitch: float, yaw: float,
                  thrust: float) -> tuple[float, float, float, float]:
-        """Advance the actuators one step; returns what ``_deriv`` holds over the step: the
+        """Advance the actuators one step; returns what ``_accel`` holds over the step: the
         lagged normalized torques and absolute thrust."""
         s, k = self.state, self._lag
         s.a_roll += (roll - s.a_roll) * k
@@ -195,14 +215,22 @@ class Plant:
         """Whether the thrust in ``act`` does not lift the weight."""
         return self._c[15] * act[3] + self._c[16] >= 0.0
 
-    def _deriv(self, y: list[float], act: tuple[float, float, float, float],
-               wb: tuple[float, float, float]) -> list[float]:
-        (Xu, Xq, Xd, Mu, Mq, Md, Yv, Yp, Yd, Lv, Lp, Ld, Nr, Nd, Zw, Zd, g) = self._c
-        _, _, _, u, v, w, p, q, r, _, _, _, _ = y
+    def _accel(self, act: tuple[float, float, float, float],
+               wb: tuple[float, float, float]) -> Accel:
+        """The body accelerations over one step (``rigid_body.Accel``): the identified model's
+        terms with the actuator outputs ``act`` and the body-frame wind ``wb`` held."""
+        (Xu, Xq, Xd, Mu, Mq, Md, Yv, Yp, Yd, Lv, Lp, Ld, Nr, Nd, Zw, Zd, _) = self._c
         dr, dp, dy, T = act
-        ua, va, wa = u - wb[0], v - wb[1], w - wb[2]
-        return derivative(y, Xu * ua + Xq * q + Xd * dp, Yv * va + Yp * p + Yd * dr, Zw * wa + Zd * T,
-                          Lv * va + Lp * p + Ld * dr, Mu * ua + Mq * q + Md * dp, Nr * r + Nd * dy, g)
+        xd, yd, zd, ld, md, nd = Xd * dp, Yd * dr, Zd * T, Ld * dr, Md * dp, Nd * dy
+        wu, wv, ww = wb
+
+        def acc(u: float, v: float, w: float, p: float, q: float,
+                r: float) -> tuple[float, float, float, float, float, float]:
+            ua, va, wa = u - wu, v - wv, w - ww
+            return (Xu * ua + Xq * q + xd, Yv * va + Yp * p + yd, Zw * wa + zd,
+                    Lv * va + Lp * p + ld, Mu * ua + Mq * q + md, Nr * r + nd)
+
+        return acc
 
     def _step(self, roll: float, pitch: float, yaw: float, thrust: float,
               wind_ned: tuple[float, float, float]) -> None:
@@ -219,16 +247,18 @@ class Plant:
                 return
             s.landed = False
         wb = self._wind_body(wind_ned)
-        y = rk4(self._deriv, [s.x, s.y, s.z, s.u, s.v, s.w, s.p, s.q, s.r, s.qw, s.qx, s.qy, s.qz],
-                dt, act, wb)
-        n = math.sqrt(y[9] ** 2 + y[10] ** 2 + y[11] ** 2 + y[12] ** 2)
-        (s.x, s.y, s.z, s.u, s.v, s.w) = y[:6]
+        (s.x, s.y, s.z, s.u, s.v, s.w, p, q, r, qw, qx, qy, qz) = rk4_step(
+            (s.x, s.y, s.z, s.u, s.v, s.w, s.p, s.q, s.r, s.qw, s.qx, s.qy, s.qz),
+            self._accel(act, wb), dt, self.g)
+        n = math.sqrt(qw ** 2 + qx ** 2 + qy ** 2 + qz ** 2)
         lim = self._rate_limit
         if lim is None:
-            s.p, s.q, s.r = y[6:9]
+            s.p, s.q, s.r = p, q, r
         else:
-            s.p, s.q, s.r = (max(-lim, min(lim, x)) for x in y[6:9])
-        s.qw, s.qx, s.qy, s.qz = y[9] / n, y[10] / n, y[11] / n, y[12] / n
+            s.p = max(-lim, min(lim, p))
+            s.q = max(-lim, min(lim, q))
+            s.r = max(-lim, min(lim, r))
+        s.qw, s.qx, s.qy, s.qz = qw / n, qx / n, qy / n, qz / n
         s.steps += 1
         s.t_s = s.steps * dt
         if s.z >= ground:

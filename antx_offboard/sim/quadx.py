@@ -18,7 +18,7 @@ Truth is physics, not identified derivatives. From PX4 src/modules/simulation/si
 
 Integrated like ``plant.Plant`` (classic RK4 over one step, motors held; same rigid-body
 kinematics (``rigid_body``), wind, ground contact and outputs: the class reuses Plant's step and
-supplies its actuators, forces and ground test). Differences from SIH
+supplies its actuators, body accelerations and ground test). Differences from SIH
 kept on purpose: standard gravity instead of WGS-84 gravity at the home latitude, flat earth
 (no Earth rotation), RK4 instead of forward Euler.
 """
@@ -33,7 +33,7 @@ import numpy as np
 from ..model.allocation import QUADX_10040, Rotor, allocation_matrix, mix
 from ..model.params import G
 from .plant import Plant, PlantState, RateGains, RateLoop
-from .rigid_body import derivative
+from .rigid_body import Accel
 
 __all__ = ["MISMATCH_SIGMA_PCT", "QuadXParams", "QuadXPlant", "QuadXState"]
 
@@ -155,19 +155,26 @@ class QuadXPlant(Plant):
     def _grounded(self, act: tuple[float, float, float, float]) -> bool:
         return act[0] <= self.qparams.mass_kg * self.qparams.g
 
-    def _deriv(self, y: list[float], act: tuple[float, float, float, float],
-               wb: tuple[float, float, float]) -> list[float]:
+    def _accel(self, act: tuple[float, float, float, float],
+               wb: tuple[float, float, float]) -> Accel:
+        """SIH's forces and moments ``act`` = (thrust, L, M, N) and the body-frame wind ``wb``
+        held: linear drag, I w' = M - w x (I w) with diagonal I (``rigid_body.Accel``)."""
         p = self.qparams
         thrust, mx, my, mz = act
-        _, _, _, u, v, w, pr, q, r, _, _, _, _ = y
-        m, kdv, kdw = p.mass_kg, p.kdv, p.kdw
+        m, nkdv, kdw = p.mass_kg, -p.kdv, p.kdw
         ixx, iyy, izz = p.ixx, p.iyy, p.izz
-        ua, va, wa = u - wb[0], v - wb[1], w - wb[2]
-        # I w' = M - w x (I w), diagonal I
-        return derivative(y, -kdv * ua / m, -kdv * va / m, (-thrust - kdv * wa) / m,
-                          (mx - kdw * pr - (izz - iyy) * q * r) / ixx,
-                          (my - kdw * q - (ixx - izz) * r * pr) / iyy,
-                          (mz - kdw * r - (iyy - ixx) * pr * q) / izz, p.g)
+        jx, jy, jz = izz - iyy, ixx - izz, iyy - ixx
+        nt, kdv = -thrust, p.kdv
+        wu, wv, ww = wb
+
+        def acc(u: float, v: float, w: float, pr: float, q: float,
+                r: float) -> tuple[float, float, float, float, float, float]:
+            return (nkdv * (u - wu) / m, nkdv * (v - wv) / m, (nt - kdv * (w - ww)) / m,
+                    (mx - kdw * pr - jx * q * r) / ixx,
+                    (my - kdw * q - jy * r * pr) / iyy,
+                    (mz - kdw * r - jz * pr * q) / izz)
+
+        return acc
 
     def set_hover(self, altitude_m: float, yaw: float = 0.0) -> None:
         """Trimmed hover ``altitude_m`` above the ground, motors at the hover command."""

@@ -9,15 +9,25 @@ Hamilton unit quaternion body -> NED. ``derivative`` adds what every plant has i
 plant's own body-axis accelerations: gravity projected into the body, the Coriolis terms of
 body-axis translational dynamics, ``R(q) [u v w]`` and the quaternion kinematics (geometry).
 Plain floats, not numpy: at 13 states numpy's per-call overhead would dominate.
+
+``rk4_step`` is what the plants integrate with: the same classic RK4 of ``derivative`` as
+``rk4``, written out on local floats (no lists, no per-stage ``derivative`` and geometry calls;
+the positions, which no derivative reads, only in the final sum), about half the cost. Every
+expression keeps ``derivative``'s and ``rk4``'s order of operations, so the two give the same
+bits (tests/test_rigid_body.py).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from ..geometry import gravity_body, quat_derivative, quat_rotate
 
-__all__ = ["derivative", "rk4"]
+__all__ = ["Accel", "derivative", "rk4", "rk4_step"]
+
+#: ``acc(u, v, w, p, q, r) -> (ax, ay, az, dp, dq, dr)``: a plant's body-axis accelerations
+#: from everything but gravity and Coriolis (the ``ax .. dr`` of ``derivative``), inputs held.
+Accel = Callable[[float, float, float, float, float, float], tuple[float, float, float, float, float, float]]
 
 
 def derivative(y: list[float], ax: float, ay: float, az: float,
@@ -55,3 +65,73 @@ def rk4(f: Callable[..., list[float]], y0: list[float], dt: float, *args: object
     k3 = f([a + h * b for a, b in zip(y0, k2)], *args)
     k4 = f([a + dt * b for a, b in zip(y0, k3)], *args)
     return [a + d6 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(y0, k1, k2, k3, k4)]
+
+
+
+def _kin(u: float, v: float, w: float, p: float, q: float, r: float, a: float, b: float,
+         c: float, d: float, ax: float, ay: float, az: float, g: float,
+         g2: float) -> tuple[float, float, float, float, float, float, float, float, float, float]:
+    """``derivative`` without dp, dq, dr, on scalars (quaternion ``a, b, c, d`` = w, x, y, z):
+    (x', y', z', u', v', w', qw', qx', qy', qz'). Same expressions as ``derivative``,
+    ``geometry.gravity_body``, ``quat_rotate`` and ``quat_derivative``; ``g2 = g * 2.0``."""
+    b2, c2, d2 = b + b, c + c, d + d
+    bb, cc, dd = b * b2, c * c2, d * d2
+    bc, bd, cd = b * c2, b * d2, c * d2
+    ab, ac, ad = a * b2, a * c2, a * d2
+    return ((1 - (cc + dd)) * u + (bc - ad) * v + (bd + ac) * w,
+            (bc + ad) * u + (1 - (bb + dd)) * v + (cd - ab) * w,
+            (bd - ac) * u + (cd + ab) * v + (1 - (bb + cc)) * w,
+            ax + g2 * (b * d - a * c) + r * v - q * w,
+            ay + g2 * (c * d + a * b) + p * w - r * u,
+            az + g * (a * a - b * b - c * c + d * d) + q * u - p * v,
+            0.5 * (-b * p - c * q - d * r),
+            0.5 * (a * p + c * r - d * q),
+            0.5 * (a * q + d * p - b * r),
+            0.5 * (a * r + b * q - c * p))
+
+
+def rk4_step(y: Sequence[float], acc: Accel, dt: float, g: float) -> tuple[float, ...]:
+    """One classic RK4 step of the rigid body over ``dt``: ``rk4(f, y, dt)`` with
+    ``f(y) = derivative(y, *acc(u, v, w, p, q, r), g)``, bit for bit.
+
+    Parameters
+    ----------
+    y : sequence of float
+        The 13-element state (module docstring).
+    acc : callable
+        The plant's body accelerations (``Accel``), called once per stage.
+    dt : float
+        Step [s].
+    g : float
+        Gravity [m/s^2], along NED +z.
+
+    Returns
+    -------
+    tuple of float
+        The 13-element state after the step (quaternion not renormalised).
+    """
+    x0, y0, z0, u0, v0, w0, p0, q0, r0, a0, b0, c0, d0 = y
+    h, d6 = 0.5 * dt, dt / 6.0
+    g2 = g * 2.0              # derivative's ``g * 2.0 * (...)`` evaluates g * 2.0 first
+    ax, ay, az, p1, q1, r1 = acc(u0, v0, w0, p0, q0, r0)
+    X1, Y1, Z1, u1, v1, w1, a1, b1, c1, d1 = _kin(u0, v0, w0, p0, q0, r0, a0, b0, c0, d0, ax, ay, az, g, g2)
+    us, vs, ws, ps, qs, rs = u0 + h * u1, v0 + h * v1, w0 + h * w1, p0 + h * p1, q0 + h * q1, r0 + h * r1
+    ax, ay, az, p2, q2, r2 = acc(us, vs, ws, ps, qs, rs)
+    X2, Y2, Z2, u2, v2, w2, a2, b2, c2, d2 = _kin(us, vs, ws, ps, qs, rs, a0 + h * a1, b0 + h * b1,
+                                                  c0 + h * c1, d0 + h * d1, ax, ay, az, g, g2)
+    us, vs, ws, ps, qs, rs = u0 + h * u2, v0 + h * v2, w0 + h * w2, p0 + h * p2, q0 + h * q2, r0 + h * r2
+    ax, ay, az, p3, q3, r3 = acc(us, vs, ws, ps, qs, rs)
+    X3, Y3, Z3, u3, v3, w3, a3, b3, c3, d3 = _kin(us, vs, ws, ps, qs, rs, a0 + h * a2, b0 + h * b2,
+                                                  c0 + h * c2, d0 + h * d2, ax, ay, az, g, g2)
+    us, vs, ws = u0 + dt * u3, v0 + dt * v3, w0 + dt * w3
+    ps, qs, rs = p0 + dt * p3, q0 + dt * q3, r0 + dt * r3
+    ax, ay, az, p4, q4, r4 = acc(us, vs, ws, ps, qs, rs)
+    X4, Y4, Z4, u4, v4, w4, a4, b4, c4, d4 = _kin(us, vs, ws, ps, qs, rs, a0 + dt * a3, b0 + dt * b3,
+                                                  c0 + dt * c3, d0 + dt * d3, ax, ay, az, g, g2)
+    return (x0 + d6 * (X1 + 2 * X2 + 2 * X3 + X4), y0 + d6 * (Y1 + 2 * Y2 + 2 * Y3 + Y4),
+            z0 + d6 * (Z1 + 2 * Z2 + 2 * Z3 + Z4), u0 + d6 * (u1 + 2 * u2 + 2 * u3 + u4),
+            v0 + d6 * (v1 + 2 * v2 + 2 * v3 + v4), w0 + d6 * (w1 + 2 * w2 + 2 * w3 + w4),
+            p0 + d6 * (p1 + 2 * p2 + 2 * p3 + p4), q0 + d6 * (q1 + 2 * q2 + 2 * q3 + q4),
+            r0 + d6 * (r1 + 2 * r2 + 2 * r3 + r4), a0 + d6 * (a1 + 2 * a2 + 2 * a3 + a4),
+            b0 + d6 * (b1 + 2 * b2 + 2 * b3 + b4), c0 + d6 * (c1 + 2 * c2 + 2 * c3 + c4),
+            d0 + d6 * (d1 + 2 * d2 + 2 * d3 + d4))
