@@ -151,7 +151,7 @@ def test_actuator_output_status_keeps_the_first_active_outputs() -> None:
     assert isinstance(z, M.ActuatorOutputs) and z.outputs == ()
 
 
-def test_untyped_known_and_unknown_ids_come_as_raw() -> None:
+def test_untyped_known_ids_come_as_raw_and_unknown_ids_are_counted() -> None:
     v = vehicle()
     gps = frame(v, v.gps_raw_int_encode(1, 3, 1, 2, 3, 4, 5, 6, 7, 8))
     c = Codec()
@@ -161,10 +161,11 @@ def test_untyped_known_and_unknown_ids_come_as_raw() -> None:
     assert fields_of(raw.raw)["satellites_visible"] == 8
     # Hand-made MAVLink 2 frame with an id the dialect does not define (0x00BEEF = 48879).
     unknown = bytes([0xFD, 2, 0, 0, 77, 3, 4, 0xEF, 0xBE, 0x00, 0xAA, 0xBB, 0x12, 0x34])
-    (u,) = c.decode(unknown, 6)
-    assert isinstance(u, M.RawMessage) and not u.known
-    assert (u.id, u.sysid, u.compid, u.seq, u.raw) == (48879, 3, 4, 77, unknown)
-    assert c.stats.unknown == 1 and c.stats.received == 2
+    # Its CRC cannot be checked: counted, never passed on (stream and datagram framing alike)
+    assert c.decode(unknown, 6) == []
+    assert c.decode(unknown, 7, datagram=True) == []
+    s = c.stats
+    assert (s.unknown_id, s.received, s.accepted, s.bad_data) == (2, 3, 1, 0)
 
 
 # --- link quality counters ----------------------------------------------------------------------

@@ -121,7 +121,7 @@ async def test_udp_pending_sees_a_queued_datagram_before_it_is_delivered() -> No
 
 
 @arun
-async def test_udpin_binds_free_port_and_replies_to_last_sender() -> None:
+async def test_udpin_binds_free_port_and_replies_to_the_confirmed_sender() -> None:
     inbox = Inbox()
     tr = await open_transport("udpin://127.0.0.1:0", inbox)
     try:
@@ -145,11 +145,15 @@ async def test_udpin_binds_free_port_and_replies_to_last_sender() -> None:
 
         b.sendto(b"from b", port)
         await inbox.wait(2)
-        tr.send(b"reply 2")  # goes to whoever sent last (mavutil udpin semantics)
+        tr.send(b"reply 2")  # another sender does not take the link over by itself
+        await a.inbox.wait(2)
+        assert a.inbox.items[1][0] == b"reply 2"
+        tr.confirm_peer()    # the link found a valid vehicle frame in b's datagram
+        tr.send(b"reply 3")
         await b.inbox.wait(1)
-        assert b.inbox.data == b"reply 2" and a.inbox.data == b"reply 1"
+        assert b.inbox.data == b"reply 3" and a.inbox.data == b"reply 1reply 2"
         s = tr.stats
-        assert (s.bytes_rx, s.reads, s.bytes_tx, s.writes, s.errors) == (12, 2, 14, 2, 0)
+        assert (s.bytes_rx, s.reads, s.bytes_tx, s.writes, s.errors) == (12, 2, 21, 3, 0)
         a.close(), b.close()
     finally:
         tr.close()

@@ -6,9 +6,29 @@ module of the project (with the emulator's own server) that touches pymavlink, a
 the generated codec ``pymavlink.dialects.v20.common``: ``MAVLink(None, sysid, compid)`` with
 ``robust_parsing = True`` (bad bytes come back as BAD_DATA instead of raising).
 
-Counters kept here (see :class:`CodecStats`): frames received, bad CRC, other bad data, sequence
-gaps ("dropped") per (sysid, compid), out-of-order and duplicate frames, unknown message ids,
-frames sent.
+Counters kept here (see :class:`CodecStats`): frames received and accepted, bad CRC, other bad
+data, sequence gaps ("dropped") per (sysid, compid), frames sent, and every reason a received
+frame is not passed on, each under its own name (``received == accepted + unknown_id +
+other_sysid + duplicate + out_of_order + bad_value + time_backwards``):
+
+- ``unknown_id``: a message id the dialect does not define (its CRC cannot be checked);
+- ``other_sysid``: from a system other than the vehicle's and not addressed to us (e.g. a
+  ground station's traffic forwarded by PX4; its PARAM_REQUEST_* to us still pass);
+- ``duplicate`` / ``out_of_order``: the sender's sequence number repeats the last one / is
+  behind it (a late or replayed frame: it would overwrite newer state);
+- ``bad_value``: a state field that is NaN, infinite or beyond its physical bound
+  (:func:`~.messages.out_of_bounds`);
+- ``time_backwards``: ``time_boot_ms`` of ATTITUDE, ATTITUDE_QUATERNION or LOCAL_POSITION_NED
+  older than the last accepted one from that sender. After ``RESTART_SILENCE_S`` of silence a
+  sender starts over (sequence and clock): a reboot (PX4 needs seconds) then passes, and the
+  service's restart check (runtime/service.py) sees its time_boot jump back.
+
+UDP datagrams are framed by :meth:`Codec.decode` itself (``datagram=True``): a candidate frame
+that fails (bad CRC, unknown id, cut off, bad flags) does not swallow the bytes after its start:
+the walk resumes at the next byte, so valid frames inside garbage are still found. Each run of
+bytes skipped between accepted frames counts once: ``bad_crc`` if it starts with a whole frame
+of a known id whose CRC fails, ``unknown_id`` if it is exactly one frame of an unknown id,
+``bad_data`` otherwise (garbage, a cut frame). Streams (TCP, serial) use pymavlink's parser.
 
 PX4 behaviour the encoders follow (PX4 ``src/modules/mavlink/mavlink_receiver.cpp``,
 ``handle_message_set_attitude_target`` and ``fill_thrust``):
@@ -34,7 +54,7 @@ from pymavlink.dialects.v20 import common as _mav
 from ..geometry import euler_to_quat
 from ..vocab import MavAutopilot, MavSeverity, MavState, MavType
 from . import messages as M
-from .framing import iter_frames
+from .framing import CRC_EXTRA, MAGIC_V1, MAGIC_V2, crc16
 
 __all__ = [
     "ATTITUDE_TYPE_MASK",
@@ -43,6 +63,7 @@ __all__ = [
     "VELOCITY_TYPE_MASK",
     "Codec",
     "CodecStats",
+    "RESTART_SILENCE_S",
     "fields_of",
     "message_id",
 ]
@@ -112,10 +133,16 @@ def fields_of(raw: bytes) -> dict[str, Any]:
 
 @dataclass(frozen=True, slots=True)
 class CodecStats:
-    """Codec counters (monotonic over the codec's life)."""
+    """Codec counters (monotonic over the codec's life).
+
+    ``received == accepted + unknown_id + other_sysid + duplicate + out_of_order + bad_value +
+    time_backwards``; ``bad_crc`` and ``bad_data`` count byte runs that were not frames.
+    """
 
     received: int = 0
-    """Frames that decoded (typed or raw)."""
+    """Frames that framed and checked out (CRC valid, or a whole frame of an unknown id)."""
+    accepted: int = 0
+    """Of those, frames passed on as messages."""
     bad_crc: int = 0
     bad_data: int = 0
     """Bytes that are not MAVLink frames: bad prefix/garbage, bad length, truncated datagram."""
@@ -123,11 +150,27 @@ class CodecStats:
     """Frames missing according to the senders' sequence numbers."""
     out_of_order: int = 0
     duplicate: int = 0
-    unknown: int = 0
-    """Frames whose id the common dialect does not define (passed on as RawMessage)."""
+    unknown_id: int = 0
+    """Frames whose id the common dialect does not define (not passed on)."""
+    other_sysid: int = 0
+    """Frames from another system id, not addressed to us (not passed on)."""
+    bad_value: int = 0
+    """State messages with a NaN, infinite or out-of-bound field (not passed on)."""
+    time_backwards: int = 0
+    """State messages whose time_boot_ms went back without a restart (not passed on)."""
     sent: int = 0
     statustext_incomplete: int = 0
     """STATUSTEXT chunk sequences dropped before their last chunk arrived."""
+
+
+#: A sender silent this long [s] starts over: its sequence numbers and clock are forgotten. A PX4
+#: reboot (bootloader, NuttX, sensors, estimator) takes several seconds, so a restarted vehicle
+#: always passes; a late or replayed frame within a second of the last one never does.
+RESTART_SILENCE_S = 1.0
+_RESTART_SILENCE_NS = int(RESTART_SILENCE_S * 1e9)
+
+#: The messages whose time_boot_ms must not go back (per sender and message id).
+_TIMED_IDS = frozenset({30, 31, 32})     # ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED
 
 
 def _finite(name: str, value: float) -> float:
@@ -299,8 +342,7 @@ _DECODERS: dict[int, _Decoder] = {
 
 # The fast path of the receive loop: the high-rate messages straight from their payload bytes
 # (struct, the generated class's own layout), without pymavlink's per-byte parser and message
-# objects. Only for datagrams that are whole, CRC-valid, unsigned frames end to end (what PX4
-# and the emulator send); anything else takes pymavlink's robust parser, which counts it.
+# objects, for the CRC-valid unsigned frames of a datagram (Codec._decode_datagram).
 _ATT = struct.Struct(_mav.MAVLink_attitude_message.unpacker.format)
 _LPOS = struct.Struct(_mav.MAVLink_local_position_ned_message.unpacker.format)
 _AOS = struct.Struct(_mav.MAVLink_actuator_output_status_message.unpacker.format)
@@ -328,6 +370,9 @@ def _fast_actuator_output_status(payload: bytes, env: dict[str, Any]) -> M.Messa
     n = max(0, min(int(v[1]), 32))                       # as _actuator_output_status
     return M.ActuatorOutputs(time_usec=v[0], active=v[1], outputs=v[2:2 + n], **env)
 
+
+_MAGIC_V1_BYTE = bytes((MAGIC_V1,))
+_MAGIC_V2_BYTE = bytes((MAGIC_V2,))
 
 _FAST: dict[int, Callable[[bytes, dict[str, Any]], M.Message]] = {
     M.Attitude.msg_id: _fast_attitude,
@@ -367,23 +412,32 @@ class Codec:
         self._statustext_id = 0
         # counters
         self._received = 0
+        self._accepted = 0
         self._bad_crc = 0
         self._bad_data = 0
         self._dropped = 0
         self._out_of_order = 0
         self._duplicate = 0
-        self._unknown = 0
+        self._unknown_id = 0
+        self._other_sysid = 0
+        self._bad_value = 0
+        self._time_backwards = 0
         self._sent = 0
         self._statustext_incomplete = 0
+        # screening state: last receive time per sender, last time_boot per (sender, msg id)
+        self._last_rx: dict[tuple[int, int], int] = {}
+        self._last_time: dict[tuple[int, int, int], float] = {}
 
     # --- counters ------------------------------------------------------------------------------
 
     @property
     def stats(self) -> CodecStats:
         return CodecStats(
-            received=self._received, bad_crc=self._bad_crc, bad_data=self._bad_data,
-            dropped=self._dropped, out_of_order=self._out_of_order, duplicate=self._duplicate,
-            unknown=self._unknown, sent=self._sent,
+            received=self._received, accepted=self._accepted, bad_crc=self._bad_crc,
+            bad_data=self._bad_data, dropped=self._dropped, out_of_order=self._out_of_order,
+            duplicate=self._duplicate, unknown_id=self._unknown_id,
+            other_sysid=self._other_sysid, bad_value=self._bad_value,
+            time_backwards=self._time_backwards, sent=self._sent,
             statustext_incomplete=self._statustext_incomplete)
 
     @property
@@ -391,47 +445,90 @@ class Codec:
         """Sequence number the next encoded frame will carry."""
         return self._mav.seq
 
-    def _track_seq(self, sysid: int, compid: int, seq: int) -> None:
+    def _track_seq(self, sysid: int, compid: int, seq: int) -> bool:
+        """Count gaps; False for a duplicate or a frame behind the newest one seen (counted)."""
         key = (sysid, compid)
         last = self._last_seq.get(key)
         if last is None:
             self._last_seq[key] = seq
-            return
+            return True
         gap = (seq - last - 1) & 0xFF
         if gap == 0:
             self._last_seq[key] = seq
-        elif seq == last:
+            return True
+        if seq == last:
             self._duplicate += 1
-        elif gap < 128:
+            return False
+        if gap < 128:
             # frames last+1 .. seq-1 never arrived (yet)
             self._dropped += gap
             self._last_seq[key] = seq
-        else:
-            # behind the newest seen: a late frame we already counted as dropped
-            self._out_of_order += 1
-            if self._dropped > 0:
-                self._dropped -= 1
+            return True
+        # behind the newest seen: a late (or replayed) frame, already counted as dropped
+        self._out_of_order += 1
+        if self._dropped > 0:
+            self._dropped -= 1
+        return False
+
+    def _admit(self, sysid: int, compid: int, seq: int, rx_time_ns: int,
+               addressed: bool = False) -> bool:
+        """A received, framed message: count it, then the sender and sequence checks."""
+        self._received += 1
+        ts = self.target_sysid
+        if sysid != ts and ts != 0 and not addressed:
+            self._other_sysid += 1
+            return False
+        key = (sysid, compid)
+        last_rx = self._last_rx.get(key)
+        self._last_rx[key] = rx_time_ns
+        if last_rx is not None and rx_time_ns - last_rx >= _RESTART_SILENCE_NS:
+            self._forget(key)              # silent long enough to have restarted: start over
+        return self._track_seq(sysid, compid, seq)
+
+    def _forget(self, key: tuple[int, int]) -> None:
+        self._last_seq.pop(key, None)
+        for k in [k for k in self._last_time if k[0] == key[0] and k[1] == key[1]]:
+            del self._last_time[k]
+
+    def _pass(self, msg: M.Message) -> bool:
+        """Value and clock checks of an admitted message; True if it may be passed on."""
+        if M.out_of_bounds(msg) is not None:
+            self._bad_value += 1
+            return False
+        if msg.msg_id in _TIMED_IDS:
+            key = (msg.sysid, msg.compid, msg.msg_id)
+            t = msg.time_boot_s                         # type: ignore[attr-defined]
+            last = self._last_time.get(key)
+            if last is not None and t < last:
+                self._time_backwards += 1
+                return False
+            self._last_time[key] = t
+        self._accepted += 1
+        return True
 
     # --- decoding ------------------------------------------------------------------------------
 
     def decode(self, data: bytes, rx_time_ns: int, *, datagram: bool = False) -> list[M.Message]:
-        """Parse received bytes into typed messages (unknown/untyped ones as RawMessage).
+        """Parse received bytes into typed messages (untyped known ones as RawMessage).
 
         ``rx_time_ns`` is the monotonic receive time the caller took. With ``datagram=True``
-        (UDP) a frame cut off at the end of the datagram is counted as bad data and discarded,
-        so it cannot swallow the start of the next datagram; for streams (TCP, serial) partial
-        frames wait for more bytes.
+        (UDP) the datagram is framed here: a frame cut off at its end is counted as bad data
+        and discarded, so it cannot swallow the start of the next datagram, and a bad frame
+        never hides the valid ones after it; for streams (TCP, serial) partial frames wait for
+        more bytes (pymavlink's parser). Never raises on any input; only screened messages
+        come back (see the module docstring for the counters of the others).
         """
         if datagram and self._mav.buf_len() == 0:
-            fast = self._decode_frames(data, rx_time_ns)
-            if fast is not None:
-                return fast
+            if not isinstance(data, (bytes, bytearray)):
+                data = bytes(data)
+            return self._decode_datagram(data, rx_time_ns)
         out: list[M.Message] = []
         mav = self._mav
         try:
             msgs = mav.parse_buffer(data)
-        except _mav.MAVError:  # robust_parsing returns BAD_DATA instead; belt and braces
+        except Exception:  # noqa: BLE001 - robust_parsing returns BAD_DATA; belt and braces
             self._bad_data += 1
+            self._reset_parser()
             msgs = None
         if msgs:
             for m in msgs:
@@ -443,33 +540,109 @@ class Codec:
             self._reset_parser()
         return out
 
-    def _decode_frames(self, data: bytes, rx_time_ns: int) -> list[M.Message] | None:
-        """A datagram of whole, valid, unsigned frames, the high-rate ones decoded by hand;
-        None (nothing counted) for anything else, which the robust parser then takes."""
-        frames = []
-        end = 0
-        for f in iter_frames(data):
-            if f.offset != end or f.ok is not True or f.signed:
-                return None
-            frames.append(f)
-            end += f.length
-        if end != len(data) or not frames:
-            return None
+    def _decode_datagram(self, data: bytes, rx_time_ns: int) -> list[M.Message]:
+        """Frame a datagram by hand: the high-rate messages (ATTITUDE, LOCAL_POSITION_NED,
+        ACTUATOR_OUTPUT_STATUS) straight from their payload bytes, the other valid frames one by
+        one through pymavlink; a failed candidate frame resumes the walk at its next byte."""
         out: list[M.Message] = []
-        for f in frames:
-            raw = bytes(data[f.offset:f.offset + f.length])
-            dec = _FAST.get(f.msgid)
+        n = len(data)
+        i = 0
+        run = -1              # start of the run of skipped bytes, -1: none
+        reason = 0            # what the run starts with: 0 bad data, 1 bad CRC, 2 unknown id
+        unknown_end = -1      # the end of the unknown-id frame the run starts with
+        slow = self._mav.signing.secret_key is not None    # signed link: pymavlink checks all
+        fast = _FAST
+        while i < n:
+            b = data[i]
+            if b != MAGIC_V2 and b != MAGIC_V1:
+                if run < 0:
+                    run, reason = i, 0
+                j2 = data.find(_MAGIC_V2_BYTE, i + 1)
+                j1 = data.find(_MAGIC_V1_BYTE, i + 1)
+                if j1 < 0:
+                    i = n if j2 < 0 else j2
+                else:
+                    i = j1 if j2 < 0 or j1 < j2 else j2
+                continue
+            # a candidate frame at i
+            status = 0        # 0 ok, 1 bad CRC, 2 unknown id, 3 cut off / bad flags
+            if i + 3 > n:
+                status = 3
+            else:
+                plen = data[i + 1]
+                if b == MAGIC_V2:
+                    flags = data[i + 2]
+                    signed = flags & 1
+                    size = 12 + plen + (13 if signed else 0)
+                    if i + size > n or flags & ~1:
+                        status = 3
+                    else:
+                        msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+                        seq, sysid, compid = data[i + 4], data[i + 5], data[i + 6]
+                        start = i + 10
+                else:
+                    signed = 0
+                    size = 8 + plen
+                    if i + size > n:
+                        status = 3
+                    else:
+                        seq, sysid, compid, msgid = (data[i + 2], data[i + 3], data[i + 4],
+                                                     data[i + 5])
+                        start = i + 6
+                if status == 0:
+                    end = start + plen
+                    extra = CRC_EXTRA.get(msgid)
+                    if extra is None:
+                        status = 2
+                    elif data[end] | data[end + 1] << 8 != crc16(
+                            bytes(data[i + 1:end]) + bytes((extra,))):
+                        status = 1
+            if status:
+                if run < 0:
+                    run = i
+                    reason = status if status < 3 else 0
+                    unknown_end = i + size if status == 2 else -1
+                i += 1
+                continue
+            # a valid frame: close the run of skipped bytes before it
+            if run >= 0:
+                self._count_run(reason, unknown_end == i)
+                run = -1
+            raw = bytes(data[i:i + size])
+            i += size
+            dec = None if signed or slow else fast.get(msgid)
             if dec is None:
-                for m in self._mav.parse_buffer(raw) or ():
+                try:
+                    msgs = self._mav.parse_buffer(raw) or ()
+                except Exception:  # noqa: BLE001 - a pymavlink decode failure is bad data
+                    self._reset_parser()
+                    self._bad_data += 1
+                    continue
+                for m in msgs:
                     msg = self._convert(m, rx_time_ns)
                     if msg is not None:
                         out.append(msg)
+                if self._mav.buf_len():
+                    self._reset_parser()
                 continue
-            self._received += 1
-            self._track_seq(f.sysid, f.compid, f.seq)
-            out.append(dec(f.payload, {"sysid": f.sysid, "compid": f.compid, "seq": f.seq,
-                                       "rx_time_ns": rx_time_ns, "raw": raw}))
+            if not self._admit(sysid, compid, seq, rx_time_ns):
+                continue
+            msg = dec(data[start:end], {"sysid": sysid, "compid": compid, "seq": seq,
+                                        "rx_time_ns": rx_time_ns, "raw": raw})
+            if self._pass(msg):
+                out.append(msg)
+        if run >= 0:
+            self._count_run(reason, unknown_end == n)
         return out
+
+    def _count_run(self, reason: int, whole_unknown: bool) -> None:
+        if reason == 1:
+            self._bad_crc += 1
+        elif reason == 2 and whole_unknown:
+            self._received += 1        # one whole frame of an id the dialect does not define
+            self._unknown_id += 1
+        else:
+            self._bad_data += 1
 
     def _reset_parser(self) -> None:
         # Drop a partial frame: the generated parser has no public reset, this mirrors its own
@@ -488,24 +661,25 @@ class Codec:
             else:
                 self._bad_data += 1
             return None
-        raw = bytes(m.get_msgbuf())
         if mid == _mav.MAVLINK_MSG_ID_UNKNOWN:
-            # The generated parser does not fill the header for unknown ids: read it ourselves.
-            if raw[0] == _mav.PROTOCOL_MARKER_V2:
-                seq, sysid, compid = raw[4], raw[5], raw[6]
-                real_id = raw[7] | (raw[8] << 8) | (raw[9] << 16)
-            else:
-                seq, sysid, compid, real_id = raw[2], raw[3], raw[4], raw[5]
             self._received += 1
-            self._unknown += 1
-            self._track_seq(sysid, compid, seq)
-            return M.RawMessage(sysid=sysid, compid=compid, seq=seq, rx_time_ns=rx_time_ns,
-                                raw=raw, id=real_id, name=f"UNKNOWN_{real_id}", known=False)
+            self._unknown_id += 1
+            return None
         h = m.get_header()
-        self._received += 1
-        self._track_seq(h.srcSystem, h.srcComponent, h.seq)
+        addressed = (getattr(m, "target_system", -1) == self.sysid
+                     and getattr(m, "target_component", 0) in (0, self.compid))
+        if not self._admit(h.srcSystem, h.srcComponent, h.seq, rx_time_ns, addressed):
+            return None
         env = {"sysid": h.srcSystem, "compid": h.srcComponent, "seq": h.seq,
-               "rx_time_ns": rx_time_ns, "raw": raw}
+               "rx_time_ns": rx_time_ns, "raw": bytes(m.get_msgbuf())}
+        try:
+            msg = self._typed(m, mid, env)
+        except Exception:  # noqa: BLE001 - a field the decoder cannot take is a bad value
+            self._bad_value += 1
+            return None
+        return msg if self._pass(msg) else None
+
+    def _typed(self, m: Any, mid: int, env: dict[str, Any]) -> M.Message:
         dec = _DECODERS.get(mid)
         if dec is not None:
             return dec(m, env)

@@ -14,10 +14,27 @@ in the MAVLink definitions) are ``None``, never a sentinel number, so a check li
 
 Vehicle times: ``time_boot_s`` [s] from ``time_boot_ms``, ``time_usec`` kept as an integer [us]
 where the message has it (ODOMETRY, HOME_POSITION, ...), both as sent by the vehicle.
+
+Physical bounds (:func:`out_of_bounds`): the link rejects a state message with a field that is
+NaN, infinite or beyond what a multicopter can report (counted as ``bad_value``), so no such value
+reaches the controller as state. The bounds, SI units:
+
+- angles (ATTITUDE roll/pitch/yaw) within +-2 pi [rad]: any wrap convention ([-pi, pi] as
+  MAVLink specifies, or [0, 2 pi)) fits; anything beyond is not an angle;
+- body rates within +-4000 deg/s = 69.8 [rad/s]: the largest full-scale range of the MEMS gyros
+  flown on PX4 boards (+-2000 deg/s for the ICM-42688/BMI088, +-4000 deg/s for the newest); a
+  rate beyond it cannot have been measured;
+- local position within +-100 km [m]: far beyond a multicopter's range from its local origin,
+  and where PX4's float32 position still resolves about 1 cm (above it the frame is useless);
+- velocity within +-200 [m/s]: about twice the fastest racing quadrotors;
+- quaternions of norm 1 +- 0.1 (PX4 sends unit quaternions; float32 rounding is ~1e-7);
+- actuator outputs within +-1e5 (PWM in microseconds or normalized commands are far below);
+- latitude within +-90 deg, longitude within +-180 deg (HOME_POSITION).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -35,6 +52,12 @@ from ..vocab import (
 )
 
 __all__ = [
+    "ANGLE_MAX_RAD",
+    "OUTPUT_MAX",
+    "POSITION_MAX_M",
+    "QUAT_NORM_TOL",
+    "RATE_MAX_RAD_S",
+    "VELOCITY_MAX_M_S",
     "ActuatorOutputs",
     "Attitude",
     "AttitudeQuaternion",
@@ -54,7 +77,21 @@ __all__ = [
     "StatusText",
     "SysStatus",
     "Timesync",
+    "out_of_bounds",
 ]
+
+#: |roll|, |pitch|, |yaw| bound [rad] (see the module docstring for the reasons of each bound).
+ANGLE_MAX_RAD = 2.0 * math.pi
+#: |p|, |q|, |r| bound [rad/s]: +-4000 deg/s, the largest gyro full-scale range on PX4 boards.
+RATE_MAX_RAD_S = math.radians(4000.0)
+#: |x|, |y|, |z| bound of a local NED position [m].
+POSITION_MAX_M = 1.0e5
+#: |vx|, |vy|, |vz| bound [m/s].
+VELOCITY_MAX_M_S = 200.0
+#: Allowed deviation of a quaternion's norm from 1.
+QUAT_NORM_TOL = 0.1
+#: |output| bound of ACTUATOR_OUTPUT_STATUS values (PWM [us] or normalized).
+OUTPUT_MAX = 1.0e5
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -431,3 +468,99 @@ class ActuatorOutputs(Message):
     time_usec: int = 0
     active: int = 0
     outputs: tuple[float, ...] = ()
+
+
+# --- physical bounds --------------------------------------------------------------------------
+# Comparisons are written so that NaN fails them (every comparison with NaN is False).
+
+def _within(bound: float, *values: float) -> bool:
+    for v in values:
+        if not -bound <= v <= bound:
+            return False
+    return True
+
+
+def _unit(qw: float, qx: float, qy: float, qz: float) -> bool:
+    n = qw * qw + qx * qx + qy * qy + qz * qz
+    return (1.0 - QUAT_NORM_TOL) ** 2 <= n <= (1.0 + QUAT_NORM_TOL) ** 2
+
+
+def _attitude_bad(m: Attitude) -> str | None:
+    if not _within(ANGLE_MAX_RAD, m.roll_rad, m.pitch_rad, m.yaw_rad):
+        return "angle"
+    if not _within(RATE_MAX_RAD_S, m.p_rad_s, m.q_rad_s, m.r_rad_s):
+        return "rate"
+    return None
+
+
+def _attitude_quaternion_bad(m: AttitudeQuaternion) -> str | None:
+    if not _unit(m.qw, m.qx, m.qy, m.qz):
+        return "quaternion"
+    if not _within(RATE_MAX_RAD_S, m.p_rad_s, m.q_rad_s, m.r_rad_s):
+        return "rate"
+    return None
+
+
+def _local_position_bad(m: LocalPosition) -> str | None:
+    if not _within(POSITION_MAX_M, m.x_m, m.y_m, m.z_m):
+        return "position"
+    if not _within(VELOCITY_MAX_M_S, m.vx_m_s, m.vy_m_s, m.vz_m_s):
+        return "velocity"
+    return None
+
+
+def _odometry_bad(m: Odometry) -> str | None:
+    if not _within(POSITION_MAX_M, m.x_m, m.y_m, m.z_m):
+        return "position"
+    if not _within(VELOCITY_MAX_M_S, m.vx_m_s, m.vy_m_s, m.vz_m_s):
+        return "velocity"
+    if not _unit(m.qw, m.qx, m.qy, m.qz):
+        return "quaternion"
+    if not _within(RATE_MAX_RAD_S, m.p_rad_s, m.q_rad_s, m.r_rad_s):
+        return "rate"
+    return None
+
+
+def _attitude_target_bad(m: AttitudeTarget) -> str | None:
+    if not _unit(m.qw, m.qx, m.qy, m.qz):
+        return "quaternion"
+    if not _within(RATE_MAX_RAD_S, m.roll_rate_rad_s, m.pitch_rate_rad_s, m.yaw_rate_rad_s):
+        return "rate"
+    if not -1.0 <= m.thrust <= 1.0:      # normalized (reversible motors: down to -1)
+        return "thrust"
+    return None
+
+
+def _home_position_bad(m: HomePosition) -> str | None:
+    if not (-90.0 <= m.latitude_deg <= 90.0 and -180.0 <= m.longitude_deg <= 180.0):
+        return "latitude/longitude"
+    if not _within(POSITION_MAX_M, m.x_m, m.y_m, m.z_m, m.altitude_m):
+        return "position"
+    return None
+
+
+def _actuator_outputs_bad(m: ActuatorOutputs) -> str | None:
+    return None if _within(OUTPUT_MAX, *m.outputs) else "output"
+
+
+_BOUNDS = {
+    Attitude: _attitude_bad,
+    AttitudeQuaternion: _attitude_quaternion_bad,
+    LocalPosition: _local_position_bad,
+    Odometry: _odometry_bad,
+    AttitudeTarget: _attitude_target_bad,
+    HomePosition: _home_position_bad,
+    ActuatorOutputs: _actuator_outputs_bad,
+}
+
+
+def out_of_bounds(msg: Message) -> str | None:
+    """The kind of field of ``msg`` that is NaN, infinite or beyond its physical bound
+    (``"angle"``, ``"rate"``, ``"position"``, ...), or None if it is fine or has no bounds.
+
+    Pure. Covers the messages that carry vehicle state (ATTITUDE, ATTITUDE_QUATERNION,
+    LOCAL_POSITION_NED, ODOMETRY, ATTITUDE_TARGET, HOME_POSITION, ACTUATOR_OUTPUT_STATUS);
+    the others are integers on the wire (scaled by the decoder), finite by construction.
+    """
+    check = _BOUNDS.get(type(msg))
+    return None if check is None else check(msg)

@@ -6,8 +6,10 @@ bytes arrived, ``close()``, and :class:`TransportStats`. Socket errors are never
 one is counted, kept as ``last_error``, handed to the optional ``on_error`` callback and logged
 (first occurrence of each kind at WARNING). A TCP or serial link that dies calls ``on_lost``.
 
-- **udpin** binds ``host:port`` and replies to the address that sent to it last, like mavutil's
-  ``udpin`` (PX4 SITL sends its offboard stream to 14540 from its own port). Before anyone has
+- **udpin** binds ``host:port`` and replies to the address that last sent it a valid frame from
+  the vehicle (the link calls ``confirm_peer``; before that, to the first sender), like
+  mavutil's ``udpin`` but not taken over by other senders (PX4 SITL sends its offboard stream to
+  14540 from its own port). Before anyone has
   sent, ``send`` has no peer: the frame is dropped and counted in ``tx_no_peer``.
 - **udpout** sends to a fixed ``host:port`` from an ephemeral local port and accepts replies.
 - **tcp** is a client; a connection failure raises :class:`LinkError`; no reconnect.
@@ -99,6 +101,10 @@ class Transport:
     def pending(self) -> bool:
         """True if received data is already waiting to be delivered (datagram transports)."""
         return False
+
+    def confirm_peer(self) -> None:
+        """The bytes being delivered now came from the vehicle (udpin: reply to their sender
+        from now on). Called by the link from ``on_bytes``; a no-op for other transports."""
 
     def send(self, data: bytes) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -204,6 +210,7 @@ class _UdpTransport(Transport):
         self._tr: asyncio.DatagramTransport | None = None
         self._peek_sock: socket.socket | None = None
         self._peer: Any = None
+        self._rx_addr: Any = None
         self._fixed_peer = False
 
     async def _open(self) -> None:
@@ -230,9 +237,17 @@ class _UdpTransport(Transport):
         self._tr = tr  # type: ignore[assignment]
 
     def _datagram(self, data: bytes, addr: Any) -> None:
-        if not self._fixed_peer:
-            self._peer = addr  # reply to whoever talked to us last (mavutil udpin)
+        self._rx_addr = addr
+        if self._peer is None and not self._fixed_peer:
+            self._peer = addr  # the first sender, until the link confirms the vehicle's address
         self._deliver(data)
+
+    def confirm_peer(self) -> None:
+        # udpin replies to the address of the last datagram that carried a valid frame from the
+        # vehicle (mavutil replies to whoever sent last: a flood of garbage would take our
+        # commands and setpoints away from the vehicle)
+        if not self._fixed_peer and self._rx_addr is not None:
+            self._peer = self._rx_addr
 
     def send(self, data: bytes) -> None:
         if self._closed or self._tr is None:

@@ -112,7 +112,9 @@ class LinkStats:
     """Counters of one link, monotonic since it was opened."""
 
     received: int = 0
-    """MAVLink frames decoded (typed or raw)."""
+    """MAVLink frames that framed and checked out (``accepted`` + every reason below)."""
+    accepted: int = 0
+    """Of those, passed on as messages."""
     sent: int = 0
     """MAVLink frames encoded and handed to the transport."""
     bad_crc: int = 0
@@ -120,8 +122,17 @@ class LinkStats:
     dropped: int = 0
     """Frames missing from the senders' sequence numbers (per sysid/compid)."""
     out_of_order: int = 0
+    """Frames behind the sender's newest (late or replayed), not passed on."""
     duplicate: int = 0
-    unknown: int = 0
+    """Frames repeating the sender's last sequence number, not passed on."""
+    unknown_id: int = 0
+    """Frames of a message id the dialect does not define, not passed on."""
+    other_sysid: int = 0
+    """Frames from another system id, not addressed to us, not passed on."""
+    bad_value: int = 0
+    """State messages with a NaN, infinite or out-of-bound field, not passed on."""
+    time_backwards: int = 0
+    """State messages whose time_boot_ms went back without a restart, not passed on."""
     bytes_rx: int = 0
     bytes_tx: int = 0
     socket_errors: int = 0
@@ -455,9 +466,10 @@ class VehicleLink:
         c = self._codec.stats
         t = self._transport.stats
         return LinkStats(
-            received=c.received, sent=c.sent, bad_crc=c.bad_crc, bad_data=c.bad_data,
-            dropped=c.dropped, out_of_order=c.out_of_order, duplicate=c.duplicate,
-            unknown=c.unknown, bytes_rx=t.bytes_rx, bytes_tx=t.bytes_tx, socket_errors=t.errors,
+            received=c.received, accepted=c.accepted, sent=c.sent, bad_crc=c.bad_crc,
+            bad_data=c.bad_data, dropped=c.dropped, out_of_order=c.out_of_order,
+            duplicate=c.duplicate, unknown_id=c.unknown_id, other_sysid=c.other_sysid,
+            bad_value=c.bad_value, time_backwards=c.time_backwards, bytes_rx=t.bytes_rx, bytes_tx=t.bytes_tx, socket_errors=t.errors,
             tx_no_peer=t.tx_no_peer, tx_dropped=t.tx_dropped,
             callback_errors=self._callback_errors, decode_errors=self._decode_errors,
             queue_overflows=self._queue_overflows,
@@ -482,6 +494,14 @@ class VehicleLink:
             self._decode_errors += 1
             self._callback_failed("decode", exc)
             return
+        if msgs and self._datagram:
+            # udpin answers the vehicle, not whoever sent last: only a datagram that carried a
+            # valid frame from the target may set the reply address (garbage cannot steal it)
+            is_target = self._is_target
+            for msg in msgs:
+                if is_target(msg):
+                    self._transport.confirm_peer()
+                    break
         for msg in msgs:
             self._dispatch(msg)
 
