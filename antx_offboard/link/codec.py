@@ -59,12 +59,13 @@ from .framing import CRC_EXTRA, MAGIC_V1, MAGIC_V2, crc16
 __all__ = [
     "ATTITUDE_TYPE_MASK",
     "RATES_TYPE_MASK",
+    "RESTART_SILENCE_S",
     "STATUSTEXT_CHUNK",
     "VELOCITY_TYPE_MASK",
     "Codec",
     "CodecStats",
-    "RESTART_SILENCE_S",
     "fields_of",
+    "frame_datagram",
     "message_id",
 ]
 
@@ -171,6 +172,7 @@ _RESTART_SILENCE_NS = int(RESTART_SILENCE_S * 1e9)
 
 #: The messages whose time_boot_ms must not go back (per sender and message id).
 _TIMED_IDS = frozenset({30, 31, 32})     # ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED
+_BOUNDS = M._BOUNDS                      # message type -> its bound check (messages.out_of_bounds)
 
 
 def _finite(name: str, value: float) -> float:
@@ -371,6 +373,7 @@ def _fast_actuator_output_status(payload: bytes, env: dict[str, Any]) -> M.Messa
     return M.ActuatorOutputs(time_usec=v[0], active=v[1], outputs=v[2:2 + n], **env)
 
 
+_EXTRA_BYTE: dict[int, bytes] = {mid: bytes((x,)) for mid, x in CRC_EXTRA.items()}
 _MAGIC_V1_BYTE = bytes((MAGIC_V1,))
 _MAGIC_V2_BYTE = bytes((MAGIC_V2,))
 
@@ -379,6 +382,89 @@ _FAST: dict[int, Callable[[bytes, dict[str, Any]], M.Message]] = {
     M.LocalPosition.msg_id: _fast_local_position,
     M.ActuatorOutputs.msg_id: _fast_actuator_output_status,
 }
+
+
+def frame_datagram(data: bytes) -> tuple[list[tuple[int, int]], int, int, int]:
+    """Split one datagram into its valid MAVLink 1/2 frames: ``(spans, bad_crc, bad_data,
+    unknown_id)`` with ``spans`` the ``(offset, length)`` of every frame whose CRC (and MAVLink 2
+    flags) check out, in order.
+
+    Pure; never raises. Unlike a stream parser, a candidate frame that fails (bad CRC, unknown
+    id, cut off by the end of the datagram, bad flags) does not swallow the bytes after its
+    start: the walk resumes at its next byte, so valid frames inside garbage are still found.
+    Each run of bytes skipped between valid frames counts once: as ``bad_crc`` if it starts
+    with a whole frame of a known id whose CRC fails, as ``unknown_id`` if it is exactly one
+    whole frame of an id the dialect does not define, as ``bad_data`` otherwise. Written by
+    hand: pymavlink's robust parser trusts the length byte of a bad frame (and is ~20x slower
+    on garbage).
+    """
+    spans: list[tuple[int, int]] = []
+    bad_crc = bad_data = unknown_id = 0
+    n = len(data)
+    i = 0
+    run = -1              # start of the run of skipped bytes, -1: none
+    reason = 0            # what the run starts with: 0 bad data, 1 bad CRC, 2 unknown id
+    unknown_end = -1      # the end of the unknown-id frame the run starts with
+    size = 0
+    while i < n:
+        b = data[i]
+        if b != MAGIC_V2 and b != MAGIC_V1:
+            if run < 0:
+                run, reason = i, 0
+            j2 = data.find(_MAGIC_V2_BYTE, i + 1)
+            j1 = data.find(_MAGIC_V1_BYTE, i + 1)
+            if j1 < 0:
+                i = n if j2 < 0 else j2
+            else:
+                i = j1 if j2 < 0 or j1 < j2 else j2
+            continue
+        status = 3        # 0 ok, 1 bad CRC, 2 unknown id, 3 cut off / bad flags
+        if i + 3 <= n:
+            plen = data[i + 1]
+            if b == MAGIC_V2:
+                flags = data[i + 2]
+                size = 12 + plen + (13 if flags & 1 else 0)
+                if i + size <= n and not flags & ~1:
+                    status = 0
+                    msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+                    end = i + 10 + plen
+            else:
+                size = 8 + plen
+                if i + size <= n:
+                    status = 0
+                    msgid = data[i + 5]
+                    end = i + 6 + plen
+            if status == 0:
+                extra = _EXTRA_BYTE.get(msgid)
+                if extra is None:
+                    status = 2
+                elif data[end] | data[end + 1] << 8 != crc16(data[i + 1:end] + extra):
+                    status = 1
+        if status:
+            if run < 0:
+                run = i
+                reason = status if status < 3 else 0
+                unknown_end = i + size if status == 2 else -1
+            i += 1
+            continue
+        if run >= 0:
+            if reason == 1:
+                bad_crc += 1
+            elif reason == 2 and unknown_end == i:
+                unknown_id += 1
+            else:
+                bad_data += 1
+            run = -1
+        spans.append((i, size))
+        i += size
+    if run >= 0:
+        if reason == 1:
+            bad_crc += 1
+        elif reason == 2 and unknown_end == n:
+            unknown_id += 1
+        else:
+            bad_data += 1
+    return spans, bad_crc, bad_data, unknown_id
 
 
 class Codec:
@@ -492,7 +578,8 @@ class Codec:
 
     def _pass(self, msg: M.Message) -> bool:
         """Value and clock checks of an admitted message; True if it may be passed on."""
-        if M.out_of_bounds(msg) is not None:
+        check = _BOUNDS.get(type(msg))
+        if check is not None and check(msg) is not None:
             self._bad_value += 1
             return False
         if msg.msg_id in _TIMED_IDS:
@@ -541,76 +628,24 @@ class Codec:
         return out
 
     def _decode_datagram(self, data: bytes, rx_time_ns: int) -> list[M.Message]:
-        """Frame a datagram by hand: the high-rate messages (ATTITUDE, LOCAL_POSITION_NED,
-        ACTUATOR_OUTPUT_STATUS) straight from their payload bytes, the other valid frames one by
-        one through pymavlink; a failed candidate frame resumes the walk at its next byte."""
+        """One datagram (:func:`frame_datagram`): the high-rate messages (ATTITUDE,
+        LOCAL_POSITION_NED, ACTUATOR_OUTPUT_STATUS) straight from their payload bytes, the other
+        valid frames one by one through pymavlink."""
+        spans, bad_crc, bad_data, unknown_id = frame_datagram(data)
+        if bad_crc or bad_data or unknown_id:
+            self._bad_crc += bad_crc
+            self._bad_data += bad_data
+            self._received += unknown_id
+            self._unknown_id += unknown_id
         out: list[M.Message] = []
-        n = len(data)
-        i = 0
-        run = -1              # start of the run of skipped bytes, -1: none
-        reason = 0            # what the run starts with: 0 bad data, 1 bad CRC, 2 unknown id
-        unknown_end = -1      # the end of the unknown-id frame the run starts with
         slow = self._mav.signing.secret_key is not None    # signed link: pymavlink checks all
         fast = _FAST
-        while i < n:
-            b = data[i]
-            if b != MAGIC_V2 and b != MAGIC_V1:
-                if run < 0:
-                    run, reason = i, 0
-                j2 = data.find(_MAGIC_V2_BYTE, i + 1)
-                j1 = data.find(_MAGIC_V1_BYTE, i + 1)
-                if j1 < 0:
-                    i = n if j2 < 0 else j2
-                else:
-                    i = j1 if j2 < 0 or j1 < j2 else j2
-                continue
-            # a candidate frame at i
-            status = 0        # 0 ok, 1 bad CRC, 2 unknown id, 3 cut off / bad flags
-            if i + 3 > n:
-                status = 3
+        for i, size in spans:
+            raw = data[i:i + size]
+            if raw[0] == MAGIC_V2:
+                dec = None if slow or raw[2] else fast.get(raw[7] | raw[8] << 8 | raw[9] << 16)
             else:
-                plen = data[i + 1]
-                if b == MAGIC_V2:
-                    flags = data[i + 2]
-                    signed = flags & 1
-                    size = 12 + plen + (13 if signed else 0)
-                    if i + size > n or flags & ~1:
-                        status = 3
-                    else:
-                        msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
-                        seq, sysid, compid = data[i + 4], data[i + 5], data[i + 6]
-                        start = i + 10
-                else:
-                    signed = 0
-                    size = 8 + plen
-                    if i + size > n:
-                        status = 3
-                    else:
-                        seq, sysid, compid, msgid = (data[i + 2], data[i + 3], data[i + 4],
-                                                     data[i + 5])
-                        start = i + 6
-                if status == 0:
-                    end = start + plen
-                    extra = CRC_EXTRA.get(msgid)
-                    if extra is None:
-                        status = 2
-                    elif data[end] | data[end + 1] << 8 != crc16(
-                            bytes(data[i + 1:end]) + bytes((extra,))):
-                        status = 1
-            if status:
-                if run < 0:
-                    run = i
-                    reason = status if status < 3 else 0
-                    unknown_end = i + size if status == 2 else -1
-                i += 1
-                continue
-            # a valid frame: close the run of skipped bytes before it
-            if run >= 0:
-                self._count_run(reason, unknown_end == i)
-                run = -1
-            raw = bytes(data[i:i + size])
-            i += size
-            dec = None if signed or slow else fast.get(msgid)
+                dec = None
             if dec is None:
                 try:
                     msgs = self._mav.parse_buffer(raw) or ()
@@ -625,24 +660,14 @@ class Codec:
                 if self._mav.buf_len():
                     self._reset_parser()
                 continue
+            seq, sysid, compid = raw[4], raw[5], raw[6]
             if not self._admit(sysid, compid, seq, rx_time_ns):
                 continue
-            msg = dec(data[start:end], {"sysid": sysid, "compid": compid, "seq": seq,
-                                        "rx_time_ns": rx_time_ns, "raw": raw})
+            msg = dec(raw[10:size - 2], {"sysid": sysid, "compid": compid, "seq": seq,
+                                         "rx_time_ns": rx_time_ns, "raw": raw})
             if self._pass(msg):
                 out.append(msg)
-        if run >= 0:
-            self._count_run(reason, unknown_end == n)
         return out
-
-    def _count_run(self, reason: int, whole_unknown: bool) -> None:
-        if reason == 1:
-            self._bad_crc += 1
-        elif reason == 2 and whole_unknown:
-            self._received += 1        # one whole frame of an id the dialect does not define
-            self._unknown_id += 1
-        else:
-            self._bad_data += 1
 
     def _reset_parser(self) -> None:
         # Drop a partial frame: the generated parser has no public reset, this mirrors its own
