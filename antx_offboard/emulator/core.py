@@ -32,6 +32,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from ..link.codec import frame_datagram
 from ..link.framing import encode, first_frame
 from ..vocab import (
     ARM_DISARM_FORCE,
@@ -63,7 +64,13 @@ class EmulatorLinkStats:
     rx_datagrams: int = 0
     rx_bytes: int = 0
     rx_messages: int = 0
-    rx_bad: int = 0                  # CRC failures, garbage, truncated packets
+    rx_bad: int = 0                  # CRC failures, garbage, truncated packets (the sum of:)
+    rx_bad_crc: int = 0              # byte runs starting with a whole frame whose CRC fails
+    rx_bad_data: int = 0             # other byte runs that are not frames (garbage, cut frames)
+    rx_unknown_id: int = 0           # whole frames of an id the dialect does not define
+    rx_duplicate: int = 0            # the sender's last sequence number again (still handled,
+    rx_out_of_order: int = 0         # ... like PX4) / behind it: late or replayed
+    rx_bad_value: int = 0            # messages whose fields the vehicle could not take
     rx_fault_dropped: int = 0
     tx_messages: int = 0
     tx_bytes: int = 0
@@ -80,7 +87,9 @@ class EmulatorLinkStats:
 
     def as_dict(self, wall_s: float, sim_s: float) -> dict[str, Any]:
         d: dict[str, Any] = {k: getattr(self, k) for k in (
-            "rx_datagrams", "rx_bytes", "rx_messages", "rx_bad", "rx_fault_dropped", "tx_messages", "tx_bytes",
+            "rx_datagrams", "rx_bytes", "rx_messages", "rx_bad", "rx_bad_crc", "rx_bad_data",
+            "rx_unknown_id", "rx_duplicate", "rx_out_of_order", "rx_bad_value",
+            "rx_fault_dropped", "tx_messages", "tx_bytes",
             "tx_fault_dropped", "tx_errors", "forwarded", "commands", "setpoints", "setpoints_rejected")}
         d["setpoint_kinds"] = dict(self.setpoint_kinds)
         d["rx_by_type"] = dict(self.rx_by_type.most_common(20))
@@ -113,6 +122,7 @@ class Link:
         self.tx = M.MAVLink(None, SYSID, COMPID)
         self.rx = M.MAVLink(None, 0, 0)
         self.rx.robust_parsing = True
+        self.rx_seq: dict[tuple[int, int], int] = {}     # last sequence number per sender
         self.faults = LinkFaults()
         self.stats = EmulatorLinkStats()
         self.streams: dict[str, list[float]] = {}
@@ -302,34 +312,67 @@ class EmulatorCore:
                 self.offboard_setpoints += 1
 
     def _process(self, link: Link, data: bytes, addr: tuple[str, int], wall_ns: int) -> None:
+        """Parse one datagram: framed by ``link.codec.frame_datagram`` (a bad frame never hides
+        the valid ones after it), each valid frame decoded by pymavlink; nothing raises."""
         st = link.stats
-        try:
-            msgs = link.rx.parse_buffer(data) or []
-        except Exception:      # noqa: BLE001 - garbage must never crash the vehicle
-            msgs = []
-            st.rx_bad += 1
-        if link.rx.buf_len() > 0:          # truncated packet: drop the partial frame
-            st.rx_bad += 1
-            link.rx.buf = bytearray()
-            link.rx.buf_index = 0
-            link.rx.expected_length = M.HEADER_LEN_V1 + 2
-            link.rx.have_prefix_error = False
-        for msg in msgs:
-            if msg.get_msgId() == M.MAVLINK_MSG_ID_BAD_DATA:
-                st.rx_bad += 1
-                continue
-            if msg.get_srcSystem() == SYSID and msg.get_srcComponent() == COMPID:
-                continue       # our own packets echoed back
-            st.rx_messages += 1
-            st.rx_by_type[msg.get_type()] += 1
-            link.peer = addr
+        spans, bad_crc, bad_data, unknown_id = frame_datagram(data)
+        if bad_crc or bad_data or unknown_id:
+            st.rx_bad_crc += bad_crc
+            st.rx_bad_data += bad_data
+            st.rx_bad += bad_crc + bad_data
+            st.rx_unknown_id += unknown_id
+        rx = link.rx
+        for off, size in spans:
             try:
-                self._dispatch(link, msg, wall_ns)
-            except Exception:   # noqa: BLE001 - a malformed field must not crash the vehicle
+                msgs = rx.parse_buffer(data[off:off + size]) or []
+            except Exception:      # noqa: BLE001 - garbage must never crash the vehicle
+                msgs = []
                 st.rx_bad += 1
-            if self.forwarding:
-                self._forward(link, msg)
+                st.rx_bad_data += 1
+            if rx.buf_len() > 0:   # cannot happen for a whole frame; never keep a partial one
+                rx.buf = bytearray()
+                rx.buf_index = 0
+                rx.expected_length = M.HEADER_LEN_V1 + 2
+                rx.have_prefix_error = False
+            for msg in msgs:
+                self._handle(link, msg, addr, wall_ns)
         self._flush_texts()
+
+    def _handle(self, link: Link, msg: Any, addr: tuple[str, int], wall_ns: int) -> None:
+        st = link.stats
+        mid = msg.get_msgId()
+        if mid == M.MAVLINK_MSG_ID_BAD_DATA:      # e.g. a bad signature on a signed link
+            st.rx_bad += 1
+            if "CRC" in getattr(msg, "reason", ""):
+                st.rx_bad_crc += 1
+            else:
+                st.rx_bad_data += 1
+            return
+        if mid == M.MAVLINK_MSG_ID_UNKNOWN:
+            st.rx_unknown_id += 1
+            return
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if src == (SYSID, COMPID):
+            return       # our own packets echoed back
+        # PX4 counts lost frames but handles every frame it gets: count, then handle
+        seq = msg.get_seq()
+        last = link.rx_seq.get(src)
+        if last is not None and seq != (last + 1) & 0xFF:
+            if seq == last:
+                st.rx_duplicate += 1
+            elif (seq - last - 1) & 0xFF >= 128:
+                st.rx_out_of_order += 1
+        if last is None or (seq - last - 1) & 0xFF < 128:
+            link.rx_seq[src] = seq
+        st.rx_messages += 1
+        st.rx_by_type[msg.get_type()] += 1
+        link.peer = addr
+        try:
+            self._dispatch(link, msg, wall_ns)
+        except Exception:   # noqa: BLE001 - a malformed field must not crash the vehicle
+            st.rx_bad_value += 1
+        if self.forwarding:
+            self._forward(link, msg)
 
     def _forward(self, src: Link, msg: Any) -> None:
         ts = getattr(msg, "target_system", 0)
