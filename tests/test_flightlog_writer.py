@@ -78,7 +78,11 @@ def test_schema_fields_are_the_listed_ones_with_units():
     assert f["/vehicle/attitude"] == ("t_s", "roll_rad", "pitch_rad", "yaw_rad", "p_rad_s",
                                       "q_rad_s", "r_rad_s")
     assert f["/stats/link"] == ("t_s", "rx_msgs", "tx_msgs", "rx_bad_crc", "rx_dropped",
-                                "rx_out_of_order", "rx_rate_hz")
+                                "rx_out_of_order", "rx_rate_hz", "rx_accepted", "rx_bad_data",
+                                "rx_duplicate", "rx_unknown_id", "rx_other_sysid",
+                                "rx_bad_value", "rx_time_backwards")
+    # the rejection counters are optional: logs from before them stay valid
+    assert SCHEMAS["/stats/link"].schema["required"] == list(f["/stats/link"][:7])
     props = SCHEMAS["/vehicle/status"].schema["properties"]
     assert (props["armed"]["type"], props["custom_mode"]["type"], props["mode"]["type"]) == (
         "boolean", "integer", "string")

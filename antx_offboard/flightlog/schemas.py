@@ -341,7 +341,19 @@ _schemas = [
             "rx_dropped": _int("sequence gaps (lost messages)"),
             "rx_out_of_order": _int("received out of order"),
             "rx_rate_hz": _num("receive rate over the last window [Hz]"),
+            "rx_accepted": _int("messages passed on (rx_msgs less every rejection below and "
+                                "rx_out_of_order)"),
+            "rx_bad_data": _int("byte runs that were not MAVLink frames (garbage, cut frames)"),
+            "rx_duplicate": _int("frames repeating the sender's last sequence number"),
+            "rx_unknown_id": _int("frames of a message id the dialect does not define"),
+            "rx_other_sysid": _int("frames from another system id, not addressed to us"),
+            "rx_bad_value": _int("state messages with a NaN, infinite or out-of-bound field"),
+            "rx_time_backwards": _int("state messages whose time_boot went back without a "
+                                      "restart"),
         },
+        # the rejection counters came later: logs written before them are still valid
+        required=("t_s", "rx_msgs", "tx_msgs", "rx_bad_crc", "rx_dropped", "rx_out_of_order",
+                  "rx_rate_hz"),
         short="link",
     ),
     _topic(

@@ -556,7 +556,8 @@ class Daemon:
                 self._rx_prev = (c.received, wall)
                 self._log("/stats/link", {"t_s": now, "rx_msgs": c.received, "tx_msgs": c.sent,
                                           "rx_bad_crc": c.bad_crc, "rx_dropped": c.dropped,
-                                          "rx_out_of_order": c.out_of_order, "rx_rate_hz": rate}, now)
+                                          "rx_out_of_order": c.out_of_order, "rx_rate_hz": rate,
+                                          **{f"rx_{k}": getattr(c, k) for k in _LINK_REJECTS}}, now)
 
     def _safety_input(self, now: float, vs: VehicleState) -> SafetyInput:
         wall = time.monotonic()
@@ -1117,6 +1118,11 @@ def _inj_value(channel: str, ref: Reference, inj: Injection) -> float:
         "roll": inj.roll, "pitch": inj.pitch, "yaw": inj.yaw, "thrust": inj.thrust,
         "u": ref.u_m_s, "v": ref.v_m_s, "w": ref.w_m_s, "yaw_angle": ref.yaw_offset_rad,
     }.get(channel, 0.0)
+
+
+#: LinkStats counters logged in /stats/link as ``rx_<name>`` (besides the fields above them)
+_LINK_REJECTS = ("accepted", "bad_data", "duplicate", "unknown_id", "other_sysid", "bad_value",
+                 "time_backwards")
 
 
 def _link_stats(link: VehicleLink | None) -> dict[str, int]:
