@@ -9,8 +9,9 @@ tests/test_input_hardening.py: nothing raises; every message passed on has finit
 state fields; the codec's counters account for every frame (``received == accepted +
 unknown_id + other_sysid + duplicate + out_of_order + bad_value + time_backwards``); the
 emulator's ``rx_bad == rx_bad_crc + rx_bad_data`` and its vehicle state stays finite. The first
-byte of an input picks a mutation of a valid frame (so libFuzzer starts near the grammar);
-seeds are valid ATTITUDE / LOCAL_POSITION_NED / COMMAND_ACK frames. A violated invariant raises,
+byte of an input picks how the rest is read: raw bytes, CRC-valid frames built from fuzzed
+fields (senders, sequence numbers, times, NaN/Inf/huge values: the screening past the CRC), or
+edits of a valid ATTITUDE / LOCAL_POSITION_NED / COMMAND_ACK / HEARTBEAT frame. A violated invariant raises,
 and libFuzzer writes the input to ``crash-*``. libFuzzer prints ``#N DONE`` at the end
 (``stat::number_of_executed_units`` with ``-print_final_stats=1``).
 """
@@ -65,10 +66,50 @@ def _check_codec(c: Codec) -> None:
         raise AssertionError(f"counters do not account for every frame: {s}")
 
 
+def _structured(fdp: atheris.FuzzedDataProvider) -> bytes:
+    """1-6 CRC-valid frames with fuzzed senders, sequence numbers, times and field values (NaN,
+    Inf, huge), with garbage between: reaches the screening past the CRC check."""
+    out = b""
+    for _ in range(fdp.ConsumeIntInRange(1, 6)):
+        mav = mavlink.MAVLink(None, fdp.ConsumeIntInRange(0, 255), fdp.ConsumeIntInRange(0, 255))
+        mav.seq = fdp.ConsumeIntInRange(0, 255)
+        kind = fdp.ConsumeIntInRange(0, 5)
+        t = fdp.ConsumeIntInRange(0, 2**32 - 1)
+        f = [fdp.ConsumeFloat() for _ in range(6)]
+        if kind == 0:
+            msg = mavlink.MAVLink_attitude_message(t, *f)
+        elif kind == 1:
+            msg = mavlink.MAVLink_local_position_ned_message(t, *f)
+        elif kind == 2:
+            msg = mavlink.MAVLink_actuator_output_status_message(
+                t, fdp.ConsumeIntInRange(0, 255), [fdp.ConsumeFloat() for _ in range(32)])
+        elif kind == 3:
+            msg = mavlink.MAVLink_set_attitude_target_message(
+                t, 1, fdp.ConsumeIntInRange(0, 255), fdp.ConsumeIntInRange(0, 255), f[:4], *f[4:],
+                fdp.ConsumeFloat(), fdp.ConsumeFloat())
+        elif kind == 4:
+            msg = mavlink.MAVLink_command_long_message(
+                1, fdp.ConsumeIntInRange(0, 1), fdp.ConsumeIntInRange(0, 600), 0, *f,
+                fdp.ConsumeFloat())
+        else:
+            msg = mavlink.MAVLink_statustext_message(
+                fdp.ConsumeIntInRange(0, 7), fdp.ConsumeBytes(50), fdp.ConsumeIntInRange(0, 3),
+                fdp.ConsumeIntInRange(0, 3))
+        try:
+            out += msg.pack(mav)
+        except Exception:  # noqa: BLE001, S112 - a value the packer refuses: not an input
+            continue
+        out += fdp.ConsumeBytes(fdp.ConsumeIntInRange(0, 3))
+    return out
+
+
 def _input(data: bytes) -> bytes:
-    """Mode byte 0-127: the bytes as they are; else a seed frame with the rest as edits."""
-    if not data or data[0] < 128:
+    """Mode byte 0-63: the bytes as they are; 64-127: CRC-valid frames of fuzzed fields;
+    else a seed frame with the rest as edits."""
+    if not data or data[0] < 64:
         return data[1:]
+    if data[0] < 128:
+        return _structured(atheris.FuzzedDataProvider(data[1:]))
     fdp = atheris.FuzzedDataProvider(data[1:])
     frame = bytearray(_SEEDS[fdp.ConsumeIntInRange(0, len(_SEEDS) - 1)])
     for _ in range(fdp.ConsumeIntInRange(0, 4)):
