@@ -270,3 +270,30 @@ def test_the_emulator_takes_any_datagram(core: EmulatorCore, data: bytes) -> Non
     assert s.rx_bad == s.rx_bad_crc + s.rx_bad_data
     v = core.vehicle.truth
     assert all(math.isfinite(x) for x in (v.x_m, v.y_m, v.z_m, v.roll_rad, v.pitch_rad, v.yaw_rad))
+
+
+# --- the reply address of udpin -----------------------------------------------------------------
+
+class _StubTransport:
+    is_datagram = True
+    endpoint = "udpin://stub"
+
+    def __init__(self) -> None:
+        self.confirmed = 0
+
+    def confirm_peer(self) -> None:
+        self.confirmed += 1
+
+
+def test_only_a_valid_vehicle_frame_confirms_the_reply_address() -> None:
+    from antx_offboard.link.vehicle_link import VehicleLink
+
+    tr = _StubTransport()
+    link = VehicleLink(tr, Codec(1, 191, 1, 1))          # type: ignore[arg-type]
+    att = mavlink.MAVLink_attitude_message(5, 0, 0, 0, 0, 0, 0)
+    for data in (b"\xfd\x09garbage", _pack(att, 0, 42, 1),
+                 _pack(mavlink.MAVLink_attitude_message(6, math.nan, 0, 0, 0, 0, 0), 1)):
+        link._on_bytes(data, 0)
+    assert tr.confirmed == 0        # garbage, another system, a NaN state: the address stays
+    link._on_bytes(_pack(att, 2), 0)
+    assert tr.confirmed == 1
