@@ -42,8 +42,9 @@ def _frames(rng: random.Random) -> tuple[list[bytes], list[bytes]]:
 
 
 class Blaster:
-    """A thread sending garbage datagrams until stopped (paced by waits on the stop event, about
-    two thousand datagrams per second per port): random bytes and corrupt frames to every port,
+    """A thread sending garbage datagrams until stopped (bursts of 20 per port paced by 2 ms
+    waits on the stop event, up to ~10000 datagrams per second per port; at this rate the
+    old udpin, which answered whoever sent last, lost DO_SET_MODE): random bytes and corrupt frames to every port,
     plus valid frames from another system to ``daemon_port`` (at the vehicle they would be
     commands from a ground station, which only signing keeps out)."""
 
@@ -71,7 +72,7 @@ class Blaster:
                             self.sent += 1
                         except OSError:
                             pass
-                self.stop.wait(0.01)
+                self.stop.wait(0.002)
 
     def __enter__(self) -> Blaster:  # noqa: PYI034
         self.thread.start()
