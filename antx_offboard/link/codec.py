@@ -6,10 +6,33 @@ module of the project (with the emulator's own server) that touches pymavlink, a
 the generated codec ``pymavlink.dialects.v20.common``: ``MAVLink(None, sysid, compid)`` with
 ``robust_parsing = True`` (bad bytes come back as BAD_DATA instead of raising).
 
-Counters kept here (see :class:`CodecStats`): frames received, bad CRC, other bad data, sequence
-gaps ("dropped") per (sysid, compid), out-of-order and duplicate frames, unknown message ids,
-frames sent; with MAVLink 2 signing (``signing=``, :mod:`.signing`) the frames refused as
-``unsigned``, ``bad_signature`` or ``replayed`` (pymavlink's parser verifies; no fast path then).
+Counters kept here (see :class:`CodecStats`): frames received and accepted, bad CRC, other bad
+data, sequence gaps ("dropped") per (sysid, compid), frames sent, and every reason a received
+frame is not passed on, each under its own name (``received == accepted + unknown_id +
+other_sysid + duplicate + out_of_order + bad_value + time_backwards``):
+
+- ``unknown_id``: a message id the dialect does not define (its CRC cannot be checked);
+- ``other_sysid``: from a system other than the vehicle's and not addressed to us (e.g. a
+  ground station's traffic forwarded by PX4; its PARAM_REQUEST_* to us still pass);
+- ``duplicate`` / ``out_of_order``: the sender's sequence number repeats the last one / is
+  behind it (a late or replayed frame: it would overwrite newer state);
+- ``bad_value``: a state field that is NaN, infinite or beyond its physical bound
+  (:func:`~.messages.out_of_bounds`);
+- ``time_backwards``: ``time_boot_ms`` of ATTITUDE, ATTITUDE_QUATERNION or LOCAL_POSITION_NED
+  older than the last accepted one from that sender. After ``RESTART_SILENCE_S`` of silence a
+  sender starts over (sequence and clock): a reboot (PX4 needs seconds) then passes, and the
+  service's restart check (runtime/service.py) sees its time_boot jump back.
+
+UDP datagrams are framed by :meth:`Codec.decode` itself (``datagram=True``): a candidate frame
+that fails (bad CRC, unknown id, cut off, bad flags) does not swallow the bytes after its start:
+the walk resumes at the next byte, so valid frames inside garbage are still found. Each run of
+bytes skipped between accepted frames counts once: ``bad_crc`` if it starts with a whole frame
+of a known id whose CRC fails, ``unknown_id`` if it is exactly one frame of an unknown id,
+``bad_data`` otherwise (garbage, a cut frame). Streams (TCP, serial) use pymavlink's parser.
+
+With MAVLink 2 signing (``signing=``, :mod:`.signing`) the frames refused as ``unsigned``,
+``bad_signature`` or ``replayed`` are counted by the gate (pymavlink's parser verifies every
+frame then: no fast path).
 
 PX4 behaviour the encoders follow (PX4 ``src/modules/mavlink/mavlink_receiver.cpp``,
 ``handle_message_set_attitude_target`` and ``fill_thrust``):
@@ -35,17 +58,19 @@ from pymavlink.dialects.v20 import common as _mav
 from ..geometry import euler_to_quat
 from ..vocab import MavAutopilot, MavSeverity, MavState, MavType
 from . import messages as M
-from .framing import iter_frames
+from .framing import CRC_EXTRA, MAGIC_V1, MAGIC_V2, crc16
 from .signing import SignatureGate, SigningConfig
 
 __all__ = [
     "ATTITUDE_TYPE_MASK",
     "RATES_TYPE_MASK",
+    "RESTART_SILENCE_S",
     "STATUSTEXT_CHUNK",
     "VELOCITY_TYPE_MASK",
     "Codec",
     "CodecStats",
     "fields_of",
+    "frame_datagram",
     "message_id",
 ]
 
@@ -114,10 +139,16 @@ def fields_of(raw: bytes) -> dict[str, Any]:
 
 @dataclass(frozen=True, slots=True)
 class CodecStats:
-    """Codec counters (monotonic over the codec's life)."""
+    """Codec counters (monotonic over the codec's life).
+
+    ``received == accepted + unknown_id + other_sysid + duplicate + out_of_order + bad_value +
+    time_backwards``; ``bad_crc`` and ``bad_data`` count byte runs that were not frames.
+    """
 
     received: int = 0
-    """Frames that decoded (typed or raw)."""
+    """Frames that framed and checked out (CRC valid, or a whole frame of an unknown id)."""
+    accepted: int = 0
+    """Of those, frames passed on as messages."""
     bad_crc: int = 0
     bad_data: int = 0
     """Bytes that are not MAVLink frames: bad prefix/garbage, bad length, truncated datagram."""
@@ -125,8 +156,14 @@ class CodecStats:
     """Frames missing according to the senders' sequence numbers."""
     out_of_order: int = 0
     duplicate: int = 0
-    unknown: int = 0
-    """Frames whose id the common dialect does not define (passed on as RawMessage)."""
+    unknown_id: int = 0
+    """Frames whose id the common dialect does not define (not passed on)."""
+    other_sysid: int = 0
+    """Frames from another system id, not addressed to us (not passed on)."""
+    bad_value: int = 0
+    """State messages with a NaN, infinite or out-of-bound field (not passed on)."""
+    time_backwards: int = 0
+    """State messages whose time_boot_ms went back without a restart (not passed on)."""
     sent: int = 0
     statustext_incomplete: int = 0
     """STATUSTEXT chunk sequences dropped before their last chunk arrived."""
@@ -138,6 +175,17 @@ class CodecStats:
     replayed: int = 0
     """Authentic signed frames whose time stamp is not newer than their stream's last one (a
     replay), or that open a new stream more than one minute behind our time stamp."""
+
+
+#: A sender silent this long [s] starts over: its sequence numbers and clock are forgotten. A PX4
+#: reboot (bootloader, NuttX, sensors, estimator) takes several seconds, so a restarted vehicle
+#: always passes; a late or replayed frame within a second of the last one never does.
+RESTART_SILENCE_S = 1.0
+_RESTART_SILENCE_NS = int(RESTART_SILENCE_S * 1e9)
+
+#: The messages whose time_boot_ms must not go back (per sender and message id).
+_TIMED_IDS = frozenset({30, 31, 32})     # ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED
+_BOUNDS = M._BOUNDS                      # message type -> its bound check (messages.out_of_bounds)
 
 
 def _finite(name: str, value: float) -> float:
@@ -309,8 +357,7 @@ _DECODERS: dict[int, _Decoder] = {
 
 # The fast path of the receive loop: the high-rate messages straight from their payload bytes
 # (struct, the generated class's own layout), without pymavlink's per-byte parser and message
-# objects. Only for datagrams that are whole, CRC-valid, unsigned frames end to end (what PX4
-# and the emulator send); anything else takes pymavlink's robust parser, which counts it.
+# objects, for the CRC-valid unsigned frames of a datagram (Codec._decode_datagram).
 _ATT = struct.Struct(_mav.MAVLink_attitude_message.unpacker.format)
 _LPOS = struct.Struct(_mav.MAVLink_local_position_ned_message.unpacker.format)
 _AOS = struct.Struct(_mav.MAVLink_actuator_output_status_message.unpacker.format)
@@ -339,11 +386,98 @@ def _fast_actuator_output_status(payload: bytes, env: dict[str, Any]) -> M.Messa
     return M.ActuatorOutputs(time_usec=v[0], active=v[1], outputs=v[2:2 + n], **env)
 
 
+_EXTRA_BYTE: dict[int, bytes] = {mid: bytes((x,)) for mid, x in CRC_EXTRA.items()}
+_MAGIC_V1_BYTE = bytes((MAGIC_V1,))
+_MAGIC_V2_BYTE = bytes((MAGIC_V2,))
+
 _FAST: dict[int, Callable[[bytes, dict[str, Any]], M.Message]] = {
     M.Attitude.msg_id: _fast_attitude,
     M.LocalPosition.msg_id: _fast_local_position,
     M.ActuatorOutputs.msg_id: _fast_actuator_output_status,
 }
+
+
+def frame_datagram(data: bytes) -> tuple[list[tuple[int, int]], int, int, int]:
+    """Split one datagram into its valid MAVLink 1/2 frames: ``(spans, bad_crc, bad_data,
+    unknown_id)`` with ``spans`` the ``(offset, length)`` of every frame whose CRC (and MAVLink 2
+    flags) check out, in order.
+
+    Pure; never raises. Unlike a stream parser, a candidate frame that fails (bad CRC, unknown
+    id, cut off by the end of the datagram, bad flags) does not swallow the bytes after its
+    start: the walk resumes at its next byte, so valid frames inside garbage are still found.
+    Each run of bytes skipped between valid frames counts once: as ``bad_crc`` if it starts
+    with a whole frame of a known id whose CRC fails, as ``unknown_id`` if it is exactly one
+    whole frame of an id the dialect does not define, as ``bad_data`` otherwise. Written by
+    hand: pymavlink's robust parser trusts the length byte of a bad frame (and is ~20x slower
+    on garbage).
+    """
+    spans: list[tuple[int, int]] = []
+    bad_crc = bad_data = unknown_id = 0
+    n = len(data)
+    i = 0
+    run = -1              # start of the run of skipped bytes, -1: none
+    reason = 0            # what the run starts with: 0 bad data, 1 bad CRC, 2 unknown id
+    unknown_end = -1      # the end of the unknown-id frame the run starts with
+    size = 0
+    while i < n:
+        b = data[i]
+        if b != MAGIC_V2 and b != MAGIC_V1:
+            if run < 0:
+                run, reason = i, 0
+            j2 = data.find(_MAGIC_V2_BYTE, i + 1)
+            j1 = data.find(_MAGIC_V1_BYTE, i + 1)
+            if j1 < 0:
+                i = n if j2 < 0 else j2
+            else:
+                i = j1 if j2 < 0 or j1 < j2 else j2
+            continue
+        status = 3        # 0 ok, 1 bad CRC, 2 unknown id, 3 cut off / bad flags
+        if i + 3 <= n:
+            plen = data[i + 1]
+            if b == MAGIC_V2:
+                flags = data[i + 2]
+                size = 12 + plen + (13 if flags & 1 else 0)
+                if i + size <= n and not flags & ~1:
+                    status = 0
+                    msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+                    end = i + 10 + plen
+            else:
+                size = 8 + plen
+                if i + size <= n:
+                    status = 0
+                    msgid = data[i + 5]
+                    end = i + 6 + plen
+            if status == 0:
+                extra = _EXTRA_BYTE.get(msgid)
+                if extra is None:
+                    status = 2
+                elif data[end] | data[end + 1] << 8 != crc16(data[i + 1:end] + extra):
+                    status = 1
+        if status:
+            if run < 0:
+                run = i
+                reason = status if status < 3 else 0
+                unknown_end = i + size if status == 2 else -1
+            i += 1
+            continue
+        if run >= 0:
+            if reason == 1:
+                bad_crc += 1
+            elif reason == 2 and unknown_end == i:
+                unknown_id += 1
+            else:
+                bad_data += 1
+            run = -1
+        spans.append((i, size))
+        i += size
+    if run >= 0:
+        if reason == 1:
+            bad_crc += 1
+        elif reason == 2 and unknown_end == n:
+            unknown_id += 1
+        else:
+            bad_data += 1
+    return spans, bad_crc, bad_data, unknown_id
 
 
 class Codec:
@@ -386,23 +520,32 @@ class Codec:
         self._statustext_id = 0
         # counters
         self._received = 0
+        self._accepted = 0
         self._bad_crc = 0
         self._bad_data = 0
         self._dropped = 0
         self._out_of_order = 0
         self._duplicate = 0
-        self._unknown = 0
+        self._unknown_id = 0
+        self._other_sysid = 0
+        self._bad_value = 0
+        self._time_backwards = 0
         self._sent = 0
         self._statustext_incomplete = 0
+        # screening state: last receive time per sender, last time_boot per (sender, msg id)
+        self._last_rx: dict[tuple[int, int], int] = {}
+        self._last_time: dict[tuple[int, int, int], float] = {}
 
     # --- counters ------------------------------------------------------------------------------
 
     @property
     def stats(self) -> CodecStats:
         return CodecStats(
-            received=self._received, bad_crc=self._bad_crc, bad_data=self._bad_data,
-            dropped=self._dropped, out_of_order=self._out_of_order, duplicate=self._duplicate,
-            unknown=self._unknown, sent=self._sent,
+            received=self._received, accepted=self._accepted, bad_crc=self._bad_crc,
+            bad_data=self._bad_data, dropped=self._dropped, out_of_order=self._out_of_order,
+            duplicate=self._duplicate, unknown_id=self._unknown_id,
+            other_sysid=self._other_sysid, bad_value=self._bad_value,
+            time_backwards=self._time_backwards, sent=self._sent,
             statustext_incomplete=self._statustext_incomplete, **self.signing_counts)
 
     @property
@@ -421,48 +564,91 @@ class Codec:
         """Sequence number the next encoded frame will carry."""
         return self._mav.seq
 
-    def _track_seq(self, sysid: int, compid: int, seq: int) -> None:
+    def _track_seq(self, sysid: int, compid: int, seq: int) -> bool:
+        """Count gaps; False for a duplicate or a frame behind the newest one seen (counted)."""
         key = (sysid, compid)
         last = self._last_seq.get(key)
         if last is None:
             self._last_seq[key] = seq
-            return
+            return True
         gap = (seq - last - 1) & 0xFF
         if gap == 0:
             self._last_seq[key] = seq
-        elif seq == last:
+            return True
+        if seq == last:
             self._duplicate += 1
-        elif gap < 128:
+            return False
+        if gap < 128:
             # frames last+1 .. seq-1 never arrived (yet)
             self._dropped += gap
             self._last_seq[key] = seq
-        else:
-            # behind the newest seen: a late frame we already counted as dropped
-            self._out_of_order += 1
-            if self._dropped > 0:
-                self._dropped -= 1
+            return True
+        # behind the newest seen: a late (or replayed) frame, already counted as dropped
+        self._out_of_order += 1
+        if self._dropped > 0:
+            self._dropped -= 1
+        return False
+
+    def _admit(self, sysid: int, compid: int, seq: int, rx_time_ns: int,
+               addressed: bool = False) -> bool:
+        """A received, framed message: count it, then the sender and sequence checks."""
+        self._received += 1
+        ts = self.target_sysid
+        if sysid != ts and ts != 0 and not addressed:
+            self._other_sysid += 1
+            return False
+        key = (sysid, compid)
+        last_rx = self._last_rx.get(key)
+        self._last_rx[key] = rx_time_ns
+        if last_rx is not None and rx_time_ns - last_rx >= _RESTART_SILENCE_NS:
+            self._forget(key)              # silent long enough to have restarted: start over
+        return self._track_seq(sysid, compid, seq)
+
+    def _forget(self, key: tuple[int, int]) -> None:
+        self._last_seq.pop(key, None)
+        for k in [k for k in self._last_time if k[0] == key[0] and k[1] == key[1]]:
+            del self._last_time[k]
+
+    def _pass(self, msg: M.Message) -> bool:
+        """Value and clock checks of an admitted message; True if it may be passed on."""
+        check = _BOUNDS.get(type(msg))
+        if check is not None and check(msg) is not None:
+            self._bad_value += 1
+            return False
+        if msg.msg_id in _TIMED_IDS:
+            key = (msg.sysid, msg.compid, msg.msg_id)
+            t = msg.time_boot_s                         # type: ignore[attr-defined]
+            last = self._last_time.get(key)
+            if last is not None and t < last:
+                self._time_backwards += 1
+                return False
+            self._last_time[key] = t
+        self._accepted += 1
+        return True
 
     # --- decoding ------------------------------------------------------------------------------
 
     def decode(self, data: bytes, rx_time_ns: int, *, datagram: bool = False) -> list[M.Message]:
-        """Parse received bytes into typed messages (unknown/untyped ones as RawMessage).
+        """Parse received bytes into typed messages (untyped known ones as RawMessage).
 
         ``rx_time_ns`` is the monotonic receive time the caller took. With ``datagram=True``
-        (UDP) a frame cut off at the end of the datagram is counted as bad data and discarded,
-        so it cannot swallow the start of the next datagram; for streams (TCP, serial) partial
-        frames wait for more bytes.
+        (UDP) the datagram is framed here: a frame cut off at its end is counted as bad data
+        and discarded, so it cannot swallow the start of the next datagram, and a bad frame
+        never hides the valid ones after it; for streams (TCP, serial) partial frames wait for
+        more bytes (pymavlink's parser). Never raises on any input; only screened messages
+        come back (see the module docstring for the counters of the others).
         """
-        # with signing every frame is verified by pymavlink's parser (no fast path)
-        if datagram and self._gate is None and self._mav.buf_len() == 0:
-            fast = self._decode_frames(data, rx_time_ns)
-            if fast is not None:
-                return fast
+        if datagram and self._mav.buf_len() == 0:
+            if not isinstance(data, (bytes, bytearray)):
+                data = bytes(data)
+            return self._decode_datagram(data, rx_time_ns)
         out: list[M.Message] = []
         mav = self._mav
         try:
             msgs = mav.parse_buffer(data)
-        except _mav.MAVError:  # robust_parsing returns BAD_DATA instead; belt and braces
+        except Exception:  # noqa: BLE001 - robust_parsing returns BAD_DATA; belt and braces
             self._bad_data += 1
+            self._reset_parser()
             msgs = None
         if msgs:
             for m in msgs:
@@ -474,32 +660,46 @@ class Codec:
             self._reset_parser()
         return out
 
-    def _decode_frames(self, data: bytes, rx_time_ns: int) -> list[M.Message] | None:
-        """A datagram of whole, valid, unsigned frames, the high-rate ones decoded by hand;
-        None (nothing counted) for anything else, which the robust parser then takes."""
-        frames = []
-        end = 0
-        for f in iter_frames(data):
-            if f.offset != end or f.ok is not True or f.signed:
-                return None
-            frames.append(f)
-            end += f.length
-        if end != len(data) or not frames:
-            return None
+    def _decode_datagram(self, data: bytes, rx_time_ns: int) -> list[M.Message]:
+        """One datagram (:func:`frame_datagram`): the high-rate messages (ATTITUDE,
+        LOCAL_POSITION_NED, ACTUATOR_OUTPUT_STATUS) straight from their payload bytes, the other
+        valid frames one by one through pymavlink."""
+        spans, bad_crc, bad_data, unknown_id = frame_datagram(data)
+        if bad_crc or bad_data or unknown_id:
+            self._bad_crc += bad_crc
+            self._bad_data += bad_data
+            self._received += unknown_id
+            self._unknown_id += unknown_id
         out: list[M.Message] = []
-        for f in frames:
-            raw = bytes(data[f.offset:f.offset + f.length])
-            dec = _FAST.get(f.msgid)
+        slow = self._gate is not None    # signing: pymavlink verifies every frame
+        fast = _FAST
+        for i, size in spans:
+            raw = data[i:i + size]
+            if raw[0] == MAGIC_V2:
+                dec = None if slow or raw[2] else fast.get(raw[7] | raw[8] << 8 | raw[9] << 16)
+            else:
+                dec = None
             if dec is None:
-                for m in self._mav.parse_buffer(raw) or ():
+                try:
+                    msgs = self._mav.parse_buffer(raw) or ()
+                except Exception:  # noqa: BLE001 - a pymavlink decode failure is bad data
+                    self._reset_parser()
+                    self._bad_data += 1
+                    continue
+                for m in msgs:
                     msg = self._convert(m, rx_time_ns)
                     if msg is not None:
                         out.append(msg)
+                if self._mav.buf_len():
+                    self._reset_parser()
                 continue
-            self._received += 1
-            self._track_seq(f.sysid, f.compid, f.seq)
-            out.append(dec(f.payload, {"sysid": f.sysid, "compid": f.compid, "seq": f.seq,
-                                       "rx_time_ns": rx_time_ns, "raw": raw}))
+            seq, sysid, compid = raw[4], raw[5], raw[6]
+            if not self._admit(sysid, compid, seq, rx_time_ns):
+                continue
+            msg = dec(raw[10:size - 2], {"sysid": sysid, "compid": compid, "seq": seq,
+                                         "rx_time_ns": rx_time_ns, "raw": raw})
+            if self._pass(msg):
+                out.append(msg)
         return out
 
     def _reset_parser(self) -> None:
@@ -521,24 +721,25 @@ class Codec:
             else:
                 self._bad_data += 1
             return None
-        raw = bytes(m.get_msgbuf())
         if mid == _mav.MAVLINK_MSG_ID_UNKNOWN:
-            # The generated parser does not fill the header for unknown ids: read it ourselves.
-            if raw[0] == _mav.PROTOCOL_MARKER_V2:
-                seq, sysid, compid = raw[4], raw[5], raw[6]
-                real_id = raw[7] | (raw[8] << 8) | (raw[9] << 16)
-            else:
-                seq, sysid, compid, real_id = raw[2], raw[3], raw[4], raw[5]
             self._received += 1
-            self._unknown += 1
-            self._track_seq(sysid, compid, seq)
-            return M.RawMessage(sysid=sysid, compid=compid, seq=seq, rx_time_ns=rx_time_ns,
-                                raw=raw, id=real_id, name=f"UNKNOWN_{real_id}", known=False)
+            self._unknown_id += 1
+            return None
         h = m.get_header()
-        self._received += 1
-        self._track_seq(h.srcSystem, h.srcComponent, h.seq)
+        addressed = (getattr(m, "target_system", -1) == self.sysid
+                     and getattr(m, "target_component", 0) in (0, self.compid))
+        if not self._admit(h.srcSystem, h.srcComponent, h.seq, rx_time_ns, addressed):
+            return None
         env = {"sysid": h.srcSystem, "compid": h.srcComponent, "seq": h.seq,
-               "rx_time_ns": rx_time_ns, "raw": raw}
+               "rx_time_ns": rx_time_ns, "raw": bytes(m.get_msgbuf())}
+        try:
+            msg = self._typed(m, mid, env)
+        except Exception:  # noqa: BLE001 - a field the decoder cannot take is a bad value
+            self._bad_value += 1
+            return None
+        return msg if self._pass(msg) else None
+
+    def _typed(self, m: Any, mid: int, env: dict[str, Any]) -> M.Message:
         dec = _DECODERS.get(mid)
         if dec is not None:
             return dec(m, env)

@@ -6,8 +6,10 @@ bytes arrived, ``close()``, and :class:`TransportStats`. Socket errors are never
 one is counted, kept as ``last_error``, handed to the optional ``on_error`` callback and logged
 (first occurrence of each kind at WARNING). A TCP or serial link that dies calls ``on_lost``.
 
-- **udpin** binds ``host:port`` and replies to the address that sent to it last, like mavutil's
-  ``udpin`` (PX4 SITL sends its offboard stream to 14540 from its own port). Before anyone has
+- **udpin** binds ``host:port`` and replies to the address that last sent it a valid frame from
+  the vehicle (the link calls ``confirm_peer``; before that, to the first sender), like
+  mavutil's ``udpin`` but not taken over by other senders (PX4 SITL sends its offboard stream to
+  14540 from its own port). Before anyone has
   sent, ``send`` has no peer: the frame is dropped and counted in ``tx_no_peer``.
 - **udpout** sends to a fixed ``host:port`` from an ephemeral local port and accepts replies.
 - Both UDP kinds use a socket of their own, read with ``loop.add_reader``: one wake-up drains
@@ -105,6 +107,10 @@ class Transport:
         """True if received data is already waiting to be delivered (datagram transports;
         ``peek=False``: only what is known without a system call)."""
         return False
+
+    def confirm_peer(self) -> None:
+        """The bytes being delivered now came from the vehicle (udpin: reply to their sender
+        from now on). Called by the link from ``on_bytes``; a no-op for other transports."""
 
     def send(self, data: bytes) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -206,6 +212,7 @@ class _UdpTransport(Transport):
         self._sock: socket.socket | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._peer: Any = None
+        self._rx_addr: Any = None
         self._fixed_peer = False
         self._backlog = False           # the last drain stopped at _DRAIN_MAX
         self._txq: collections.deque[tuple[bytes, Any]] = collections.deque()
@@ -258,12 +265,20 @@ class _UdpTransport(Transport):
                 self._error(exc, "socket")
                 self._backlog = False
                 return
-            if not self._fixed_peer:
-                self._peer = addr  # reply to whoever talked to us last (mavutil udpin)
+            self._rx_addr = addr
+            if self._peer is None and not self._fixed_peer:
+                self._peer = addr  # the first sender, until the link confirms the vehicle's address
             deliver(data)
             if self._closed:
                 return
         self._backlog = True
+
+    def confirm_peer(self) -> None:
+        # udpin replies to the address of the last datagram that carried a valid frame from the
+        # vehicle (mavutil replies to whoever sent last: a flood of garbage would take our
+        # commands and setpoints away from the vehicle)
+        if not self._fixed_peer and self._rx_addr is not None:
+            self._peer = self._rx_addr
 
     def send(self, data: bytes) -> None:
         sock = self._sock
