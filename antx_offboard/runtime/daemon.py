@@ -212,6 +212,9 @@ class Daemon:
         self._intervals_set: list[str] = []     # messages whose interval we changed
         self._wakers: set[asyncio.Event] = set()  # one per pending _wait
         self._commit_scheduled = False          # a log commit is scheduled (call_soon)
+        self._wd_s: float | None = None         # the watchdog's deadline after a tick [s]
+        self._wd_handle: asyncio.TimerHandle | None = None
+        self._wd_error: asyncio.Future[None] | None = None
 
     def _new_flight(self) -> None:
         """The per-experiment state from ``self.opts`` (experiment, law): a fresh supervisor and
@@ -428,6 +431,7 @@ class Daemon:
             return
         self._tick(True)
         self._commit_log()
+        self._arm_watchdog()
 
     def _commit_soon(self) -> None:
         """The log's first record since its last commit: hand it over at the end of this
@@ -467,15 +471,52 @@ class Daemon:
 
     async def control_loop(self) -> None:
         """The deadline watchdog. Fresh samples tick from the reader callback itself (no task
-        switch between receipt and setpoint); this task ticks only when none came in time."""
+        switch between receipt and setpoint); a timer ticks only when none came in time
+        (``wd`` after the last tick). Every fresh tick re-arms it (``_arm_watchdog``), so while
+        samples flow it never fires: the ``asyncio.sleep`` loop it replaces woke the event
+        loop once per period (a wake-up cost 50-80 us of CPU on the 2-core machine). An
+        error of a watchdog tick ends this task with it, as before."""
         wd = self.cfg.runtime.lockstep_timeout_s if self.opts.lockstep else 1.5 * self.period_s
-        while not self.done.is_set():
-            delay = self._last_tick_wall + wd - time.monotonic()
-            if delay > 0:
-                await asyncio.sleep(delay)
-                continue
-            self._tick(False)
-            self._commit_log()
+        loop = asyncio.get_running_loop()
+        self._wd_s = wd
+        self._wd_error = loop.create_future()
+        done = loop.create_task(self.done.wait())
+        self._arm_watchdog()
+        try:
+            await asyncio.wait({done, self._wd_error}, return_when=asyncio.FIRST_COMPLETED)
+            if self._wd_error.done():
+                raise self._wd_error.exception()  # type: ignore[misc]
+        finally:
+            done.cancel()
+            h, self._wd_handle = self._wd_handle, None
+            self._wd_s = None
+            if h is not None:
+                h.cancel()
+
+    def _arm_watchdog(self) -> None:
+        """(Re)start the watchdog timer: ``wd`` after the last tick (no-op when not running)."""
+        if self._wd_s is None:
+            return
+        h = self._wd_handle
+        if h is not None:
+            h.cancel()
+        # asyncio's loop clock is time.monotonic, the clock of _last_tick_wall
+        self._wd_handle = asyncio.get_running_loop().call_at(self._last_tick_wall + self._wd_s,
+                                                             self._watchdog)
+
+    def _watchdog(self) -> None:
+        self._wd_handle = None
+        if self.done.is_set() or self._wd_s is None:
+            return
+        if self._last_tick_wall + self._wd_s - time.monotonic() <= 0:
+            try:
+                self._tick(False)
+                self._commit_log()
+            except BaseException as exc:  # noqa: BLE001 - surfaces in control_loop's task
+                if not self._wd_error.done():
+                    self._wd_error.set_exception(exc)
+                return
+        self._arm_watchdog()
 
     def _tick(self, fresh: bool) -> None:
         start = time.monotonic()
