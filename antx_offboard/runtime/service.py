@@ -398,6 +398,7 @@ class Service(Daemon):
         self.opts.log_dir.mkdir(parents=True, exist_ok=True)
         self.log_path = flight_log_path(self.opts.log_dir, f"serve_{self.selected}", datetime.now(UTC))
         log: Any = FlightLog(self.log_path, metadata=self._metadata(), config=self.cfg.log)
+        log.batch(self._commit_soon)     # one hand-off per tick, as fly's (Daemon.startup)
         if self.live is not None:
             log = TeeLog(log, self.live)
         log.__enter__()
@@ -488,6 +489,7 @@ class Service(Daemon):
                 await asyncio.sleep(delay)
                 continue
             self._tick(False)
+            self._commit_log()
 
     async def heartbeat_loop(self) -> None:
         while not self.done.is_set():
