@@ -9,7 +9,14 @@ flying vehicle (full physics, rate loop, all default streams on both links). Cas
 default ATTITUDE rate (100 Hz) and at the physics rate, physics 1000 Hz likewise.
 RTF = simulated seconds per wall second. Prints a table; ``run() -> dict``.
 
-    python -m bench.bench_emulator [--sim-s 20] [--json out.json]
+The controller is lean on purpose (struct decoding of the two payloads it reads, its setpoint
+framed by ``link.framing.pack_v2``), so the figures are the emulator's. ``streams="daemon"``
+sets the streams the way ``fly`` does (ATTITUDE, LOCAL_POSITION_NED and ACTUATOR_OUTPUT_STATUS
+at the control rate, ATTITUDE_QUATERNION, HIGHRES_IMU, GLOBAL_POSITION_INT, ODOMETRY off);
+``cpu`` pins both processes to that CPU (lockstep alternates them: on this VM a wake-up on the
+other CPU costs tens of microseconds). CPU figures come from /proc/PID/schedstat (ns).
+
+    python -m bench.bench_emulator [--sim-s 20] [--streams default|daemon] [--cpu N] [--json out.json]
 """
 
 from __future__ import annotations
@@ -18,50 +25,70 @@ import argparse
 import json
 import os
 import socket
+import struct
 import sys
 import time
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from antx_offboard.link.framing import iter_frames
+from antx_offboard.link.framing import iter_frames, pack_v2
 from bench.emulator import BenchEmulator
-from bench.procstats import cpu_s
 
 CASES = ((250.0, 100.0), (250.0, 250.0), (1000.0, 100.0), (1000.0, 1000.0))
 
 
-_WANTED = (mavlink2.MAVLINK_MSG_ID_ATTITUDE, mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+_ATT, _LPN = mavlink2.MAVLINK_MSG_ID_ATTITUDE, mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+_SEVEN = struct.Struct("<Iffffff")           # ATTITUDE and LOCAL_POSITION_NED payloads
+_SAT = mavlink2.MAVLink_set_attitude_target_message
+_CMD = mavlink2.MAVLink_command_long_message
+#: the streams ``fly`` sets (runtime/daemon.py _vehicle_setup): at the control rate, or off (-1)
+DAEMON_STREAMS = (("ATTITUDE", 1), ("LOCAL_POSITION_NED", 1), ("ACTUATOR_OUTPUT_STATUS", 1),
+                  ("ATTITUDE_QUATERNION", -1), ("HIGHRES_IMU", -1), ("GLOBAL_POSITION_INT", -1),
+                  ("ODOMETRY", -1))
 
 
-def _wanted(mav: mavlink2.MAVLink, data: bytes) -> list:
-    """Decode only ATTITUDE and LOCAL_POSITION_NED of a datagram: a lean controller, so the
-    benchmark measures the emulator."""
-    out = []
-    for f in iter_frames(data, check=False):
-        if f.msgid in _WANTED:
-            out.extend(mav.parse_buffer(data[f.offset:f.offset + f.length]) or [])
-    return out
+def _cpu_ns(pid: int) -> int:
+    """CPU time [ns] a process has run (/proc/PID/schedstat; 0 if unreadable)."""
+    try:
+        with open(f"/proc/{pid}/schedstat") as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 0
 
 
-def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: float = 120.0) -> dict:
+def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: float = 120.0,
+             streams: str = "default", cpu: int | None = None) -> dict:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-    sock.settimeout(2.0)
+    sock.settimeout(2.0 if timeout_s <= 120.0 else 60.0)
     port = sock.getsockname()[1]
     result: dict = {}
     emulator = BenchEmulator(rate_hz, lockstep=True, client_port=port)
+    affinity = os.sched_getaffinity(0)
     try:
+        if cpu is not None:
+            os.sched_setaffinity(0, {cpu})       # the child inherits it
         emulator.start()
         emu = ("127.0.0.1", emulator.port)
-        mav = mavlink2.MAVLink(None, 1, 191)
-        mav.robust_parsing = True
+        seq = 0
+
+        def send(payload: bytes, msgid: int, extra: int) -> None:
+            nonlocal seq
+            sock.sendto(pack_v2(msgid, extra, payload, seq, 1, 191), emu)
+            seq = (seq + 1) % 256
+
+        def command(cmd: int, *p: float) -> None:
+            args = (list(p) + [0.0] * 7)[:7]
+            send(_CMD.unpacker.pack(*args, cmd, 1, 1, 0), _CMD.id, _CMD.crc_extra)
+
         hover = 0.41
         # controller setup: ATTITUDE at the control rate (frame clock), then answer every frame
         interval_us = 1e6 / ctrl_hz
-        msg = mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                                    mavlink2.MAVLINK_MSG_ID_ATTITUDE, interval_us, 0, 0, 0, 0, 0)
-        sock.sendto(msg.pack(mav), emu)
+        wanted = DAEMON_STREAMS if streams == "daemon" else (("ATTITUDE", 1),)
+        for name, on in wanted:
+            command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, getattr(mavlink2, f"MAVLINK_MSG_ID_{name}"),
+                    interval_us if on > 0 else -1.0)
         frames = 0
         z = vz = 0.0
         engaged = False
@@ -73,69 +100,77 @@ def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: flo
             if time.monotonic() - wall0 > timeout_s:
                 raise TimeoutError("benchmark case timed out")
             data, _ = sock.recvfrom(65536)
-            for m in _wanted(mav, data):
-                mid = m.get_msgId()
-                if mid == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-                    z, vz = m.z, m.vz
-                if mid != mavlink2.MAVLINK_MSG_ID_ATTITUDE:
-                    continue
-                t_sim = m.time_boot_ms / 1000.0
-                if not engaged and t_sim >= 1.5:
-                    engaged = True
-                    for c in (mavlink2.MAVLink_command_long_message(
-                                  1, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
-                              mavlink2.MAVLink_command_long_message(
-                                  1, 1, mavlink2.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0)):
-                        sock.sendto(c.pack(mav), emu)
-                        mav.seq = (mav.seq + 1) % 256
-                if t_start is None and t_sim >= 2.0:       # skip start-up and take-off
-                    t_start, t_sim0 = time.monotonic(), t_sim
-                    cpu0, my0 = cpu_s(emulator.pid, tree=False), time.process_time()
-                thrust = min(0.8, max(0.0, hover + 0.08 * (z + 2.0) + 0.1 * vz))
-                sp = mavlink2.MAVLink_set_attitude_target_message(
-                    m.time_boot_ms, 1, 1, 128, [1, 0, 0, 0], -0.5 * m.rollspeed, -0.5 * m.pitchspeed,
-                    -0.5 * m.yawspeed, thrust)
-                sock.sendto(sp.pack(mav), emu)
-                mav.seq = (mav.seq + 1) % 256
-                frames += 1
+            att = None
+            for f in iter_frames(data, check=False):
+                if f.msgid == _ATT:
+                    att = _SEVEN.unpack(f.payload.ljust(28, b"\0"))
+                elif f.msgid == _LPN:
+                    lpn = _SEVEN.unpack(f.payload.ljust(28, b"\0"))
+                    z, vz = lpn[3], lpn[6]
+            if att is None:
+                continue
+            t_ms = att[0]
+            t_sim = t_ms / 1000.0
+            if not engaged and t_sim >= 1.5:
+                engaged = True
+                command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                command(mavlink2.MAV_CMD_DO_SET_MODE, 1, 6)
+            if t_start is None and t_sim >= 2.0:       # skip start-up and take-off
+                t_start, t_sim0 = time.monotonic(), t_sim
+                cpu0, my0 = _cpu_ns(emulator.pid), time.process_time()
+            thrust = min(0.8, max(0.0, hover + 0.08 * (z + 2.0) + 0.1 * vz))
+            send(_SAT.unpacker.pack(t_ms, 1.0, 0.0, 0.0, 0.0, -0.5 * att[4], -0.5 * att[5], -0.5 * att[6],
+                                    thrust, 1, 1, 128), _SAT.id, _SAT.crc_extra)
+            frames += 1
             if t_start is not None and t_sim - t_sim0 >= sim_s:
                 break
         wall = time.monotonic() - t_start
-        emu_cpu = cpu_s(emulator.pid, tree=False) - cpu0
+        emu_cpu = (_cpu_ns(emulator.pid) - cpu0) * 1e-9
         client_cpu = time.process_time() - my0
         if abs(z + 2.0) > 1.0:
             raise RuntimeError(f"benchmark vehicle not hovering at 2 m (z = {z:.2f})")
-        result.update({"rate_hz": rate_hz, "ctrl_hz": ctrl_hz, "sim_s": t_sim - t_sim0, "wall_s": wall,
-                "rtf": (t_sim - t_sim0) / wall, "frames_per_wall_s": frames / (time.monotonic() - wall0),
+        flown = t_sim - t_sim0
+        result.update({"rate_hz": rate_hz, "ctrl_hz": ctrl_hz, "streams": streams, "cpu": cpu,
+                       "sim_s": flown, "wall_s": wall,
+                       "rtf": flown / wall, "frames_per_wall_s": frames / (time.monotonic() - wall0),
                        "emulator_cpu_s": emu_cpu, "client_cpu_s": client_cpu,
-                       "rtf_emulator_cpu": (t_sim - t_sim0) / emu_cpu if emu_cpu > 0 else float("nan"),
+                       "rtf_emulator_cpu": flown / emu_cpu if emu_cpu > 0 else float("nan"),
+                       "emulator_cpu_us_per_step": emu_cpu / (flown * rate_hz) * 1e6,
                        "load_avg_1min": os.getloadavg()[0]})
         return result
     finally:
         emulator.stop()
         sock.close()
+        os.sched_setaffinity(0, affinity)
         for st in emulator.lines():
             if st.get("event") == "stats":
                 result["lockstep_timeouts"] = st["lockstep"]["timeouts"]
 
 
-def run(sim_s: float = 20.0, cases: tuple[tuple[float, float], ...] = CASES) -> dict:
-    """Run every case; returns {"cases": [...], "target_rtf_250hz": 20}."""
-    results = [run_case(r, c, sim_s) for r, c in cases]
-    return {"cases": results, "target_rtf_250hz": 20.0, "cpu_count": os.cpu_count()}
+def run(sim_s: float = 20.0, cases: tuple[tuple[float, float], ...] = CASES, streams: str = "default",
+        cpu: int | None = None) -> dict:
+    """Run every case; returns {"cases": [...], "target_rtf_250hz": 40}."""
+    results = [run_case(r, c, sim_s, streams=streams, cpu=cpu) for r, c in cases]
+    return {"cases": results, "target_rtf_250hz": 40.0, "cpu_count": os.cpu_count()}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim-s", type=float, default=20.0, help="simulated seconds per case")
+    ap.add_argument("--streams", choices=("default", "daemon"), default="default",
+                    help="ATTITUDE only at the control rate (default), or the streams fly sets")
+    ap.add_argument("--cpu", type=int, default=None, help="pin the client and the emulator to this CPU")
+    ap.add_argument("--case", action="append", default=None, metavar="PHYS_HZ,CTRL_HZ",
+                    help="only this case (repeatable), e.g. 250,250")
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args(argv)
-    res = run(args.sim_s)
+    cases = CASES if not args.case else tuple(tuple(float(x) for x in c.split(",")) for c in args.case)
+    res = run(args.sim_s, cases, args.streams, args.cpu)  # type: ignore[arg-type]
     print(f"{'physics Hz':>10} {'ctrl Hz':>8} {'sim s':>7} {'wall s':>7} {'RTF':>7} {'sim s/emu CPU s':>16}"
-          f" {'load':>5}")
+          f" {'emu us/step':>12} {'load':>5}")
     for c in res["cases"]:
         print(f"{c['rate_hz']:>10.0f} {c['ctrl_hz']:>8.0f} {c['sim_s']:>7.1f} {c['wall_s']:>7.2f} {c['rtf']:>7.1f}"
-              f" {c['rtf_emulator_cpu']:>16.1f} {c['load_avg_1min']:>5.1f}")
+              f" {c['rtf_emulator_cpu']:>16.1f} {c['emulator_cpu_us_per_step']:>12.1f} {c['load_avg_1min']:>5.1f}")
     print("RTF = simulated s per wall s, controller attached (lockstep: the two processes alternate);"
           " sim s/emu CPU s = the emulator's own cost; load = 1-min load average (2 CPUs)")
     if args.json:

@@ -112,3 +112,22 @@ def test_steady_wind_drags_toward_wind_velocity(model):
     pl.step_torque(0.0, 0.0, 0.0, model.hover_thrust, wind_ned=(2.0, 0.0, 0.0))
     # after one step u' = X_u*(0-2) > 0 -> u moves with the wind
     assert pl.state.u == pytest.approx(-0.1015 * -2.0 * DT, rel=0.05)
+
+
+def test_measure_noise_draws_as_random_gauss():
+    # sim.plant._normals draws what successive random.gauss calls draw (the stdlib is the
+    # reference), leaving the generator in the same state, a cached second variate included
+    import random as _random
+
+    from antx_offboard.sim.plant import _normals
+
+    for skip in (0, 1, 2):
+        for n in (1, 2, 11, 12):
+            a, b = _random.Random(5), _random.Random(5)
+            for _ in range(skip):
+                a.gauss()
+                b.gauss()
+            want = [a.gauss() for _ in range(n)] + [a.gauss()]
+            got = _normals(b, n) + _normals(b, 1)
+            assert got == want
+            assert a.getstate() == b.getstate()

@@ -32,7 +32,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from ..link.framing import encode, first_frame
+from ..link.framing import encode, first_frame, pack_v2
 from ..vocab import (
     ARM_DISARM_FORCE,
     MavModeFlag,
@@ -44,7 +44,7 @@ from ..vocab import (
 from .faults import Fault, LinkFaults, gust_of
 from .ftp import FtpServer
 from .modes import mode_from_custom
-from .streams import BUILDERS, DEFAULT_RATES, MSG_IDS, GeoRef, statustext
+from .streams import BUILDERS, DEFAULT_RATES, MSG_IDS, PAYLOADS, GeoRef, statustext
 from .vehicle import Setpoint, Vehicle
 
 __all__ = ["EmulatorCore", "EmulatorLinkStats", "Link"]
@@ -517,18 +517,29 @@ class EmulatorCore:
     def _emit_streams(self) -> None:
         v = self.vehicle
         t = v.t_s
+        te = t + 1e-9
+        geo = self.geo
         for link in self.links.values():
-            if t + 1e-9 < link.next_due:
+            if te < link.next_due:
                 continue
+            # unsigned links frame the high-rate streams from their payloads (same bytes);
+            # signed ones pack every message through pymavlink (``_send``)
+            fast = not link.tx.signing.sign_outgoing
+            next_due = math.inf
             for name, entry in link.streams.items():
                 interval, due = entry
-                if t + 1e-9 < due:
+                if te < due:
+                    next_due = min(next_due, due)
                     continue
                 nxt = due + interval
-                entry[1] = nxt if nxt > t else t + interval
-                msg = BUILDERS[name](v, self.geo)
-                if msg is None:
-                    continue
+                entry[1] = nxt = nxt if nxt > t else t + interval
+                next_due = min(next_due, nxt)
+                pay = PAYLOADS.get(name) if fast else None
+                msg = None
+                if pay is None:
+                    msg = BUILDERS[name](v, geo)
+                    if msg is None:
+                        continue
                 if name in _STATE_STREAMS:
                     link.record_sample(v.t_us // 1000, self.wall_ns)
                 solo = name == "ATTITUDE" and link.name == "offboard"
@@ -536,13 +547,13 @@ class EmulatorCore:
                 # corrupted neighbour in the same datagram cannot take it along
                 self._solo = solo and link.faults.corrupt_pct > 0
                 self._frame_msg = solo
-                intact = self._send(link, msg)
+                intact = self._send(link, msg) if pay is None else self._send_payload(link, pay, v, geo)
                 self._solo = self._frame_msg = False
                 if solo and not link.faults.delay_s:
                     self.frame_boundary = True
                     self.frame_answerable = intact
                 # with a delay the frame ends when the ATTITUDE is released (step())
-            link.next_due = min((e[1] for e in link.streams.values()), default=float("inf"))
+            link.next_due = next_due
         if "ATTITUDE" not in self.links["offboard"].streams:
             self.frame_boundary = True
 
@@ -561,6 +572,18 @@ class EmulatorCore:
         tx = link.tx
         try:
             buf = msg.pack(tx) if tx.signing.sign_outgoing else encode(msg, tx.seq, tx.srcSystem, tx.srcComponent)
+        except Exception:     # noqa: BLE001 - a builder bug must not stop the vehicle
+            link.stats.tx_errors += 1
+            return False
+        tx.seq = (tx.seq + 1) % 256
+        return self._send_raw(link, buf)
+
+    def _send_payload(self, link: Link, pay: tuple[int, int, Any], v: Vehicle, geo: GeoRef) -> bool:
+        """``_send`` of a ``streams.PAYLOADS`` stream on an unsigned link: framed from its payload."""
+        msgid, extra, payload = pay
+        tx = link.tx
+        try:
+            buf = pack_v2(msgid, extra, payload(v, geo), tx.seq, tx.srcSystem, tx.srcComponent)
         except Exception:     # noqa: BLE001 - a builder bug must not stop the vehicle
             link.stats.tx_errors += 1
             return False

@@ -19,7 +19,7 @@ from ..geometry import euler_to_quat, quat_rotate_inv
 from .modes import base_mode_flags
 from .vehicle import Vehicle
 
-__all__ = ["BUILDERS", "DEFAULT_RATES", "MSG_IDS", "GeoRef", "autopilot_version", "statustext"]
+__all__ = ["BUILDERS", "DEFAULT_RATES", "MSG_IDS", "PAYLOADS", "GeoRef", "autopilot_version", "statustext"]
 
 M = mavlink2
 EARTH_RADIUS_M = 6371000.0
@@ -270,3 +270,46 @@ BUILDERS: dict[str, Builder] = {
 }
 
 MSG_IDS: dict[int, str] = {getattr(M, f"MAVLINK_MSG_ID_{name}"): name for name in BUILDERS}
+
+
+# --------------------------------------------------------------------------- fast payloads
+#
+# The streams a controller asks for at the physics rate, as wire payloads straight from the
+# vehicle: the same ``struct`` the generated class packs with (its ``unpacker``), the same
+# values as the builder above, no message object (tests/test_emulator_streams_fast.py pins the
+# frames against the builders'). The core frames them with ``link.framing.pack_v2``.
+
+_ATTITUDE = M.MAVLink_attitude_message
+_LOCAL_POSITION_NED = M.MAVLink_local_position_ned_message
+_ACTUATOR_OUTPUT_STATUS = M.MAVLink_actuator_output_status_message
+_AOS_ZEROS = (0.0,) * 32
+
+
+def attitude_payload(v: Vehicle, geo: GeoRef) -> bytes:
+    s = v.measured
+    return _ATTITUDE.unpacker.pack(_ms(v), s.roll_rad, s.pitch_rad, s.yaw_rad, s.p_rad_s, s.q_rad_s,
+                                   s.r_rad_s)
+
+
+def local_position_ned_payload(v: Vehicle, geo: GeoRef) -> bytes:
+    s = v.measured
+    return _LOCAL_POSITION_NED.unpacker.pack(_ms(v), s.x_m, s.y_m, s.z_m, s.vx_m_s, s.vy_m_s, s.vz_m_s)
+
+
+def actuator_output_status_payload(v: Vehicle, geo: GeoRef) -> bytes:
+    if not v.armed:
+        return _ACTUATOR_OUTPUT_STATUS.unpacker.pack(v.t_us, 4, *_AOS_ZEROS)
+    u = tuple(v.plant.motor_outputs())
+    return _ACTUATOR_OUTPUT_STATUS.unpacker.pack(v.t_us, len(u), *u, *_AOS_ZEROS[len(u):])
+
+
+Payload = Callable[[Vehicle, GeoRef], bytes]
+
+#: stream -> (message id, CRC extra, payload builder): ``BUILDERS[name]``'s message packed,
+#: for the streams the core sends this way (unsigned links).
+PAYLOADS: dict[str, tuple[int, int, Payload]] = {
+    "ATTITUDE": (_ATTITUDE.id, _ATTITUDE.crc_extra, attitude_payload),
+    "LOCAL_POSITION_NED": (_LOCAL_POSITION_NED.id, _LOCAL_POSITION_NED.crc_extra, local_position_ned_payload),
+    "ACTUATOR_OUTPUT_STATUS": (_ACTUATOR_OUTPUT_STATUS.id, _ACTUATOR_OUTPUT_STATUS.crc_extra,
+                               actuator_output_status_payload),
+}

@@ -57,6 +57,11 @@ __all__ = ["KINDS", "EmulatedVehicleConfig", "Setpoint", "Vehicle", "VehicleKind
 _OBL_ACTIONS = {0: Px4Mode.POSCTL, 1: Px4Mode.ALTCTL, 2: Px4Mode.STABILIZED, 3: Px4Mode.AUTO_RTL,
                 4: Px4Mode.AUTO_LAND, 5: Px4Mode.AUTO_LOITER}
 
+#: (warning level, threshold parameter, severity, STATUSTEXT), the most severe first
+_BATTERY_LEVELS = ((3, "BAT_EMERGEN_THR", MavSeverity.EMERGENCY, "Emergency battery level, land immediately"),
+                   (2, "BAT_CRIT_THR", MavSeverity.CRITICAL, "Critical battery level, land now"),
+                   (1, "BAT_LOW_THR", MavSeverity.WARNING, "Low battery level, return advised"))
+
 _POSITION_MODES = (Px4Mode.POSCTL, Px4Mode.AUTO_LOITER, Px4Mode.AUTO_TAKEOFF, Px4Mode.AUTO_LAND, Px4Mode.AUTO_RTL,
                    Px4Mode.AUTO_MISSION)
 _PREVENT_ARMING = (Px4Mode.AUTO_LAND, Px4Mode.AUTO_RTL)
@@ -162,6 +167,8 @@ class Vehicle:
         self._bat_warned = 0
         # messages for the ground (severity, text)
         self.statustexts: list[tuple[int, str]] = []
+        self._t_us_steps = -1
+        self._t_us = 0
         self.truth = self.plant.vehicle_state()
         self._measured = self.truth
         self._measured_step = -1
@@ -180,7 +187,11 @@ class Vehicle:
 
     @property
     def t_us(self) -> int:
-        return int(round(self.plant.state.steps * 1e6 / self.cfg.rate_hz))
+        steps = self.plant.state.steps
+        if steps != self._t_us_steps:        # several streams per step read it
+            self._t_us_steps = steps
+            self._t_us = int(round(steps * 1e6 / self.cfg.rate_hz))
+        return self._t_us
 
     @property
     def measured(self) -> VehicleState:
@@ -437,11 +448,9 @@ class Vehicle:
 
     def _battery_warnings(self) -> None:
         p = self.params
-        levels = ((3, p["BAT_EMERGEN_THR"], MavSeverity.EMERGENCY, "Emergency battery level, land immediately"),
-                  (2, p["BAT_CRIT_THR"], MavSeverity.CRITICAL, "Critical battery level, land now"),
-                  (1, p["BAT_LOW_THR"], MavSeverity.WARNING, "Low battery level, return advised"))
-        for lvl, thr, sev, text in levels:
-            if self.battery_pct <= 100.0 * thr:
+        pct = self.battery_pct
+        for lvl, name, sev, text in _BATTERY_LEVELS:
+            if pct <= 100.0 * p[name]:
                 if self._bat_warned < lvl:
                     self._bat_warned = lvl
                     self._text(sev, text)

@@ -173,12 +173,17 @@ class Plant:
         self.hover_thrust = model.hover_thrust
         self.g = model.g
         self.command = (0.0, 0.0, 0.0, 0.0)   # last (roll, pitch, yaw, thrust), clipped
+        self._mixed_cmd: tuple[float, float, float, float] | None = None
+        self._mixed: tuple[float, ...] = ()
 
     def motor_outputs(self) -> tuple[float, ...]:
         """Motor commands in [0, 1]: the last commanded torques/thrust (before the actuator lag)
         through PX4's allocation of a nominal quad-X (``allocation.QUADX_10040``)."""
-        r, p, y, t = self.command
-        return mix(_ANTX_MIX, r, p, y, t)
+        cmd = self.command
+        if cmd is not self._mixed_cmd:      # mixed once per command (each step sets a new one)
+            self._mixed_cmd = cmd
+            self._mixed = mix(_ANTX_MIX, *cmd)
+        return self._mixed
 
     # ------------------------------------------------------------------ inputs
 
@@ -312,17 +317,50 @@ class Plant:
 
 
 def measure(truth: VehicleState, rng: random.Random, noise: NoiseParams) -> VehicleState:
-    """Telemetry as a sensor/estimator would report it: truth plus seeded white noise."""
+    """Telemetry as a sensor/estimator would report it: truth plus seeded white noise.
+
+    Twelve ``rng.gauss(0, sigma)`` draws, in this order: yaw, roll, pitch, p, q, r, x, y, z,
+    vx, vy, vz (``_normals`` draws them as ``gauss`` would, in one call).
+    """
     ga, gr, gp, gv = noise.attitude_rad, noise.rate_rad_s, noise.position_m, noise.velocity_m_s
-    n = rng.gauss
-    yaw = wrap_pi(truth.yaw_rad + n(0.0, ga))
+    (n_yaw, n_roll, n_pitch, n_p, n_q, n_r, n_x, n_y, n_z, n_vx, n_vy, n_vz) = _normals(rng, 12)
+    # 0.0 + z * sigma: gauss's own mu + z * sigma
+    yaw = wrap_pi(truth.yaw_rad + (0.0 + n_yaw * ga))
     return VehicleState(
         truth.t_s,
-        truth.roll_rad + n(0.0, ga), truth.pitch_rad + n(0.0, ga), yaw,
-        truth.p_rad_s + n(0.0, gr), truth.q_rad_s + n(0.0, gr), truth.r_rad_s + n(0.0, gr),
-        truth.x_m + n(0.0, gp), truth.y_m + n(0.0, gp), truth.z_m + n(0.0, gp),
-        truth.vx_m_s + n(0.0, gv), truth.vy_m_s + n(0.0, gv), truth.vz_m_s + n(0.0, gv),
+        truth.roll_rad + (0.0 + n_roll * ga), truth.pitch_rad + (0.0 + n_pitch * ga), yaw,
+        truth.p_rad_s + (0.0 + n_p * gr), truth.q_rad_s + (0.0 + n_q * gr), truth.r_rad_s + (0.0 + n_r * gr),
+        truth.x_m + (0.0 + n_x * gp), truth.y_m + (0.0 + n_y * gp), truth.z_m + (0.0 + n_z * gp),
+        truth.vx_m_s + (0.0 + n_vx * gv), truth.vy_m_s + (0.0 + n_vy * gv), truth.vz_m_s + (0.0 + n_vz * gv),
     )
+
+
+_TWOPI = 2.0 * math.pi
+
+
+def _normals(rng: random.Random, n: int) -> list[float]:
+    """``n`` standard normal variates exactly as ``n`` successive ``rng.gauss()`` calls draw
+    them, leaving ``rng`` as they would (its cached ``gauss_next`` included).
+
+    Written out because ``gauss`` is Python-level code, one call per variate; this is the same
+    Box-Muller pairs of CPython's ``random.Random.gauss`` (the sine half of each pair is the
+    next variate), in one call.
+    """
+    out: list[float] = []
+    z = rng.gauss_next
+    rng.gauss_next = None
+    if z is not None:
+        out.append(z)
+    rnd = rng.random
+    cos, sin, log, sqrt = math.cos, math.sin, math.log, math.sqrt
+    while len(out) < n:
+        x2pi = rnd() * _TWOPI
+        g2rad = sqrt(-2.0 * log(1.0 - rnd()))
+        out.append(cos(x2pi) * g2rad)
+        out.append(sin(x2pi) * g2rad)
+    if len(out) > n:
+        rng.gauss_next = out.pop()
+    return out
 
 
 def _clip1(x: float) -> float:
