@@ -82,7 +82,8 @@ def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: flo
             args = (list(p) + [0.0] * 7)[:7]
             send(_CMD.unpacker.pack(*args, cmd, 1, 1, 0), _CMD.id, _CMD.crc_extra)
 
-        hover = 0.41
+        # hover thrust of the vehicle (antx: the model's 0.41; PX4 SIH quad-X: m g / (4 T_MAX))
+        hover = 0.49 if emulator.ready.get("vehicle") == "sih_quadx" else 0.41
         # controller setup: ATTITUDE at the control rate (frame clock), then answer every frame
         interval_us = 1e6 / ctrl_hz
         wanted = DAEMON_STREAMS if streams == "daemon" else (("ATTITUDE", 1),)
