@@ -6,8 +6,9 @@ The inputs are realistic: telemetry recorded (with sensor noise) from the contro
 0.5 m/s u doublet and a yaw doublet on the sim Plant, replayed in a loop; each call is timed with
 ``time.perf_counter_ns`` (wall) and, in a separate run, ``time.thread_time_ns`` (CPU: what the
 call costs whatever else runs on the machine). Reported per stage: the best of ``--repeats``
-runs (a shared machine's other processes only ever add time), all samples pooled, and the CPU
-run, with the load average.
+runs (a shared machine's other processes only ever add time), all samples pooled, the CPU run,
+and ``floor``: the per-call minimum over the repeats (each call does the same work in every
+repeat), with the load average.
 
 The control tick is the pure chain the daemon runs per tick (runtime/daemon.py ``Daemon._tick``):
 the SafetyInput of the telemetry cache, ``Supervisor.step`` (interlocks, latch, the long_sweep
@@ -79,6 +80,13 @@ def _stats(samples_ns: list[int]) -> dict[str, float]:
     }
 
 
+def _floor(runs: list[list[int]]) -> dict[str, float]:
+    """Stats of the per-call minimum over the repeats: call i does the same work in every
+    repeat (same inputs, same state), so its minimum is its own cost with what other processes
+    added taken out (timeit's rule applied per call); a loaded machine's tail is not the code's."""
+    return _stats([min(col) for col in zip(*runs)])
+
+
 def _time(stage: str, n: int, repeats: int, model) -> dict:
     c, st, hold, ticks, dt = _record(model, stage)
     inj = Injection()
@@ -113,6 +121,7 @@ def _time(stage: str, n: int, repeats: int, model) -> dict:
         "best": per_run[best],  # the repeat least disturbed by other processes (timeit's rule)
         "all": _stats([s for r in runs for s in r]),
         "cpu": _stats(cpu),
+        "floor": _floor(runs),
         "calls": n,
         "repeats": repeats,
     }
@@ -200,7 +209,7 @@ def _time_tick(stage: str, n: int, repeats: int, model) -> dict:
     per_run = [_stats(r) for r in runs]
     best = min(range(repeats), key=lambda k: per_run[k]["p99_us"])
     return {"best": per_run[best], "all": _stats([s for r in runs for s in r]), "cpu": _stats(cpu),
-            "calls": n, "repeats": repeats}
+            "floor": _floor(runs), "calls": n, "repeats": repeats}
 
 
 def flight(experiment: str = "long_sweep") -> dict:
@@ -281,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
     print("{:6s} {:8s} {:5s} {:>8s} {:>8s} {:>8s} {:>8s} {:>8s}  [us]".format(*hdr))
     for what, rows in (("step", res), ("tick", res["tick"])):
         for stage in STAGES:
-            for which in ("best", "all", "cpu"):
+            for which in ("best", "all", "cpu", "floor"):
                 r = rows[stage][which]
                 vals = (r["median_us"], r["p90_us"], r["p99_us"], r["p999_us"], r["max_us"])
                 print("{:6s} {:8s} {:5s} {:8.1f} {:8.1f} {:8.1f} {:8.1f} {:8.1f}".format(
