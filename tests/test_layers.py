@@ -80,8 +80,9 @@ LAYERS: dict[str, Layer] = {
     "files": _shell("config errors experiments model paths", "yaml"),
     "link": _shell("errors state geometry vocab", "pymavlink.dialects.v20.common"),
     "flightlog": _shell(f"{ROOT} config errors experiments files ident link model",
-                        "mcap lz4 zstandard numpy scipy matplotlib rich foxglove"),
-    # ^ link: the one MAVLink frame walker; model: allocation; foxglove: the live view
+                        "mcap lz4 zstandard numpy scipy matplotlib rich foxglove orjson"),
+    # ^ link: the one MAVLink frame walker; model: allocation; foxglove: the live view;
+    #   orjson: the writer process encodes JSON with it
     "emulator": _shell("errors files model paths params_table sim state geometry link vocab",
                        "numpy pymavlink.dialects.v20.common"),
     # ^ link: the one MAVLink framing module

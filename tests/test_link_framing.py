@@ -90,7 +90,20 @@ def test_every_message_the_emulator_sends_is_packed_as_pymavlink_packs_it(monkey
         seen[msg.get_type()] = seen.get(msg.get_type(), 0) + 1
         return out
 
+    real_pack = emulator_core.pack_v2
+
+    def checked_payload(msgid, extra, payload, seq, sysid, compid):
+        # the high-rate streams framed from their payloads (emulator.streams.PAYLOADS): the
+        # frame pymavlink decodes must pack back to the same bytes
+        out = real_pack(msgid, extra, payload, seq, sysid, compid)
+        msg = M.MAVLink(None, 0, 0).parse_char(out)
+        assert msg is not None and msg.get_msgId() == msgid, msgid
+        assert out == _pymavlink_pack(msg, seq, sysid, compid), msg.get_type()
+        seen[msg.get_type()] = seen.get(msg.get_type(), 0) + 1
+        return out
+
     monkeypatch.setattr(emulator_core, "encode", checked)
+    monkeypatch.setattr(emulator_core, "pack_v2", checked_payload)
     core = build_core(EmulatorConfig(seed=3))
     gcs = M.MAVLink(None, 255, 190)
     addr = ("127.0.0.1", 14550)
