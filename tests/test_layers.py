@@ -86,7 +86,7 @@ LAYERS: dict[str, Layer] = {
     "emulator": _shell("errors files model paths params_table sim state geometry link vocab",
                        "numpy pymavlink.dialects.v20.common"),
     # ^ link: the one MAVLink framing module
-    "runtime": _shell(f"{ROOT} analysis config control errors experiments files flightlog link "
+    "runtime": _shell(f"{ROOT} analysis config control errors experiments files flightlog geometry link "
                       "metrics model params_table safety state supervisor vocab", "rich"),
     "commands": _shell(f"{ROOT} analysis config emulator errors experiments files flightlog "
                        "ident link model paths runtime", "distributed matplotlib numpy rich"),
