@@ -111,8 +111,11 @@ def test_operator_mode_switch_stops_commanding_within_one_tick(tmp_path: Path):
     assert len(after) <= 1, f"{len(after)} setpoints after the operator's mode change"
     # and the daemon never switched back: no OFFBOARD heartbeat after the switch, no landing
     assert not [m for _lt, pub, m in status if pub > t_switch and m["mode"] == "OFFBOARD"]
-    tx_modes = [m for _lt, pub, m in status if pub > t_switch]
-    assert tx_modes and all(m["mode"] == "POSCTL" for m in tx_modes)
+    # the HEARTBEATs recorded after the first POSCTL one (by log time: in lockstep the vehicle
+    # clock stands still once nobody streams, and its repeated HEARTBEAT has the same stamp)
+    i_switch = next(i for i, (_lt, _pub, m) in enumerate(status) if m["mode"] == "POSCTL")
+    tx_modes = [m for _lt, _pub, m in status[i_switch + 1:]]
+    assert tx_modes and all(m["mode"] == "POSCTL" for m in tx_modes), [(pub, m["mode"]) for _lt, pub, m in status[-6:]]
 
 
 def test_link_loss_hands_back_on_stale_telemetry(tmp_path: Path):
