@@ -15,9 +15,6 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 from antx_offboard.emulator.params import default_params
 from antx_offboard.files import load_config
