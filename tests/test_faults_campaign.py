@@ -15,7 +15,6 @@ from pathlib import Path
 
 import pytest
 
-
 from antx_offboard.emulator.params import default_params
 from antx_offboard.files import load_config
 from antx_offboard.safety import ACTION_OF_KIND
