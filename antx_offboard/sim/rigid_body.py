@@ -74,13 +74,8 @@ def _kin(u: float, v: float, w: float, p: float, q: float, r: float, a: float, b
     """``derivative`` without dp, dq, dr, on scalars (quaternion ``a, b, c, d`` = w, x, y, z):
     (x', y', z', u', v', w', qw', qx', qy', qz'). Same expressions as ``derivative``,
     ``geometry.gravity_body``, ``quat_rotate`` and ``quat_derivative``; ``g2 = g * 2.0``."""
-    b2, c2, d2 = b + b, c + c, d + d
-    bb, cc, dd = b * b2, c * c2, d * d2
-    bc, bd, cd = b * c2, b * d2, c * d2
-    ab, ac, ad = a * b2, a * c2, a * d2
-    return ((1 - (cc + dd)) * u + (bc - ad) * v + (bd + ac) * w,
-            (bc + ad) * u + (1 - (bb + dd)) * v + (cd - ab) * w,
-            (bd - ac) * u + (cd + ab) * v + (1 - (bb + cc)) * w,
+    xd, yd, zd = quat_rotate((a, b, c, d), (u, v, w))
+    return (xd, yd, zd,
             ax + g2 * (b * d - a * c) + r * v - q * w,
             ay + g2 * (c * d + a * b) + p * w - r * u,
             az + g * (a * a - b * b - c * c + d * d) + q * u - p * v,
