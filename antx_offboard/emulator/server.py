@@ -473,14 +473,24 @@ def datagrams(out: list[tuple[str, bytes, tuple[str, int], bool]],
               mtu: int = _MTU) -> list[tuple[str, bytes, tuple[str, int]]]:
     """The datagrams for ``EmulatorCore.drain()``'s packets, in send order: per (link,
     address) the packets joined up to ``mtu`` bytes (a full batch goes out when the next packet
-    would overflow it, the rest after the last packet); a solo packet alone, at once."""
+    would overflow it, the rest after the last packet); a solo packet alone, right after the
+    batch of its link and address that came before it. Per (link, address) the packets keep
+    their order (their sequence numbers never go back on the wire: a receiver drops frames
+    whose sequence goes back as late; a solo ATTITUDE sent ahead of its batch took the
+    HEARTBEAT before it along, under the delay fault every time)."""
     sent: list[tuple[str, bytes, tuple[str, int]]] = []
     batches: dict[tuple[str, tuple[str, int]], tuple[list[bytes], list[int]]] = {}
     for link, data, addr, solo in out:
+        key = (link, addr)
         if solo:
+            batch = batches.get(key)
+            if batch is not None and batch[0]:
+                parts, size = batch
+                sent.append((link, parts[0] if len(parts) == 1 else b"".join(parts), addr))
+                parts.clear()
+                size[0] = 0
             sent.append((link, data, addr))
             continue
-        key = (link, addr)
         batch = batches.get(key)
         if batch is None:
             batches[key] = ([data], [len(data)])
