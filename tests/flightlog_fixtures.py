@@ -306,6 +306,10 @@ def _child(path: str, mode: str) -> None:
                 log.commit()
             write_events(log, [(kind, name, msg, lt, pt)])
         log.commit()
+        # every committed tick into the pipe (and on disk) before the uncommitted one: a
+        # producer that goes idle leaves what a full pipe held back in its own queue (the
+        # daemon's next tick sends it; this child has no next tick, and a SIGKILL loses it)
+        assert log.flush(10.0)
         write_events(log, events[cut:cut + 5])
         print(f"wrote {cut}", file=out, flush=True)
         sys.stdin.read()

@@ -258,25 +258,20 @@ def test_kill_9_keeps_every_committed_tick_and_nothing_uncommitted(tmp_path):
     """The daemon's hand-off under SIGKILL: the child commits tick by tick, writes one more
     tick without committing it and is killed; its writer process completes the file with every
     committed message (each a prefix of the stream, values as written) and none of the rest."""
-    import time
-
-    from test_flightlog_writer import _assert_prefix, _kill, _readline, _start_child, _wait_complete
+    from test_flightlog_writer import (
+        _assert_prefix,
+        _kill,
+        _readline,
+        _start_child,
+        _wait_complete,
+        _wait_count,
+    )
 
     p = tmp_path / "killed.mcap"
     proc = _start_child(p, "batch")
     try:
         n = int(_readline(proc, 30).split()[1])
-        deadline = time.monotonic() + 20
-        count = -1
-        while count != n:  # wait on the condition: the periodic flush put all n on disk
-            assert time.monotonic() < deadline, f"only {count} of {n} messages reached the file"
-            try:
-                with open_log(p) as r:
-                    count = r.message_count()
-            except Exception:  # noqa: BLE001 - the file is being written
-                count = -1
-            if count != n:
-                time.sleep(0.02)  # polling the condition (another process writes the file)
+        _wait_count(p, n, 20)     # all n committed messages on disk
     finally:
         _kill(proc)
     _wait_complete(p, 20)

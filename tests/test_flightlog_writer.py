@@ -464,6 +464,21 @@ def _assert_prefix(got, events) -> None:
         assert m.data == (raw_message(msg) if kind == "raw" else msg)
 
 
+def _wait_count(p: Path, n: int, timeout: float) -> None:
+    """The daemon still lives: wait until the file holds all ``n`` messages (periodic flush)."""
+    deadline = time.monotonic() + timeout
+    count = -1
+    while count != n:  # wait on the condition
+        assert time.monotonic() < deadline, f"only {count} of {n} messages reached the file"
+        try:
+            with open_log(p) as r:
+                count = r.message_count()
+        except LogError:   # the file is being written
+            count = -1
+        if count != n:
+            time.sleep(0.02)  # polling the condition (another process writes the file)
+
+
 def _wait_complete(p: Path, timeout: float) -> None:
     """The daemon is dead; its writer process reads the rest of the pipe and ends the file."""
     deadline = time.monotonic() + timeout
@@ -490,17 +505,7 @@ def test_kill_9_after_periodic_flush_leaves_every_message_readable(tmp_path):
     proc = _start_child(p, "timer")
     try:
         n = int(_readline(proc, 30).split()[1])
-        deadline = time.monotonic() + 20
-        count = -1
-        while count != n:  # wait on the condition: the file holds all n messages
-            assert time.monotonic() < deadline, f"only {count} of {n} messages reached the file"
-            try:
-                with open_log(p) as r:
-                    count = r.message_count()
-            except LogError:
-                count = -1
-            if count != n:
-                time.sleep(0.02)
+        _wait_count(p, n, 20)
         with open_log(p) as r:
             assert r.truncated  # while the daemon lives: flushed chunks, no summary yet
     finally:
