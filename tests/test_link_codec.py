@@ -450,3 +450,22 @@ def test_the_datagram_fast_path_decodes_as_pymavlinks_parser():
     fs, ss = fast.stats, slow.stats
     assert (fs.received, fs.bad_crc, fs.dropped, fs.duplicate) == (ss.received, ss.bad_crc, ss.dropped, ss.duplicate)
     assert fs.received > 1100 and fs.bad_crc > 0
+
+
+def test_rates_setpoint_fast_path_is_byte_for_byte_pymavlinks_frame() -> None:
+    """The unsigned rate setpoint is framed by the codec itself (framing.pack_v2): every byte,
+    the sequence number's wrap and the trailing-zero trimming as pymavlink's own pack."""
+    import random
+
+    rng = random.Random(15)
+    c = Codec(sysid=255, compid=190, target_sysid=1, target_compid=1)
+    ref = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    for i in range(300):          # 300 frames: the sequence number wraps once
+        t = rng.choice([0, 1, rng.randrange(2**32)])
+        p, q, r = (rng.choice([0.0, -0.0, rng.uniform(-8, 8)]) for _ in range(3))
+        thrust = rng.choice([0.0, 1.0, rng.random()])
+        ours = c.encode_rates_target(t, p, q, r, thrust)
+        theirs = ref.set_attitude_target_encode(t, 1, 1, 128, [1.0, 0.0, 0.0, 0.0], p, q, r,
+                                                thrust).pack(ref)
+        ref.seq = (ref.seq + 1) & 0xFF
+        assert ours == theirs, i

@@ -58,7 +58,7 @@ from pymavlink.dialects.v20 import common as _mav
 from ..geometry import euler_to_quat
 from ..vocab import MavAutopilot, MavSeverity, MavState, MavType
 from . import messages as M
-from .framing import CRC_EXTRA, MAGIC_V1, MAGIC_V2, crc16
+from .framing import CRC_EXTRA, MAGIC_V1, MAGIC_V2, crc16, pack_v2
 from .signing import SignatureGate, SigningConfig
 
 __all__ = [
@@ -385,6 +385,13 @@ def _fast_actuator_output_status(payload: bytes, env: dict[str, Any]) -> M.Messa
     n = max(0, min(int(v[1]), 32))                       # as _actuator_output_status
     return M.ActuatorOutputs(time_usec=v[0], active=v[1], outputs=v[2:2 + n], **env)
 
+
+# The fast path of the send side: the rate setpoint (one per control tick) framed by
+# framing.pack_v2 from the generated class's own struct, byte for byte what pymavlink packs
+# (tests/test_link_codec.py compares them), ~3x cheaper; signed links go through pymavlink.
+_SAT = struct.Struct(_mav.MAVLink_set_attitude_target_message.unpacker.format)
+_SAT_ID = _mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
+_SAT_EXTRA = CRC_EXTRA[_SAT_ID]
 
 _EXTRA_BYTE: dict[int, bytes] = {mid: bytes((x,)) for mid, x in CRC_EXTRA.items()}
 _MAGIC_V1_BYTE = bytes((MAGIC_V1,))
@@ -801,13 +808,22 @@ class Codec:
                             pitch_rate_rad_s: float, yaw_rate_rad_s: float,
                             thrust: float) -> bytes:
         """SET_ATTITUDE_TARGET, body rates [rad/s] + normalized thrust [0, 1], type_mask 128."""
-        return self._pack(self._mav.set_attitude_target_encode(
+        p = _finite("roll_rate_rad_s", roll_rate_rad_s)
+        q = _finite("pitch_rate_rad_s", pitch_rate_rad_s)
+        r = _finite("yaw_rate_rad_s", yaw_rate_rad_s)
+        thrust = _in_range("thrust", thrust, 0.0, 1.0)
+        mav = self._mav
+        if self._gate is None and not mav.signing.sign_outgoing:
+            seq = mav.seq
+            mav.seq = (seq + 1) & 0xFF
+            self._sent += 1
+            return pack_v2(_SAT_ID, _SAT_EXTRA,
+                           _SAT.pack(int(time_boot_ms) & 0xFFFFFFFF, 1.0, 0.0, 0.0, 0.0, p, q, r, thrust,
+                                     self.target_sysid, self.target_compid, RATES_TYPE_MASK),
+                           seq, mav.srcSystem, mav.srcComponent)
+        return self._pack(mav.set_attitude_target_encode(
             int(time_boot_ms) & 0xFFFFFFFF, self.target_sysid, self.target_compid,
-            RATES_TYPE_MASK, [1.0, 0.0, 0.0, 0.0],
-            _finite("roll_rate_rad_s", roll_rate_rad_s),
-            _finite("pitch_rate_rad_s", pitch_rate_rad_s),
-            _finite("yaw_rate_rad_s", yaw_rate_rad_s),
-            _in_range("thrust", thrust, 0.0, 1.0)))
+            RATES_TYPE_MASK, [1.0, 0.0, 0.0, 0.0], p, q, r, thrust))
 
     def encode_attitude_target(self, time_boot_ms: int, roll_rad: float, pitch_rad: float,
                                yaw_rad: float, thrust: float) -> bytes:

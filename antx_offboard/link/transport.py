@@ -100,6 +100,10 @@ class Transport:
         self.tx_no_peer = 0
         self.tx_dropped = 0
         self.last_error = ""
+        self.on_drained: Callable[[], None] | None = None
+        """Called once the bytes at hand have all been delivered: after each wake-up's drain of
+        the UDP socket, after each TCP or serial read. The daemon ticks there (once per wake-up,
+        on the newest sample), with no extra event-loop turn between receipt and setpoint."""
 
     # --- public surface ------------------------------------------------------------------------
 
@@ -161,6 +165,11 @@ class Transport:
         self.bytes_rx += len(data)
         self.reads += 1
         self._on_bytes(data, t)
+
+    def _drained(self) -> None:
+        cb = self.on_drained
+        if cb is not None and not self._closed:
+            cb()
 
     def _error(self, exc: BaseException, where: str) -> None:
         self.errors += 1
@@ -260,18 +269,20 @@ class _UdpTransport(Transport):
                 data, addr = recvfrom(_DGRAM_MAX)
             except (BlockingIOError, InterruptedError):
                 self._backlog = False
-                return
+                break
             except OSError as exc:  # e.g. an ICMP error reported on the socket
                 self._error(exc, "socket")
                 self._backlog = False
-                return
+                break
             self._rx_addr = addr
             if self._peer is None and not self._fixed_peer:
                 self._peer = addr  # the first sender, until the link confirms the vehicle's address
             deliver(data)
             if self._closed:
                 return
-        self._backlog = True
+        else:
+            self._backlog = True
+        self._drained()
 
     def confirm_peer(self) -> None:
         # udpin replies to the address of the last datagram that carried a valid frame from the
@@ -377,6 +388,7 @@ class _StreamProtocol(asyncio.Protocol):
 
     def data_received(self, data: bytes) -> None:
         self.owner._deliver(data)
+        self.owner._drained()
 
     def eof_received(self) -> bool | None:
         return False  # close; connection_lost follows
@@ -487,7 +499,7 @@ class _SerialTransport(Transport):
             try:
                 data = os.read(fd, 4096)
             except BlockingIOError:
-                return
+                break
             except InterruptedError:
                 continue
             except OSError as exc:
@@ -499,7 +511,8 @@ class _SerialTransport(Transport):
                 return
             self._deliver(data)
             if len(data) < 4096:
-                return
+                break
+        self._drained()
 
     def send(self, data: bytes) -> None:
         fd = self._fd

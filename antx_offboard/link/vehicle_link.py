@@ -571,6 +571,26 @@ class VehicleLink:
         else:
             del table[key]
 
+    def on_drained(self, callback: Callable[[], None] | None) -> None:
+        """Call ``callback()`` once the received bytes at hand are all dispatched: after each
+        wake-up's drain of a UDP socket, after each TCP or serial read (``None``: no callback).
+
+        The daemon ticks there, on the newest sample of the wake-up, with no event-loop turn
+        between receipt and setpoint. Runs in the receive path like :meth:`on_message`
+        callbacks; an exception is counted in ``stats.callback_errors`` and logged.
+        """
+        if callback is None:
+            self._transport.on_drained = None
+            return
+
+        def drained() -> None:
+            try:
+                callback()
+            except Exception as exc:  # noqa: BLE001 - counted, logged, surfaced in stats
+                self._callback_failed(getattr(callback, "__qualname__", repr(callback)), exc)
+
+        self._transport.on_drained = drained
+
     def on_message(self, callback: Callable[[Any], None], *types: type[M.Message]) -> Subscription:
         """Call ``callback(msg)`` for every received message of ``types`` (all if none given).
 

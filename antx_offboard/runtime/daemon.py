@@ -212,6 +212,7 @@ class Daemon:
         self._intervals_set: list[str] = []     # messages whose interval we changed
         self._wakers: set[asyncio.Event] = set()  # one per pending _wait
         self._commit_scheduled = False          # a log commit is scheduled (call_soon)
+        self._in_rx = False                     # in the receive path: the drain's end commits
         self._wd_s: float | None = None         # the watchdog's deadline after a tick [s]
         self._wd_handle: asyncio.TimerHandle | None = None
         self._wd_error: asyncio.Future[None] | None = None
@@ -286,16 +287,14 @@ class Daemon:
         lc = self.cfg.link
         hooks = {}
         if self.cfg.log.raw_mavlink:
-            log = self.log
-            # link hook times are monotonic ns; the log's log_time is wall-clock ns
-            hooks = {"rx_hook": lambda data, _t: log.write_raw("rx", data, time.time_ns(), int(self._vehicle_time * 1e9)),
-                     "tx_hook": lambda data, _t: log.write_raw("tx", data, time.time_ns(), int(self._vehicle_time * 1e9))}
+            hooks = {"rx_hook": self._rx_raw, "tx_hook": self._tx_raw}
         self.link = await VehicleLink.open(connect, sysid=lc.sysid, compid=lc.compid,
                                        target_sysid=lc.target_sysid, target_compid=lc.target_compid,
                                        command_timeout_s=lc.command_timeout_s, command_retries=lc.command_retries,
                                        signing=signing_from_config(lc), **hooks)
         self.connect_url = connect
         self.link.on_message(self._on_message)
+        self.link.on_drained(self._after_drain)
         if self.opts.connect is None:
             port = self.link.local_address[1]
             args = ["--offboard-port", str(port), "--bind-offboard-port", "0", "--bind-gcs-port", "0",
@@ -346,6 +345,7 @@ class Daemon:
 
     def _on_message(self, msg: Any) -> None:
         wall = time.monotonic()
+        self._in_rx = True       # the drain's end commits what the receive path logs
         t = self.tel
         if isinstance(msg, Attitude):
             if msg.sysid != self.cfg.link.target_sysid:
@@ -397,17 +397,14 @@ class Daemon:
             t.battery = msg
         elif isinstance(msg, ExtendedSysState):
             t.ext = msg
-        if self._tick_deferred and not self._tick_pending:
-            self._tick_deferred = False
-            self._tick_pending = True
-            asyncio.get_running_loop().call_soon(self._fresh_tick)
         if self._wakers:
             self._notify()
 
     def _maybe_tick(self) -> None:
-        """Schedule a tick for a fresh attitude sample, to run right after the datagram it came
-        in has been dispatched whole (the vehicle batches ATTITUDE with LOCAL_POSITION_NED of
-        the same step): no task switch and no wait for a second stream."""
+        """Mark a tick due for a fresh attitude sample: it runs once the wake-up's datagrams
+        have all been dispatched (``_after_drain``; the vehicle batches ATTITUDE with
+        LOCAL_POSITION_NED of the same step): no task switch, no event-loop turn and no wait
+        for a second stream."""
         att = self.tel.att
         if att is None or self.tel.pos is None or self._tick_pending:
             return
@@ -415,49 +412,54 @@ class Daemon:
         if last is not None and att.time_boot_s < last + 0.5 * self.period_s:
             return  # not a new sample period yet (telemetry faster than the loop)
         self._tick_pending = True
-        asyncio.get_running_loop().call_soon(self._fresh_tick)
+
+    def _rx_raw(self, data: bytes, _t_ns: int) -> None:
+        # link hook times are monotonic ns; the log's log_time is wall-clock ns
+        self._in_rx = True       # the drain's end commits what the receive path logs
+        self.log.write_raw("rx", data, time.time_ns(), int(self._vehicle_time * 1e9))
+
+    def _tx_raw(self, data: bytes, _t_ns: int) -> None:
+        self.log.write_raw("tx", data, time.time_ns(), int(self._vehicle_time * 1e9))
+
+    def _after_drain(self) -> None:
+        """The link's datagrams at hand are all dispatched (``VehicleLink.on_drained``): run
+        the tick a fresh sample made due, or the one a backlog deferred, then hand the log what
+        the receive path wrote. Once per wake-up: the newest sample is the one answered."""
+        if self._tick_pending or self._tick_deferred:
+            self._tick_deferred = False
+            self._fresh_tick()
+        self._in_rx = False
+        self._commit_log()
 
     def _fresh_tick(self) -> None:
         self._tick_pending = False
         if self.done.is_set():
-            self._commit_log()
             return
         if self.link is not None and self.link.transport.pending(peek=False):
             # a newer datagram is already queued (we were stalled): answer the newest sample,
-            # not this one (a backlog answered sample by sample would stay a backlog in lockstep)
+            # not this one (a backlog answered sample by sample would stay a backlog in lockstep);
+            # the socket is still readable, so the next drain runs it (_after_drain), also when
+            # what is queued decodes to nothing (corrupt, garbage)
             self._tick_deferred = True
             self.stats_skipped_stale += 1
-            self._commit_log()
-            # the next decoded message runs the tick (_on_message); a queued datagram that
-            # decodes to nothing (corrupt, garbage) brings none: look again once it is read
-            asyncio.get_running_loop().call_soon(self._deferred_check)
             return
         self._tick(True)
-        self._commit_log()
         self._arm_watchdog()
 
     def _commit_soon(self) -> None:
         """The log's first record since its last commit: hand it over at the end of this
-        event-loop callback, unless a tick is scheduled (it commits, with its own records)."""
-        if not self._commit_scheduled:
+        event-loop callback, unless the receive path wrote it (the drain's end commits)."""
+        if not self._commit_scheduled and not self._in_rx:
             self._commit_scheduled = True
             asyncio.get_running_loop().call_soon(self._scheduled_commit)
 
     def _scheduled_commit(self) -> None:
         self._commit_scheduled = False
-        if not self._tick_pending:
-            self._commit_log()
+        self._commit_log()
 
     def _commit_log(self) -> None:
         if self.log is not None:
             self.log.commit()
-
-    def _deferred_check(self) -> None:
-        """A deferred tick whose queued datagram brought no message: tick now (in lockstep the
-        vehicle waits for this answer; the fault campaign's 10 % corruption stalled it 1 s each)."""
-        if self._tick_deferred and not self._tick_pending:
-            self._tick_deferred = False
-            self._fresh_tick()
 
     def _battery_pct(self) -> float | None:
         if self.tel.battery is not None and getattr(self.tel.battery, "remaining_pct", -1) >= 0:

@@ -537,6 +537,7 @@ class Service(Daemon):
                 def raw(direction: str):
                     def hook(data: bytes, _t: int) -> None:
                         if self.log is not None:
+                            self._in_rx = direction == "rx" or self._in_rx
                             self.log.write_raw(direction, data, time.time_ns(), int(self._vehicle_time * 1e9))
                     return hook
                 hooks = {"rx_hook": raw("rx"), "tx_hook": raw("tx")}
@@ -555,6 +556,7 @@ class Service(Daemon):
             self.connect_url = so.connect
             self._intervals_set = []
             link.on_message(self._on_message)
+            link.on_drained(self._after_drain)
             link.send_heartbeat(system_status=MavState.STANDBY)
             self._rebuild_flight()
             try:
