@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 import socket
 from dataclasses import replace
 from pathlib import Path
@@ -43,9 +44,12 @@ def test_a_flight_hands_its_log_over_once_per_tick(tmp_path: Path, monkeypatch):
         emulator_args=("--seed", "1", "--gcs-port", str(_free_udp_port())), display=False,
         emulator_model=str(default_model_path()),
     )
-    summary = asyncio.run(Daemon(opts).run())
+    daemon = Daemon(opts)
+    summary = asyncio.run(daemon.run())
     assert summary["outcome"] == "completed", summary
     ticks = summary["loop"]["ticks"]
+    # the collector ran between ticks in flight (runtime/gcpolicy.py) and is back as it was
+    assert gc.isenabled() and gc.get_freeze_count() == 0 and not daemon.gc.active
     with open_log(summary["log"]) as r:
         assert r.complete and r.corrupt is None
         written = r.message_count()

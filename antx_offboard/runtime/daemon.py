@@ -68,6 +68,7 @@ from ..supervisor import (
 )
 from ..vocab import MavSeverity, MavState, Px4Mode, mode_name
 from .embedded import EmbeddedEmulator
+from .gcpolicy import BetweenTicks
 from .stats import LoopStats
 
 __all__ = ["Daemon", "FlyOptions", "fly"]
@@ -213,6 +214,7 @@ class Daemon:
         self._wakers: set[asyncio.Event] = set()  # one per pending _wait
         self._commit_scheduled = False          # a log commit is scheduled (call_soon)
         self._in_rx = False                     # in the receive path: the drain's end commits
+        self.gc = BetweenTicks()
         self._wd_s: float | None = None         # the watchdog's deadline after a tick [s]
         self._wd_handle: asyncio.TimerHandle | None = None
         self._wd_error: asyncio.Future[None] | None = None
@@ -430,6 +432,7 @@ class Daemon:
             self._fresh_tick()
         self._in_rx = False
         self._commit_log()
+        self.gc.step()      # after the setpoint: a collection delays no answer here
 
     def _fresh_tick(self) -> None:
         self._tick_pending = False
@@ -1031,6 +1034,7 @@ class Daemon:
         assert self.link is not None
         while not self.done.is_set():
             self.link.send_heartbeat()
+            self.gc.step()      # the phases without ticks (take-off wait, hand-back)
             try:
                 await asyncio.wait_for(self.done.wait(), 1.0)
             except TimeoutError:
@@ -1174,6 +1178,7 @@ class Daemon:
         error: AntxError | None = None
         try:
             await self.startup()
+            self.gc.start()        # garbage collection between ticks from here (gcpolicy.py)
             await self.main_loop()
         except* _Interrupted:
             self.sup.interrupt(self.now())
@@ -1183,14 +1188,17 @@ class Daemon:
             error = eg.exceptions[0]  # type: ignore[assignment]
             self.sup.fail(self.now(), str(error))
         finally:
-            summary = self.summary(time.monotonic() - t0)
-            if error is not None:
-                summary["error"] = str(error)
-            if self.log is not None:
-                self._log("/flight/summary", summary, self._vehicle_time)
-                self.log.finish()
-            await self.shutdown()
-            sys.setswitchinterval(old_switch)
+            try:
+                summary = self.summary(time.monotonic() - t0)
+                if error is not None:
+                    summary["error"] = str(error)
+                if self.log is not None:
+                    self._log("/flight/summary", summary, self._vehicle_time)
+                    self.log.finish()
+                await self.shutdown()
+            finally:
+                self.gc.stop()
+                sys.setswitchinterval(old_switch)
         if error is not None and not self.engaged:
             raise error
         return summary

@@ -493,6 +493,7 @@ class Service(Daemon):
 
     async def heartbeat_loop(self) -> None:
         while not self.done.is_set():
+            self.gc.step()      # between flights there are no ticks
             if self.link is not None:
                 status = MavState.ACTIVE if self.state == ServiceState.RUNNING else MavState.STANDBY
                 with contextlib.suppress(OSError, AntxError):
@@ -675,6 +676,7 @@ class Service(Daemon):
                 pass
         await self._open_socket()
         self._start_live()
+        self.gc.start()        # garbage collection between ticks (gcpolicy.py)
         self._tasks = [loop.create_task(c) for c in (self.connection_loop(), self.control_loop(),
                                                      self.heartbeat_loop(), self.watchdog_loop())]
         try:
@@ -684,7 +686,10 @@ class Service(Daemon):
                 if t.done() and not t.cancelled() and t.exception() is not None:
                     raise t.exception()  # type: ignore[misc]
         finally:
-            await self.stop_service()
+            try:
+                await self.stop_service()
+            finally:
+                self.gc.stop()
         return 0
 
     async def stop_service(self) -> None:
