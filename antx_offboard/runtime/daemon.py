@@ -214,6 +214,7 @@ class Daemon:
         self._wakers: set[asyncio.Event] = set()  # one per pending _wait
         self._commit_scheduled = False          # a log commit is scheduled (call_soon)
         self._in_rx = False                     # in the receive path: the drain's end commits
+        self._rx_logs: list[tuple[Any, int, Any]] = []   # (message or datagram, log ns, extra)
         self.gc = BetweenTicks()
         self._wd_s: float | None = None         # the watchdog's deadline after a tick [s]
         self._wd_handle: asyncio.TimerHandle | None = None
@@ -355,20 +356,12 @@ class Daemon:
             t.att, t.att_wall = msg, wall
             self._vehicle_time = max(self._vehicle_time, msg.time_boot_s)
             self._maybe_tick()
-            self._log("/vehicle/attitude", {
-                "t_s": msg.time_boot_s, "roll_rad": msg.roll_rad, "pitch_rad": msg.pitch_rad, "yaw_rad": msg.yaw_rad,
-                "p_rad_s": msg.p_rad_s, "q_rad_s": msg.q_rad_s, "r_rad_s": msg.r_rad_s}, msg.time_boot_s)
+            self._rx_logs.append((msg, time.time_ns(), None))    # logged after the tick
         elif isinstance(msg, LocalPosition):
             if msg.sysid != self.cfg.link.target_sysid:
                 return
             t.pos, t.pos_wall = msg, wall
-            a = t.att
-            # VehicleState.body_velocity without building the state
-            u, v, w = (ned_to_body(a.roll_rad, a.pitch_rad, a.yaw_rad, msg.vx_m_s, msg.vy_m_s, msg.vz_m_s)
-                       if a is not None else (math.nan,) * 3)
-            self._log("/vehicle/local_position", {
-                "t_s": msg.time_boot_s, "x_m": msg.x_m, "y_m": msg.y_m, "z_m": msg.z_m, "vx_m_s": msg.vx_m_s,
-                "vy_m_s": msg.vy_m_s, "vz_m_s": msg.vz_m_s, "u_m_s": u, "v_m_s": v, "w_m_s": w}, msg.time_boot_s)
+            self._rx_logs.append((msg, time.time_ns(), t.att))   # logged after the tick
         elif isinstance(msg, Heartbeat):
             if msg.sysid != self.cfg.link.target_sysid or msg.compid != self.cfg.link.target_compid:
                 return
@@ -390,9 +383,7 @@ class Daemon:
                 "landed_state": t.ext.landed_state if t.ext else 0}, self._vehicle_time)
         elif isinstance(msg, ActuatorOutputs):
             if msg.sysid == self.cfg.link.target_sysid:
-                self._log("/vehicle/actuator_outputs", {"t_s": self._vehicle_time, "time_usec": msg.time_usec,
-                                                        "active": msg.active, "outputs": list(msg.outputs)},
-                          self._vehicle_time)
+                self._rx_logs.append((msg, time.time_ns(), self._vehicle_time))   # after the tick
         elif isinstance(msg, SysStatus):
             t.sys_status = msg
         elif isinstance(msg, BatteryStatus):
@@ -416,9 +407,41 @@ class Daemon:
         self._tick_pending = True
 
     def _rx_raw(self, data: bytes, _t_ns: int) -> None:
-        # link hook times are monotonic ns; the log's log_time is wall-clock ns
-        self._in_rx = True       # the drain's end commits what the receive path logs
-        self.log.write_raw("rx", data, time.time_ns(), int(self._vehicle_time * 1e9))
+        # link hook times are monotonic ns; the log's log_time is wall-clock ns, taken now
+        self._in_rx = True       # the drain's end logs (after the tick) and commits
+        self._rx_logs.append((data, time.time_ns(), self._vehicle_time))
+
+    def _log_rx(self) -> None:
+        """Log what the receive path took in (raw datagrams, attitude, position, actuator
+        outputs), with the log times of their receipt: after the tick, so that building these
+        records delays no setpoint."""
+        logs = self._rx_logs
+        if not logs:
+            return
+        self._rx_logs = []
+        log = self.log
+        if log is None:
+            return
+        write = log.write
+        for m, ns, extra in logs:
+            cls = type(m)
+            if cls is bytes or cls is bytearray or cls is memoryview:
+                log.write_raw("rx", m, ns, int(extra * 1e9))
+            elif cls is Attitude:
+                write("/vehicle/attitude", {
+                    "t_s": m.time_boot_s, "roll_rad": m.roll_rad, "pitch_rad": m.pitch_rad, "yaw_rad": m.yaw_rad,
+                    "p_rad_s": m.p_rad_s, "q_rad_s": m.q_rad_s, "r_rad_s": m.r_rad_s}, ns, int(m.time_boot_s * 1e9))
+            elif cls is LocalPosition:
+                a = extra   # the attitude at its receipt: VehicleState.body_velocity without the state
+                u, v, w = (ned_to_body(a.roll_rad, a.pitch_rad, a.yaw_rad, m.vx_m_s, m.vy_m_s, m.vz_m_s)
+                           if a is not None else (math.nan,) * 3)
+                write("/vehicle/local_position", {
+                    "t_s": m.time_boot_s, "x_m": m.x_m, "y_m": m.y_m, "z_m": m.z_m, "vx_m_s": m.vx_m_s,
+                    "vy_m_s": m.vy_m_s, "vz_m_s": m.vz_m_s, "u_m_s": u, "v_m_s": v, "w_m_s": w}, ns,
+                      int(m.time_boot_s * 1e9))
+            else:   # ActuatorOutputs
+                write("/vehicle/actuator_outputs", {"t_s": extra, "time_usec": m.time_usec, "active": m.active,
+                                                    "outputs": list(m.outputs)}, ns, int(extra * 1e9))
 
     def _tx_raw(self, data: bytes, _t_ns: int) -> None:
         self.log.write_raw("tx", data, time.time_ns(), int(self._vehicle_time * 1e9))
@@ -431,6 +454,7 @@ class Daemon:
             self._tick_deferred = False
             self._fresh_tick()
         self._in_rx = False
+        self._log_rx()
         self._commit_log()
         self.gc.step()      # after the setpoint: a collection delays no answer here
 
@@ -1041,6 +1065,8 @@ class Daemon:
                 pass
 
     async def display_loop(self) -> None:
+        if self.terminal.progress is None:
+            return      # no progress line to draw (not a terminal, --json, serve)
         while not self.done.is_set():
             now = self.now()
             el = self.sup.experiment_elapsed(now) or 0.0
@@ -1192,6 +1218,7 @@ class Daemon:
                 summary = self.summary(time.monotonic() - t0)
                 if error is not None:
                     summary["error"] = str(error)
+                self._log_rx()      # what came in after the last drain's end (link closed)
                 if self.log is not None:
                     self._log("/flight/summary", summary, self._vehicle_time)
                     self.log.finish()

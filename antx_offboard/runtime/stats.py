@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+from bisect import bisect_left
 from dataclasses import dataclass
+from itertools import accumulate
 
 __all__ = ["Histogram", "LoopStats", "LoopSummary"]
 
@@ -36,16 +38,20 @@ class Histogram:
 
     def percentile(self, pct: float) -> float:
         """Upper edge of the bin holding the pct-th percentile [s] (NaN when empty)."""
+        return self.percentiles(pct)[0]
+
+    def percentiles(self, *pcts: float) -> tuple[float, ...]:
+        """:meth:`percentile` of each of ``pcts``, from one pass over the bins."""
         if self.count == 0:
-            return math.nan
-        target = max(1, math.ceil(self.count * pct / 100.0))
-        acc = 0
-        for i, c in enumerate(self.bins):
-            acc += c
-            if acc >= target:
-                edge = self.min_s * self._GROWTH ** i
-                return min(edge, self.max_seen)
-        return self.max_seen
+            return (math.nan,) * len(pcts)
+        # the first bin whose running count reaches the target (accumulate and bisect in C: a
+        # Python walk over the ~1600 bins took ~0.15 ms per percentile, 0.8 ms per summary)
+        acc = list(accumulate(self.bins))
+        out = []
+        for pct in pcts:
+            i = bisect_left(acc, max(1, math.ceil(self.count * pct / 100.0)))
+            out.append(self.max_seen if i >= len(acc) else min(self.min_s * self._GROWTH ** i, self.max_seen))
+        return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -110,11 +116,11 @@ class LoopStats:
         span = (self._end - self._first) if (self._first is not None and self._end is not None) else 0.0
         rate = (self.ticks - 1) / span if span > 0 else math.nan
         miss = 100.0 * self.misses / self.ticks if self.ticks else math.nan
+        lat50, lat99 = self.latency.percentiles(50, 99)
+        cpu50, cpu99 = self.compute.percentiles(50, 99)
         return LoopSummary(
             rate_hz=rate, ticks=self.ticks, deadline_miss_pct=miss, overruns=self.overruns,
             period_jitter_ms_p99=1e3 * self.jitter.percentile(99),
-            latency_ms_p50=1e3 * self.latency.percentile(50),
-            latency_ms_p99=1e3 * self.latency.percentile(99),
-            compute_us_p50=1e6 * self.compute.percentile(50),
-            compute_us_p99=1e6 * self.compute.percentile(99),
+            latency_ms_p50=1e3 * lat50, latency_ms_p99=1e3 * lat99,
+            compute_us_p50=1e6 * cpu50, compute_us_p99=1e6 * cpu99,
         )
