@@ -28,6 +28,7 @@ def fast_init(cls: type[T]) -> type[T]:
     layer may import, because dataclasses offers no such option. Apply it above ``@dataclass``."""
     env: dict[str, Any] = {}
     params = []
+    kw_params = []      # keyword-only fields (kw_only=True): after a bare *, as dataclass does
     body = []
     for f in fields(cls):  # type: ignore[arg-type]
         if f.default_factory is not MISSING:  # type: ignore[misc]
@@ -37,11 +38,13 @@ def fast_init(cls: type[T]) -> type[T]:
         env[f"_set_{f.name}"] = getattr(cls, f.name).__set__
         if f.default is not MISSING:
             env[f"_default_{f.name}"] = f.default
-            params.append(f"{f.name}=_default_{f.name}")
+            param = f"{f.name}=_default_{f.name}"
         else:
-            params.append(f.name)
+            param = f.name
+        (kw_params if f.kw_only else params).append(param)
         body.append(f"    _set_{f.name}(self, {f.name})\n")
-    exec(f"def __init__(self, {', '.join(params)}):\n{''.join(body)}", env)  # noqa: S102
+    sig = ", ".join(["self", *params, *(["*", *kw_params] if kw_params else [])])
+    exec(f"def __init__({sig}):\n{''.join(body)}", env)  # noqa: S102
     init = env["__init__"]
     init.__qualname__ = f"{cls.__qualname__}.__init__"
     init.__doc__ = cls.__init__.__doc__

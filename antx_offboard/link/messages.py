@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from ..geometry import quat_to_euler
+from ..state import fast_init
 from ..vocab import (
     MainMode,
     MavLandedState,
@@ -161,6 +162,7 @@ class Heartbeat(Message):
         return self.type == MavType.GCS
 
 
+@fast_init    # built for every sample on the receive path (codec fast path)
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Attitude(Message):
     """ATTITUDE (30): ZYX Euler angles [rad] and FRD body rates [rad/s]."""
@@ -195,6 +197,7 @@ class AttitudeQuaternion(Message):
         return quat_to_euler(self.qw, self.qx, self.qy, self.qz)
 
 
+@fast_init    # built for every sample on the receive path (codec fast path)
 @dataclass(frozen=True, slots=True, kw_only=True)
 class LocalPosition(Message):
     """LOCAL_POSITION_NED (32): NED position [m] and velocity [m/s]."""
@@ -452,6 +455,7 @@ class Ping(Message):
     target_component: int = 0
 
 
+@fast_init    # built for every sample on the receive path (codec fast path)
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ActuatorOutputs(Message):
     """ACTUATOR_OUTPUT_STATUS (375): PX4's ``actuator_outputs`` topic.
