@@ -16,7 +16,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.signal import max_len_seq
 
 from .base import SignalParameterError, check_finite
 
@@ -57,6 +56,10 @@ class Prbs:
             raise SignalParameterError("periods", f"must be >= 1, got {self.periods}")
         if self.bit_s <= 0.0:
             raise SignalParameterError("bit_s", f"must be > 0 s, got {self.bit_s}")
+        # imported here: scipy.signal costs ~0.7 s of every fly's start-up, and only a PRBS
+        # experiment needs it
+        from scipy.signal import max_len_seq
+
         bits, _ = max_len_seq(self.order)
         unit = 2.0 * bits.astype(float) - 1.0
         object.__setattr__(self, "_levels", tuple(float(self.amplitude * u) for u in unit))

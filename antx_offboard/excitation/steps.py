@@ -19,7 +19,6 @@ from functools import lru_cache
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .base import SignalParameterError, check_finite
 
@@ -44,6 +43,8 @@ def multistep_spectrum(f_hz: np.ndarray, signs: tuple[int, ...], widths: tuple[f
 @lru_cache(maxsize=16)
 def _normalized_band(signs: tuple[int, ...], widths: tuple[float, ...]) -> tuple[float, float]:
     """Half-power band around the energy peak for ``pulse_s = 1`` (so in units of 1/T)."""
+    from scipy.optimize import brentq   # here: scipy.optimize is ~0.3 s of every fly's start-up
+
     total = float(sum(widths))
     f = np.linspace(1e-4, 4.0 / min(widths), 40001)
     e = multistep_spectrum(f, signs, widths) ** 2

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import block_diag
 
 from .params import Model
 
@@ -66,6 +65,8 @@ def vertical(m: Model) -> StateSpace:
 
 def complete(m: Model) -> StateSpace:
     """Block-diagonal complete model (thesis 4.1): states u q theta v p phi r psi w."""
+    from scipy.linalg import block_diag   # here: scipy.linalg is ~0.25 s of every fly's start-up
+
     parts = [longitudinal(m), lateral(m), directional(m), vertical(m)]
     A = block_diag(*[s.A for s in parts])
     B = block_diag(*[s.B for s in parts])

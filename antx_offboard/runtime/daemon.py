@@ -215,6 +215,7 @@ class Daemon:
         self._commit_scheduled = False          # a log commit is scheduled (call_soon)
         self._in_rx = False                     # in the receive path: the drain's end commits
         self._rx_logs: list[tuple[Any, int, Any]] = []   # (message or datagram, log ns, extra)
+        self._preflight_job: asyncio.Future | None = None
         self.gc = BetweenTicks()
         self._wd_s: float | None = None         # the watchdog's deadline after a tick [s]
         self._wd_handle: asyncio.TimerHandle | None = None
@@ -275,6 +276,8 @@ class Daemon:
             except (NotImplementedError, RuntimeError):  # pragma: no cover - non-main thread
                 pass
         connect = self.opts.connect or "udpin://127.0.0.1:0"   # bundled emulator: a free port of ours
+        if self.opts.law == Law.NDI:
+            self._start_preflight()     # meanwhile, in a thread (_preflight_analysis awaits it)
         self.opts.log_dir.mkdir(parents=True, exist_ok=True)
         self.log_path = flight_log_path(self.opts.log_dir, self.exp.name, datetime.now(UTC))
         self.log = FlightLog(self.log_path, metadata=self._metadata(), config=self.cfg.log)
@@ -995,11 +998,8 @@ class Daemon:
         """Before the NDI may take over: the nominal linear loop of the loaded model and gains
         (analysis.preflight) must be stable with positive margins. Otherwise refuse, in one
         line naming the channel and margin (``--force`` flies it anyway, guard on)."""
-        from ..analysis import preflight
-
-        cfg = self.cfg
-        res = await asyncio.to_thread(preflight, self.opts.model, cfg.controller, cfg.controller.output,
-                                      cfg.controller.rate_hz)
+        job = self._preflight_job or self._start_preflight()
+        res = await job
         if res.ok:
             self.terminal.event(f"pre-flight analysis: {res.message}")
             return
@@ -1007,6 +1007,26 @@ class Daemon:
             self.terminal.event(f"{res.message} (--force: flying the NDI anyway, the guard is on)")
             return
         raise PreflightRefused(res.message)
+
+    def _start_preflight(self) -> asyncio.Future:
+        """The pre-flight analysis in a worker thread. It needs only the model and the
+        controller configuration, so it starts with the daemon (``startup``) and runs while the
+        emulator boots and the vehicle is set up: importing python-control and the margins
+        took ~1.3 s of every NDI flight's start-up, in line before OFFBOARD."""
+        cfg = self.cfg
+        model = self.opts.model
+
+        def run() -> Any:
+            from ..analysis import preflight
+
+            return preflight(model, cfg.controller, cfg.controller.output, cfg.controller.rate_hz)
+
+        job = asyncio.ensure_future(asyncio.to_thread(run))
+        # a flight that ends before it is awaited (no vehicle, interrupted) must not leave an
+        # unretrieved error behind
+        job.add_done_callback(lambda f: f.cancelled() or f.exception())
+        self._preflight_job = job
+        return job
 
     def _build_laws(self) -> None:
         cfg = self.cfg
