@@ -17,6 +17,15 @@ at the control rate, ATTITUDE_QUATERNION, HIGHRES_IMU, GLOBAL_POSITION_INT, ODOM
 other CPU costs tens of microseconds). CPU figures come from /proc/PID/schedstat (ns).
 
     python -m bench.bench_emulator [--sim-s 20] [--streams default|daemon] [--cpu N] [--json out.json]
+
+``--stream-timing`` measures the real-time clock instead (``stream_timing``): the emulator in
+real time at 500 and 250 Hz physics, ATTITUDE at the physics rate, each sample answered with a
+SET_ATTITUDE_TARGET; the kernel receive times (SO_TIMESTAMPNS; on loopback the emulator's send
+times) of the ATTITUDE datagrams give the interval error (p50/p99/max of |interval - period|),
+the intervals >= 1.5 periods (a missed period), those < 0.25 period (two samples together) and
+the emulator's CPU % of one core.
+
+    python -m bench.bench_emulator --stream-timing [--sim-s 10]
 """
 
 from __future__ import annotations
@@ -148,6 +157,67 @@ def run_case(rate_hz: float, ctrl_hz: float, sim_s: float = 20.0, timeout_s: flo
                 result["lockstep_timeouts"] = st["lockstep"]["timeouts"]
 
 
+SO_TIMESTAMPNS = 35                  # linux/socket.h: kernel receive time stamps (ns)
+
+
+def stream_timing(rate_hz: float, wall_s: float = 10.0) -> dict:
+    """The real-time emulator's ATTITUDE stream timing at ``rate_hz`` over ``wall_s`` (module doc)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    sock.settimeout(5.0)
+    emulator = BenchEmulator(rate_hz, client_port=sock.getsockname()[1])
+    times: list[int] = []
+    seq = 0
+    try:
+        emulator.start()
+        emu = ("127.0.0.1", emulator.port)
+
+        def send(payload: bytes, msgid: int, extra: int) -> None:
+            nonlocal seq
+            sock.sendto(pack_v2(msgid, extra, payload, seq, 1, 191), emu)
+            seq = (seq + 1) % 256
+
+        send(_CMD.unpacker.pack(_ATT, 1e6 / rate_hz, 0, 0, 0, 0, 0, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 1, 1, 0),
+             _CMD.id, _CMD.crc_extra)
+        t_end = cpu0 = wall0 = None
+        while True:
+            data, anc, _, _ = sock.recvmsg(65536, 64)
+            n_att, t_ms = 0, 0
+            for f in iter_frames(data, check=False):
+                if f.msgid == _ATT:
+                    n_att += 1
+                    t_ms = _SEVEN.unpack(f.payload.ljust(28, b"\0"))[0]
+            if not n_att:
+                continue
+            now = time.monotonic()
+            if t_end is None:
+                if t_ms < 1500:                    # the interval is set, the start-up is over
+                    continue
+                cpu0, wall0, t_end = _cpu_ns(emulator.pid), now, now + wall_s
+            ts = next(struct.unpack("qq", d[:16]) for _, typ, d in anc if typ == SO_TIMESTAMPNS)
+            times.extend([ts[0] * 1_000_000_000 + ts[1]] * n_att)
+            send(_SAT.unpacker.pack(t_ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1, 1, 128), _SAT.id, _SAT.crc_extra)
+            if now >= t_end:
+                cpu_s = (_cpu_ns(emulator.pid) - cpu0) * 1e-9
+                wall = now - wall0
+                break
+    finally:
+        emulator.stop()
+        sock.close()
+    period = 1.0 / rate_hz
+    iv = [(b - a) * 1e-9 for a, b in zip(times, times[1:])]
+    err = sorted(abs(x - period) for x in iv)
+    n = len(iv)
+    return {"rate_hz": rate_hz, "intervals": n,
+            "err_p50_ms": err[n // 2] * 1e3, "err_p99_ms": err[min(n - 1, int(0.99 * n))] * 1e3,
+            "err_max_ms": err[-1] * 1e3,
+            "missed_pct": 100.0 * sum(x >= 1.5 * period for x in iv) / n,
+            "together_pct": 100.0 * sum(x < 0.25 * period for x in iv) / n,
+            "emulator_cpu_pct": 100.0 * cpu_s / wall, "load_avg_1min": os.getloadavg()[0]}
+
+
 def run(sim_s: float = 20.0, cases: tuple[tuple[float, float], ...] = CASES, streams: str = "default",
         cpu: int | None = None) -> dict:
     """Run every case; returns {"cases": [...], "target_rtf_250hz": 40}."""
@@ -163,8 +233,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cpu", type=int, default=None, help="pin the client and the emulator to this CPU")
     ap.add_argument("--case", action="append", default=None, metavar="PHYS_HZ,CTRL_HZ",
                     help="only this case (repeatable), e.g. 250,250")
+    ap.add_argument("--stream-timing", action="store_true",
+                    help="the real-time stream timing at 500 and 250 Hz instead (--sim-s = wall s each)")
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args(argv)
+    if args.stream_timing:
+        rows = [stream_timing(r, args.sim_s) for r in (500.0, 250.0)]
+        print(f"{'physics Hz':>10} {'intervals':>9} {'err p50 ms':>10} {'p99 ms':>7} {'max ms':>7}"
+              f" {'>=1.5 T %':>9} {'<0.25 T %':>9} {'emu CPU %':>9} {'load':>5}")
+        for r in rows:
+            print(f"{r['rate_hz']:>10.0f} {r['intervals']:>9d} {r['err_p50_ms']:>10.3f} {r['err_p99_ms']:>7.3f}"
+                  f" {r['err_max_ms']:>7.3f} {r['missed_pct']:>9.2f} {r['together_pct']:>9.2f}"
+                  f" {r['emulator_cpu_pct']:>9.1f} {r['load_avg_1min']:>5.1f}")
+        print("err = |interval - period| of the ATTITUDE datagrams (kernel receive times); T = period;"
+              " emu CPU % of one core; load = 1-min load average (2 CPUs)")
+        if args.json:
+            with open(args.json, "w") as fh:
+                json.dump({"stream_timing": rows}, fh, indent=2)
+        return 0
     cases = CASES if not args.case else tuple(tuple(float(x) for x in c.split(",")) for c in args.case)
     res = run(args.sim_s, cases, args.streams, args.cpu)  # type: ignore[arg-type]
     print(f"{'physics Hz':>10} {'ctrl Hz':>8} {'sim s':>7} {'wall s':>7} {'RTF':>7} {'sim s/emu CPU s':>16}"

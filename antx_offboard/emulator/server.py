@@ -2,8 +2,10 @@
 
 Time (``EmulatorConfig.lockstep``):
 
-- Real time (default): physics steps on monotonic-clock deadlines (fixed step 1/rate_hz); when
-  the process falls behind by more than 0.25 s it skips ahead and counts an overrun.
+- Real time (default): physics steps on monotonic-clock deadlines (fixed step 1/rate_hz), on an
+  event loop whose timers keep microseconds (``new_event_loop``), each step's datagrams sent
+  as it is taken; when the process falls behind by more than 0.25 s it skips ahead and counts
+  an overrun.
 - Lockstep: the offboard link's ATTITUDE stream is the frame clock. The emulator runs physics up
   to and including the next step at which ATTITUDE goes out on the offboard link (every step if
   its interval equals the physics step; default 100 Hz), then waits until a setpoint
@@ -29,8 +31,11 @@ On exit (SIGINT/SIGTERM, ``stop()``) one ``{"event": "stats", ...}`` line with t
 from __future__ import annotations
 
 import asyncio
+import ctypes
+import ctypes.util
 import json
 import os
+import selectors
 import signal
 import sys
 import threading
@@ -54,7 +59,7 @@ from .streams import GeoRef
 from .vehicle import EmulatedVehicleConfig, Vehicle
 
 __all__ = ["VEHICLES", "Emulator", "EmulatorConfig", "EmulatorThread", "build_core", "datagrams",
-           "vehicle_params"]
+           "new_event_loop", "vehicle_params"]
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)      # PX4 SITL's default home
 _MTU = 1400                                       # bytes per datagram when batching
@@ -89,6 +94,46 @@ class EmulatorConfig:
 
 #: ``--vehicle`` names (``vehicle.KINDS``).
 VEHICLES = ("antx", "sih_quadx")
+
+
+_PR_SET_TIMERSLACK = 29                           # linux/prctl.h
+_TIMER_SLACK_NS = 1000                            # 1 us (Linux default: 50 us)
+
+
+def fine_timer_slack() -> bool:
+    """Ask the kernel to end this thread's timed waits within 1 us of their deadline
+    (prctl(PR_SET_TIMERSLACK); Linux's default slack is 50 us). False where there is no such call
+    (not Linux, no libc): harmless, the waits are then as precise as the platform's."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(_TIMER_SLACK_NS), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def new_event_loop(realtime: bool = True) -> asyncio.AbstractEventLoop:
+    """The emulator's event loop. Real time: timers on time to microseconds, like PX4's
+    high-resolution stream timer, with no busy wait; lockstep: asyncio's default loop.
+
+    asyncio's default selector on Linux (EpollSelector) rounds every timeout UP to a whole
+    millisecond (epoll_wait takes milliseconds): a physics step 2 ms away at 500 Hz woke up to
+    1 ms late, two steps then fell due at once and their ATTITUDEs went out together. select()
+    takes a microsecond timeval; the emulator waits on three descriptors (two UDP sockets and
+    the loop's self-pipe). Lockstep frames are paced by datagrams, not timers, and Python's
+    SelectSelector costs more per wake-up than epoll (sets of descriptors each call): there the
+    default loop stays. Call it in the thread that runs the loop: the timer slack is per thread."""
+    if not realtime:
+        return asyncio.new_event_loop()
+    fine_timer_slack()
+    return asyncio.SelectorEventLoop(selectors.SelectSelector())
+
+
+def _run(main: Any, realtime: bool) -> None:
+    """``asyncio.run(main)`` on :func:`new_event_loop`."""
+    with asyncio.Runner(loop_factory=lambda: new_event_loop(realtime)) as runner:
+        runner.run(main)
 
 
 def _load(cfg: EmulatorConfig) -> tuple[Model | None, Plant | None, WindParams, list[Fault]]:
@@ -361,9 +406,10 @@ class Emulator:
                 t0 += skip * dt
                 due = 1
             for _ in range(due):
+                # each step's datagrams go out on their own (late steps too): every ATTITUDE is
+                # one sample in time, a client answers each
                 core.step(time.monotonic_ns())
                 k += 1
-            if due:
                 self._flush()
             delay = t0 + (k + 1) * dt - time.monotonic()
             await asyncio.sleep(delay if delay > 0 else 0)
@@ -541,7 +587,7 @@ class EmulatorThread:
 
     def _run(self) -> None:
         try:
-            asyncio.run(self._main())
+            _run(self._main(), not self.cfg.lockstep)
         except BaseException as exc:  # noqa: BLE001 - surfaced by start()/stop()
             self._error = exc
             self._started.set()
@@ -628,7 +674,7 @@ def run_blocking(cfg: EmulatorConfig) -> int:
             threading.Thread(target=_stdin_control, args=(emu, loop), daemon=True).start()
         await emu.run()
 
-    asyncio.run(_main())
+    _run(_main(), not cfg.lockstep)
     return 0
 
 
