@@ -45,7 +45,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..link.codec import frame_datagram
-from ..link.framing import encode, first_frame, pack_v2
+from ..link.framing import MAGIC_V2, encode, first_frame, pack_v2
 from ..link.signing import SignatureGate, SigningConfig
 from ..vocab import (
     ARM_DISARM_FORCE,
@@ -70,9 +70,88 @@ _STATE_STREAMS = frozenset({"ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "L
 _SETPOINT_IDS = (M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
                  M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET)
 _LAT_KEEP = 20000
+_NO_PAYLOADS: dict[str, Any] = {}        # signed links: every stream through pymavlink's pack
 #: Messages taken unsigned while signing is required (PX4 mavlink_sign_control.cpp: HEARTBEAT for
 #: link discovery, RADIO_STATUS from radios that cannot sign).
 UNSIGNED_ACCEPTED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS})
+class _RxMessage:
+    """A received message as ``_FastRx`` decodes it: its fields as attributes and the getters of
+    pymavlink's ``MAVLink_message`` the core reads."""
+
+    def __init__(self, mid: int, name: str, src_system: int, src_component: int, seq: int,
+                 msgbuf: bytes, fields: dict[str, Any]) -> None:
+        self.__dict__.update(fields)
+        self._mid = mid
+        self._name = name
+        self._src = (src_system, src_component)
+        self._seq = seq
+        self._msgbuf = msgbuf
+
+    def get_msgId(self) -> int:           # noqa: N802 - pymavlink's names
+        return self._mid
+
+    def get_type(self) -> str:
+        return self._name
+
+    def get_srcSystem(self) -> int:       # noqa: N802
+        return self._src[0]
+
+    def get_srcComponent(self) -> int:    # noqa: N802
+        return self._src[1]
+
+    def get_seq(self) -> int:
+        return self._seq
+
+    def get_signed(self) -> bool:
+        return False
+
+    def get_msgbuf(self) -> bytes:
+        return self._msgbuf
+
+
+class _FastRx:
+    """pymavlink's ``MAVLink.decode`` of one message type, for whole unsigned MAVLink 2 frames
+    whose CRC ``frame_datagram`` has checked: the payload zero-padded (or cut) to the type's
+    size, unpacked with the generated class's own ``unpacker``, the fields in ``fieldnames``
+    order, arrays as lists (the same values: tests/test_emulator_perf_rx.py). Hand-written
+    because pymavlink's parser costs ~10x this per setpoint (a byte-stream state machine,
+    the CRC again, header and message objects), and a lockstep frame is one setpoint."""
+
+    def __init__(self, cls: Any) -> None:
+        self.mid = cls.id
+        self.name = cls.msgname
+        self.unpack = cls.unpacker.unpack
+        self.size = cls.unpacker.size
+        lengths = list(cls.lengths)
+        if any(t == "char" for t in cls.fieldtypes):
+            raise ValueError(f"{self.name}: char fields are not decoded here")
+        # field i (fieldnames order) is wire field orders[i]: its values start at the sum of the
+        # lengths before it; arrays (length > 1) become lists
+        self.plan = [(name, sum(lengths[:o]), lengths[o]) for name, o in zip(cls.fieldnames, cls.orders)]
+        self.scalars = all(n == 1 for _, _, n in self.plan)
+
+    def decode(self, data: bytes, off: int, size: int) -> _RxMessage:
+        plen = data[off + 1]
+        payload = data[off + 10:off + 10 + plen]
+        if plen < self.size:
+            payload += bytes(self.size - plen)
+        elif plen > self.size:
+            payload = payload[:self.size]
+        t = self.unpack(payload)
+        if self.scalars:
+            fields = {name: t[i] for name, i, _ in self.plan}
+        else:
+            fields = {name: t[i] if n == 1 else list(t[i:i + n]) for name, i, n in self.plan}
+        return _RxMessage(self.mid, self.name, data[off + 5], data[off + 6], data[off + 4],
+                          data[off:off + size], fields)
+
+
+#: The setpoints, decoded without pymavlink on unsigned links (lockstep: one per frame).
+_FAST_RX: dict[int, _FastRx] = {cls.id: _FastRx(cls) for cls in (
+    M.MAVLink_set_attitude_target_message, M.MAVLink_set_position_target_local_ned_message,
+    M.MAVLink_set_actuator_control_target_message)}
+
+
 @dataclass
 class EmulatorLinkStats:
     """Counters of one emulator link (the vehicle's side; ``link.LinkStats`` is the daemon's)."""
@@ -389,7 +468,14 @@ class EmulatorCore:
             st.rx_bad += bad_crc + bad_data
             st.rx_unknown_id += unknown_id
         rx = link.rx
+        fast = _FAST_RX if link.gate is None else None
         for off, size in spans:
+            if fast is not None and data[off] == MAGIC_V2 and not data[off + 2]:
+                # an unsigned MAVLink 2 setpoint: decoded here, as pymavlink would (_FastRx)
+                dec = fast.get(data[off + 7] | data[off + 8] << 8 | data[off + 9] << 16)
+                if dec is not None:
+                    self._handle(link, dec.decode(data, off, size), addr, wall_ns)
+                    continue
             try:
                 msgs = rx.parse_buffer(data[off:off + size]) or []
             except Exception:      # noqa: BLE001 - garbage must never crash the vehicle
@@ -641,40 +727,50 @@ class EmulatorCore:
         t = v.t_s
         te = t + 1e-9
         geo = self.geo
+        t_ms = -1                        # the state streams' sample time [ms], read once
         for link in self.links.values():
             if te < link.next_due:
                 continue
             # unsigned links frame the high-rate streams from their payloads (same bytes);
             # signed ones pack every message through pymavlink (``_send``)
-            fast = not link.tx.signing.sign_outgoing
+            payloads = PAYLOADS if not link.tx.signing.sign_outgoing else _NO_PAYLOADS
+            offboard = link.name == "offboard"
             next_due = math.inf
             for name, entry in link.streams.items():
                 interval, due = entry
                 if te < due:
-                    next_due = min(next_due, due)
+                    if due < next_due:
+                        next_due = due
                     continue
                 nxt = due + interval
                 entry[1] = nxt = nxt if nxt > t else t + interval
-                next_due = min(next_due, nxt)
-                pay = PAYLOADS.get(name) if fast else None
+                if nxt < next_due:
+                    next_due = nxt
+                pay = payloads.get(name)
                 msg = None
                 if pay is None:
                     msg = BUILDERS[name](v, geo)
                     if msg is None:
                         continue
                 if name in _STATE_STREAMS:
-                    link.record_sample(v.t_us // 1000, self.wall_ns)
-                solo = name == "ATTITUDE" and link.name == "offboard"
-                # under byte corruption the frame's ATTITUDE gets a datagram of its own, so a
-                # corrupted neighbour in the same datagram cannot take it along
-                self._solo = solo and link.faults.corrupt_pct > 0
-                self._frame_msg = solo
-                intact = self._send(link, msg) if pay is None else self._send_payload(link, pay, v, geo)
-                self._solo = self._frame_msg = False
-                if solo and not link.faults.delay_s:
-                    self.frame_boundary = True
-                    self.frame_answerable = intact
-                # with a delay the frame ends when the ATTITUDE is released (step())
+                    if t_ms < 0:
+                        t_ms = v.t_us // 1000
+                    link.record_sample(t_ms, self.wall_ns)
+                if offboard and name == "ATTITUDE":
+                    # under byte corruption the frame's ATTITUDE gets a datagram of its own, so
+                    # a corrupted neighbour in the same datagram cannot take it along
+                    self._solo = link.faults.corrupt_pct > 0
+                    self._frame_msg = True
+                    intact = self._send(link, msg) if pay is None else self._send_payload(link, pay, v, geo)
+                    self._solo = self._frame_msg = False
+                    if not link.faults.delay_s:
+                        self.frame_boundary = True
+                        self.frame_answerable = intact
+                    # with a delay the frame ends when the ATTITUDE is released (step())
+                elif pay is None:
+                    self._send(link, msg)
+                else:
+                    self._send_payload(link, pay, v, geo)
             link.next_due = next_due
         if "ATTITUDE" not in self.links["offboard"].streams:
             self.frame_boundary = True
@@ -778,6 +874,11 @@ def _str(v: Any) -> str:
     return str(v).rstrip("\x00")
 
 
+_ROLL_RATE_IGNORE = M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+_PITCH_RATE_IGNORE = M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+_YAW_RATE_IGNORE = M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+
+
 def _attitude_setpoint(msg: Any, t: float, prev: Setpoint | None) -> Setpoint | None:
     """SET_ATTITUDE_TARGET as PX4 mavlink_receiver reads it (multicopter: thrust_body z = -thrust)."""
     tm = msg.type_mask
@@ -787,12 +888,13 @@ def _attitude_setpoint(msg: Any, t: float, prev: Setpoint | None) -> Setpoint | 
     if not math.isfinite(thrust):
         return None
     thrust = min(1.0, max(0.0, thrust))
-    rates = tuple(0.0 if (tm & bit) else float(r)
-                  for bit, r in ((M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE, msg.body_roll_rate),
-                                 (M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE, msg.body_pitch_rate),
-                                 (M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE, msg.body_yaw_rate)))
-    if not all(math.isfinite(r) for r in rates):
+    rp = 0.0 if tm & _ROLL_RATE_IGNORE else float(msg.body_roll_rate)
+    rq = 0.0 if tm & _PITCH_RATE_IGNORE else float(msg.body_pitch_rate)
+    rr = 0.0 if tm & _YAW_RATE_IGNORE else float(msg.body_yaw_rate)
+    isfinite = math.isfinite
+    if not (isfinite(rp) and isfinite(rq) and isfinite(rr)):
         return None
+    rates = (rp, rq, rr)
     if not tm & M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:     # attitude setpoint
         q = tuple(float(x) for x in msg.q)
         n = math.sqrt(sum(x * x for x in q))

@@ -11,6 +11,7 @@ MAV_SYS_STATUS_PREARM_CHECK = armable).
 from __future__ import annotations
 
 import math
+from operator import itemgetter
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -119,11 +120,14 @@ def attitude(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
     return M.MAVLink_attitude_message(_ms(v), s.roll_rad, s.pitch_rad, s.yaw_rad, s.p_rad_s, s.q_rad_s, s.r_rad_s)
 
 
-def attitude_quaternion(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+def _attitude_quaternion_fields(v: Vehicle, geo: GeoRef) -> tuple:
     s = v.measured
     q = _quat(v)
-    return M.MAVLink_attitude_quaternion_message(_ms(v), q[0], q[1], q[2], q[3], s.p_rad_s, s.q_rad_s, s.r_rad_s,
-                                                 [0.0, 0.0, 0.0, 0.0])
+    return (_ms(v), q[0], q[1], q[2], q[3], s.p_rad_s, s.q_rad_s, s.r_rad_s, [0.0, 0.0, 0.0, 0.0])
+
+
+def attitude_quaternion(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    return M.MAVLink_attitude_quaternion_message(*_attitude_quaternion_fields(v, geo))
 
 
 def _ned_to_body(v: Vehicle, n: float, e: float, d: float) -> tuple[float, float, float]:
@@ -132,7 +136,7 @@ def _ned_to_body(v: Vehicle, n: float, e: float, d: float) -> tuple[float, float
     return quat_rotate_inv((ps.qw, ps.qx, ps.qy, ps.qz), (n, e, d))
 
 
-def highres_imu(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+def _highres_imu_fields(v: Vehicle, geo: GeoRef) -> tuple:
     s = v.measured
     a = v.accel_ned
     g = v.plant.g
@@ -140,17 +144,23 @@ def highres_imu(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
     mx, my, mz = _ned_to_body(v, *MAG_NED)
     alt = geo.amsl(v.truth.z_m)
     press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
-    return M.MAVLink_highres_imu_message(v.t_us, fx, fy, fz, s.p_rad_s, s.q_rad_s, s.r_rad_s, mx, my, mz,
-                                         press, 0.0, alt, 25.0, 0x1FFF, 0)
+    return (v.t_us, fx, fy, fz, s.p_rad_s, s.q_rad_s, s.r_rad_s, mx, my, mz, press, 0.0, alt, 25.0, 0x1FFF, 0)
 
 
-def global_position_int(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+def highres_imu(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    return M.MAVLink_highres_imu_message(*_highres_imu_fields(v, geo))
+
+
+def _global_position_int_fields(v: Vehicle, geo: GeoRef) -> tuple:
     s = v.measured
     lat, lon = geo.latlon_e7(s.x_m, s.y_m)
     hdg = int(round(math.degrees(s.yaw_rad) * 100)) % 36000
-    return M.MAVLink_global_position_int_message(
-        _ms(v), lat, lon, int(round(geo.amsl(s.z_m) * 1000)), int(round((v.home[2] - s.z_m) * 1000)),
-        int(round(s.vx_m_s * 100)), int(round(s.vy_m_s * 100)), int(round(s.vz_m_s * 100)), hdg)
+    return (_ms(v), lat, lon, int(round(geo.amsl(s.z_m) * 1000)), int(round((v.home[2] - s.z_m) * 1000)),
+            int(round(s.vx_m_s * 100)), int(round(s.vy_m_s * 100)), int(round(s.vz_m_s * 100)), hdg)
+
+
+def global_position_int(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    return M.MAVLink_global_position_int_message(*_global_position_int_fields(v, geo))
 
 
 def local_position_ned(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
@@ -158,15 +168,19 @@ def local_position_ned(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
     return M.MAVLink_local_position_ned_message(_ms(v), s.x_m, s.y_m, s.z_m, s.vx_m_s, s.vy_m_s, s.vz_m_s)
 
 
-def odometry(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+def _odometry_fields(v: Vehicle, geo: GeoRef) -> tuple:
     s = v.measured
     q = _quat(v)
     u, w_, ww = _ned_to_body(v, s.vx_m_s, s.vy_m_s, s.vz_m_s)
     nan = float("nan")
     cov = [nan] + [0.0] * 20
-    return M.MAVLink_odometry_message(v.t_us, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, s.x_m, s.y_m, s.z_m,
-                                      list(q), u, w_, ww, s.p_rad_s, s.q_rad_s, s.r_rad_s, cov, cov, 0,
-                                      M.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
+    return (v.t_us, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, s.x_m, s.y_m, s.z_m,
+            list(q), u, w_, ww, s.p_rad_s, s.q_rad_s, s.r_rad_s, cov, cov, 0,
+            M.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
+
+
+def odometry(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    return M.MAVLink_odometry_message(*_odometry_fields(v, geo))
 
 
 def altitude(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
@@ -305,6 +319,32 @@ def actuator_output_status_payload(v: Vehicle, geo: GeoRef) -> bytes:
 
 Payload = Callable[[Vehicle, GeoRef], bytes]
 
+
+def _wire_payload(cls: type, fields: Callable[[Vehicle, GeoRef], tuple]) -> Payload:
+    """The payload of ``cls(*fields(v, geo))`` as its ``pack`` lays it out: the constructor's
+    arguments (``fieldnames`` order) in wire order (``ordered_fieldnames``), arrays element by
+    element (``array_lengths``, in wire order), into the class's ``unpacker``."""
+    names = list(cls.fieldnames)                              # type: ignore[attr-defined]
+    order = [names.index(n) for n in cls.ordered_fieldnames]  # type: ignore[attr-defined]
+    arrays = list(cls.array_lengths)                          # type: ignore[attr-defined]
+    pack = cls.unpacker.pack                                  # type: ignore[attr-defined]
+    if not any(arrays):
+        get = itemgetter(*order)
+        return lambda v, geo: pack(*get(fields(v, geo)))
+    plan = list(zip(order, arrays))
+
+    def payload(v: Vehicle, geo: GeoRef) -> bytes:
+        f = fields(v, geo)
+        flat: list = []
+        for i, n in plan:
+            if n:
+                flat.extend(f[i])
+            else:
+                flat.append(f[i])
+        return pack(*flat)
+
+    return payload
+
 #: stream -> (message id, CRC extra, payload builder): ``BUILDERS[name]``'s message packed,
 #: for the streams the core sends this way (unsigned links).
 PAYLOADS: dict[str, tuple[int, int, Payload]] = {
@@ -313,3 +353,10 @@ PAYLOADS: dict[str, tuple[int, int, Payload]] = {
     "ACTUATOR_OUTPUT_STATUS": (_ACTUATOR_OUTPUT_STATUS.id, _ACTUATOR_OUTPUT_STATUS.crc_extra,
                                actuator_output_status_payload),
 }
+# PX4's default 30-50 Hz streams of the offboard link, from the builders' own fields
+for _name, _cls, _fields in (
+        ("ATTITUDE_QUATERNION", M.MAVLink_attitude_quaternion_message, _attitude_quaternion_fields),
+        ("HIGHRES_IMU", M.MAVLink_highres_imu_message, _highres_imu_fields),
+        ("GLOBAL_POSITION_INT", M.MAVLink_global_position_int_message, _global_position_int_fields),
+        ("ODOMETRY", M.MAVLink_odometry_message, _odometry_fields)):
+    PAYLOADS[_name] = (_cls.id, _cls.crc_extra, _wire_payload(_cls, _fields))
