@@ -524,6 +524,9 @@ def datagrams(out: list[tuple[str, bytes, tuple[str, int], bool]],
     their order (their sequence numbers never go back on the wire: a receiver drops frames
     whose sequence goes back as late; a solo ATTITUDE sent ahead of its batch took the
     HEARTBEAT before it along, under the delay fault every time)."""
+    if len(out) == 1:                    # one packet (a lockstep frame's ATTITUDE alone)
+        link, data, addr, _ = out[0]
+        return [(link, data, addr)]
     sent: list[tuple[str, bytes, tuple[str, int]]] = []
     batches: dict[tuple[str, tuple[str, int]], tuple[list[bytes], list[int]]] = {}
     for link, data, addr, solo in out:
