@@ -2,8 +2,8 @@
 
 asyncio's default selector on Linux (epoll) rounds each timeout up to a whole millisecond, so a
 2 ms physics step at 500 Hz woke up to 1 ms late and two steps sometimes went out together
-(issue #15: 500 Hz deadline misses). ``server.new_event_loop`` waits with select(), which takes
-microseconds. The figures here are minima over many waits, so a loaded machine (a preempted
+(issue #15: 500 Hz deadline misses). ``server.new_event_loop``'s selector waits with select(),
+which takes microseconds, on the epoll descriptor. The figures here are minima over many waits, so a loaded machine (a preempted
 wait) cannot fail them. The stream's timing itself depends on the machine's load: it is the
 bench's (``python -m bench.bench_emulator --stream-timing``; deadline misses: ``bench.run``).
 """
@@ -19,6 +19,7 @@ import time
 import pytest
 
 from antx_offboard.emulator import EmulatorConfig, EmulatorThread
+from antx_offboard.emulator import server
 from antx_offboard.emulator.server import fine_timer_slack, new_event_loop
 
 
@@ -80,3 +81,28 @@ def test_the_emulator_in_real_time_runs_on_that_loop():
         for s in sinks:
             s.close()
     assert 0.0002 <= best < 0.0007
+
+
+def test_a_descriptor_select_cannot_take_falls_back_to_epolls_wait(monkeypatch):
+    # select() refuses descriptors >= FD_SETSIZE (ValueError): the wait is then epoll's own,
+    # rounded up to the millisecond, and the loop still runs
+    def refuse(*_args):
+        raise ValueError("filedescriptor out of range in select()")
+
+    loop = new_event_loop()
+    monkeypatch.setattr(server._select, "select", refuse)
+    try:
+        best = _min_sleep_s(loop, 0.0002, 10)
+    finally:
+        loop.close()
+    assert best >= 0.00095
+
+
+def test_lockstep_keeps_the_default_loop():
+    # lockstep frames are paced by datagrams: asyncio's own loop, epoll's millisecond waits
+    loop = new_event_loop(realtime=False)
+    try:
+        best = _min_sleep_s(loop, 0.0002, 10)
+    finally:
+        loop.close()
+    assert best >= 0.00095

@@ -35,6 +35,7 @@ import ctypes
 import ctypes.util
 import json
 import os
+import select as _select
 import selectors
 import signal
 import sys
@@ -113,21 +114,41 @@ def fine_timer_slack() -> bool:
         return False
 
 
+if hasattr(selectors, "EpollSelector"):
+    class FineEpollSelector(selectors.EpollSelector):
+        """asyncio's epoll selector with microsecond timeouts.
+
+        EpollSelector rounds every timeout UP to a whole millisecond (epoll_wait takes
+        milliseconds): a physics step 2 ms away at 500 Hz woke up to 1 ms late, two steps then
+        fell due at once and their ATTITUDEs went out together. Here a wait with a timeout is a
+        select() (a microsecond timeval) on the epoll descriptor itself, which is readable once
+        an event is ready; the events are then read without waiting. Any number of descriptors,
+        as epoll; if the epoll descriptor is beyond select()'s FD_SETSIZE the wait is epoll's
+        own. Hand-written: the standard library offers no epoll wait with a finer timeout (no
+        epoll_pwait2; os.timerfd_create only from Python 3.13), and asyncio takes any
+        ``selectors`` selector. Linux only (where epoll is)."""
+
+        def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
+            if timeout is not None and timeout > 0:
+                try:
+                    ready, _, _ = _select.select([self.fileno()], [], [], timeout)
+                except ValueError:                       # descriptor beyond FD_SETSIZE
+                    return super().select(timeout)
+                if not ready:
+                    return []
+                timeout = 0
+            return super().select(timeout)
+
+
 def new_event_loop(realtime: bool = True) -> asyncio.AbstractEventLoop:
     """The emulator's event loop. Real time: timers on time to microseconds, like PX4's
-    high-resolution stream timer, with no busy wait; lockstep: asyncio's default loop.
-
-    asyncio's default selector on Linux (EpollSelector) rounds every timeout UP to a whole
-    millisecond (epoll_wait takes milliseconds): a physics step 2 ms away at 500 Hz woke up to
-    1 ms late, two steps then fell due at once and their ATTITUDEs went out together. select()
-    takes a microsecond timeval; the emulator waits on three descriptors (two UDP sockets and
-    the loop's self-pipe). Lockstep frames are paced by datagrams, not timers, and Python's
-    SelectSelector costs more per wake-up than epoll (sets of descriptors each call): there the
-    default loop stays. Call it in the thread that runs the loop: the timer slack is per thread."""
-    if not realtime:
+    high-resolution stream timer, with no busy wait (``FineEpollSelector``, 1 us timer
+    slack); lockstep: asyncio's default loop (frames are paced by datagrams, not timers). Call
+    it in the thread that runs the loop: the timer slack is per thread."""
+    if not realtime or not hasattr(selectors, "EpollSelector"):
         return asyncio.new_event_loop()
     fine_timer_slack()
-    return asyncio.SelectorEventLoop(selectors.SelectSelector())
+    return asyncio.SelectorEventLoop(FineEpollSelector())
 
 
 def _run(main: Any, realtime: bool) -> None:
