@@ -306,14 +306,13 @@ def test_full_queue_drops_and_counts_without_blocking(tmp_path):
     assert seqs == list(range(1, accepted + 1))  # the drops are the gap after the last one
 
 
-# the writer process with mcap's Writer.add_message failing like a full disk
+# the writer process with its MCAP writer's add_message failing like a full disk
 _DISK_FULL = """
-import runpy
-from mcap.writer import Writer
+from antx_offboard.flightlog import _writer_proc as wp
 def disk_full(self, *a, **k):
     raise OSError(28, "No space left on device")
-Writer.add_message = disk_full
-runpy.run_module("antx_offboard.flightlog._writer_proc", run_name="__main__")
+wp._McapWriter.add_message = disk_full
+raise SystemExit(wp.main())
 """
 
 
