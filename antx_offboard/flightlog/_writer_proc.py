@@ -57,6 +57,7 @@ _STATUS_TIMEOUT_S = 5.0
 _PULL_EVERY = 256  # frames processed between two reads of the pipe while busy
 _BACKLOG_BYTES = 256 << 20  # read-ahead bound in this process
 
+_NICE = 10  # niceness this process adds to the daemon's (_lower_priority)
 _ZSTD_LEVEL = 1  # zstd level of the chunks. mcap.writer.Writer's (zstandard.compress) is 3; on
 # this flight log's chunks level 1 costs 40 % less CPU (3.0 against 4.9 ns per byte) and makes
 # them 4 % smaller (3.31 against 3.18 x): the JSON and base64 of a tick repeat at short range
@@ -650,8 +651,26 @@ def _run(proc: _Proc) -> int:
     return 0
 
 
+def _lower_priority() -> None:
+    """Run below the control loop: ``_NICE`` steps nicer than the daemon, and under the normal
+    time-sharing policy even when the daemon runs real-time (a child inherits ``SCHED_FIFO`` /
+    ``SCHED_RR``, where niceness means nothing and the writer would compete with the loop).
+
+    Why nice and not ``SCHED_IDLE``: an idle-class task runs only when a core has nothing else
+    to do, so on a companion computer whose camera or planner keeps the cores busy the writer
+    would starve, the pipe fill and the log drop records. At nice 10 it still gets ~10 % of a
+    core against each busy nice-0 task (CFS weight 110 against 1024), and a waking control loop
+    preempts it at once."""
+    with contextlib.suppress(OSError, AttributeError):
+        if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    with contextlib.suppress(OSError):
+        os.nice(_NICE)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
+    _lower_priority()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if hasattr(signal, "SIGXFSZ"):
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
