@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import io
 import json
 import marshal
 import operator
@@ -253,6 +254,7 @@ class FlightLog:
         self._batch: list[tuple[int, int, int, int, Any]] = []
         self._on_first: Callable[[], None] | None = None
         self._batch_max = max(1, min(_BATCH_MAX, self._maxlen))
+        self._new_pickler()
         self._pending_msgs = 0
         self._accepted = 0  # messages handed over (pipe or pending)
         self._dropped = 0  # refused here (full, closed, failed, unencodable)
@@ -501,16 +503,39 @@ class FlightLog:
                 self._dropped += len(batch)
                 return False
             try:
-                body = _dumps(batch)
+                frame = self._frame(batch)
             except Exception:  # noqa: BLE001 - a record pickle refuses: clean them one by one
+                self._new_pickler()
                 batch = self._picklable(batch)
                 if not batch:
                     return True
                 body = _dumps(batch)
-            if not self._send(_pack_len(len(body)) + body, len(batch)):
+                frame = _pack_len(len(body)) + body
+            if not self._send(frame, len(batch)):
                 self._accepted -= len(batch)
                 return False
         return not self._failed
+
+    def _new_pickler(self) -> None:
+        self._frame_buf = io.BytesIO()
+        self._pickler = pickle.Pickler(self._frame_buf, _PROTOCOL)
+        # no memo: a batch is a tree of builtins (floats, str keys, dicts of one message each),
+        # nothing in it worth a back-reference; ~25 % cheaper. A cycle is a ValueError ("can't
+        # pickle cyclic objects"): commit() then pickles the batch as before (pickle.dumps)
+        self._pickler.fast = True
+
+    def _frame(self, batch: list[Any]) -> bytes:
+        """``batch`` as one frame (length header + pickle) from the one reused ``Pickler``
+        (cheaper than ``pickle.dumps`` + a concatenation: ~6.8 against 8.9 us for a tick).
+        Lock held."""
+        buf = self._frame_buf
+        buf.seek(0)
+        buf.truncate()
+        buf.write(b"\0\0\0\0")
+        self._pickler.dump(batch)
+        with buf.getbuffer() as view:
+            _HDR.pack_into(view, 0, len(view) - 4)
+        return buf.getvalue()
 
     def _picklable(self, batch: list[Any]) -> list[Any]:
         """``batch`` with unpicklable messages as plain types (dropped, counted, if even that
