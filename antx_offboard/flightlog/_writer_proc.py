@@ -32,6 +32,7 @@ values are the ones ``json`` gives (shortest round-trip floats, NaN/Inf as null,
 from __future__ import annotations
 
 import base64
+import binascii
 import contextlib
 import io
 import json
@@ -131,9 +132,8 @@ else:  # pragma: no cover
 _b64encode = base64.b64encode
 
 
-def _raw_message(data: bytes) -> dict[str, Any]:
-    """``schemas.raw_message(data)``, the same dict, without importing ``link`` (and pymavlink)
-    here and ~4x cheaper: the message ids are read off the frame headers the way
+def _msgids(data: bytes) -> list[int]:
+    """The message ids of the MAVLink frames in ``data``, read off the frame headers the way
     ``link.framing.iter_frames(data, check=False)`` walks them (garbage skipped up to a magic
     byte, a truncated frame ends the walk). Written by hand: the walker in ``link.framing``
     builds a ``Frame`` per frame, and importing it costs the writer 0.2 s of pymavlink."""
@@ -162,7 +162,26 @@ def _raw_message(data: bytes) -> dict[str, Any]:
             i = (min(j, k) if j >= 0 and k >= 0 else max(j, k)) if j >= 0 or k >= 0 else n
             continue
         i += size
-    return {"data_b64": _b64encode(data).decode("ascii"), "len": n, "msgids": ids}
+    return ids
+
+
+def _raw_message(data: bytes) -> dict[str, Any]:
+    """``schemas.raw_message(data)``, the same dict, without importing ``link`` (and pymavlink)
+    here and ~4x cheaper (``_msgids``)."""
+    return {"data_b64": _b64encode(data).decode("ascii"), "len": len(data), "msgids": _msgids(data)}
+
+
+_b2a = binascii.b2a_base64
+
+
+def _raw_json(data: bytes) -> bytes:
+    """``_encode(_raw_message(data))`` without the dict and the encoder: the compact JSON of a
+    dict of one base64 string (nothing in it to escape) and integers, built directly (the
+    writer's second most frequent message; tests compare it with orjson and json)."""
+    ids = _msgids(data)
+    return b"".join((b'{"data_b64":"', _b2a(data, newline=False), b'","len":',
+                     str(len(data)).encode(), b',"msgids":[',
+                     ",".join(map(str, ids)).encode(), b"]}"))
 
 
 def _enum_name(cls: type) -> Any:
@@ -562,7 +581,7 @@ def _run(proc: _Proc) -> int:
     next_flush = time.monotonic() + interval
     loads = _loads
     encode = _encode
-    raw = _raw_message
+    raw = _raw_json
     pack = _MSG_HDR.pack
     index, order = writer.index, writer.order
     chunk_size = writer.chunk_size
@@ -571,7 +590,7 @@ def _run(proc: _Proc) -> int:
     def add_one(tid: int, seq: int, log_time: int, publish_time: int, msg: Any) -> None:
         # the batch loop below, for one message
         try:
-            data = encode(raw(msg) if type(msg) is bytes else msg)
+            data = raw(msg) if type(msg) is bytes else encode(msg)
         except (TypeError, ValueError, RecursionError):
             proc.encode_errors += 1
             return
@@ -596,7 +615,7 @@ def _run(proc: _Proc) -> int:
                 chunk = writer.chunk
                 for tid, seq, log_time, publish_time, msg in item:
                     try:
-                        data = encode(raw(msg) if type(msg) is bytes else msg)
+                        data = raw(msg) if type(msg) is bytes else encode(msg)
                     except (TypeError, ValueError, RecursionError):
                         proc.encode_errors += 1
                         continue

@@ -251,6 +251,7 @@ class FlightLog:
         self._raw = bool(cfg.raw_mavlink)
         self._pending: deque[list[Any]] = deque()  # [frame bytes, messages in it]
         self._batching = False  # batch(): records collect in _batch until commit()
+        self._collect = False  # batching and neither closing nor failed (write()'s fast path)
         self._batch: list[tuple[int, int, int, int, Any]] = []
         self._on_first: Callable[[], None] | None = None
         self._batch_max = max(1, min(_BATCH_MAX, self._maxlen))
@@ -384,6 +385,20 @@ class FlightLog:
                 f"flight log: unknown topic {topic!r} (known: {', '.join(self._schemas)})"
             ) from None
         seq = t[1] = t[1] + 1
+        if self._collect and type(log_time_ns) is int and type(publish_time_ns) is int \
+                and log_time_ns >= 0 and publish_time_ns >= 0:
+            # _put's batch case inline (the daemon's every message): plain int times, batching,
+            # neither closing nor failed
+            with self._lock:
+                batch = self._batch
+                batch.append((t[0], seq, log_time_ns, publish_time_ns, msg))
+                self._accepted += 1
+                n = len(batch)
+            if n == 1 and self._on_first is not None:
+                self._on_first()
+            elif n >= self._batch_max:
+                self.commit()
+            return True
         return self._put(t[0], msg, log_time_ns, publish_time_ns, seq)
 
     def write_raw(self, direction: str, data: bytes | bytearray | memoryview, log_time_ns: int,
@@ -399,6 +414,18 @@ class FlightLog:
         if t is None:
             raise LogError(f"flight log: no schema for {topic} in this log's schemas")
         seq = t[1] = t[1] + 1
+        if self._collect and type(log_time_ns) is int and type(publish_time_ns) is int \
+                and log_time_ns >= 0 and publish_time_ns >= 0:  # as in write()
+            with self._lock:
+                batch = self._batch
+                batch.append((t[0], seq, log_time_ns, publish_time_ns, bytes(data)))
+                self._accepted += 1
+                n = len(batch)
+            if n == 1 and self._on_first is not None:
+                self._on_first()
+            elif n >= self._batch_max:
+                self.commit()
+            return True
         return self._put(t[0], bytes(data), log_time_ns, publish_time_ns, seq)
 
     def _put(self, tid: int, msg: Any, log_time_ns: int, publish_time_ns: int | None,
@@ -488,6 +515,7 @@ class FlightLog:
         """
         self._on_first = on_first
         self._batching = True
+        self._collect = not (self._closing or self._failed)
 
     def commit(self) -> bool:
         """Hand the records written since the last commit to the writer process as one frame
@@ -707,6 +735,7 @@ class FlightLog:
     def _fail(self, error: str) -> None:
         self._error = self._error or error
         self._failed = True
+        self._collect = False
         self._pending.clear()
         self._pending_msgs = 0
 
@@ -732,6 +761,7 @@ class FlightLog:
                 return self._stats
             self.commit()
             self._closing = True
+            self._collect = False
             deadline = time.monotonic() + timeout_s
             if not self._failed:
                 self._push(deadline)
