@@ -34,6 +34,7 @@ from __future__ import annotations
 import base64
 import binascii
 import contextlib
+import fcntl
 import io
 import json
 import marshal
@@ -52,8 +53,10 @@ from typing import Any, Self
 
 _HDR = struct.Struct("<I")
 _READ = 1 << 20
-_BATCH_S = 0.02  # after a busy read, let the pipe fill this long: <= 50 wake-ups/s (at 2 ms,
-# one per tick at 250 Hz in real time cost the writer ~90 us of CPU per tick)
+_BATCH_S = 0.1  # after a busy read, let the pipe fill up to this long: <= 10 wake-ups/s. A
+# wake-up costs this process a few hundred us of CPU in real time (its caches refilled): at 250 Hz
+# 50 wake-ups/s cost ~130 us of CPU per tick, 20/s ~100, 10/s ~85 (2 ms, one per tick: ~90 us more)
+_FILL = 0.25  # ... but no longer than it takes the daemon to fill this fraction of the pipe
 _STATUS_TIMEOUT_S = 5.0
 _PULL_EVERY = 256  # frames processed between two reads of the pipe while busy
 _BACKLOG_BYTES = 256 << 20  # read-ahead bound in this process
@@ -462,6 +465,16 @@ class _Proc:
         self.error: str | None = None
         self.ppid = os.getppid()
         os.set_blocking(data_fd, False)
+        self.got = 0  # bytes of the last read of the pipe
+        self.got_over = 1.0  # seconds between that read and the one before
+        self.last_read = time.monotonic()
+        try:
+            self.pipe_size = fcntl.fcntl(data_fd, fcntl.F_GETPIPE_SZ)
+        except (OSError, AttributeError):  # pragma: no cover - not Linux
+            self.pipe_size = 1 << 16
+        # a hang-up on the pipe (the daemon closed it or died) ends a rest(); its data does not
+        self.hangup = select.poll()
+        self.hangup.register(data_fd, 0)  # POLLHUP is always reported, POLLIN not asked for
 
     # ------------------------------------------------------------------ pipes
 
@@ -476,6 +489,8 @@ class _Proc:
                 chunk = os.read(self.data_fd, _READ)
                 if chunk:
                     self.buf += chunk
+                    now = time.monotonic()
+                    self.got, self.got_over, self.last_read = len(chunk), now - self.last_read, now
                 else:
                     self.eof = True
         if not self.eof and (self.stop or os.getppid() != self.ppid):
@@ -494,6 +509,18 @@ class _Proc:
         if pos:
             del buf[:pos]
         return out
+
+    def rest(self, next_flush: float) -> None:
+        """After a busy read, let the pipe fill (one read for many frames): ``_BATCH_S``, less
+        when the daemon fills ``_FILL`` of the pipe sooner at the rate of the last read, never
+        past the next periodic flush; at once when the daemon closes the pipe or dies."""
+        now = time.monotonic()
+        pause = min(_BATCH_S, next_flush - now)
+        if self.got:
+            pause = min(pause, _FILL * self.pipe_size * self.got_over / self.got)
+        if pause > 0.0:
+            with contextlib.suppress(InterruptedError):  # pragma: no cover - PEP 475 retries
+                self.hangup.poll(pause * 1000.0)
 
     def drain(self) -> None:
         os.set_blocking(self.data_fd, False)
@@ -661,7 +688,7 @@ def _run(proc: _Proc) -> int:
                 break
             continue
         if frames:
-            time.sleep(_BATCH_S)  # we were busy: let a few ms collect, one read for many
+            proc.rest(next_flush)  # we were busy: let the pipe fill, one read for many
         frames = proc.read_frames(max(0.0, min(0.25, next_flush - time.monotonic())))
     writer.finish()
     proc.file.flush()
