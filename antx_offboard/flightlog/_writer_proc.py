@@ -318,6 +318,9 @@ class _McapWriter:
             self.close_chunk()
         return schema.id
 
+    def topic(self, channel_id: int) -> str:
+        return self._channels[channel_id - 1].topic
+
     def register_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
         channel = self._r.Channel(id=len(self._channels) + 1, topic=topic,
                                   message_encoding=message_encoding, schema_id=schema_id,
@@ -355,18 +358,6 @@ class _McapWriter:
         data = bytes(self.chunk)
         start = min(min(index[c][0::2]) for c in order)
         end = max(0, max(max(index[c][0::2]) for c in order))
-        n = 0
-        counts = self._counts
-        for c in order:
-            k = len(index[c]) // 2
-            counts[c] = counts.get(c, 0) + k
-            n += k
-        if self._message_count == 0:
-            self._start = start
-        else:
-            self._start = min(self._start, start)
-        self._end = max(self._end, end)
-        self._message_count += n
         compressed = self._compress(data) if self._compress is not None else data
         chunk = r.Chunk(compression=self._compression, data=compressed, message_start_time=start,
                         message_end_time=end, uncompressed_crc=zlib.crc32(data),
@@ -392,10 +383,26 @@ class _McapWriter:
             chunk_length=len(record), message_index_offsets=offsets, message_index_length=pos,
             compression=self._compression, compressed_size=len(compressed),
             uncompressed_size=len(data)))
+        # the statistics, once the chunk is written (a failed write does not count its
+        # messages twice in message_counts())
+        n = 0
+        counts = self._counts
+        for c in order:
+            k = len(index[c]) // 2
+            counts[c] = counts.get(c, 0) + k
+            n += k
+        self._start = start if self._message_count == 0 else min(self._start, start)
+        self._end = max(self._end, end)
+        self._message_count += n
         self.chunk = bytearray()
         for c in order:
             index[c] = []
         order.clear()
+
+    def message_counts(self) -> dict[int, int]:
+        """Messages added per channel id, in channel id order (the open chunk's too)."""
+        counts, index = self._counts, self.index
+        return {c.id: counts.get(c.id, 0) + len(index[c.id]) // 2 for c in self._channels}
 
     def flush(self) -> None:
         self.close_chunk()
@@ -456,9 +463,7 @@ class _Proc:
         self.eof = False
         self.stop = False
         self.encode_errors = 0
-        self.counts: list[int] = []  # messages written per topic index
-        self.topic_names: list[str] = []
-        self.topic_order: list[int] = []  # topic indexes in the order of their first message
+        self.writer: _McapWriter | None = None
         self.flushes = 0
         self.bytes = 0
         self.flush_token = 0
@@ -544,10 +549,12 @@ class _Proc:
             pass
 
     def status(self, done: bool = False, wait: bool = False) -> None:
-        counts, names = self.counts, self.topic_names
+        w = self.writer
+        # messages per topic: a channel per topic, registered by its first message
+        counts = {} if w is None else {w.topic(c): n for c, n in w.message_counts().items()}
         body = marshal.dumps({
-            "written": sum(counts), "encode_errors": self.encode_errors,
-            "by_topic": {names[t]: counts[t] for t in self.topic_order}, "flushes": self.flushes, "bytes": self.bytes,
+            "written": sum(counts.values()), "encode_errors": self.encode_errors,
+            "by_topic": counts, "flushes": self.flushes, "bytes": self.bytes,
             "flush_token": self.flush_token, "error": self.error, "done": done})
         frame = _HDR.pack(len(body)) + body
         deadline = time.monotonic() + _STATUS_TIMEOUT_S
@@ -575,6 +582,7 @@ def _run(proc: _Proc) -> int:
     start = pickle.loads(frames.pop(0))
     writer = _McapWriter(proc.file, int(start["chunk_size"]), start["compression"],
                          int(start.get("zstd_level", _ZSTD_LEVEL)))
+    proc.writer = writer
     writer.start(profile="", library=start["library"])
     for name, record in start["metadata"].items():
         writer.add_metadata(name, record)
@@ -583,9 +591,6 @@ def _run(proc: _Proc) -> int:
     interval = float(start["flush_interval_s"])
     cids = [0] * len(topics)  # topic index -> channel id (0: not registered yet)
     schema_ids: dict[tuple[str, bytes], int] = {}
-    counts = proc.counts = [0] * len(topics)
-    proc.topic_names = [t[0] for t in topics]
-    topic_order = proc.topic_order
 
     def channel(tid: int) -> int:
         topic, name, data = topics[tid]
@@ -623,10 +628,6 @@ def _run(proc: _Proc) -> int:
             return
         writer.add_message(cids[tid] or channel(tid), log_time, data, publish_time,
                            seq & 0xFFFFFFFF)
-        n = counts[tid]
-        if not n:
-            topic_order.append(tid)
-        counts[tid] = n + 1
 
     while True:
         for k, frame in enumerate(frames, 1):
@@ -661,10 +662,6 @@ def _run(proc: _Proc) -> int:
                     if len(chunk) > chunk_size:
                         close_chunk()
                         chunk = writer.chunk
-                    n = counts[tid]
-                    if not n:
-                        topic_order.append(tid)
-                    counts[tid] = n + 1
                 continue
             tid = item[0]
             if tid < 0:
