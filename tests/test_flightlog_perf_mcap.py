@@ -169,3 +169,28 @@ def test_a_cyclic_message_in_a_batch_is_counted_the_rest_written(tmp_path):
     assert s.messages_written == 3 and s.encode_errors == 1 and s.messages_dropped == 1
     with open_log(tmp_path / "c.mcap") as r:
         assert [m.log_time_ns for m in r.messages("/vehicle/attitude")] == [10, 12, 13]
+
+
+def test_raw_json_is_the_json_of_schemas_raw_message():
+    import orjson
+
+    from antx_offboard.flightlog.schemas import raw_message
+
+    rng = random.Random(5)
+    frame = b"\xfd\x1c\x00\x00\x07\x01\x01\x1e\x00\x00" + bytes(28) + b"\x12\x34"
+    v1 = b"\xfe\x03\x09\x01\x01\x00" + bytes(3) + b"\xaa\xbb"
+    cases = [b"", b"\xfd", frame, frame * 3 + v1, b"garbage" + frame, frame[:-1]]
+    cases += [bytes(rng.randrange(256) for _ in range(rng.randrange(0, 300))) for _ in range(500)]
+    for data in cases:
+        want = raw_message(data)
+        assert wp._raw_json(data) == orjson.dumps(want), data.hex()
+        assert wp._raw_json(data) == json.dumps(want, separators=(",", ":")).encode()
+
+
+def test_writer_process_runs_nicer_than_the_daemon(tmp_path):
+    import os
+
+    with FlightLog(tmp_path / "n.mcap") as log:
+        child = os.getpriority(os.PRIO_PROCESS, log._proc.pid)
+        assert child == min(19, os.getpriority(os.PRIO_PROCESS, 0) + 10)
+        assert os.sched_getscheduler(log._proc.pid) == os.SCHED_OTHER
