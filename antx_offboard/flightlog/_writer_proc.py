@@ -2,10 +2,13 @@
 
 Started by ``FlightLog`` (``writer.py``), never by hand. It owns the MCAP file: it reads framed
 records from the ``DATA`` pipe (the daemon's side only serialises each message, or each
-tick's batch of them, with ``pickle`` and hands it over), JSON-encodes them, builds the MCAP records with ``mcap.writer.Writer``,
-compresses the chunks and, at least every ``flush_interval_s``, closes the chunk and flushes the
-file. It reports its counters on the ``STATUS`` pipe (after every flush, on a flush request and
-at the end).
+tick's batch of them, with ``pickle`` and hands it over), JSON-encodes them, builds the MCAP
+records (``_McapWriter``: ``mcap.writer.Writer``'s bytes, cheaper per message), compresses the
+chunks (zstd level ``_ZSTD_LEVEL``) and, at least every ``flush_interval_s``, closes the chunk
+and flushes the file. It reports its counters on the ``STATUS`` pipe (after every flush, on a
+flush request and at the end). After a busy read it rests (``_BATCH_S``, ``_Proc.rest``) so that
+one wake-up takes many ticks; it runs ``_NICE`` steps nicer than the daemon
+(``_lower_priority``).
 
 Lifetime: end of file on ``DATA`` (the daemon called ``finish()``, or died, even by ``SIGKILL``)
 -> process what was read, write the MCAP summary and footer, close the file, report, exit 0. The
@@ -26,7 +29,8 @@ record)`` metadata, ``(-2, token)`` flush request. The first frame is the start 
 Encoding: orjson, with the standard library's ``json`` for what orjson refuses; the stored
 values are the ones ``json`` gives (shortest round-trip floats, NaN/Inf as null, numpy via
 ``item``/``tolist``, plain enums by name: ``_Unpickler``). Raw MAVLink bytes become
-``schemas.raw_message``'s dict (``_raw_message``, without importing pymavlink here).
+``schemas.raw_message``'s dict (``_raw_message``, without importing pymavlink here), encoded
+directly (``_raw_json``: the same bytes).
 """
 
 from __future__ import annotations
@@ -54,8 +58,9 @@ from typing import Any, Self
 _HDR = struct.Struct("<I")
 _READ = 1 << 20
 _BATCH_S = 0.1  # after a busy read, let the pipe fill up to this long: <= 10 wake-ups/s. A
-# wake-up costs this process a few hundred us of CPU in real time (its caches refilled): at 250 Hz
-# 50 wake-ups/s cost ~130 us of CPU per tick, 20/s ~100, 10/s ~85 (2 ms, one per tick: ~90 us more)
+# wake-up costs this process a few hundred us of CPU in real time (cold caches): a 250 Hz flight
+# cost it ~130 us of CPU per tick at 50 wake-ups/s, ~105 at 20/s, ~85 at 10/s (and at 2 ms, one
+# wake-up per tick, ~90 us more than at 50/s)
 _FILL = 0.25  # ... but no longer than it takes the daemon to fill this fraction of the pipe
 _STATUS_TIMEOUT_S = 5.0
 _PULL_EVERY = 256  # frames processed between two reads of the pipe while busy

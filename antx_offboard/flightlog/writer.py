@@ -1,4 +1,4 @@
-"""MCAP flight-log writer: the lifecycle wrapper around ``mcap.writer.Writer`` (STYLE.md).
+"""MCAP flight-log writer: the lifecycle wrapper around the writer process (STYLE.md).
 
 ``FlightLog`` owns one MCAP file per flight. The encoding, the MCAP records, the compression and
 the file writes happen in a separate *process* (``_writer_proc``), not in a thread of the
@@ -23,8 +23,9 @@ daemon commits at the end of every tick and of every event-loop callback that lo
 
 The writer process registers the schema and channel of a topic on its first message, adds the
 messages to the current MCAP chunk and, at least every ``flush_interval_s``, closes the chunk and
-flushes the file (``Writer.flush()``: finalize the chunk + message indexes, then
-``file.flush()``; no ``fsync``). It reports its counters back on a second pipe (``stats()``).
+flushes the file (finalize the chunk + message indexes, then ``file.flush()``; no ``fsync``).
+It reports its counters back on a second pipe (``stats()``). It runs 10 nicer than the daemon
+(``_writer_proc._lower_priority``): the control loop always goes first.
 
 Crash semantics: when the daemon dies, even by ``SIGKILL``, the writer process sees end of file
 on the pipe, writes what it received, the MCAP summary and the footer: the file is complete.
