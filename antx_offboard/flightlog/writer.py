@@ -550,8 +550,11 @@ class FlightLog:
         self._pickler = pickle.Pickler(self._frame_buf, _PROTOCOL)
         # no memo: a batch is a tree of builtins (floats, str keys, dicts of one message each),
         # nothing in it worth a back-reference; ~25 % cheaper. A cycle is a ValueError ("can't
-        # pickle cyclic objects"): commit() then pickles the batch as before (pickle.dumps)
-        self._pickler.fast = True
+        # pickle cyclic objects"): commit() then pickles the batch as before (pickle.dumps).
+        # ``fast`` is documented as deprecated (since Python 2, with no warning): without it
+        # the frame is the same pickle with memo opcodes
+        with contextlib.suppress(AttributeError):
+            self._pickler.fast = True
 
     def _frame(self, batch: list[Any]) -> bytes:
         """``batch`` as one frame (length header + pickle) from the one reused ``Pickler``
