@@ -2,10 +2,13 @@
 
 Started by ``FlightLog`` (``writer.py``), never by hand. It owns the MCAP file: it reads framed
 records from the ``DATA`` pipe (the daemon's side only serialises each message, or each
-tick's batch of them, with ``pickle`` and hands it over), JSON-encodes them, builds the MCAP records with ``mcap.writer.Writer``,
-compresses the chunks and, at least every ``flush_interval_s``, closes the chunk and flushes the
-file. It reports its counters on the ``STATUS`` pipe (after every flush, on a flush request and
-at the end).
+tick's batch of them, with ``pickle`` and hands it over), JSON-encodes them, builds the MCAP
+records (``_McapWriter``: ``mcap.writer.Writer``'s bytes, cheaper per message), compresses the
+chunks (zstd level ``_ZSTD_LEVEL``) and, at least every ``flush_interval_s``, closes the chunk
+and flushes the file. It reports its counters on the ``STATUS`` pipe (after every flush, on a
+flush request and at the end). After a busy read it rests (``_BATCH_S``, ``_Proc.rest``) so that
+one wake-up takes many ticks; it runs ``_NICE`` steps nicer than the daemon
+(``_lower_priority``).
 
 Lifetime: end of file on ``DATA`` (the daemon called ``finish()``, or died, even by ``SIGKILL``)
 -> process what was read, write the MCAP summary and footer, close the file, report, exit 0. The
@@ -26,13 +29,16 @@ record)`` metadata, ``(-2, token)`` flush request. The first frame is the start 
 Encoding: orjson, with the standard library's ``json`` for what orjson refuses; the stored
 values are the ones ``json`` gives (shortest round-trip floats, NaN/Inf as null, numpy via
 ``item``/``tolist``, plain enums by name: ``_Unpickler``). Raw MAVLink bytes become
-``schemas.raw_message``'s dict (``_raw_message``, without importing pymavlink here).
+``schemas.raw_message``'s dict (``_raw_message``, without importing pymavlink here), encoded
+directly (``_raw_json``: the same bytes).
 """
 
 from __future__ import annotations
 
 import base64
+import binascii
 import contextlib
+import fcntl
 import io
 import json
 import marshal
@@ -44,17 +50,26 @@ import signal
 import struct
 import sys
 import time
+import zlib
 from collections.abc import Mapping
 from enum import Enum
 from typing import Any, Self
 
 _HDR = struct.Struct("<I")
 _READ = 1 << 20
-_BATCH_S = 0.02  # after a busy read, let the pipe fill this long: <= 50 wake-ups/s (at 2 ms,
-# one per tick at 250 Hz in real time cost the writer ~90 us of CPU per tick)
+_BATCH_S = 0.1  # after a busy read, let the pipe fill up to this long: <= 10 wake-ups/s. A
+# wake-up costs this process a few hundred us of CPU in real time (cold caches): a 250 Hz flight
+# cost it ~130 us of CPU per tick at 50 wake-ups/s, ~105 at 20/s, ~85 at 10/s (and at 2 ms, one
+# wake-up per tick, ~90 us more than at 50/s)
+_FILL = 0.25  # ... but no longer than it takes the daemon to fill this fraction of the pipe
 _STATUS_TIMEOUT_S = 5.0
 _PULL_EVERY = 256  # frames processed between two reads of the pipe while busy
 _BACKLOG_BYTES = 256 << 20  # read-ahead bound in this process
+
+_NICE = 10  # niceness this process adds to the daemon's (_lower_priority)
+_ZSTD_LEVEL = 1  # zstd level of the chunks. mcap.writer.Writer's (zstandard.compress) is 3; on
+# this flight log's chunks level 1 costs 40 % less CPU (3.0 against 4.9 ns per byte) and makes
+# them 4 % smaller (3.31 against 3.18 x): the JSON and base64 of a tick repeat at short range
 
 META = -1
 FLUSH = -2
@@ -125,9 +140,8 @@ else:  # pragma: no cover
 _b64encode = base64.b64encode
 
 
-def _raw_message(data: bytes) -> dict[str, Any]:
-    """``schemas.raw_message(data)``, the same dict, without importing ``link`` (and pymavlink)
-    here and ~4x cheaper: the message ids are read off the frame headers the way
+def _msgids(data: bytes) -> list[int]:
+    """The message ids of the MAVLink frames in ``data``, read off the frame headers the way
     ``link.framing.iter_frames(data, check=False)`` walks them (garbage skipped up to a magic
     byte, a truncated frame ends the walk). Written by hand: the walker in ``link.framing``
     builds a ``Frame`` per frame, and importing it costs the writer 0.2 s of pymavlink."""
@@ -156,7 +170,26 @@ def _raw_message(data: bytes) -> dict[str, Any]:
             i = (min(j, k) if j >= 0 and k >= 0 else max(j, k)) if j >= 0 or k >= 0 else n
             continue
         i += size
-    return {"data_b64": _b64encode(data).decode("ascii"), "len": n, "msgids": ids}
+    return ids
+
+
+def _raw_message(data: bytes) -> dict[str, Any]:
+    """``schemas.raw_message(data)``, the same dict, without importing ``link`` (and pymavlink)
+    here and ~4x cheaper (``_msgids``)."""
+    return {"data_b64": _b64encode(data).decode("ascii"), "len": len(data), "msgids": _msgids(data)}
+
+
+_b2a = binascii.b2a_base64
+
+
+def _raw_json(data: bytes) -> bytes:
+    """``_encode(_raw_message(data))`` without the dict and the encoder: the compact JSON of a
+    dict of one base64 string (nothing in it to escape) and integers, built directly (the
+    writer's second most frequent message; tests compare it with orjson and json)."""
+    ids = _msgids(data)
+    return b"".join((b'{"data_b64":"', _b2a(data, newline=False), b'","len":',
+                     str(len(data)).encode(), b',"msgids":[',
+                     ",".join(map(str, ids)).encode(), b"]}"))
 
 
 def _enum_name(cls: type) -> Any:
@@ -199,6 +232,233 @@ def _loads(frame: bytes) -> Any:
     return _Unpickler(io.BytesIO(frame)).load()
 
 
+_MSG_HDR = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish
+_OP_MESSAGE = 0x05
+_OP_MESSAGE_INDEX = 0x07
+_MAGIC = b"\x89MCAP0\r\n"
+
+
+class _McapWriter:
+    """``mcap.writer.Writer`` (1.6) with its default options (chunked, every index, statistics,
+    summary offsets, CRCs of the chunks and the summary), writing the same bytes: the same
+    records in the same order, the same chunk boundaries (``count > chunk_size`` after a
+    message) and the same compressed chunks (``zstandard.compress`` = a level 3 compressor;
+    tests compare the two files byte for byte).
+
+    Hand-written, because the library's per-message path (a ``Message`` dataclass, a
+    ``MessageIndex`` entry, a dozen ``struct.pack`` / ``BytesIO`` calls and the statistics,
+    per message) was half of this process's CPU: here a message is one ``struct.pack`` and two
+    ``bytearray`` appends, its message-index entry two list appends, and the statistics and the
+    chunk's time range are taken from the message indexes when the chunk is closed. The rare
+    records (header, metadata, schema, channel, chunk, chunk index, statistics, summary,
+    footer) are the library's ``mcap.records`` serialised by its ``RecordBuilder``; only the
+    message and message-index records are packed here (MCAP spec: opcodes 0x05 and 0x07)."""
+
+    def __init__(self, stream: Any, chunk_size: int, compression: str, level: int = 3) -> None:
+        from mcap import records
+        from mcap.data_stream import RecordBuilder
+
+        self._r = records
+        self._rb = RecordBuilder
+        self._stream = stream
+        self.chunk_size = chunk_size
+        if compression == "ZSTD":
+            import zstandard
+
+            self._compress: Any = zstandard.ZstdCompressor(level=level).compress
+            self._compression = "zstd"
+        elif compression == "LZ4":
+            import lz4.frame  # type: ignore[import-not-found]
+
+            self._compress = lz4.frame.compress
+            self._compression = "lz4"
+        elif compression == "NONE":
+            self._compress = None
+            self._compression = ""
+        else:
+            raise ValueError(f"unknown MCAP compression {compression!r}")
+        self.chunk = bytearray()  # the open chunk's records (uncompressed)
+        self.index: dict[int, list[int]] = {}  # channel id -> [log_time, offset, ...] of this chunk
+        self.order: list[int] = []  # channel ids in the order of their first message in this chunk
+        self._schemas: list[Any] = []
+        self._channels: list[Any] = []
+        self._metadata_indexes: list[Any] = []
+        self._chunk_indexes: list[Any] = []
+        self._counts: dict[int, int] = {}  # channel id -> messages (statistics)
+        self._message_count = 0
+        self._start = self._end = 0
+        self._metadata_count = 0
+
+    def _write(self, record: Any) -> None:
+        rb = self._rb()
+        record.write(rb)
+        self._stream.write(rb.end())
+
+    @staticmethod
+    def _bytes(record: Any) -> bytes:
+        from mcap.data_stream import RecordBuilder
+
+        rb = RecordBuilder()
+        record.write(rb)
+        return rb.end()
+
+    def start(self, profile: str, library: str) -> None:
+        self._stream.write(_MAGIC)
+        self._write(self._r.Header(profile, library))
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        offset = self._stream.tell()
+        record = self._bytes(self._r.Metadata(name=name, metadata=data))
+        self._metadata_count += 1
+        self._metadata_indexes.append(self._r.MetadataIndex(offset=offset, length=len(record),
+                                                            name=name))
+        self._stream.write(record)
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        schema = self._r.Schema(id=len(self._schemas) + 1, data=data, encoding=encoding,
+                                name=name)
+        self._schemas.append(schema)
+        self.chunk += self._bytes(schema)
+        if len(self.chunk) > self.chunk_size:
+            self.close_chunk()
+        return schema.id
+
+    def topic(self, channel_id: int) -> str:
+        return self._channels[channel_id - 1].topic
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
+        channel = self._r.Channel(id=len(self._channels) + 1, topic=topic,
+                                  message_encoding=message_encoding, schema_id=schema_id,
+                                  metadata={})
+        self._channels.append(channel)
+        self.index[channel.id] = []
+        self.chunk += self._bytes(channel)
+        if len(self.chunk) > self.chunk_size:
+            self.close_chunk()
+        return channel.id
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+                    sequence: int) -> None:
+        """One message (the loop in ``_run`` does the same inline)."""
+        chunk = self.chunk
+        ix = self.index[channel_id]
+        if not ix:
+            self.order.append(channel_id)
+        ix.append(log_time)
+        ix.append(len(chunk))
+        chunk += _MSG_HDR.pack(_OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time,
+                               publish_time)
+        chunk += data
+        if len(chunk) > self.chunk_size:
+            self.close_chunk()
+
+    def close_chunk(self) -> None:
+        """Compress the open chunk and write it with its message indexes (nothing without a
+        message: its schema / channel records stay for the next chunk, as in ``Writer``)."""
+        order = self.order
+        if not order:
+            return
+        r = self._r
+        index = self.index
+        data = bytes(self.chunk)
+        start = min(min(index[c][0::2]) for c in order)
+        end = max(0, max(max(index[c][0::2]) for c in order))
+        compressed = self._compress(data) if self._compress is not None else data
+        chunk = r.Chunk(compression=self._compression, data=compressed, message_start_time=start,
+                        message_end_time=end, uncompressed_crc=zlib.crc32(data),
+                        uncompressed_size=len(data))
+        stream = self._stream
+        chunk_offset = stream.tell()
+        record = self._bytes(chunk)
+        stream.write(record)
+        index_start = chunk_offset + len(record)
+        offsets = {}
+        parts = []
+        pos = 0
+        for c in order:
+            entries = index[c]
+            m = len(entries)
+            offsets[c] = index_start + pos
+            part = struct.pack(f"<BQHI{m}Q", _OP_MESSAGE_INDEX, 6 + 8 * m, c, 8 * m, *entries)
+            parts.append(part)
+            pos += len(part)
+        stream.write(b"".join(parts))
+        self._chunk_indexes.append(r.ChunkIndex(
+            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
+            chunk_length=len(record), message_index_offsets=offsets, message_index_length=pos,
+            compression=self._compression, compressed_size=len(compressed),
+            uncompressed_size=len(data)))
+        # the statistics, once the chunk is written (a failed write does not count its
+        # messages twice in message_counts())
+        n = 0
+        counts = self._counts
+        for c in order:
+            k = len(index[c]) // 2
+            counts[c] = counts.get(c, 0) + k
+            n += k
+        self._start = start if self._message_count == 0 else min(self._start, start)
+        self._end = max(self._end, end)
+        self._message_count += n
+        self.chunk = bytearray()
+        for c in order:
+            index[c] = []
+        order.clear()
+
+    def message_counts(self) -> dict[int, int]:
+        """Messages added per channel id, in channel id order (the open chunk's too)."""
+        counts, index = self._counts, self.index
+        return {c.id: counts.get(c.id, 0) + len(index[c.id]) // 2 for c in self._channels}
+
+    def flush(self) -> None:
+        self.close_chunk()
+        self._stream.flush()
+
+    def finish(self) -> None:
+        """Data end, summary (schemas, channels, statistics, chunk / attachment / metadata
+        indexes), summary offsets, footer, magic: ``Writer.finish()``'s records."""
+        from mcap.data_stream import RecordBuilder
+        from mcap.opcode import Opcode
+
+        r = self._r
+        self.close_chunk()
+        stream = self._stream
+        self._write(r.DataEnd(0))
+        summary_start = stream.tell()
+        sb = RecordBuilder()
+        offsets = []
+
+        def group(opcode: int, items: list[Any]) -> None:
+            start = sb.count
+            for item in items:
+                item.write(sb)
+            offsets.append(r.SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
+                                           group_length=sb.count - start))
+
+        stats = r.Statistics(
+            attachment_count=0, channel_count=len(self._channels),
+            channel_message_counts=dict(self._counts), chunk_count=len(self._chunk_indexes),
+            message_count=self._message_count, metadata_count=self._metadata_count,
+            message_start_time=self._start, message_end_time=self._end,
+            schema_count=len(self._schemas))
+        group(Opcode.SCHEMA, self._schemas)
+        group(Opcode.CHANNEL, self._channels)
+        group(Opcode.STATISTICS, [stats])
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.ATTACHMENT_INDEX, [])
+        group(Opcode.METADATA_INDEX, self._metadata_indexes)
+        offset_start = summary_start + sb.count
+        for item in offsets:
+            item.write(sb)
+        summary = sb.end()
+        crc = zlib.crc32(summary)
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20,
+                                     0 if not summary else summary_start, offset_start), crc)
+        stream.write(summary)
+        self._write(r.Footer(summary_start=0 if not summary else summary_start,
+                             summary_offset_start=offset_start, summary_crc=crc))
+        stream.write(_MAGIC)
+
+
 class _Proc:
     def __init__(self, data_fd: int, status_fd: int, file_fd: int) -> None:
         self.data_fd = data_fd
@@ -207,15 +467,24 @@ class _Proc:
         self.buf = bytearray()
         self.eof = False
         self.stop = False
-        self.written = 0
         self.encode_errors = 0
-        self.by_topic: dict[str, int] = {}
+        self.writer: _McapWriter | None = None
         self.flushes = 0
         self.bytes = 0
         self.flush_token = 0
         self.error: str | None = None
         self.ppid = os.getppid()
         os.set_blocking(data_fd, False)
+        self.got = 0  # bytes of the last read of the pipe
+        self.got_over = 1.0  # seconds between that read and the one before
+        self.last_read = time.monotonic()
+        try:
+            self.pipe_size = fcntl.fcntl(data_fd, fcntl.F_GETPIPE_SZ)
+        except (OSError, AttributeError):  # pragma: no cover - not Linux
+            self.pipe_size = 1 << 16
+        # a hang-up on the pipe (the daemon closed it or died) ends a rest(); its data does not
+        self.hangup = select.poll()
+        self.hangup.register(data_fd, 0)  # POLLHUP is always reported, POLLIN not asked for
 
     # ------------------------------------------------------------------ pipes
 
@@ -230,6 +499,8 @@ class _Proc:
                 chunk = os.read(self.data_fd, _READ)
                 if chunk:
                     self.buf += chunk
+                    now = time.monotonic()
+                    self.got, self.got_over, self.last_read = len(chunk), now - self.last_read, now
                 else:
                     self.eof = True
         if not self.eof and (self.stop or os.getppid() != self.ppid):
@@ -248,6 +519,18 @@ class _Proc:
         if pos:
             del buf[:pos]
         return out
+
+    def rest(self, next_flush: float) -> None:
+        """After a busy read, let the pipe fill (one read for many frames): ``_BATCH_S``, less
+        when the daemon fills ``_FILL`` of the pipe sooner at the rate of the last read, never
+        past the next periodic flush; at once when the daemon closes the pipe or dies."""
+        now = time.monotonic()
+        pause = min(_BATCH_S, next_flush - now)
+        if self.got:
+            pause = min(pause, _FILL * self.pipe_size * self.got_over / self.got)
+        if pause > 0.0:
+            with contextlib.suppress(InterruptedError):  # pragma: no cover - PEP 475 retries
+                self.hangup.poll(pause * 1000.0)
 
     def drain(self) -> None:
         os.set_blocking(self.data_fd, False)
@@ -271,9 +554,12 @@ class _Proc:
             pass
 
     def status(self, done: bool = False, wait: bool = False) -> None:
+        w = self.writer
+        # messages per topic: a channel per topic, registered by its first message
+        counts = {} if w is None else {w.topic(c): n for c, n in w.message_counts().items()}
         body = marshal.dumps({
-            "written": self.written, "encode_errors": self.encode_errors,
-            "by_topic": self.by_topic, "flushes": self.flushes, "bytes": self.bytes,
+            "written": sum(counts.values()), "encode_errors": self.encode_errors,
+            "by_topic": counts, "flushes": self.flushes, "bytes": self.bytes,
             "flush_token": self.flush_token, "error": self.error, "done": done})
         frame = _HDR.pack(len(body)) + body
         deadline = time.monotonic() + _STATUS_TIMEOUT_S
@@ -293,26 +579,23 @@ class _Proc:
 
 
 def _run(proc: _Proc) -> int:
-    from mcap.writer import CompressionType, Writer
-
     frames: list[bytes] = []
     while not frames:
         frames = proc.read_frames(1.0)
         if proc.eof and not frames:
             return 1  # the daemon went away before starting
     start = pickle.loads(frames.pop(0))
-    writer = Writer(proc.file, chunk_size=int(start["chunk_size"]),
-                    compression=CompressionType[start["compression"]])
+    writer = _McapWriter(proc.file, int(start["chunk_size"]), start["compression"],
+                         int(start.get("zstd_level", _ZSTD_LEVEL)))
+    proc.writer = writer
     writer.start(profile="", library=start["library"])
     for name, record in start["metadata"].items():
         writer.add_metadata(name, record)
     topics: list[tuple[str, str, bytes]] = start["topics"]
     schema_enc, message_enc = start["schema_encoding"], start["message_encoding"]
     interval = float(start["flush_interval_s"])
-    channels: dict[int, int] = {}
+    cids = [0] * len(topics)  # topic index -> channel id (0: not registered yet)
     schema_ids: dict[tuple[str, bytes], int] = {}
-    add = writer.add_message
-    by_topic = proc.by_topic
 
     def channel(tid: int) -> int:
         topic, name, data = topics[tid]
@@ -320,17 +603,12 @@ def _run(proc: _Proc) -> int:
         if sid is None:
             sid = schema_ids[(name, data)] = writer.register_schema(
                 name=name, encoding=schema_enc, data=data)
-        cid = channels[tid] = writer.register_channel(
+        cid = cids[tid] = writer.register_channel(
             topic=topic, message_encoding=message_enc, schema_id=sid)
         return cid
 
-    def flush() -> None:
-        fl = getattr(writer, "flush", None)
-        if fl is not None:  # Writer.flush(): finalize the chunk + its indexes, flush the stream
-            fl()
-        else:  # an mcap without Writer.flush(): the same through the private method
-            writer._Writer__finalize_chunk()  # type: ignore[attr-defined]
-            proc.file.flush()
+    def flush() -> None:  # close the chunk (+ its message indexes), flush the stream
+        writer.flush()
         proc.bytes = proc.file.tell()
         proc.flushes += 1
 
@@ -340,21 +618,21 @@ def _run(proc: _Proc) -> int:
     next_flush = time.monotonic() + interval
     loads = _loads
     encode = _encode
-    raw = _raw_message
+    raw = _raw_json
+    pack = _MSG_HDR.pack
+    index, order = writer.index, writer.order
+    chunk_size = writer.chunk_size
+    close_chunk = writer.close_chunk
 
     def add_one(tid: int, seq: int, log_time: int, publish_time: int, msg: Any) -> None:
+        # the batch loop below, for one message
         try:
-            data = encode(raw(msg) if type(msg) is bytes else msg)
+            data = raw(msg) if type(msg) is bytes else encode(msg)
         except (TypeError, ValueError, RecursionError):
             proc.encode_errors += 1
             return
-        cid = channels.get(tid)
-        if cid is None:
-            cid = channel(tid)
-        add(cid, log_time, data, publish_time, seq & 0xFFFFFFFF)
-        proc.written += 1
-        topic = topics[tid][0]
-        by_topic[topic] = by_topic.get(topic, 0) + 1
+        writer.add_message(cids[tid] or channel(tid), log_time, data, publish_time,
+                           seq & 0xFFFFFFFF)
 
     while True:
         for k, frame in enumerate(frames, 1):
@@ -366,8 +644,29 @@ def _run(proc: _Proc) -> int:
                 proc.encode_errors += 1
                 continue
             if type(item) is list:  # a batch: (tid, seq, log_time, publish_time, msg) each
-                for rec in item:
-                    add_one(*rec)
+                # _McapWriter.add_message inline: this loop is most of the process's CPU
+                chunk = writer.chunk
+                for tid, seq, log_time, publish_time, msg in item:
+                    try:
+                        data = raw(msg) if type(msg) is bytes else encode(msg)
+                    except (TypeError, ValueError, RecursionError):
+                        proc.encode_errors += 1
+                        continue
+                    cid = cids[tid]
+                    if not cid:
+                        cid = channel(tid)
+                        chunk = writer.chunk
+                    hdr = pack(5, 22 + len(data), cid, seq & 0xFFFFFFFF, log_time, publish_time)
+                    ix = index[cid]
+                    if not ix:
+                        order.append(cid)
+                    ix.append(log_time)
+                    ix.append(len(chunk))
+                    chunk += hdr
+                    chunk += data
+                    if len(chunk) > chunk_size:
+                        close_chunk()
+                        chunk = writer.chunk
                 continue
             tid = item[0]
             if tid < 0:
@@ -391,7 +690,7 @@ def _run(proc: _Proc) -> int:
                 break
             continue
         if frames:
-            time.sleep(_BATCH_S)  # we were busy: let a few ms collect, one read for many
+            proc.rest(next_flush)  # we were busy: let the pipe fill, one read for many
         frames = proc.read_frames(max(0.0, min(0.25, next_flush - time.monotonic())))
     writer.finish()
     proc.file.flush()
@@ -400,8 +699,26 @@ def _run(proc: _Proc) -> int:
     return 0
 
 
+def _lower_priority() -> None:
+    """Run below the control loop: ``_NICE`` steps nicer than the daemon, and under the normal
+    time-sharing policy even when the daemon runs real-time (a child inherits ``SCHED_FIFO`` /
+    ``SCHED_RR``, where niceness means nothing and the writer would compete with the loop).
+
+    Why nice and not ``SCHED_IDLE``: an idle-class task runs only when a core has nothing else
+    to do, so on a companion computer whose camera or planner keeps the cores busy the writer
+    would starve, the pipe fill and the log drop records. At nice 10 it still gets ~10 % of a
+    core against each busy nice-0 task (CFS weight 110 against 1024), and a waking control loop
+    preempts it at once."""
+    with contextlib.suppress(OSError, AttributeError):
+        if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    with contextlib.suppress(OSError):
+        os.nice(_NICE)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
+    _lower_priority()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if hasattr(signal, "SIGXFSZ"):
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)

@@ -1,4 +1,4 @@
-"""MCAP flight-log writer: the lifecycle wrapper around ``mcap.writer.Writer`` (STYLE.md).
+"""MCAP flight-log writer: the lifecycle wrapper around the writer process (STYLE.md).
 
 ``FlightLog`` owns one MCAP file per flight. The encoding, the MCAP records, the compression and
 the file writes happen in a separate *process* (``_writer_proc``), not in a thread of the
@@ -23,8 +23,9 @@ daemon commits at the end of every tick and of every event-loop callback that lo
 
 The writer process registers the schema and channel of a topic on its first message, adds the
 messages to the current MCAP chunk and, at least every ``flush_interval_s``, closes the chunk and
-flushes the file (``Writer.flush()``: finalize the chunk + message indexes, then
-``file.flush()``; no ``fsync``). It reports its counters back on a second pipe (``stats()``).
+flushes the file (finalize the chunk + message indexes, then ``file.flush()``; no ``fsync``).
+It reports its counters back on a second pipe (``stats()``). It runs 10 nicer than the daemon
+(``_writer_proc._lower_priority``): the control loop always goes first.
 
 Crash semantics: when the daemon dies, even by ``SIGKILL``, the writer process sees end of file
 on the pipe, writes what it received, the MCAP summary and the footer: the file is complete.
@@ -42,6 +43,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import io
 import json
 import marshal
 import operator
@@ -250,9 +252,11 @@ class FlightLog:
         self._raw = bool(cfg.raw_mavlink)
         self._pending: deque[list[Any]] = deque()  # [frame bytes, messages in it]
         self._batching = False  # batch(): records collect in _batch until commit()
+        self._collect = False  # batching and neither closing nor failed (write()'s fast path)
         self._batch: list[tuple[int, int, int, int, Any]] = []
         self._on_first: Callable[[], None] | None = None
         self._batch_max = max(1, min(_BATCH_MAX, self._maxlen))
+        self._new_pickler()
         self._pending_msgs = 0
         self._accepted = 0  # messages handed over (pipe or pending)
         self._dropped = 0  # refused here (full, closed, failed, unencodable)
@@ -382,6 +386,20 @@ class FlightLog:
                 f"flight log: unknown topic {topic!r} (known: {', '.join(self._schemas)})"
             ) from None
         seq = t[1] = t[1] + 1
+        if self._collect and type(log_time_ns) is int and type(publish_time_ns) is int \
+                and log_time_ns >= 0 and publish_time_ns >= 0:
+            # _put's batch case inline (the daemon's every message): plain int times, batching,
+            # neither closing nor failed
+            with self._lock:
+                batch = self._batch
+                batch.append((t[0], seq, log_time_ns, publish_time_ns, msg))
+                self._accepted += 1
+                n = len(batch)
+            if n == 1 and self._on_first is not None:
+                self._on_first()
+            elif n >= self._batch_max:
+                self.commit()
+            return True
         return self._put(t[0], msg, log_time_ns, publish_time_ns, seq)
 
     def write_raw(self, direction: str, data: bytes | bytearray | memoryview, log_time_ns: int,
@@ -397,6 +415,18 @@ class FlightLog:
         if t is None:
             raise LogError(f"flight log: no schema for {topic} in this log's schemas")
         seq = t[1] = t[1] + 1
+        if self._collect and type(log_time_ns) is int and type(publish_time_ns) is int \
+                and log_time_ns >= 0 and publish_time_ns >= 0:  # as in write()
+            with self._lock:
+                batch = self._batch
+                batch.append((t[0], seq, log_time_ns, publish_time_ns, bytes(data)))
+                self._accepted += 1
+                n = len(batch)
+            if n == 1 and self._on_first is not None:
+                self._on_first()
+            elif n >= self._batch_max:
+                self.commit()
+            return True
         return self._put(t[0], bytes(data), log_time_ns, publish_time_ns, seq)
 
     def _put(self, tid: int, msg: Any, log_time_ns: int, publish_time_ns: int | None,
@@ -486,6 +516,7 @@ class FlightLog:
         """
         self._on_first = on_first
         self._batching = True
+        self._collect = not (self._closing or self._failed)
 
     def commit(self) -> bool:
         """Hand the records written since the last commit to the writer process as one frame
@@ -501,16 +532,42 @@ class FlightLog:
                 self._dropped += len(batch)
                 return False
             try:
-                body = _dumps(batch)
+                frame = self._frame(batch)
             except Exception:  # noqa: BLE001 - a record pickle refuses: clean them one by one
+                self._new_pickler()
                 batch = self._picklable(batch)
                 if not batch:
                     return True
                 body = _dumps(batch)
-            if not self._send(_pack_len(len(body)) + body, len(batch)):
+                frame = _pack_len(len(body)) + body
+            if not self._send(frame, len(batch)):
                 self._accepted -= len(batch)
                 return False
         return not self._failed
+
+    def _new_pickler(self) -> None:
+        self._frame_buf = io.BytesIO()
+        self._pickler = pickle.Pickler(self._frame_buf, _PROTOCOL)
+        # no memo: a batch is a tree of builtins (floats, str keys, dicts of one message each),
+        # nothing in it worth a back-reference; ~25 % cheaper. A cycle is a ValueError ("can't
+        # pickle cyclic objects"): commit() then pickles the batch as before (pickle.dumps).
+        # ``fast`` is documented as deprecated (since Python 2, with no warning): without it
+        # the frame is the same pickle with memo opcodes
+        with contextlib.suppress(AttributeError):
+            self._pickler.fast = True
+
+    def _frame(self, batch: list[Any]) -> bytes:
+        """``batch`` as one frame (length header + pickle) from the one reused ``Pickler``
+        (cheaper than ``pickle.dumps`` + a concatenation: ~6.8 against 8.9 us for a tick).
+        Lock held."""
+        buf = self._frame_buf
+        buf.seek(0)
+        buf.truncate()
+        buf.write(b"\0\0\0\0")
+        self._pickler.dump(batch)
+        with buf.getbuffer() as view:
+            _HDR.pack_into(view, 0, len(view) - 4)
+        return buf.getvalue()
 
     def _picklable(self, batch: list[Any]) -> list[Any]:
         """``batch`` with unpicklable messages as plain types (dropped, counted, if even that
@@ -682,6 +739,7 @@ class FlightLog:
     def _fail(self, error: str) -> None:
         self._error = self._error or error
         self._failed = True
+        self._collect = False
         self._pending.clear()
         self._pending_msgs = 0
 
@@ -707,6 +765,7 @@ class FlightLog:
                 return self._stats
             self.commit()
             self._closing = True
+            self._collect = False
             deadline = time.monotonic() + timeout_s
             if not self._failed:
                 self._push(deadline)
