@@ -48,7 +48,7 @@ def test_a_flight_hands_its_log_over_once_per_tick(tmp_path: Path, monkeypatch):
     summary = asyncio.run(daemon.run())
     assert summary["outcome"] == "completed", summary
     ticks = summary["loop"]["ticks"]
-    # the collector ran between ticks in flight (runtime/gcpolicy.py) and is back as it was
+    # the collector ran between ticks in flight (gcpolicy.py) and is back as it was
     assert gc.isenabled() and gc.get_freeze_count() == 0 and not daemon.gc.active
     with open_log(summary["log"]) as r:
         assert r.complete and r.corrupt is None

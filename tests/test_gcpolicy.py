@@ -1,4 +1,4 @@
-"""The garbage collector run between ticks (runtime/gcpolicy.py): the same thresholds as
+"""The garbage collector run between ticks (gcpolicy.py): the same thresholds as
 CPython's automatic collector, cycles still collected, the collector restored afterwards."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import weakref
 
 import pytest
 
-from antx_offboard.runtime.gcpolicy import BetweenTicks
+from antx_offboard.gcpolicy import BetweenTicks
 
 
 class _Node:

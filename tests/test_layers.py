@@ -77,16 +77,17 @@ LAYERS: dict[str, Layer] = {
     "__main__": _shell("cli"),
     "cli": _shell(f"{ROOT} errors commands"),
     "paths": _shell(),
+    "gcpolicy": _shell(),                                # the garbage collector between ticks
     "files": _shell("config errors experiments model paths", "yaml"),
     "link": _shell("errors state geometry vocab", "pymavlink.dialects.v20.common"),
     "flightlog": _shell(f"{ROOT} config errors experiments files ident link model",
                         "mcap lz4 zstandard numpy scipy matplotlib rich foxglove orjson"),
     # ^ link: the one MAVLink frame walker; model: allocation; foxglove: the live view;
     #   orjson: the writer process encodes JSON with it
-    "emulator": _shell("errors files model paths params_table sim state geometry link vocab",
+    "emulator": _shell("errors files gcpolicy model paths params_table sim state geometry link vocab",
                        "numpy pymavlink.dialects.v20.common"),
     # ^ link: the one MAVLink framing module
-    "runtime": _shell(f"{ROOT} analysis config control errors experiments files flightlog geometry link "
+    "runtime": _shell(f"{ROOT} analysis config control errors experiments files flightlog gcpolicy geometry link "
                       "metrics model params_table safety state supervisor vocab", "rich"),
     "commands": _shell(f"{ROOT} analysis config emulator errors experiments files flightlog "
                        "ident link model paths runtime", "distributed matplotlib numpy rich"),

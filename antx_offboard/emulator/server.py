@@ -50,7 +50,7 @@ from ..files import load_model
 from ..model import Model
 from ..model.allocation import rotor_params
 from ..paths import default_model_path
-from ..runtime.gcpolicy import BetweenTicks
+from ..gcpolicy import BetweenTicks
 from ..sim import Plant, QuadXParams, QuadXPlant
 from ..sim.wind import Wind, WindParams
 from .core import EmulatorCore
@@ -267,7 +267,7 @@ class Emulator:
         self._ls_mark = 0                    # core.offboard_setpoints when that frame went out
         self._ls_t_wait = 0.0                # ... and the wall time [s] it went out
         self._failure: BaseException | None = None
-        #: Garbage collection between steps (runtime/gcpolicy.py), set by the process entry
+        #: Garbage collection between steps (gcpolicy.py), set by the process entry
         #: (run_blocking): the collector is per process, an emulator thread leaves it alone.
         self.gc: BetweenTicks | None = None
         self._endpoints: dict[str, _Endpoint] = {}

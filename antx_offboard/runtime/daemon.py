@@ -68,7 +68,7 @@ from ..supervisor import (
 )
 from ..vocab import MavSeverity, MavState, Px4Mode, mode_name
 from .embedded import EmbeddedEmulator
-from .gcpolicy import BetweenTicks
+from ..gcpolicy import BetweenTicks
 from .stats import LoopStats
 
 __all__ = ["Daemon", "FlyOptions", "fly"]
