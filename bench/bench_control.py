@@ -35,6 +35,7 @@ from pathlib import Path
 from antx_offboard.config import ControllerConfig
 from antx_offboard.control import Controller, HoldPoint, Injection, Reference
 from antx_offboard.files import load_model
+from antx_offboard.gcpolicy import BetweenTicks
 from antx_offboard.paths import default_model_path
 from antx_offboard.sim import NoiseParams, Plant, measure
 
@@ -100,13 +101,20 @@ def _time(stage: str, n: int, repeats: int, model) -> dict:
     for _ in range(repeats):
         samples = [0] * n
         gc.collect()
-        for i in range(n):
-            vs, ref, ex = ticks[i % m]
-            t0 = clock()
-            st, out = step(st, vs, ref, inj, dt, hold, ex)
-            samples[i] = clock() - t0
-            if not out.finite:
-                raise RuntimeError(out.fault)
+        # the collector runs between steps, as in flight (gcpolicy.BetweenTicks in the daemon)
+        between = BetweenTicks()
+        between.start()
+        try:
+            for i in range(n):
+                vs, ref, ex = ticks[i % m]
+                t0 = clock()
+                st, out = step(st, vs, ref, inj, dt, hold, ex)
+                samples[i] = clock() - t0
+                between.step()
+                if not out.finite:
+                    raise RuntimeError(out.fault)
+        finally:
+            between.stop()
         runs.append(samples)
     cpu = [0] * n  # thread CPU time: what the step costs, whatever else runs on the machine
     cpu_clock = time.thread_time_ns
@@ -198,10 +206,17 @@ def _time_tick(stage: str, n: int, repeats: int, model) -> dict:
         clock = time.thread_time_ns if rep == repeats + 1 else time.perf_counter_ns
         samples = [0] * n
         gc.collect()
-        for i in range(n):
-            t0 = clock()
-            tick(i)
-            samples[i] = clock() - t0
+        # the collector runs between ticks, as in flight (gcpolicy.BetweenTicks in the daemon)
+        between = BetweenTicks()
+        between.start()
+        try:
+            for i in range(n):
+                t0 = clock()
+                tick(i)
+                samples[i] = clock() - t0
+                between.step()
+        finally:
+            between.stop()
         if rep == repeats + 1:
             cpu = samples
         elif rep:

@@ -84,7 +84,7 @@ LAYERS: dict[str, Layer] = {
                         "mcap lz4 zstandard numpy scipy matplotlib rich foxglove orjson"),
     # ^ link: the one MAVLink frame walker; model: allocation; foxglove: the live view;
     #   orjson: the writer process encodes JSON with it
-    "emulator": _shell("errors files gcpolicy model paths params_table sim state geometry link vocab",
+    "emulator": _shell("errors files model paths params_table sim state geometry link vocab",
                        "numpy pymavlink.dialects.v20.common"),
     # ^ link: the one MAVLink framing module
     "runtime": _shell(f"{ROOT} analysis config control errors experiments files flightlog gcpolicy geometry link "

@@ -50,7 +50,6 @@ from ..files import load_model
 from ..model import Model
 from ..model.allocation import rotor_params
 from ..paths import default_model_path
-from ..gcpolicy import BetweenTicks
 from ..sim import Plant, QuadXParams, QuadXPlant
 from ..sim.wind import Wind, WindParams
 from .core import EmulatorCore
@@ -267,9 +266,6 @@ class Emulator:
         self._ls_mark = 0                    # core.offboard_setpoints when that frame went out
         self._ls_t_wait = 0.0                # ... and the wall time [s] it went out
         self._failure: BaseException | None = None
-        #: Garbage collection between steps (gcpolicy.py), set by the process entry
-        #: (run_blocking): the collector is per process, an emulator thread leaves it alone.
-        self.gc: BetweenTicks | None = None
         self._endpoints: dict[str, _Endpoint] = {}
         self.ports: dict[str, int] = {}
         self.ready = threading.Event()
@@ -341,16 +337,10 @@ class Emulator:
 
     async def run(self) -> None:
         await self.startup()
-        if self.gc is not None:
-            self.gc.start()
         try:
             await self.main_loop()
         finally:
-            try:
-                await self.shutdown()
-            finally:
-                if self.gc is not None:
-                    self.gc.stop()
+            await self.shutdown()
 
     def stop(self) -> None:
         """Thread-safe request to stop."""
@@ -411,9 +401,6 @@ class Emulator:
         if out:
             for link, data, addr in datagrams(out, _MTU):
                 self._sendto(link, data, addr)
-        gc = self.gc
-        if gc is not None:
-            gc.step()     # after the send: a collection delays no sample and no frame
 
     def _sendto(self, link: str, data: bytes, addr: tuple[str, int]) -> None:
         ep = self._endpoints.get(link)
@@ -693,7 +680,6 @@ def run_blocking(cfg: EmulatorConfig) -> int:
 
     async def _main() -> None:
         emu = Emulator(cfg)
-        emu.gc = BetweenTicks()     # its own process: collections between steps, not in them
         loop = asyncio.get_running_loop()
         hits = {"n": 0}
 
