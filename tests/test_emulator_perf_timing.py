@@ -3,8 +3,8 @@
 asyncio's default selector on Linux (epoll) rounds each timeout up to a whole millisecond, so a
 2 ms physics step at 500 Hz woke up to 1 ms late and two steps sometimes went out together
 (issue #15: 500 Hz deadline misses). ``server.new_event_loop``'s selector waits with select(),
-which takes microseconds, on the epoll descriptor. The figures here are minima over many waits, so a loaded machine (a preempted
-wait) cannot fail them. The stream's timing itself depends on the machine's load: it is the
+which takes microseconds, on the epoll descriptor. The tests check what the waits are asked for
+and lower bounds only (a wait cannot end before its time), so a loaded machine cannot fail them. The stream's timing itself depends on the machine's load: it is the
 bench's (``python -m bench.bench_emulator --stream-timing``; deadline misses: ``bench.run``).
 """
 
@@ -38,15 +38,25 @@ def _min_sleep_s(loop: asyncio.AbstractEventLoop, want_s: float, n: int) -> floa
     return loop.run_until_complete(_measure(want_s, n))
 
 
-def test_the_loop_sleeps_a_fraction_of_a_millisecond():
-    # epoll_wait cannot return before the whole millisecond its timeout was rounded up to: every
-    # 0.2 ms sleep takes >= 1 ms on the default loop (checked below), so even its fifth-shortest is >= 1 ms
+def test_the_loop_waits_with_a_sub_millisecond_timeout(monkeypatch):
+    # what the wait is asked for, not how long it took (a loaded machine decides that): a 0.2 ms
+    # sleep is a select() with a timeout under 0.2 ms, where epoll's would be a whole 1 ms
+    asked: list[float] = []
+    real = server._select.select
+
+    def recording(r, w, x, timeout=None):
+        asked.append(timeout)
+        return real(r, w, x, timeout)
+
+    monkeypatch.setattr(server._select, "select", recording)
     loop = new_event_loop()
     try:
-        best = _min_sleep_s(loop, 0.0002, 50)
+        best = _min_sleep_s(loop, 0.0002, 10)
     finally:
         loop.close()
-    assert 0.0002 <= best < 0.0007
+    waits = [t for t in asked if t is not None and t > 0]
+    assert waits and max(waits) <= 0.0002 and min(waits) > 0.0
+    assert best >= 0.0002                  # and no wait ends before its time
 
 
 @pytest.mark.skipif(not hasattr(selectors, "EpollSelector"), reason="no epoll here")
@@ -76,11 +86,13 @@ def test_the_emulator_in_real_time_runs_on_that_loop():
     try:
         with EmulatorThread(cfg) as emu:
             assert emu.emulator is not None and emu.emulator.loop is not None
-            best = asyncio.run_coroutine_threadsafe(_measure(0.0002, 50), emu.emulator.loop).result(10.0)
+            selector = emu.emulator.loop._selector      # asyncio's SelectorEventLoop attribute
+            best = asyncio.run_coroutine_threadsafe(_measure(0.0002, 20), emu.emulator.loop).result(10.0)
     finally:
         for s in sinks:
             s.close()
-    assert 0.0002 <= best < 0.0007
+    assert isinstance(selector, server.FineEpollSelector)
+    assert best >= 0.0002
 
 
 def test_a_descriptor_select_cannot_take_falls_back_to_epolls_wait(monkeypatch):

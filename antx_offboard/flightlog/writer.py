@@ -386,19 +386,7 @@ class FlightLog:
                 f"flight log: unknown topic {topic!r} (known: {', '.join(self._schemas)})"
             ) from None
         seq = t[1] = t[1] + 1
-        if self._collect and type(log_time_ns) is int and type(publish_time_ns) is int \
-                and log_time_ns >= 0 and publish_time_ns >= 0:
-            # _put's batch case inline (the daemon's every message): plain int times, batching,
-            # neither closing nor failed
-            with self._lock:
-                batch = self._batch
-                batch.append((t[0], seq, log_time_ns, publish_time_ns, msg))
-                self._accepted += 1
-                n = len(batch)
-            if n == 1 and self._on_first is not None:
-                self._on_first()
-            elif n >= self._batch_max:
-                self.commit()
+        if self._collect and self._batched(t[0], seq, log_time_ns, publish_time_ns, msg):
             return True
         return self._put(t[0], msg, log_time_ns, publish_time_ns, seq)
 
@@ -415,19 +403,28 @@ class FlightLog:
         if t is None:
             raise LogError(f"flight log: no schema for {topic} in this log's schemas")
         seq = t[1] = t[1] + 1
-        if self._collect and type(log_time_ns) is int and type(publish_time_ns) is int \
-                and log_time_ns >= 0 and publish_time_ns >= 0:  # as in write()
-            with self._lock:
-                batch = self._batch
-                batch.append((t[0], seq, log_time_ns, publish_time_ns, bytes(data)))
-                self._accepted += 1
-                n = len(batch)
-            if n == 1 and self._on_first is not None:
-                self._on_first()
-            elif n >= self._batch_max:
-                self.commit()
+        raw = bytes(data)
+        if self._collect and self._batched(t[0], seq, log_time_ns, publish_time_ns, raw):
             return True
-        return self._put(t[0], bytes(data), log_time_ns, publish_time_ns, seq)
+        return self._put(t[0], raw, log_time_ns, publish_time_ns, seq)
+
+    def _batched(self, tid: int, seq: int, log_time_ns: Any, publish_time_ns: Any, msg: Any) -> bool:
+        """_put's batch case, the daemon's every message (called when ``_collect``: batching,
+        neither closing nor failed): plain int times. False when it does not apply (``_put``
+        then checks and converts)."""
+        if not (type(log_time_ns) is int and type(publish_time_ns) is int
+                and log_time_ns >= 0 and publish_time_ns >= 0):
+            return False
+        with self._lock:
+            batch = self._batch
+            batch.append((tid, seq, log_time_ns, publish_time_ns, msg))
+            self._accepted += 1
+            n = len(batch)
+        if n == 1 and self._on_first is not None:
+            self._on_first()
+        elif n >= self._batch_max:
+            self.commit()
+        return True
 
     def _put(self, tid: int, msg: Any, log_time_ns: int, publish_time_ns: int | None,
              seq: int) -> bool:
@@ -438,17 +435,8 @@ class FlightLog:
         if self._closing or self._failed:
             self._dropped += 1
             return False
-        if self._batching:
-            with self._lock:
-                batch = self._batch
-                batch.append((tid, seq, log_time_ns, publish_time_ns, msg))
-                self._accepted += 1
-                n = len(batch)
-            if n == 1 and self._on_first is not None:
-                self._on_first()
-            elif n >= self._batch_max:
-                self.commit()
-            return True
+        if self._batching:   # the times are checked ints now: _batched takes the record
+            return self._batched(tid, seq, log_time_ns, publish_time_ns, msg)
         try:
             body = _dumps((tid, seq, log_time_ns, publish_time_ns, msg))
         except Exception:  # noqa: BLE001 - unpicklable (local class, lambda...): plain types
