@@ -412,6 +412,7 @@ class Service(Daemon):
                       self._vehicle_time)
 
     def _close_flight_log(self) -> None:
+        self._log_rx()      # what this drain took in before the disarm goes in this flight's log
         log, self.log = self.log, None
         if log is None:
             return
