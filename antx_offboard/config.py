@@ -231,6 +231,9 @@ class RuntimeConfig:
     mode_confirm_timeout_s: float = spec(3.0, 0.1, 30.0, "s", "wait for HEARTBEAT custom_mode to show OFFBOARD")
     landed_timeout_s: float = spec(60.0, 1.0, 600.0, "s", "wait for disarm after LAND")
     lockstep_timeout_s: float = spec(5.0, 0.1, 60.0, "s", "lockstep: vehicle silence that counts as link loss (wall time)")
+    lockstep_free_run_speed: float = spec(10.0, 0.1, 1000.0, "x",
+                                          "lockstep, bundled emulator: its clock speed (x real time) while PX4 flies "
+                                          "(on the ground before OFFBOARD, landing after the hand-back); 1 = real time")
 
 
 @dataclass(frozen=True)

@@ -100,6 +100,7 @@ runtime:
   mode_confirm_timeout_s: 3.0
   landed_timeout_s: 60.0
   lockstep_timeout_s: 5.0
+  lockstep_free_run_speed: 10.0   # bundled lockstep emulator: x real time while PX4 flies (ground, landing)
 
 log:
   dir: logs

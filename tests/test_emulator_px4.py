@@ -287,3 +287,79 @@ def test_attitude_and_torque_setpoints(rig):
     assert ctl.vz < -0.5                                      # thrust 0.5 > hover: climbing
     kinds = emu.stats()["links"]["offboard"]["setpoint_kinds"]
     assert kinds["attitude"] > 100 and kinds["torque"] > 50
+
+
+def _hand_back_and_stop_streaming(ctl):
+    """The daemon's hand-back: DO_SET_MODE AUTO.LOITER from the controller's own frame, and no
+    setpoint after it (runtime/daemon.py ``_handback``)."""
+    handed = {}
+
+    def policy(c):
+        if "t" not in handed:
+            handed["t"] = c.t
+            c.client.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 3, 0, 0, 0, 0))
+            c.streaming = False
+            return None
+        return c.setpoint()
+
+    ctl.policy = policy
+    ctl.wait_until(lambda c: "t" in handed, 10, "hand-back")
+    return handed["t"]
+
+
+def test_a_hand_back_ends_the_lockstep_wait_and_the_clock_runs_on():
+    # GIVEN a lockstep controller flying OFFBOARD (climbed to 2 m), emulator free-run speed x50
+    with emulator_rig(seed=3, free_run_speed=50.0) as (ctl, gcs, emu):
+        _take_off_offboard(ctl)
+        assert emu.stats()["lockstep"]["timeouts"] == 0
+        # WHEN it hands back to AUTO.LOITER and stops streaming in the same frame
+        t_handback = _hand_back_and_stop_streaming(ctl)
+        ctl.wait_until(lambda c: c.mode == LOITER, 10, "LOITER")
+        # THEN the emulator never waits out its 1 s lockstep time-out: the command that took
+        # the vehicle out of OFFBOARD ended the frame's wait (before: one time-out, 1 s stalled)
+        ctl.wait_sim(t_handback + 4.0, timeout=20)
+        st = emu.stats()["lockstep"]
+        assert st["timeouts"] == 0, st
+        # ... and PX4 flies on without setpoints (LOITER holds the 2 m)
+        assert abs(ctl.z + 2.0) < 0.5
+        assert ctl.last_sp_t <= t_handback
+
+
+def test_nobody_to_wait_for_runs_the_clock_at_the_free_run_speed():
+    # GIVEN a lockstep emulator asked to free-run at x50 and a controller that never streams
+    # (a ground station's session: nobody to wait for once the t = 0 frame has timed out)
+    with emulator_rig(seed=3, free_run_speed=50.0) as (ctl, gcs, emu):
+        ctl.streaming = False
+        ctl.wait_sim(1.5, timeout=10)           # t = 0 waited out its 1 s time-out, then free-runs
+        import time
+
+        t0_wall, t0_sim = time.monotonic(), ctl.t
+        # WHEN 10 s of vehicle time pass
+        ctl.wait_sim(t0_sim + 10.0, timeout=20)
+        wall = time.monotonic() - t0_wall
+        # THEN far faster than real time: a lower bound only (x2 where x50 was asked; the
+        # emulator alone runs x20-x40 here), never an upper bound on a wall-clock wait
+        assert (ctl.t - t0_sim) / wall > 2.0, wall
+        assert emu.stats()["lockstep"]["timeouts"] == 1    # the t = 0 frame's, and no other
+
+
+def test_a_controller_lost_in_offboard_still_free_runs_in_real_time():
+    # GIVEN free-run speed x50 and a controller flying OFFBOARD
+    with emulator_rig(seed=3, free_run_speed=50.0) as (ctl, gcs, emu):
+        _take_off_offboard(ctl)
+        # WHEN its stream stops without a hand-back (a crashed controller)
+        ctl.streaming = False
+        t_stop = ctl.last_sp_t
+        ctl.wait_until(lambda c: c.mode == POSCTL, 15, "failover")
+        # THEN after the 1 s time-out the clock runs in real time, not x50: PX4's
+        # COM_OF_LOSS_T (1 s) and the controller's wall-clock timers keep their meaning.
+        # Checked by the lower bound that holds: 1 s of vehicle time took at least the
+        # real-time pacing's 1 s (minus one frame), never an upper bound.
+        import time
+
+        ctl.wait_sim(ctl.t + 0.1, timeout=10)
+        t0_wall, t0_sim = time.monotonic(), ctl.t
+        ctl.wait_sim(t0_sim + 1.0, timeout=10)
+        assert time.monotonic() - t0_wall >= 0.9
+        assert emu.stats()["lockstep"]["timeouts"] == 1
+        assert emu.vehicle()["user_mode"] == "OFFBOARD" and t_stop > 0

@@ -41,17 +41,17 @@ DOUBLETS = ("doublet_u", "doublet_v", "doublet_w", "yaw_doublet")
 def test_catalogue_doublet_completes_in_lockstep(request, tmp_path: Path, experiment: str):
     # each catalogue experiment is flown once over UDP, in one stage (e2e.UDP_STAGE; the sweeps
     # and PRBS: tests/test_ident_flights.py); the other stage in process (the next test).
-    # Landing happens in real time after the hand-back (no more setpoints to lock on): one
-    # flight lands and checks the disarm (doublet_u: conftest's doublet_u_flight, whose log
-    # tests/test_log_cli_e2e.py reads too), the rest stop at the hand-back
+    # Every flight lands and checks the disarm: after the hand-back PX4 flies, nobody is
+    # waited for and the bundled emulator's clock runs at runtime.lockstep_free_run_speed (x10),
+    # 0.6 s of wall time for the landing (doublet_u: conftest's doublet_u_flight, whose log
+    # tests/test_log_cli_e2e.py reads too)
     output = UDP_STAGE[experiment]
-    land = experiment == "doublet_u"
-    if land:
+    if experiment == "doublet_u":
         r = request.getfixturevalue("doublet_u_flight")
     else:
-        r = run_fly("--experiment", experiment, "--lockstep", "--output", output, "--no-land", log_dir=tmp_path)
+        r = run_fly("--experiment", experiment, "--lockstep", "--output", output, log_dir=tmp_path)
     assert r.returncode == 0, (r.summary, r.stderr[-2000:])
-    check_catalogue_flight(r.summary, experiment, output, landed=land)
+    check_catalogue_flight(r.summary, experiment, output, landed=True)
 
 
 @pytest.fixture(scope="module")

@@ -13,12 +13,23 @@ Time (``EmulatorConfig.lockstep``):
   arrived on the offboard link since that frame went out. The wait is the event loop's own
   wait for the socket: the datagram callback that brings the setpoint steps the next frame and
   sends it (no task switch, future or timer per frame); a watchdog task wakes about once per
-  wall second. If no setpoint arrives within ``lockstep_timeout_s`` of wall time (default 1 s)
-  it free-runs in real time until the next setpoint arrives, then locks again. The t = 0 frame (boot HEARTBEAT, streams) is sent at start
-  and the HEARTBEAT is repeated each wall second while waiting, so a controller that streams
-  from its first frame on gets a fully deterministic run from t = 0 (same seed, same bytes);
-  a session with no controller (ground station only, or a controller that has not started
-  streaming) runs in real time after one second.
+  wall second. The t = 0 frame (boot HEARTBEAT, streams) is sent at start and the HEARTBEAT is
+  repeated each wall second while waiting, so a controller that streams from its first frame
+  on gets a fully deterministic run from t = 0 (same seed, same bytes).
+
+  A frame waits for its setpoint while somebody is to be waited for: the vehicle is in
+  OFFBOARD, or the controller streams (it answered the frame before; the t = 0 frame counts as
+  answered). Otherwise nobody steers the vehicle from the offboard link (PX4 flies it: on the
+  ground before the controller streams, or after the hand-back, landing) and the clock
+  free-runs at ``free_run_speed`` x real time (default 1: real time, what a ground station's
+  operator expects; ``fly --lockstep`` runs its bundled emulator faster, config
+  ``runtime.lockstep_free_run_speed``) until a setpoint comes, then locks again. A command
+  that takes the vehicle out of OFFBOARD while a frame waits ends the wait: the controller that
+  handed back does not answer any more. If no setpoint arrives within ``lockstep_timeout_s``
+  of wall time (default 1 s) the clock free-runs too: in real time while the vehicle is in
+  OFFBOARD (a controller lost mid-flight: PX4's offboard-loss failsafe, COM_OF_LOSS_T, and the
+  controller's wall-clock timers keep their meaning), at ``free_run_speed`` otherwise (a
+  session with no controller, or one that stopped streaming before OFFBOARD).
 
 Ready line (stdout, one JSON object, flushed) once both sockets are bound::
 
@@ -52,6 +63,7 @@ from ..model.allocation import rotor_params
 from ..paths import default_model_path
 from ..sim import Plant, QuadXParams, QuadXPlant
 from ..sim.wind import Wind, WindParams
+from ..vocab import Px4Mode
 from .core import EmulatorCore
 from .faults import Fault, parse_fault, parse_wind
 from .params import ParamServer, default_params, sih_params
@@ -83,6 +95,7 @@ class EmulatorConfig:
     bind_gcs_port: int = 18570
     home: tuple[float, float, float] = DEFAULT_HOME
     lockstep_timeout_s: float = 1.0
+    free_run_speed: float = 1.0         # lockstep: x real time while nobody is waited for
     ekf_init_s: float = 1.0
     stats_interval_s: float = 0.0       # > 0: print a stats line every so many wall seconds
     control_stdin: bool = False         # read "fault SPEC" / "clear" / "stats" / "stop" lines
@@ -265,6 +278,9 @@ class Emulator:
         self._ls_waiting = False             # lockstep: a frame is out, no setpoint for it yet
         self._ls_mark = 0                    # core.offboard_setpoints when that frame went out
         self._ls_t_wait = 0.0                # ... and the wall time [s] it went out
+        self._ls_streaming = True            # the controller answered the frame before (t = 0: yes)
+        self._ls_offboard = False            # the vehicle was in OFFBOARD when the waiting frame went out
+        self._ls_idle = asyncio.Event()      # a frame found nobody to wait for: free-run (_lockstep)
         self._failure: BaseException | None = None
         self._endpoints: dict[str, _Endpoint] = {}
         self.ports: dict[str, int] = {}
@@ -377,8 +393,17 @@ class Emulator:
     def _on_datagram(self, link: str, data: bytes, addr: tuple[str, int]) -> None:
         core = self.core
         core.receive(link, data, addr, time.monotonic_ns())
-        if self._ls_waiting and core.offboard_setpoints != self._ls_mark:
-            # lockstep: this datagram answered the frame; step and send the next one from here
+        if self._ls_waiting:
+            if core.offboard_setpoints != self._ls_mark:
+                # lockstep: this datagram answered the frame; step and send the next one from here
+                self._ls_streaming = True
+            elif self._ls_offboard and core.vehicle.nav != Px4Mode.OFFBOARD:
+                # a command took the vehicle out of OFFBOARD (the hand-back, an operator's
+                # switch): the controller does not answer this frame, nobody to wait for
+                self._ls_streaming = False
+            else:
+                self._flush()
+                return
             self._ls_waiting = False
             self.lockstep_stats["wait_s"] += time.monotonic() - self._ls_t_wait
             try:
@@ -449,7 +474,9 @@ class Emulator:
 
     def _ls_begin_wait(self) -> None:
         """The frame just sent waits for its setpoint (``_on_datagram`` ends the wait), unless a
-        fault ate its ATTITUDE: then the next frame follows after one pass of the event loop."""
+        fault ate its ATTITUDE: then the next frame follows after one pass of the event loop;
+        or unless nobody is to be waited for (not in OFFBOARD, the controller silent): then the
+        watchdog free-runs the clock at ``free_run_speed``."""
         core = self.core
         if not core.frame_answerable:
             # an injected fault ate this frame's ATTITUDE: nobody can answer it
@@ -458,8 +485,12 @@ class Emulator:
             assert self.loop is not None
             self.loop.call_soon(self._ls_after_lost)
             return
+        self._ls_offboard = core.vehicle.nav == Px4Mode.OFFBOARD
         self._ls_mark = core.offboard_setpoints
         self._ls_t_wait = time.monotonic()
+        if not (self._ls_offboard or self._ls_streaming):
+            self._ls_idle.set()          # the watchdog free-runs (_lockstep)
+            return
         self._ls_waiting = True
 
     def _ls_after_lost(self) -> None:
@@ -477,21 +508,32 @@ class Emulator:
     async def _lockstep(self) -> None:
         """The lockstep watchdog: frames advance in ``_on_datagram``; this task sends the
         HEARTBEAT each wall second while a frame waits, and after ``lockstep_timeout_s``
-        without a setpoint runs the free-running clock (``_free_run``) until one comes."""
+        without a setpoint runs the free-running clock (``_free_run``) until one comes; it also
+        free-runs the clock when nobody is to be waited for (``_ls_begin_wait``)."""
         core = self.core
         timeout = self.cfg.lockstep_timeout_s
         ls = self.lockstep_stats
         last_hb = time.monotonic()
         first_wake = min(timeout, 1.0)
+        idle = self._ls_idle
         while True:
+            if idle.is_set():
+                idle.clear()
+                await self._free_run(self.cfg.free_run_speed)
+                self._ls_streaming = True        # a setpoint ended it
+                self._ls_next_frame()
+                continue
             if not self._ls_waiting:
                 # between frames (a lost frame's next one is queued): look again shortly
-                await asyncio.sleep(first_wake)
+                try:
+                    await asyncio.wait_for(idle.wait(), first_wake)
+                except TimeoutError:
+                    pass
                 continue
             t_wait = self._ls_t_wait
             now = time.monotonic()
             if now < t_wait + first_wake:
-                await asyncio.sleep(t_wait + first_wake - now)
+                await self._ls_sleep(t_wait + first_wake - now)
                 continue
             # the same frame has waited a while: heartbeat each wall second, then time out
             if now - last_hb >= 1.0:
@@ -500,22 +542,36 @@ class Emulator:
                 core._send(core.links["gcs"], _heartbeat(core))
                 self._flush()
             if now - t_wait < timeout:
-                await asyncio.sleep(min(timeout - (now - t_wait), 1.0))
+                await self._ls_sleep(min(timeout - (now - t_wait), 1.0))
                 continue
             self._ls_waiting = False
             ls["wait_s"] += now - t_wait
             ls["timeouts"] += 1
             ls["free_running"] = True
-            await self._free_run()
+            # a controller lost in OFFBOARD: real time (PX4's offboard-loss failsafe and the
+            # controller's own wall-clock timers keep their meaning); otherwise nobody steers
+            await self._free_run(1.0 if core.vehicle.nav == Px4Mode.OFFBOARD else self.cfg.free_run_speed)
             ls["free_running"] = False
+            self._ls_streaming = True
             self._ls_next_frame()
 
-    async def _free_run(self) -> None:
-        """Real-time pacing of frames until a setpoint comes in (then the caller relocks)."""
+    async def _ls_sleep(self, delay: float) -> None:
+        """Sleep ``delay`` s, or less if a frame finds nobody to wait for meanwhile."""
+        if self._ls_idle.is_set():
+            return
+        try:
+            await asyncio.wait_for(self._ls_idle.wait(), delay)
+        except TimeoutError:
+            pass
+
+    async def _free_run(self, speed: float = 1.0) -> None:
+        """Frames paced at ``speed`` x real time until a setpoint comes in (then the caller
+        relocks)."""
         core = self.core
-        dt = core.vehicle.dt
+        dt = core.vehicle.dt / speed
         mark = core.offboard_setpoints
         free_wall, free_t_sim = time.monotonic(), core.vehicle.t_s
+        step_dt = core.vehicle.dt
         while True:
             self._ls_step_frame()
             if not core.frame_answerable:
@@ -524,7 +580,7 @@ class Emulator:
                 await asyncio.sleep(0)
                 mark = core.offboard_setpoints
                 continue
-            n = max(1, int(round((core.vehicle.t_s - free_t_sim) / dt)))
+            n = max(1, int(round((core.vehicle.t_s - free_t_sim) / step_dt)))
             delay = free_wall + n * dt - time.monotonic()
             await asyncio.sleep(delay if delay > 0 else 0)
             if core.offboard_setpoints != mark:

@@ -308,7 +308,7 @@ class Daemon:
                     *(("--model", self.opts.emulator_model) if self.opts.emulator_model else ()),
                     *self.opts.emulator_args]
             if self.opts.lockstep:
-                args.append("--lockstep")
+                args += ["--lockstep", "--free-run-speed", f"{self.cfg.runtime.lockstep_free_run_speed:g}"]
             self.emulator = EmbeddedEmulator(tuple(args))
             ready = await self.emulator.start()
             # talk first so the emulator's offboard link knows us at once
@@ -932,8 +932,9 @@ class Daemon:
         link = self.link
         assert link is not None
         cfg = self.cfg
-        self.terminal.event(f"waiting for the vehicle's HEARTBEAT ({self.connect_url})")
-        await link.wait_heartbeat(cfg.link.heartbeat_timeout_s)
+        if self.tel.hb is None:     # the bundled emulator's boot HEARTBEAT is usually in already
+            self.terminal.event(f"waiting for the vehicle's HEARTBEAT ({self.connect_url})")
+            await link.wait_heartbeat(cfg.link.heartbeat_timeout_s)
         await self._vehicle_setup()
         if self.opts.law == Law.NDI:
             for line in vehicle_mismatch(self.opts.model, self.vehicle_params):
