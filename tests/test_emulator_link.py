@@ -288,3 +288,15 @@ def test_timed_faults_drop_sag_and_mode_switch(rig):
     assert emu.vehicle()["user_mode"] == "POSCTL"
     # battery critical: arming refused
     assert gcs.arm().result == 1
+
+
+@pytest.mark.parametrize("vehicle", ["antx", "sih_quadx"])
+def test_every_parameter_the_daemon_reads_is_served(vehicle):
+    # PX4 has each of them (v1.14: CA_ROTORn_PZ defaults to 0); a name the emulator lacks cost
+    # every flight two 0.5 s PARAM_REQUEST_READ time-outs before OFFBOARD (CA_ROTORn_PZ did)
+    from antx_offboard.emulator.server import build_core
+    from antx_offboard.runtime.daemon import _PARAMS_READ
+
+    params = build_core(EmulatorConfig(vehicle=vehicle), epoch_us=0).vehicle.params
+    assert [n for n in _PARAMS_READ if params.get(n) is None] == []
+    assert [params.get(f"CA_ROTOR{i}_PZ").value for i in range(4)] == [0.0] * 4

@@ -72,7 +72,7 @@ def default_params(hover_thrust: float) -> list[Param]:
 
 
 def rotor_params(ca: dict[str, float]) -> list[Param]:
-    """CA_ROTOR_COUNT (INT32) and CA_ROTORn_PX/PY/KM/CT (REAL32), from ``model.allocation.rotor_params``."""
+    """CA_ROTOR_COUNT (INT32) and CA_ROTORn_PX/PY/PZ/KM/CT (REAL32), from ``model.allocation.rotor_params``."""
     out = []
     for name, value in ca.items():
         if name == "CA_ROTOR_COUNT":

@@ -102,6 +102,7 @@ def rotor_params(rotors: Sequence[Rotor] = QUADX_10040) -> dict[str, float]:
     for i, r in enumerate(rotors):
         out[f"CA_ROTOR{i}_PX"] = r.px
         out[f"CA_ROTOR{i}_PY"] = r.py
+        out[f"CA_ROTOR{i}_PZ"] = 0.0      # the rotors' plane: PX4's default, every quad here
         out[f"CA_ROTOR{i}_KM"] = r.km
         out[f"CA_ROTOR{i}_CT"] = r.ct
     return out
