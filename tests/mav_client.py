@@ -244,10 +244,12 @@ def emulator_rig(**config: Any) -> Iterator[tuple[LockstepClient, MavClient, Any
 
     off = MavClient(name="offboard")
     gcs = MavClient(sysid=255, compid=190, name="gcs")
+    streaming = config.pop("streaming", True)       # False: the controller is silent from t = 0
     cfg = EmulatorConfig(**{"lockstep": True, "seed": 3, **config,
                             "offboard_port": off.port, "gcs_port": gcs.port,
                             "bind_offboard_port": 0, "bind_gcs_port": 0})
     ctl = LockstepClient(off)
+    ctl.streaming = streaming
     emu = EmulatorThread(cfg).start()
     off.connect(emu.ports["offboard"])
     gcs.connect(emu.ports["gcs"])

@@ -325,22 +325,38 @@ def test_a_hand_back_ends_the_lockstep_wait_and_the_clock_runs_on():
         assert ctl.last_sp_t <= t_handback
 
 
-def test_nobody_to_wait_for_runs_the_clock_at_the_free_run_speed():
-    # GIVEN a lockstep emulator asked to free-run at x50 and a controller that never streams
-    # (a ground station's session: nobody to wait for once the t = 0 frame has timed out)
-    with emulator_rig(seed=3, free_run_speed=50.0) as (ctl, gcs, emu):
-        ctl.streaming = False
-        ctl.wait_sim(1.5, timeout=10)           # t = 0 waited out its 1 s time-out, then free-runs
-        import time
+def _sim_over_wall(ctl, sim_s: float) -> float:
+    """Vehicle seconds per wall second over the next ``sim_s`` of vehicle time."""
+    import time
 
-        t0_wall, t0_sim = time.monotonic(), ctl.t
-        # WHEN 10 s of vehicle time pass
-        ctl.wait_sim(t0_sim + 10.0, timeout=20)
-        wall = time.monotonic() - t0_wall
+    ctl.wait_sim(ctl.t + 0.05, timeout=10)
+    t0_wall, t0_sim = time.monotonic(), ctl.t
+    ctl.wait_sim(t0_sim + sim_s, timeout=30)
+    return (ctl.t - t0_sim) / (time.monotonic() - t0_wall)
+
+
+def test_after_a_controller_stopped_streaming_the_clock_runs_at_the_free_run_speed():
+    # GIVEN a lockstep emulator asked to free-run at x50 and a controller that streamed from
+    # t = 0 and stops at 1 s, never in OFFBOARD (nobody steers the vehicle after that)
+    with emulator_rig(seed=3, free_run_speed=50.0) as (ctl, gcs, emu):
+        ctl.wait_sim(1.0, timeout=10)
+        ctl.streaming = False
+        # WHEN the next 10 s of vehicle time pass (after the one 1 s time-out)
+        speed = _sim_over_wall(ctl, 10.0)
         # THEN far faster than real time: a lower bound only (x2 where x50 was asked; the
         # emulator alone runs x20-x40 here), never an upper bound on a wall-clock wait
-        assert (ctl.t - t0_sim) / wall > 2.0, wall
-        assert emu.stats()["lockstep"]["timeouts"] == 1    # the t = 0 frame's, and no other
+        assert speed > 2.0, speed
+        assert emu.stats()["lockstep"]["timeouts"] == 1
+
+
+def test_before_any_controller_streamed_the_clock_runs_in_real_time():
+    # GIVEN free-run speed x50 and nobody streaming (a ground station's session, or a
+    # controller still setting up: its wall-clock command time-outs must keep their meaning)
+    with emulator_rig(seed=3, free_run_speed=50.0, streaming=False) as (ctl, gcs, emu):
+        ctl.wait_sim(0.5, timeout=10)            # the t = 0 frame waited out its 1 s time-out
+        # THEN real time: 1 s of vehicle time took at least ~1 s (a lower bound on the pacing)
+        assert _sim_over_wall(ctl, 1.0) < 1.1
+        assert emu.stats()["lockstep"]["timeouts"] == 1
 
 
 def test_a_controller_lost_in_offboard_still_free_runs_in_real_time():

@@ -19,17 +19,17 @@ Time (``EmulatorConfig.lockstep``):
 
   A frame waits for its setpoint while somebody is to be waited for: the vehicle is in
   OFFBOARD, or the controller streams (it answered the frame before; the t = 0 frame counts as
-  answered). Otherwise nobody steers the vehicle from the offboard link (PX4 flies it: on the
-  ground before the controller streams, or after the hand-back, landing) and the clock
-  free-runs at ``free_run_speed`` x real time (default 1: real time, what a ground station's
-  operator expects; ``fly --lockstep`` runs its bundled emulator faster, config
-  ``runtime.lockstep_free_run_speed``) until a setpoint comes, then locks again. A command
-  that takes the vehicle out of OFFBOARD while a frame waits ends the wait: the controller that
-  handed back does not answer any more. If no setpoint arrives within ``lockstep_timeout_s``
-  of wall time (default 1 s) the clock free-runs too: in real time while the vehicle is in
-  OFFBOARD (a controller lost mid-flight: PX4's offboard-loss failsafe, COM_OF_LOSS_T, and the
-  controller's wall-clock timers keep their meaning), at ``free_run_speed`` otherwise (a
-  session with no controller, or one that stopped streaming before OFFBOARD).
+  answered). A command that takes the vehicle out of OFFBOARD while a frame waits ends the
+  wait: the controller that handed back does not answer any more. If no setpoint arrives
+  within ``lockstep_timeout_s`` of wall time (default 1 s) the clock free-runs until one comes,
+  then locks again. It free-runs in real time before any controller has streamed (a ground
+  station's session; a controller still setting up, whose wall-clock time-outs must keep their
+  meaning) and while the vehicle is in OFFBOARD (a controller lost mid-flight: PX4's
+  offboard-loss failsafe, COM_OF_LOSS_T, and the controller's timers keep theirs). Once a
+  controller has streamed and nobody steers the vehicle from the offboard link any more (PX4
+  flies it: the landing after the hand-back), the clock free-runs at ``free_run_speed`` x real
+  time, without waiting out the time-out first (default 1: real time; ``fly --lockstep`` runs
+  its bundled emulator faster, config ``runtime.lockstep_free_run_speed``).
 
 Ready line (stdout, one JSON object, flushed) once both sockets are bound::
 
@@ -281,6 +281,7 @@ class Emulator:
         self._ls_streaming = True            # the controller answered the frame before (t = 0: yes)
         self._ls_offboard = False            # the vehicle was in OFFBOARD when the waiting frame went out
         self._ls_idle = asyncio.Event()      # a frame found nobody to wait for: free-run (_lockstep)
+        self._ls_streamed = False            # a controller's setpoint has stepped a frame
         self._failure: BaseException | None = None
         self._endpoints: dict[str, _Endpoint] = {}
         self.ports: dict[str, int] = {}
@@ -396,7 +397,7 @@ class Emulator:
         if self._ls_waiting:
             if core.offboard_setpoints != self._ls_mark:
                 # lockstep: this datagram answered the frame; step and send the next one from here
-                self._ls_streaming = True
+                self._ls_streaming = self._ls_streamed = True
             elif self._ls_offboard and core.vehicle.nav != Px4Mode.OFFBOARD:
                 # a command took the vehicle out of OFFBOARD (the hand-back, an operator's
                 # switch): the controller does not answer this frame, nobody to wait for
@@ -520,7 +521,7 @@ class Emulator:
             if idle.is_set():
                 idle.clear()
                 await self._free_run(self.cfg.free_run_speed)
-                self._ls_streaming = True        # a setpoint ended it
+                self._ls_streaming = self._ls_streamed = True        # a setpoint ended it
                 self._ls_next_frame()
                 continue
             if not self._ls_waiting:
@@ -548,11 +549,13 @@ class Emulator:
             ls["wait_s"] += now - t_wait
             ls["timeouts"] += 1
             ls["free_running"] = True
-            # a controller lost in OFFBOARD: real time (PX4's offboard-loss failsafe and the
-            # controller's own wall-clock timers keep their meaning); otherwise nobody steers
-            await self._free_run(1.0 if core.vehicle.nav == Px4Mode.OFFBOARD else self.cfg.free_run_speed)
+            # real time before any controller streamed and for a controller lost in OFFBOARD
+            # (their wall-clock time-outs and PX4's COM_OF_LOSS_T keep their meaning); after
+            # one stopped streaming outside OFFBOARD, PX4 flies: free_run_speed
+            fast = self._ls_streamed and core.vehicle.nav != Px4Mode.OFFBOARD
+            await self._free_run(self.cfg.free_run_speed if fast else 1.0)
             ls["free_running"] = False
-            self._ls_streaming = True
+            self._ls_streaming = self._ls_streamed = True
             self._ls_next_frame()
 
     async def _ls_sleep(self, delay: float) -> None:
