@@ -12,7 +12,7 @@ import pytest
 from scipy import signal
 
 from antx_offboard.config import GuardConfig
-from antx_offboard.safety.guard import Guard, GuardSample
+from antx_offboard.safety.guard import Guard, GuardSample, bandpass_design
 
 RATE = 250.0
 
@@ -135,3 +135,25 @@ def test_disabled_guard_is_silent():
 def test_non_finite_samples_are_left_to_the_interlocks():
     g = Guard(GuardConfig(), RATE)
     assert g.update(GuardSample(0.0, math.nan, 0.0, 0.0, 0.0, True)) is None
+
+
+@pytest.mark.parametrize("fs", [50.0, 100.0, 250.0, 400.0, 500.0, 1000.0])
+@pytest.mark.parametrize("band", [(0.1, 0.5), (1.0, 8.0), (2.0, 12.0), (0.5, 22.0), (5.0, 40.0)])
+def test_the_band_pass_design_is_scipys(fs, band):
+    # the hand-written closed form against scipy.signal.butter / sosfilt_zi themselves, over
+    # the bands the config admits (0.1..40 Hz, high end capped at 0.45 fs as the guard does)
+    lo, hi = band[0], min(band[1], 0.45 * fs)
+    sos, zi = bandpass_design(lo, hi, fs)
+    ref = signal.butter(1, [lo, hi], btype="bandpass", fs=fs, output="sos")
+    ref_zi = signal.sosfilt_zi(ref)[0]
+    np.testing.assert_allclose(sos, ref[0], rtol=1e-13, atol=1e-15)
+    # the steady state: exact here, scipy's own within its cancellation (1 + a1 + a2 is small
+    # for a narrow band at a high rate); and by definition, a unit input from zi leaves it
+    # unchanged with zero output (the band-pass's DC gain), run through scipy.signal.sosfilt
+    np.testing.assert_allclose(zi, ref_zi, rtol=1e-9, atol=1e-14)
+    y, zf = signal.sosfilt(np.array([sos]), np.ones(50), zi=np.array([zi]))
+    np.testing.assert_allclose(y, 0.0, atol=1e-15)
+    np.testing.assert_allclose(zf[0], zi, rtol=1e-13, atol=1e-16)
+    # and it is what the guard filters with (its state starts at zi for a unit input)
+    g = Guard(replace(GuardConfig(), band_hz=[lo, band[1]]), fs)
+    assert g._sos == sos and g._zi == zi

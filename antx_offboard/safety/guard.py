@@ -32,8 +32,8 @@ on purpose, the supervisor multiplies the oscillation limits by ``excitation_fac
 Window sums are divided by the full window length even before it has filled, so a detector can
 trip only once enough of the window shows the failure (never on a half-empty window's noise);
 the first ``arm_delay_s`` after a law takes over is not evaluated (bumpless switch transients).
-The band-pass is a first-order Butterworth band-pass (one biquad, ``scipy.signal.butter``,
-designed once for the control rate) started at its steady state for the first sample. The
+The band-pass is a first-order Butterworth band-pass (one biquad, designed once for the control
+rate, :func:`bandpass_design`: what ``scipy.signal.butter`` and ``sosfilt_zi`` give) started at its steady state for the first sample. The
 dominant frequency reported is rms(y')/rms(y)/(2 pi) of the band-passed attitude error y
 (exact for a sinusoid, and meaningful on a fraction of a cycle, unlike zero crossings).
 
@@ -52,9 +52,34 @@ from dataclasses import dataclass
 
 from ..config import GuardConfig
 
-__all__ = ["Guard", "GuardSample", "GuardTrip"]
+__all__ = ["Guard", "GuardSample", "GuardTrip", "bandpass_design"]
 
 _HALF_SQRT2 = 0.5 * math.sqrt(2.0)
+
+
+def bandpass_design(lo_hz: float, hi_hz: float, fs_hz: float) -> tuple[tuple[float, ...], tuple[float, float]]:
+    """``(sos, zi)`` of the first-order Butterworth band-pass ``lo_hz``..``hi_hz`` at ``fs_hz``:
+    the section ``(b0, b1, b2, 1, a1, a2)`` of ``scipy.signal.butter(1, [lo, hi], "bandpass",
+    fs=fs, output="sos")`` (equal within 1-2 ulp) and its step steady state, what
+    ``scipy.signal.sosfilt_zi`` computes (tests/test_guard.py checks both against scipy).
+
+    Written out by hand on purpose: importing scipy.signal for these six numbers was 0.6-0.8 s
+    of every flight's start-up here (several seconds on a companion computer), and the design
+    is closed form. The same steps as scipy: frequencies pre-warped for the bilinear transform
+    (normalised sample rate 2, ``s = 4 (z - 1) / (z + 1)``), the low-pass prototype 1/(s + 1)
+    moved to the band (H(s) = bw s / (s^2 + bw s + w0^2)), then the steady state in closed form."""
+    w1 = 4.0 * math.tan(math.pi * lo_hz / fs_hz)
+    w2 = 4.0 * math.tan(math.pi * hi_hz / fs_hz)
+    bw, w02 = w2 - w1, w1 * w2
+    den = 16.0 + 4.0 * bw + w02
+    b0 = 4.0 * bw / den
+    a1 = (2.0 * w02 - 32.0) / den
+    a2 = (16.0 - 4.0 * bw + w02) / den
+    # the direct form II transposed state that a constant unit input leaves unchanged: the
+    # output is then the DC gain, 0 (b0 + b1 + b2 = 0), so z0 = y - b0 x = -b0 and
+    # z1 = b2 x - a2 y = -b0. Exact; scipy's lfilter_zi reaches it through (c1 + c2) /
+    # (1 + a1 + a2), which cancels for a narrow band at a high rate (1e-10 off at 0.1-0.5 Hz, 1 kHz)
+    return (b0, 0.0, -b0, 1.0, a1, a2), (-b0, -b0)
 
 
 # Not frozen, like control.types.ControllerStatus: built once per tick and only read after;
@@ -93,8 +118,6 @@ class Guard:
     band-pass design). Call :meth:`restart` when a law takes over, :meth:`update` every tick."""
 
     def __init__(self, cfg: GuardConfig, rate_hz: float) -> None:
-        from scipy.signal import butter, sosfilt_zi
-
         self.cfg = cfg
         self._enabled, self._swing_window_s, self._arm_delay_s = (
             cfg.enabled, cfg.swing_window_s, cfg.arm_delay_s)
@@ -102,10 +125,7 @@ class Guard:
         self.n = max(2, round(cfg.window_s * rate_hz))
         lo, hi = cfg.band_hz
         hi = min(hi, 0.45 * rate_hz)
-        sos = butter(1, [lo, hi], btype="bandpass", fs=rate_hz, output="sos")
-        self._sos = tuple(float(x) for x in sos[0])
-        zi = sosfilt_zi(sos)[0]
-        self._zi = (float(zi[0]), float(zi[1]))
+        self._sos, self._zi = bandpass_design(lo, hi, self.rate_hz)
         self._att_lim = math.radians(cfg.attitude_oscillation_deg)
         self._rate_lim = math.radians(cfg.rate_oscillation_deg_s)
         self._track_lim = math.radians(cfg.tracking_error_deg)
