@@ -22,12 +22,22 @@ from __future__ import annotations
 
 import os
 import select
+import shutil
 import socket
+import tempfile
 import threading
 from collections.abc import Callable
 from typing import Any
 
 import pytest
+
+# The pre-flight analysis's cache (runtime/preflight_cache.py) of this run only: hermetic, and
+# shared by the xdist workers and every flight they start (inherited environment). Set before
+# e2e is imported: its ENV copies the environment.
+_OWN_CACHE = "ANTX_OFFBOARD_CACHE" not in os.environ
+if _OWN_CACHE:
+    os.environ["ANTX_OFFBOARD_CACHE"] = tempfile.mkdtemp(prefix="antx-test-cache-")
+
 from e2e import PX4_PORTS, FlyResult, free_udp_port, run_fly
 
 _GUARD_KEY = pytest.StashKey["_UdpGuard"]()
@@ -145,6 +155,8 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    if _OWN_CACHE and not _is_xdist_worker(session.config):
+        shutil.rmtree(os.environ["ANTX_OFFBOARD_CACHE"], ignore_errors=True)
     guard = session.config.stash.get(_GUARD_KEY, None)
     if guard is None:
         return

@@ -27,6 +27,7 @@ import os
 import signal
 import sys
 import time
+from types import SimpleNamespace
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -67,6 +68,7 @@ from ..supervisor import (
     guard_sample,
 )
 from ..vocab import MavSeverity, MavState, Px4Mode, mode_name
+from . import preflight_cache
 from .embedded import EmbeddedEmulator
 from ..gcpolicy import BetweenTicks
 from .stats import LoopStats
@@ -278,22 +280,12 @@ class Daemon:
         connect = self.opts.connect or "udpin://127.0.0.1:0"   # bundled emulator: a free port of ours
         if self.opts.law == Law.NDI:
             self._start_preflight()     # meanwhile, in a thread (_preflight_analysis awaits it)
-        self.opts.log_dir.mkdir(parents=True, exist_ok=True)
-        self.log_path = flight_log_path(self.opts.log_dir, self.exp.name, datetime.now(UTC))
-        self.log = FlightLog(self.log_path, metadata=self._metadata(), config=self.cfg.log)
-        self._start_live()
-        if self.live is not None:
-            self.log = TeeLog(self.log, self.live)
-        self.log.__enter__()
-        # one hand-off to the writer process per tick: the tick's records (and the raw MAVLink
-        # of both directions) collect in the log and go in one frame at the end of the tick
-        # (_fresh_tick, control_loop); what is logged outside a tick goes at the end of the
-        # event-loop callback that logged it (_commit_soon)
-        self.log.batch(self._commit_soon)
         lc = self.cfg.link
         hooks = {}
         if self.cfg.log.raw_mavlink:
             hooks = {"rx_hook": self._rx_raw, "tx_hook": self._tx_raw}
+        if self.opts.connect is not None:
+            self._open_log()                # a vehicle may talk as soon as the link is open
         self.link = await VehicleLink.open(connect, sysid=lc.sysid, compid=lc.compid,
                                        target_sysid=lc.target_sysid, target_compid=lc.target_compid,
                                        command_timeout_s=lc.command_timeout_s, command_retries=lc.command_retries,
@@ -310,12 +302,33 @@ class Daemon:
             if self.opts.lockstep:
                 args += ["--lockstep", "--free-run-speed", f"{self.cfg.runtime.lockstep_free_run_speed:g}"]
             self.emulator = EmbeddedEmulator(tuple(args))
-            ready = await self.emulator.start()
+            # the emulator boots (its own process) while the log's writer process starts: the
+            # two start-ups overlap. Nothing arrives before the log exists: the emulator sends
+            # only once it is ready, and _open_log does not give the event loop a turn
+            await self.emulator.spawn()
+            self._open_log()
+            ready = await self.emulator.wait_ready()
             # talk first so the emulator's offboard link knows us at once
             self.connect_url = f"bundled emulator (pid {ready['pid']}, offboard udp {ready['offboard']['bind'][1]}, "\
                                f"GCS link sends to udp {ready['gcs']['remote'][1]})"
             self.link.send_heartbeat()
             self.terminal.event(f"started {self.connect_url}")
+
+    def _open_log(self) -> None:
+        """The flight log (its writer process started and the header written), then the live
+        view if asked; records are handed to the writer once per tick (``batch``)."""
+        self.opts.log_dir.mkdir(parents=True, exist_ok=True)
+        self.log_path = flight_log_path(self.opts.log_dir, self.exp.name, datetime.now(UTC))
+        self.log = FlightLog(self.log_path, metadata=self._metadata(), config=self.cfg.log)
+        self._start_live()
+        if self.live is not None:
+            self.log = TeeLog(self.log, self.live)
+        self.log.__enter__()
+        # one hand-off to the writer process per tick: the tick's records (and the raw MAVLink
+        # of both directions) collect in the log and go in one frame at the end of the tick
+        # (_fresh_tick, control_loop); what is logged outside a tick goes at the end of the
+        # event-loop callback that logged it (_commit_soon)
+        self.log.batch(self._commit_soon)
 
     def _start_live(self) -> None:
         """``--live``: start the Foxglove WebSocket server (once; it outlives the flight logs)."""
@@ -1002,7 +1015,8 @@ class Daemon:
         job = self._preflight_job or self._start_preflight()
         res = await job
         if res.ok:
-            self.terminal.event(f"pre-flight analysis: {res.message}")
+            how = " (kept from an earlier flight of this model, gains and code)" if getattr(res, "cached", False) else ""
+            self.terminal.event(f"pre-flight analysis{how}: {res.message}")
             return
         if self.opts.force:
             self.terminal.event(f"{res.message} (--force: flying the NDI anyway, the guard is on)")
@@ -1018,9 +1032,17 @@ class Daemon:
         model = self.opts.model
 
         def run() -> Any:
+            # the same model, gains, code and libraries give the same answer: kept between
+            # flights (runtime/preflight_cache.py), python-control is then not even imported
+            key = preflight_cache.preflight_key(model, cfg.controller, cfg.controller.output, cfg.controller.rate_hz)
+            kept = preflight_cache.load(key)
+            if kept is not None and {"ok", "message"} <= kept.keys():
+                return SimpleNamespace(**kept, cached=True)
             from ..analysis import preflight
 
-            return preflight(model, cfg.controller, cfg.controller.output, cfg.controller.rate_hz)
+            res = preflight(model, cfg.controller, cfg.controller.output, cfg.controller.rate_hz)
+            preflight_cache.store(key, res)
+            return res
 
         job = asyncio.ensure_future(asyncio.to_thread(run))
         # a flight that ends before it is awaited (no vehicle, interrupted) must not leave an

@@ -68,13 +68,22 @@ class EmbeddedEmulator:
         return int(self.ready[link]["bind"][1])
 
     async def start(self) -> dict:
+        """Start the child and wait for its ready line (:meth:`spawn` then :meth:`wait_ready`)."""
+        await self.spawn()
+        return await self.wait_ready()
+
+    async def spawn(self) -> None:
+        """Start the child; it boots while the caller does other work (``wait_ready`` next)."""
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = await asyncio.create_subprocess_exec(
             *self.command(), stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
             stdin=asyncio.subprocess.PIPE if self.stdin else asyncio.subprocess.DEVNULL, env=env,
             start_new_session=True,
         )
-        assert self.proc.stdout is not None
+
+    async def wait_ready(self) -> dict:
+        """The child's ready line (LinkError if it exits first or takes ``ready_timeout_s``)."""
+        assert self.proc is not None and self.proc.stdout is not None, "spawn() first"
         try:
             while True:
                 line = await asyncio.wait_for(self.proc.stdout.readline(), self.ready_timeout_s)
