@@ -29,6 +29,7 @@ def _cmd(*args: str, bind_offboard_port: int = 0) -> list[str]:
     (["--home", "1,2"], "LAT,LON,ALT"),
     (["--lockstep", "--free-run-speed", "0"], "--free-run-speed"),
     (["--lockstep", "--free-run-speed", "nan"], "--free-run-speed"),
+    (["--lockstep", "--start-hold", "-1"], "--start-hold"),
 ])
 def test_bad_input_is_one_line_error(capsys, args, needle):
     # in process (the CLI's main, as the console script calls it); as a process: the next test

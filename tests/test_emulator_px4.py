@@ -379,3 +379,23 @@ def test_a_controller_lost_in_offboard_still_free_runs_in_real_time():
         assert time.monotonic() - t0_wall >= 0.9
         assert emu.stats()["lockstep"]["timeouts"] == 1
         assert emu.vehicle()["user_mode"] == "OFFBOARD" and t_stop > 0
+
+
+def test_the_start_hold_keeps_t0_for_a_controller_still_setting_up():
+    # GIVEN a lockstep emulator whose t = 0 frame waits up to 5 s, and a controller that
+    # sets up first (silent; what fly --lockstep's daemon does: parameters, intervals)
+    with emulator_rig(seed=3, start_hold_s=5.0, streaming=False) as (ctl, gcs, emu):
+        # WHEN its set-up outlasts the ordinary 1 s time-out: two repeated t = 0 HEARTBEATs
+        # (one each wall second while the frame waits) and a parameter answered meanwhile
+        hb = [ctl.client.wait_type("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 5, since=0)]
+        for _ in range(2):
+            hb.append(ctl.client.wait_type("HEARTBEAT", lambda m: m.get_srcComponent() == 1, 5,
+                                           since=ctl.client.mark()))
+        ctl.client.send(M.MAVLink_param_request_read_message(1, 1, b"MPC_THR_HOVER", -1))
+        ctl.client.wait_type("PARAM_VALUE", timeout=5)
+        assert ctl.t == 0.0 and emu.call(lambda e: e.core.vehicle.t_s) == 0.0
+        # THEN its first setpoint still answers the t = 0 frame: no time-out, locked from t = 0
+        ctl.streaming = True
+        ctl.client.send(ctl.setpoint())
+        ctl.wait_sim(0.5, timeout=10)
+        assert emu.stats()["lockstep"]["timeouts"] == 0

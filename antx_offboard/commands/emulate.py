@@ -82,6 +82,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="EKF origin / home (default PX4 SITL's 47.397742,8.545594,488)")
     p.add_argument("--lockstep-timeout", type=float, default=1.0, metavar="S",
                    help="lockstep: free-run after this many wall seconds without a setpoint (default 1)")
+    p.add_argument("--start-hold", type=float, default=None, metavar="S",
+                   help="lockstep: the t = 0 frame waits this many wall seconds for a first setpoint "
+                        "(default: --lockstep-timeout)")
     p.add_argument("--free-run-speed", type=float, default=1.0, metavar="X",
                    help="lockstep: clock speed (x real time) while nobody is waited for: not in OFFBOARD "
                         "and no controller streaming (default 1: real time)")
@@ -116,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--model sets the antx vehicle's truth; sih_quadx is physics")
     if not (0.01 <= args.lockstep_timeout <= 60):
         raise UsageError("--lockstep-timeout must be in [0.01, 60] s")
+    if args.start_hold is not None and not (0.01 <= args.start_hold <= 600):
+        raise UsageError("--start-hold must be in [0.01, 600] s")
     if not (0.1 <= args.free_run_speed <= 1000):
         raise UsageError("--free-run-speed must be in [0.1, 1000] (x real time)")
     if args.signing_key:
@@ -127,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
         mismatch_sigmas=args.mismatch, wind=args.wind, faults=tuple(args.fault),
         offboard_port=args.offboard_port, gcs_port=args.gcs_port,
         bind_offboard_port=args.bind_offboard_port, bind_gcs_port=args.bind_gcs_port,
-        home=args.home, lockstep_timeout_s=args.lockstep_timeout, free_run_speed=args.free_run_speed, stats_interval_s=args.stats_interval,
+        home=args.home, lockstep_timeout_s=args.lockstep_timeout, free_run_speed=args.free_run_speed, start_hold_s=args.start_hold, stats_interval_s=args.stats_interval,
         control_stdin=args.control_stdin, forwarding=not args.no_forwarding,
         signing_key=args.signing_key, require_signed=args.require_signed)
     return run_blocking(cfg)

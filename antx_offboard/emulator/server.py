@@ -15,7 +15,11 @@ Time (``EmulatorConfig.lockstep``):
   sends it (no task switch, future or timer per frame); a watchdog task wakes about once per
   wall second. The t = 0 frame (boot HEARTBEAT, streams) is sent at start and the HEARTBEAT is
   repeated each wall second while waiting, so a controller that streams from its first frame
-  on gets a fully deterministic run from t = 0 (same seed, same bytes).
+  on gets a fully deterministic run from t = 0 (same seed, same bytes). The t = 0 frame waits
+  up to ``start_hold_s`` (default: ``lockstep_timeout_s``): ``fly --lockstep`` gives its
+  bundled emulator 10 s, so that its set-up (parameters, message intervals: commands are
+  answered without stepping) ends at t = 0 however loaded the machine, and its flight is the
+  same every time.
 
   A frame waits for its setpoint while somebody is to be waited for: the vehicle is in
   OFFBOARD, or the controller streams (it answered the frame before; the t = 0 frame counts as
@@ -96,6 +100,7 @@ class EmulatorConfig:
     home: tuple[float, float, float] = DEFAULT_HOME
     lockstep_timeout_s: float = 1.0
     free_run_speed: float = 1.0         # lockstep: x real time while nobody is waited for
+    start_hold_s: float | None = None   # lockstep: the t = 0 frame's time-out (None: lockstep_timeout_s)
     ekf_init_s: float = 1.0
     stats_interval_s: float = 0.0       # > 0: print a stats line every so many wall seconds
     control_stdin: bool = False         # read "fault SPEC" / "clear" / "stats" / "stop" lines
@@ -517,6 +522,7 @@ class Emulator:
         last_hb = time.monotonic()
         first_wake = min(timeout, 1.0)
         idle = self._ls_idle
+        start_hold = self.cfg.start_hold_s if self.cfg.start_hold_s is not None else timeout
         while True:
             if idle.is_set():
                 idle.clear()
@@ -542,8 +548,9 @@ class Emulator:
                 core._send(core.links["offboard"], _heartbeat(core))
                 core._send(core.links["gcs"], _heartbeat(core))
                 self._flush()
-            if now - t_wait < timeout:
-                await self._ls_sleep(min(timeout - (now - t_wait), 1.0))
+            limit = start_hold if ls["frames"] == 1 else timeout      # the t = 0 frame: start_hold
+            if now - t_wait < limit:
+                await self._ls_sleep(min(limit - (now - t_wait), 1.0))
                 continue
             self._ls_waiting = False
             ls["wait_s"] += now - t_wait

@@ -82,6 +82,10 @@ _NOT_SAFETY = frozenset({"takeover", "hold", "flight_over"})
 #: Vehicle parameters read at start and logged on /vehicle/params: the baseline law's gains
 #: (PX4 mc_pos_control, mc_att_control), the rate loop the model's rate_loop was identified
 #: with, and the rotor geometry identification inverts the motor outputs with.
+#: fly --lockstep: how long the bundled emulator holds t = 0 for the set-up [wall s] (the
+#: vehicle's first HEARTBEAT is waited for link.heartbeat_timeout_s, 10 s by default)
+_START_HOLD_S = 10.0
+
 _PARAMS_READ = (
     "MPC_THR_HOVER", "MPC_XY_P", "MPC_Z_P", "MPC_XY_VEL_P_ACC", "MPC_XY_VEL_I_ACC", "MPC_XY_VEL_D_ACC",
     "MPC_Z_VEL_P_ACC", "MPC_Z_VEL_I_ACC", "MPC_Z_VEL_D_ACC", "MPC_TILTMAX_AIR", "MPC_THR_MIN", "MPC_THR_MAX",
@@ -300,7 +304,10 @@ class Daemon:
                     *(("--model", self.opts.emulator_model) if self.opts.emulator_model else ()),
                     *self.opts.emulator_args]
             if self.opts.lockstep:
-                args += ["--lockstep", "--free-run-speed", f"{self.cfg.runtime.lockstep_free_run_speed:g}"]
+                # the t = 0 frame waits for our set-up however loaded the machine (the same
+                # flight every time); PX4 flies the landing at the free-run speed
+                args += ["--lockstep", "--start-hold", f"{_START_HOLD_S:g}",
+                         "--free-run-speed", f"{self.cfg.runtime.lockstep_free_run_speed:g}"]
             self.emulator = EmbeddedEmulator(tuple(args))
             # the emulator boots (its own process) while the log's writer process starts: the
             # two start-ups overlap. Nothing arrives before the log exists: the emulator sends
