@@ -39,6 +39,15 @@ def free_udp_port() -> int:
             return port
 
 
+def short_doublet(directory: Path) -> str:
+    """A 3 s velocity doublet experiment file in ``directory`` (the shortest NDI flight)."""
+    path = directory / "short_doublet.yaml"
+    path.write_text("name: short_doublet\naxis: longitudinal\nchannel: u\ninjection: reference\n"
+                    "trim: hover_hold\nsignal:\n  type: doublet\n  pulse_s: 0.5\namplitude: 0.3\n"
+                    "settle_s: 0.5\nrecover_s: 1.0\n")
+    return str(path)
+
+
 def fly_cmd(*args: str) -> list[str]:
     if "--connect" not in args and "--gcs-port" not in args:
         # the bundled emulator's ground-station link: a free port, never a developer's 14550

@@ -342,11 +342,9 @@ class _Relay:
 
 
 def _short_doublet(directory: Path) -> str:
-    path = directory / "short_doublet.yaml"
-    path.write_text("name: short_doublet\naxis: longitudinal\nchannel: u\ninjection: reference\n"
-                    "trim: hover_hold\nsignal:\n  type: doublet\n  pulse_s: 0.5\namplitude: 0.3\n"
-                    "settle_s: 0.5\nrecover_s: 1.0\n")
-    return str(path)
+    from e2e import short_doublet
+
+    return short_doublet(directory)
 
 
 def _fly_through(relay_eat, tmp_path, *args: str, experiment: str = "doublet_u", gcs: bool = False,

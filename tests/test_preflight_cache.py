@@ -8,10 +8,9 @@ import json
 import math
 import subprocess
 from dataclasses import asdict, replace
-from pathlib import Path
 
 import pytest
-from e2e import ENV, fly_cmd
+from e2e import ENV, fly_cmd, short_doublet
 
 from antx_offboard.analysis import PreflightResult, preflight
 from antx_offboard.files import load_config, load_model
@@ -83,18 +82,10 @@ def test_the_cache_directory_follows_xdg(monkeypatch, tmp_path):
     assert preflight_cache.cache_dir() == tmp_path / "antx-offboard"
 
 
-def _short_doublet(directory: Path) -> str:
-    path = directory / "short_doublet.yaml"
-    path.write_text("name: short_doublet\naxis: longitudinal\nchannel: u\ninjection: reference\n"
-                    "trim: hover_hold\nsignal:\n  type: doublet\n  pulse_s: 0.5\namplitude: 0.3\n"
-                    "settle_s: 0.5\nrecover_s: 1.0\n")
-    return str(path)
-
-
 def test_a_second_flight_takes_the_kept_result_without_python_control(tmp_path):
     # GIVEN an empty cache WHEN the same NDI flight is flown twice (lockstep, bundled emulator)
     env = dict(ENV, ANTX_OFFBOARD_CACHE=str(tmp_path / "cache"))
-    exp = _short_doublet(tmp_path)
+    exp = short_doublet(tmp_path)
     runs = []
     for i in range(2):
         flight_env = dict(env, PYTHONPROFILEIMPORTTIME="1") if i else env
