@@ -14,7 +14,7 @@ from typing import Any, TypeVar
 # importers not yet moved to ``antx_offboard.geometry`` (control/). New code imports geometry.
 from .geometry import body_to_ned, euler_to_dcm, euler_to_quat, ned_to_body, quat_to_euler, wrap_pi
 
-__all__ = ["VehicleState", "body_to_ned", "euler_to_dcm", "euler_to_quat", "fast_init", "ned_to_body",
+__all__ = ["VehicleState", "body_to_ned", "euler_to_dcm", "euler_to_quat", "fast_init", "fast_new", "ned_to_body",
            "quat_to_euler", "wrap_pi"]
 
 T = TypeVar("T")
@@ -50,6 +50,36 @@ def fast_init(cls: type[T]) -> type[T]:
     init.__doc__ = cls.__init__.__doc__
     cls.__init__ = init  # type: ignore[misc]
     return cls
+
+
+def fast_new(cls: type[T]) -> Any:
+    """A positional constructor ``new(field0, field1, ...)`` (every field, in order, no
+    defaults) of a frozen slots dataclass, for records built every control tick: about a
+    third of the cost of :func:`fast_init`'s ``__init__`` for ControllerState's 24 fields.
+
+    It fills an instance of a plain twin class with the same ``__slots__`` (a slot store,
+    no descriptor call per field) and then gives it ``cls`` as its class (``__class__``
+    assignment, allowed between classes of identical layout). The result is an ordinary
+    ``cls`` instance: same fields, equality, hash, immutability; ``cls.__init__`` (and so
+    ``__post_init__``) is not run, so only for dataclasses without one. Hand-written here for
+    the same reason as :func:`fast_init`: dataclasses has no cheaper way to build a frozen
+    record."""
+    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
+    slots = getattr(cls, "__slots__", None)
+    if (not getattr(cls, "__dataclass_params__", None) or not cls.__dataclass_params__.frozen  # type: ignore[attr-defined]
+            or slots is None or tuple(slots) != tuple(names) or cls.__bases__ != (object,)):
+        raise TypeError(f"fast_new: {cls.__name__} is not a frozen slots dataclass of its own fields")
+    if hasattr(cls, "__post_init__"):
+        raise TypeError(f"fast_new: {cls.__name__} has a __post_init__")
+    twin = type(f"_{cls.__name__}Twin", (), {"__slots__": tuple(names)})
+    env: dict[str, Any] = {"_twin": twin, "_cls": cls}
+    body = "".join(f"    o.{n} = {n}\n" for n in names)
+    exec(f"def new({', '.join(names)}):\n    o = _twin()\n{body}    o.__class__ = _cls\n    return o\n",  # noqa: S102
+         env)
+    new = env["new"]
+    new.__qualname__ = f"fast_new.<{cls.__qualname__}>"
+    new.__doc__ = f"A {cls.__name__} of every field, positionally (state.fast_new)."
+    return new
 
 
 @fast_init

@@ -127,7 +127,7 @@ from dataclasses import replace
 from ..config import ControllerConfig, Gains
 from ..geometry import ned_to_body, wrap_pi
 from ..model import Model
-from ..state import VehicleState
+from ..state import VehicleState, fast_new
 from .law import DT_MAX_S, DT_MIN_S, ControlLaw, clamp_dt, inputs_finite
 from .rates_design import (
     GM_MIN_DB,
@@ -170,6 +170,12 @@ from .types import (
 )
 
 __all__ = ["CONSERVATIVE_POLE_RAD_S", "DT_MAX_S", "DT_MIN_S", "Controller"]
+
+# The records every tick builds, through state.fast_new (a third of the cost of their __init__).
+_new_state = fast_new(ControllerState)
+_new_output = fast_new(ControlOutput)
+_new_rates = fast_new(RatesCommand)
+_new_torque = fast_new(TorqueCommand)
 
 #: Without rate-loop data the rates stage's attitude error polynomial is (s + a)^3 with this a
 #: [rad/s] on an assumed ideal rate loop (see the module docstring).
@@ -595,7 +601,7 @@ class Controller(ControlLaw[ControllerState]):
         out_pitch, sat_pitch, hold_pitch = clip_output(raw_pitch, lim_pitch, push_pitch)
         out_yaw, sat_yaw, hold_yaw = clip_output(raw_yaw, lim_yaw, push_yaw)
         if self._torque:
-            cmd = TorqueCommand(out_roll, out_pitch, out_yaw, thrust)
+            cmd = _new_torque(out_roll, out_pitch, out_yaw, thrust)
             if not hold_roll:
                 i_roll += e_roll * dt
             if not hold_pitch:
@@ -603,7 +609,7 @@ class Controller(ControlLaw[ControllerState]):
             if not hold_yaw:
                 i_yaw_rate += e_r * dt
         else:
-            cmd = RatesCommand(out_roll, out_pitch, out_yaw, thrust)
+            cmd = _new_rates(out_roll, out_pitch, out_yaw, thrust)
             if not hold_roll:
                 z_roll += slope_roll * dt
                 i_roll += e_roll * dt
@@ -645,7 +651,7 @@ class Controller(ControlLaw[ControllerState]):
 
         # the records positionally, in field order (the comments name the fields): keyword
         # arguments cost ten times as much for ControllerStatus's 48 fields (bench_control)
-        new = ControllerState(
+        new = _new_state(
             u_cmd + (u_f - u_cmd) * velocity_decay,  # u_f_m_s
             v_cmd + (v_f - v_cmd) * velocity_decay,  # v_f_m_s
             w_cmd + (w_f - w_cmd) * velocity_decay,  # w_f_m_s
@@ -720,4 +726,4 @@ class Controller(ControlLaw[ControllerState]):
             dt_clamped,
             z_yaw,
         )
-        return new, ControlOutput(cmd, status)
+        return new, _new_output(cmd, status, True, "")
