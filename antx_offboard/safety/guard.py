@@ -138,7 +138,8 @@ class Guard:
         self._dsq_buf = ([0.0] * n, [0.0] * n)
         self._dsq_sum = [0.0, 0.0]
         self._di = 0                          # ring index of the derivative rings (one behind)
-        self._prev: tuple[float, float] | None = None
+        self._has_prev = False                # the previous tick's band-passed errors:
+        self._prev0 = self._prev1 = 0.0       # valid once _has_prev
         # swings: per signal, the sign of the current half-cycle, its peak, and the end times
         # of the recent half-cycles whose peak was large (an oscillation, not a transient)
         self._sign = [0.0] * 6
@@ -165,8 +166,8 @@ class Guard:
         eq = s.q_sp_rad_s - q
         # NaN (torque stage): 0
         xs = (e_roll, e_pitch, p, q, ep if ep - ep == 0.0 else 0.0, eq if eq - eq == 0.0 else 0.0)
-        z1, z2 = self._z1, self._z2
         if self._fresh:
+            z1, z2 = self._z1, self._z2
             zi0, zi1 = self._zi
             for k in range(6):
                 x = xs[k]
@@ -174,7 +175,6 @@ class Guard:
             self._fresh = False
         b0, b1, b2, _a0, a1, a2 = self._sos
         i = self._i
-        sq_buf, sq_sum = self._sq_buf, self._sq_sum
         # swings: a half-cycle counts when its peak reaches half the amplitude of a sinusoid
         # whose RMS is the limit (sqrt(2)/2 limit)
         if scale != self._amp_scale:
@@ -183,33 +183,10 @@ class Guard:
             self._amp_scale = scale
         amp = self._amp
         horizon = s.t_s - self._swing_window_s
-        signs, peaks, swings = self._sign, self._peak, self._swings
-        ys = [0.0] * 6
-        for k in range(6):
-            # band-pass, its square into the window
-            x = xs[k]
-            y = b0 * x + z1[k]
-            z1[k] = b1 * x - a1 * y + z2[k]
-            z2[k] = b2 * x - a2 * y
-            ys[k] = y
-            yy = y * y
-            buf = sq_buf[k]
-            sq_sum[k] += yy - buf[i]
-            buf[i] = yy
-            # half-cycles: a sign change ends one (kept if its peak was large), peak so far
-            sign = 1.0 if y > 0.0 else -1.0
-            if sign != signs[k]:
-                if peaks[k] >= amp[k]:
-                    swings[k].append(s.t_s)
-                signs[k] = sign
-                peaks[k] = 0.0
-            if y < 0.0:
-                y = -y
-            if y > peaks[k]:
-                peaks[k] = y
-            q = swings[k]
-            while q and q[0] < horizon:
-                q.popleft()
+        t = s.t_s
+        y0, y1 = _band_pass_signals(xs, b0, b1, a1, b2, a2, self._z1, self._z2, i, self._sq_buf,
+                                    self._sq_sum, self._sign, self._peak, self._swings, amp, t,
+                                    horizon)
         x = 1.0 if s.saturated else 0.0
         buf = self._sat_buf
         self._sat_sum += x - buf[i]
@@ -227,11 +204,9 @@ class Guard:
         n = self.n
         self._i = i + 1 if i + 1 < n else 0
         # derivative of the band-passed attitude errors, for the dominant frequency
-        y0, y1 = ys[0], ys[1]
-        prev = self._prev
-        if prev is not None:
+        if self._has_prev:
             r = self.rate_hz
-            d0, d1 = (y0 - prev[0]) * r, (y1 - prev[1]) * r
+            d0, d1 = (y0 - self._prev0) * r, (y1 - self._prev1) * r
             j = self._di
             dsum = self._dsq_sum
             buf = self._dsq_buf[0]
@@ -243,7 +218,9 @@ class Guard:
             dsum[1] += x - buf[j]
             buf[j] = x
             self._di = j + 1 if j + 1 < n else 0
-        self._prev = (y0, y1)
+        self._prev0 = y0
+        self._prev1 = y1
+        self._has_prev = True
         if s.t_s - self.t0 < self._arm_delay_s:
             return None
         return self._verdict(s.t_s, scale)
@@ -257,9 +234,15 @@ class Guard:
         sq = self._sq_sum
         sq0, sq1 = sq[0], sq[1]
         sat_frac = self._sat_sum / n
-        att_rms = math.sqrt(max(sq0, sq1, 0.0) / n)
-        rate_rms = math.sqrt(max(sq[2], sq[3], 0.0) / n)
-        rerr_rms = math.sqrt(max(sq[4], sq[5], 0.0) / n)
+        # max(a, b, 0.0) as the builtin does it (the first of the largest; NaN as it compares)
+        m = sq1 if sq1 > sq0 else sq0
+        att_rms = math.sqrt((0.0 if 0.0 > m else m) / n)
+        a, b = sq[2], sq[3]
+        m = b if b > a else a
+        rate_rms = math.sqrt((0.0 if 0.0 > m else m) / n)
+        a, b = sq[4], sq[5]
+        m = b if b > a else a
+        rerr_rms = math.sqrt((0.0 if 0.0 > m else m) / n)
         b0, b1 = self._beyond_sum
         beyond = (b0 if b0 >= b1 else b1) / n
         pk = self.peaks
@@ -313,3 +296,47 @@ class Guard:
         self.tripped = GuardTrip(kind, value, limit, "loss of control: " + ", ".join(parts or [kind]),
                                  sat_s, freq)
         return self.tripped
+
+
+# The per-signal step of Guard.update, written once and unrolled over the six signals (generated
+# below, like state.fast_init: a loop over the signals cost a third of the update in its
+# indexing and loop overhead, bench/bench_control.py). Per signal k: the band-pass biquad (direct
+# form II transposed), its square into the window ring, the half-cycle tracking: a sign change
+# ends one (kept if its peak reached amp[k]), the peak so far, the half-cycles older than the
+# horizon dropped. Returns the band-passed roll and pitch errors.
+_SIGNAL_STEP = """\
+    x = xs[{k}]
+    y = b0 * x + z1[{k}]
+    z1[{k}] = b1 * x - a1 * y + z2[{k}]
+    z2[{k}] = b2 * x - a2 * y
+    y{k} = y
+    yy = y * y
+    buf = sq_buf[{k}]
+    sq_sum[{k}] += yy - buf[i]
+    buf[i] = yy
+    sign = 1.0 if y > 0.0 else -1.0
+    if sign != signs[{k}]:
+        if peaks[{k}] >= amp[{k}]:
+            swings[{k}].append(t)
+        signs[{k}] = sign
+        peaks[{k}] = 0.0
+    if y < 0.0:
+        y = -y
+    if y > peaks[{k}]:
+        peaks[{k}] = y
+    q = swings[{k}]
+    while q and q[0] < horizon:
+        q.popleft()
+"""
+
+
+def _make_band_pass_signals():
+    src = ("def _band_pass_signals(xs, b0, b1, a1, b2, a2, z1, z2, i, sq_buf, sq_sum, signs, peaks,"
+           " swings, amp, t, horizon):\n"
+           + "".join(_SIGNAL_STEP.format(k=k) for k in range(6)) + "    return y0, y1\n")
+    env: dict = {}
+    exec(src, env)  # noqa: S102
+    return env["_band_pass_signals"]
+
+
+_band_pass_signals = _make_band_pass_signals()
