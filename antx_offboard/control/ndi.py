@@ -128,7 +128,7 @@ from ..config import ControllerConfig, Gains
 from ..geometry import ned_to_body, wrap_pi
 from ..model import Model
 from ..state import VehicleState, fast_new
-from .law import DT_MAX_S, DT_MIN_S, ControlLaw, clamp_dt, inputs_finite
+from .law import DT_MAX_S, DT_MIN_S, ControlLaw, inputs_finite
 from .rates_design import (
     GM_MIN_DB,
     HF_GAIN_MAX,
@@ -139,23 +139,19 @@ from .rates_design import (
     scaled_gains,
 )
 from .stages import (
+    COS_MIN,
     advance_second_order,
-    attitude_errors,
     attitude_pseudo_commands,
     body_velocity_of,
-    clip_output,
     cos_floor,
     euler_accel_of,
     euler_rate_commands,
     euler_rates_of,
-    integrator_holds,
     outer_loop_tilt,
     rate_setpoints,
-    second_order_accel,
     torque_stage,
     velocity_commands,
     velocity_pseudo_commands,
-    vertical_thrust,
     yaw_rate_command,
 )
 from .types import (
@@ -176,6 +172,9 @@ _new_state = fast_new(ControllerState)
 _new_output = fast_new(ControlOutput)
 _new_rates = fast_new(RatesCommand)
 _new_torque = fast_new(TorqueCommand)
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi  # geometry.wrap_pi's constants: (a + pi) % (2 pi) - pi
 
 #: Without rate-loop data the rates stage's attitude error polynomial is (s + a)^3 with this a
 #: [rad/s] on an assumed ideal rate loop (see the module docstring).
@@ -487,7 +486,13 @@ class Controller(ControlLaw[ControllerState]):
         p, q, r = veh.p_rad_s, veh.q_rad_s, veh.r_rad_s
         if not inputs_finite(veh, ref, inj, hold, dt):
             return st, self._bad_input(st, veh, ref, inj, dt, hold)
-        dt, dt_clamped = clamp_dt(dt)
+        # clamp_dt, expanded
+        if dt < DT_MIN_S:
+            dt, dt_clamped = DT_MIN_S, True
+        elif dt > DT_MAX_S:
+            dt, dt_clamped = DT_MAX_S, True
+        else:
+            dt_clamped = False
         cache = self._exp_cache
         if cache[0] != dt:
             cache = (
@@ -503,7 +508,7 @@ class Controller(ControlLaw[ControllerState]):
         sphi, cphi = math.sin(phi), math.cos(phi)
         sth, cth = math.sin(th), math.cos(th)
         spsi, cpsi = math.sin(psi), math.cos(psi)
-        cth_floored = cos_floor(cth)
+        cth_floored = cth if (cth > COS_MIN or cth < -COS_MIN) else math.copysign(COS_MIN, cth)
         u, v, w = body_velocity_of(sphi, cphi, sth, cth, spsi, cpsi, veh.vx_m_s, veh.vy_m_s, veh.vz_m_s)
         phi_d, th_d, psi_d = euler_rates_of(sphi, cphi, sth, cth_floored, p, q, r)
 
@@ -525,27 +530,33 @@ class Controller(ControlLaw[ControllerState]):
             self.g, self._tilt_max,
         )
         sat_tilt_roll, sat_tilt_pitch = roll_cmd != roll_raw, pitch_cmd != pitch_raw
-        hold_u = integrator_holds(pitch_raw, pitch_cmd, -e_u)  # theta decreases with nu_u
-        hold_v = integrator_holds(roll_raw, roll_cmd, e_v)
+        # integrator_holds(raw, limited, push), expanded: theta decreases with nu_u (push -e_u)
+        hold_u = pitch_raw != pitch_cmd and (
+            (pitch_raw > pitch_cmd and -e_u > 0.0) or (pitch_raw < pitch_cmd and -e_u < 0.0))
+        hold_v = roll_raw != roll_cmd and (
+            (roll_raw > roll_cmd and e_v > 0.0) or (roll_raw < roll_cmd and e_v < 0.0))
 
         # ---- vertical: inversion with gravity projection -> thrust (+ injection), clip
-        t_ctrl = vertical_thrust(nu_w, w, cphi * cth, self.hover_thrust, self._Z_w, self._Z_d)
+        Z_d = self._Z_d
+        t_ctrl = self.hover_thrust * (cphi * cth) + (nu_w - self._Z_w * w) / Z_d  # vertical_thrust
         t_raw = t_ctrl + inj.thrust
         t_min, t_max = self._t_min, self._t_max
         thrust = t_max if t_raw > t_max else (t_min if t_raw < t_min else t_raw)
         sat_thrust = thrust != t_raw
-        hold_w = integrator_holds(t_raw, thrust, e_w / self._Z_d)
+        push_w = e_w / Z_d
+        hold_w = t_raw != thrust and (
+            (t_raw > thrust and push_w > 0.0) or (t_raw < thrust and push_w < 0.0))
 
         # ---- attitude filters (2nd order) and errors; yaw filter and angle P -> r_cmd
         wn2_att, c1_att = self._att_wn2, self._att_c1
         roll_f, roll_f_dot = st.roll_f_rad, st.roll_f_dot_rad_s
         pitch_f, pitch_f_dot = st.pitch_f_rad, st.pitch_f_dot_rad_s
-        roll_f_ddot = second_order_accel(roll_f, roll_f_dot, roll_cmd, wn2_att, c1_att)
-        pitch_f_ddot = second_order_accel(pitch_f, pitch_f_dot, pitch_cmd, wn2_att, c1_att)
-        e_roll, e_pitch, e_roll_dot, e_pitch_dot = attitude_errors(
-            roll_f, roll_f_dot, pitch_f, pitch_f_dot, phi, th, phi_d, th_d
-        )
-        yaw_ref = wrap_pi(hold.yaw_rad + ref.yaw_offset_rad)
+        # second_order_accel and attitude_errors, expanded
+        roll_f_ddot = wn2_att * (roll_cmd - roll_f) - c1_att * roll_f_dot
+        pitch_f_ddot = wn2_att * (pitch_cmd - pitch_f) - c1_att * pitch_f_dot
+        e_roll, e_pitch = roll_f - phi, pitch_f - th
+        e_roll_dot, e_pitch_dot = roll_f_dot - phi_d, pitch_f_dot - th_d
+        yaw_ref = (hold.yaw_rad + ref.yaw_offset_rad + _PI) % _TWO_PI - _PI  # wrap_pi
         yaw_f, yaw_f_dot = st.yaw_f_rad, st.yaw_f_dot_rad_s
         r_max = self._yaw_rate_max
         yaw_step, yaw_f_ddot, r_cmd, r_cmd_dot, sat_r_cmd = yaw_rate_command(
@@ -597,9 +608,25 @@ class Controller(ControlLaw[ControllerState]):
             lim_roll = lim_pitch = self._rate_max
             lim_yaw = r_max
             push_roll, push_pitch, push_yaw = slope_roll, slope_pitch * cphi, 0.0
-        out_roll, sat_roll, hold_roll = clip_output(raw_roll, lim_roll, push_roll)
-        out_pitch, sat_pitch, hold_pitch = clip_output(raw_pitch, lim_pitch, push_pitch)
-        out_yaw, sat_yaw, hold_yaw = clip_output(raw_yaw, lim_yaw, push_yaw)
+        # clip_output, expanded
+        if raw_roll > lim_roll:
+            out_roll, sat_roll, hold_roll = lim_roll, True, push_roll > 0.0
+        elif raw_roll < -lim_roll:
+            out_roll, sat_roll, hold_roll = -lim_roll, True, push_roll < 0.0
+        else:
+            out_roll, sat_roll, hold_roll = raw_roll, False, False
+        if raw_pitch > lim_pitch:
+            out_pitch, sat_pitch, hold_pitch = lim_pitch, True, push_pitch > 0.0
+        elif raw_pitch < -lim_pitch:
+            out_pitch, sat_pitch, hold_pitch = -lim_pitch, True, push_pitch < 0.0
+        else:
+            out_pitch, sat_pitch, hold_pitch = raw_pitch, False, False
+        if raw_yaw > lim_yaw:
+            out_yaw, sat_yaw, hold_yaw = lim_yaw, True, push_yaw > 0.0
+        elif raw_yaw < -lim_yaw:
+            out_yaw, sat_yaw, hold_yaw = -lim_yaw, True, push_yaw < 0.0
+        else:
+            out_yaw, sat_yaw, hold_yaw = raw_yaw, False, False
         if self._torque:
             cmd = _new_torque(out_roll, out_pitch, out_yaw, thrust)
             if not hold_roll:
@@ -629,25 +656,39 @@ class Controller(ControlLaw[ControllerState]):
         i_v = st.i_v if hold_v else st.i_v + e_v * dt
         i_w = st.i_w if hold_w else st.i_w + e_w * dt
         if n_att == 1:
-            u_ref_ddot = second_order_accel(u_ref, u_ref_dot, u_f, wn2_att, c1_att)
-            v_ref_ddot = second_order_accel(v_ref, v_ref_dot, v_f, wn2_att, c1_att)
+            # advance_second_order's single step (and second_order_accel), expanded
+            u_ref_ddot = wn2_att * (u_f - u_ref) - c1_att * u_ref_dot
+            v_ref_ddot = wn2_att * (v_f - v_ref) - c1_att * v_ref_dot
+            h2 = 0.5 * dt * dt
+            roll_f_next = roll_f + dt * roll_f_dot + h2 * roll_f_ddot
+            roll_f_dot_next = roll_f_dot + dt * roll_f_ddot
+            pitch_f_next = pitch_f + dt * pitch_f_dot + h2 * pitch_f_ddot
+            pitch_f_dot_next = pitch_f_dot + dt * pitch_f_ddot
+            u_ref_next = u_ref + dt * u_ref_dot + h2 * u_ref_ddot
+            u_ref_dot_next = u_ref_dot + dt * u_ref_ddot
+            v_ref_next = v_ref + dt * v_ref_dot + h2 * v_ref_ddot
+            v_ref_dot_next = v_ref_dot + dt * v_ref_ddot
         else:
-            u_ref_ddot = v_ref_ddot = 0.0  # recomputed per sub-step
-        roll_f_next, roll_f_dot_next = advance_second_order(
-            roll_f, roll_f_dot, roll_f_ddot, roll_cmd, wn2_att, c1_att, dt, n_att
-        )
-        pitch_f_next, pitch_f_dot_next = advance_second_order(
-            pitch_f, pitch_f_dot, pitch_f_ddot, pitch_cmd, wn2_att, c1_att, dt, n_att
-        )
-        u_ref_next, u_ref_dot_next = advance_second_order(
-            u_ref, u_ref_dot, u_ref_ddot, u_f, wn2_att, c1_att, dt, n_att
-        )
-        v_ref_next, v_ref_dot_next = advance_second_order(
-            v_ref, v_ref_dot, v_ref_ddot, v_f, wn2_att, c1_att, dt, n_att
-        )
-        yaw_f_next, yaw_f_dot_next = advance_second_order(
-            yaw_f, yaw_f_dot, yaw_f_ddot, yaw_f + yaw_step, self._yaw_wn2, self._yaw_c1, dt, n_yaw
-        )
+            roll_f_next, roll_f_dot_next = advance_second_order(
+                roll_f, roll_f_dot, roll_f_ddot, roll_cmd, wn2_att, c1_att, dt, n_att
+            )
+            pitch_f_next, pitch_f_dot_next = advance_second_order(
+                pitch_f, pitch_f_dot, pitch_f_ddot, pitch_cmd, wn2_att, c1_att, dt, n_att
+            )
+            u_ref_next, u_ref_dot_next = advance_second_order(
+                u_ref, u_ref_dot, 0.0, u_f, wn2_att, c1_att, dt, n_att  # accel per sub-step
+            )
+            v_ref_next, v_ref_dot_next = advance_second_order(
+                v_ref, v_ref_dot, 0.0, v_f, wn2_att, c1_att, dt, n_att
+            )
+        if n_yaw == 1:
+            yaw_f_next = yaw_f + dt * yaw_f_dot + 0.5 * dt * dt * yaw_f_ddot
+            yaw_f_dot_next = yaw_f_dot + dt * yaw_f_ddot
+        else:
+            yaw_f_next, yaw_f_dot_next = advance_second_order(
+                yaw_f, yaw_f_dot, yaw_f_ddot, yaw_f + yaw_step, self._yaw_wn2, self._yaw_c1, dt,
+                n_yaw,
+            )
 
         # the records positionally, in field order (the comments name the fields): keyword
         # arguments cost ten times as much for ControllerStatus's 48 fields (bench_control)
@@ -666,7 +707,7 @@ class Controller(ControlLaw[ControllerState]):
             roll_f_dot_next,  # roll_f_dot_rad_s
             pitch_f_next,  # pitch_f_rad
             pitch_f_dot_next,  # pitch_f_dot_rad_s
-            wrap_pi(yaw_f_next),  # yaw_f_rad
+            (yaw_f_next + _PI) % _TWO_PI - _PI,  # yaw_f_rad (wrap_pi)
             yaw_f_dot_next,  # yaw_f_dot_rad_s
             i_roll,
             i_pitch,
