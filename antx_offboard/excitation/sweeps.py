@@ -156,7 +156,8 @@ class LinearSweep(Sweep):
         return _TWO_PI * (self.f_start_hz * t + 0.5 * self._beta * t * t)
 
     def frequency_hz(self, t_s: float) -> float:
-        return self.f_start_hz + self._beta * self._clamp(t_s)
+        t = 0.0 if t_s < 0.0 else (self.duration_s if t_s > self.duration_s else t_s)  # _clamp
+        return self.f_start_hz + self._beta * t
 
     def frequencies_hz(self, t: np.ndarray) -> np.ndarray:
         return self.f_start_hz + self._beta * np.clip(np.asarray(t, dtype=float), 0.0, self.duration_s)
@@ -198,7 +199,7 @@ class QuadraticSweep(Sweep):
         return _TWO_PI * (self.f_end_hz * t + self._beta * (self.duration_s - t) ** 3 / 3.0 - self._c)
 
     def frequency_hz(self, t_s: float) -> float:
-        t = self._clamp(t_s)
+        t = 0.0 if t_s < 0.0 else (self.duration_s if t_s > self.duration_s else t_s)  # _clamp
         if self.vertex_zero:
             return self.f_start_hz + self._beta * t * t
         r = self.duration_s - t
@@ -238,7 +239,8 @@ class LogSweep(Sweep):
         return self._scale * (np.exp(self._k * np.asarray(t, dtype=float)) - 1.0)
 
     def frequency_hz(self, t_s: float) -> float:
-        return self.f_start_hz * math.exp(self._k * self._clamp(t_s))
+        t = 0.0 if t_s < 0.0 else (self.duration_s if t_s > self.duration_s else t_s)  # _clamp
+        return self.f_start_hz * math.exp(self._k * t)
 
     def frequencies_hz(self, t: np.ndarray) -> np.ndarray:
         t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration_s)

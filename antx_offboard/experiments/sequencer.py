@@ -29,6 +29,7 @@ from ..errors import ConfigError
 from ..excitation import Sweep
 from .experiment import OUTPUT_STAGES, Experiment
 from ..control.types import Injection, Reference
+from ..state import fast_new
 
 __all__ = ["BOUNDARY_TOL_S", "ZERO_INJECTION", "ZERO_REFERENCE", "Injection", "Phase", "Reference",
            "Sequencer", "SequencerState", "Tick"]
@@ -111,17 +112,22 @@ class Tick:
     frequency_hz: float | None = None
 
 
+_new_reference = fast_new(Reference)
+_new_injection = fast_new(Injection)
+
+
 def _make_output(channel: str) -> Callable[[float], Reference | Injection]:
     # positional (u, v, w, yaw_offset) and (roll, pitch, yaw, thrust): built every tick
+    # (state.fast_new: a third of the cost of the records' __init__)
     return {
-        "u": lambda x: Reference(x, 0.0, 0.0, 0.0),
-        "v": lambda x: Reference(0.0, x, 0.0, 0.0),
-        "w": lambda x: Reference(0.0, 0.0, x, 0.0),
-        "yaw_angle": lambda x: Reference(0.0, 0.0, 0.0, x),
-        "roll": lambda x: Injection(x, 0.0, 0.0, 0.0),
-        "pitch": lambda x: Injection(0.0, x, 0.0, 0.0),
-        "yaw": lambda x: Injection(0.0, 0.0, x, 0.0),
-        "thrust": lambda x: Injection(0.0, 0.0, 0.0, x),
+        "u": lambda x: _new_reference(x, 0.0, 0.0, 0.0),
+        "v": lambda x: _new_reference(0.0, x, 0.0, 0.0),
+        "w": lambda x: _new_reference(0.0, 0.0, x, 0.0),
+        "yaw_angle": lambda x: _new_reference(0.0, 0.0, 0.0, x),
+        "roll": lambda x: _new_injection(x, 0.0, 0.0, 0.0),
+        "pitch": lambda x: _new_injection(0.0, x, 0.0, 0.0),
+        "yaw": lambda x: _new_injection(0.0, 0.0, x, 0.0),
+        "thrust": lambda x: _new_injection(0.0, 0.0, 0.0, x),
     }[channel]
 
 
@@ -194,8 +200,8 @@ class Sequencer:
     # -- the tick ----------------------------------------------------------------------
     def step(self, state: SequencerState, t_s: float) -> Tick:
         """The reference and injection at time ``t_s`` [s], and the state for the next tick."""
-        t = float(t_s)
-        if not math.isfinite(t):
+        t = t_s if type(t_s) is float else float(t_s)
+        if t - t != 0.0:   # not math.isfinite(t): inf - inf and nan - nan are nan
             raise ValueError(f"sequencer time must be finite, got {t_s!r}")
         phase = state.phase
         start = state.start_s
@@ -212,7 +218,15 @@ class Sequencer:
             return Tick(phase, phase_time, elapsed, progress, ZERO_REFERENCE, ZERO_INJECTION, new,
                         state.reported is not phase)
 
-        scheduled = self.phase_at(elapsed)
+        e = elapsed + BOUNDARY_TOL_S   # phase_at(elapsed), expanded
+        if e < self._t_excite:
+            scheduled = _SETTLE
+        elif e < self._t_recover:
+            scheduled = _EXCITE
+        elif e < self._t_done:
+            scheduled = _RECOVER
+        else:
+            scheduled = _DONE
         if scheduled is not phase and _ORDER[scheduled] < _ORDER[phase]:
             scheduled = phase  # time went backwards: stay where we were
         phase = scheduled

@@ -301,6 +301,19 @@ def _invalid(exc: Exception) -> Verdict:
     )
 
 
+#: id(limits) -> (limits, tilt_hard, tilt_soft, rate_hard, rate_soft) [rad, rad/s]
+_PREPARED: dict[int, tuple] = {}
+
+
+def _prepare(lim: SafetyLimits) -> tuple:
+    if len(_PREPARED) > 64:      # a process builds a handful; never let it grow
+        _PREPARED.clear()
+    pre = (lim, lim.tilt_hard_deg * _RAD, lim.tilt_soft_deg * _RAD, lim.rate_hard_deg_s * _RAD,
+           lim.rate_soft_deg_s * _RAD)
+    _PREPARED[id(lim)] = pre
+    return pre
+
+
 def _evaluate(
     inp: SafetyInput, lim: SafetyLimits, climbing: bool, armed: bool, elapsed: float | None,
     total: float | None,
@@ -337,8 +350,13 @@ def _evaluate(
         tilt = math.acos(math.cos(s.roll_rad) * math.cos(s.pitch_rad))
     except ValueError:  # cos(inf)
         tilt = math.nan
-    hard = lim.tilt_hard_deg * _RAD
-    soft = lim.tilt_soft_deg * _RAD
+    # the limits in SI, computed once per limits object (they are frozen)
+    pre = _PREPARED.get(id(lim))
+    if pre is None or pre[0] is not lim:
+        pre = _prepare(lim)
+    _, tilt_hard, tilt_soft, rate_hard, rate_soft = pre
+    hard = tilt_hard
+    soft = tilt_soft
     if tilt > hard:
         add(_event("tilt_hard", tilt, hard,
                    f"tilt {tilt * _DEG:.1f} > {lim.tilt_hard_deg:.1f} deg: hand back"))
@@ -349,8 +367,8 @@ def _evaluate(
     # -- body rate norm
     p, q, r = s.p_rad_s, s.q_rad_s, s.r_rad_s
     rate = math.sqrt(p * p + q * q + r * r)
-    hard = lim.rate_hard_deg_s * _RAD
-    soft = lim.rate_soft_deg_s * _RAD
+    hard = rate_hard
+    soft = rate_soft
     if rate > hard:
         add(_event("rate_hard", rate, hard,
                    f"rate {rate * _DEG:.0f} > {lim.rate_hard_deg_s:.0f} deg/s: hand back"))

@@ -194,6 +194,8 @@ class Supervisor:
         self.limits = limits                  # in force during the experiment (its overrides applied)
         self.base_limits = base_limits or limits   # before it: engage and climb
         self.guard = Guard(guard, rate_hz)
+        self._excitation_factor = guard.excitation_factor
+        self._reference_experiment = cfg.reference_experiment
         self.phase = FlightPhase.ENGAGE
         self.law: Law | None = None
         self.latch = Latch()
@@ -336,9 +338,9 @@ class Supervisor:
             return None
         # an output-stage excitation (sweep, PRBS) moves the vehicle on purpose
         seq_state = self.seq_state
-        exciting = (self.phase is _EXPERIMENT and not self.cfg.reference_experiment
+        exciting = (self.phase is _EXPERIMENT and not self._reference_experiment
                     and seq_state is not None and seq_state.phase is _P_EXCITE)
-        trip = self.guard.update(sample, self.guard.cfg.excitation_factor if exciting else 1.0)
+        trip = self.guard.update(sample, self._excitation_factor if exciting else 1.0)
         if trip is None:
             return None
         ev = [SupervisorEvent(now, "loss_of_control", "handback", trip.value, trip.limit,
@@ -463,9 +465,24 @@ def guard_sample(now: float, vs, out: ControlOutput, limits: ControllerLimits) -
     # the status record's filtered attitude command (no /reference dict built per tick)
     roll_err = (st.roll_f_rad if st is not None else roll) - roll
     pitch_err = (st.pitch_f_rad if st is not None else pitch) - pitch
+    sat_lim = _SAT_LIMITS
+    if sat_lim[0] is not limits:   # the limits are frozen: computed once per limits object
+        sat_lim = _sat_limits(limits)
     if isinstance(cmd, RatesCommand):
-        sat = max(abs(cmd.roll_rate_rad_s), abs(cmd.pitch_rate_rad_s)) >= 0.995 * limits.max_rate_rad_s
-        return GuardSample(now, vs.p_rad_s, vs.q_rad_s, roll_err, pitch_err, sat,
-                           cmd.roll_rate_rad_s, cmd.pitch_rate_rad_s)
-    sat = max(abs(cmd.roll), abs(cmd.pitch)) >= 0.995 * limits.max_torque
+        p_sp, q_sp = cmd.roll_rate_rad_s, cmd.pitch_rate_rad_s
+        a, b = abs(p_sp), abs(q_sp)
+        sat = (b if b > a else a) >= sat_lim[1]    # max(a, b), as the builtin picks it
+        return GuardSample(now, vs.p_rad_s, vs.q_rad_s, roll_err, pitch_err, sat, p_sp, q_sp)
+    a, b = abs(cmd.roll), abs(cmd.pitch)
+    sat = (b if b > a else a) >= sat_lim[2]
     return GuardSample(now, vs.p_rad_s, vs.q_rad_s, roll_err, pitch_err, sat)
+
+
+#: (limits, rate, torque): the saturation thresholds of guard_sample for the last limits seen
+_SAT_LIMITS: tuple = (None, 0.0, 0.0)
+
+
+def _sat_limits(limits: ControllerLimits) -> tuple:
+    global _SAT_LIMITS
+    _SAT_LIMITS = (limits, 0.995 * limits.max_rate_rad_s, 0.995 * limits.max_torque)
+    return _SAT_LIMITS
