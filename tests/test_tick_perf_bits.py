@@ -387,6 +387,319 @@ def test_digest_sees_one_bit() -> None:
     assert digest(1.0) != digest(1)
 
 
+# --------------------------------------------------------------------------- reference tick
+# Controller._step writes the stages of control/stages.py out in place; this is the tick as it
+# was before (main at 1a3a929), composed of the stage calls, with the records built by their
+# constructors. Controller.step must equal it bit for bit, whatever stages.py holds.
+
+from antx_offboard.control.law import clamp_dt, inputs_finite  # noqa: E402
+from antx_offboard.control.stages import (  # noqa: E402
+    advance_second_order,
+    attitude_errors,
+    attitude_pseudo_commands,
+    body_velocity_of,
+    clip_output,
+    cos_floor,
+    euler_accel_of,
+    euler_rate_commands,
+    euler_rates_of,
+    integrator_holds,
+    outer_loop_tilt,
+    rate_setpoints,
+    second_order_accel,
+    torque_stage,
+    velocity_commands,
+    velocity_pseudo_commands,
+    vertical_thrust,
+    yaw_rate_command,
+)
+from antx_offboard.control.types import (  # noqa: E402
+    ControllerState,
+    ControllerStatus,
+    ControlOutput,
+    TorqueCommand,
+)
+from antx_offboard.geometry import wrap_pi  # noqa: E402
+
+
+def reference_step(
+    self: Controller,
+    st: ControllerState,
+    veh: VehicleState,
+    ref: Reference,
+    inj: Injection,
+    dt: float,
+    hold: HoldPoint,
+    excite: bool,
+) -> tuple[ControllerState, ControlOutput]:
+    """main's ``Controller._step`` at 1a3a929: the stage functions of control/stages.py called in
+    order (kept here as the reference the written-out tick must equal, bit for bit)."""
+    phi, th, psi = veh.roll_rad, veh.pitch_rad, veh.yaw_rad
+    p, q, r = veh.p_rad_s, veh.q_rad_s, veh.r_rad_s
+    if not inputs_finite(veh, ref, inj, hold, dt):
+        return st, self._bad_input(st, veh, ref, inj, dt, hold)
+    dt, dt_clamped = clamp_dt(dt)
+    velocity_decay = math.exp(-dt / self._tau)
+    n_att = 1 + int(self._att_wn * dt / 0.25)
+    n_yaw = 1 + int(self._yaw_wn * dt / 0.25)
+
+    # ---- kinematics: body velocity R^T v_ned, Euler rates from body rates
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    sth, cth = math.sin(th), math.cos(th)
+    spsi, cpsi = math.sin(psi), math.cos(psi)
+    cth_floored = cos_floor(cth)
+    u, v, w = body_velocity_of(sphi, cphi, sth, cth, spsi, cpsi, veh.vx_m_s, veh.vy_m_s, veh.vz_m_s)
+    phi_d, th_d, psi_d = euler_rates_of(sphi, cphi, sth, cth_floored, p, q, r)
+
+    # ---- velocity commands, filters, PI -> pseudo-commands nu_u, nu_v, nu_w
+    u_cmd, v_cmd, w_cmd, sat_velocity = velocity_commands(
+        ref, hold, veh, excite, cpsi, spsi, self._k_pos, self._vxy_max, self._vz_max
+    )
+    u_f, v_f, w_f = st.u_f_m_s, st.v_f_m_s, st.w_f_m_s
+    u_ref, u_ref_dot = st.u_ref_m_s, st.u_ref_dot_m_s2
+    v_ref, v_ref_dot = st.v_ref_m_s, st.v_ref_dot_m_s2
+    u_f_dot, v_f_dot, w_f_dot, e_u, e_v, e_w, nu_u, nu_v, nu_w = velocity_pseudo_commands(
+        u_f, v_f, w_f, u_ref, v_ref, st.i_u, st.i_v, st.i_w, u_cmd, v_cmd, w_cmd, u, v, w,
+        self._gu, self._gv, self._gw, self._tau,
+    )
+
+    # ---- outer loop u, v: inversion of the translational model -> tilt commands
+    roll_cmd, pitch_cmd, roll_raw, pitch_raw = outer_loop_tilt(
+        nu_u, nu_v, u, v, p, q, cth_floored, self._X_u, self._X_q, self._Y_v, self._Y_p,
+        self.g, self._tilt_max,
+    )
+    sat_tilt_roll, sat_tilt_pitch = roll_cmd != roll_raw, pitch_cmd != pitch_raw
+    hold_u = integrator_holds(pitch_raw, pitch_cmd, -e_u)  # theta decreases with nu_u
+    hold_v = integrator_holds(roll_raw, roll_cmd, e_v)
+
+    # ---- vertical: inversion with gravity projection -> thrust (+ injection), clip
+    t_ctrl = vertical_thrust(nu_w, w, cphi * cth, self.hover_thrust, self._Z_w, self._Z_d)
+    t_raw = t_ctrl + inj.thrust
+    t_min, t_max = self._t_min, self._t_max
+    thrust = t_max if t_raw > t_max else (t_min if t_raw < t_min else t_raw)
+    sat_thrust = thrust != t_raw
+    hold_w = integrator_holds(t_raw, thrust, e_w / self._Z_d)
+
+    # ---- attitude filters (2nd order) and errors; yaw filter and angle P -> r_cmd
+    wn2_att, c1_att = self._att_wn2, self._att_c1
+    roll_f, roll_f_dot = st.roll_f_rad, st.roll_f_dot_rad_s
+    pitch_f, pitch_f_dot = st.pitch_f_rad, st.pitch_f_dot_rad_s
+    roll_f_ddot = second_order_accel(roll_f, roll_f_dot, roll_cmd, wn2_att, c1_att)
+    pitch_f_ddot = second_order_accel(pitch_f, pitch_f_dot, pitch_cmd, wn2_att, c1_att)
+    e_roll, e_pitch, e_roll_dot, e_pitch_dot = attitude_errors(
+        roll_f, roll_f_dot, pitch_f, pitch_f_dot, phi, th, phi_d, th_d
+    )
+    yaw_ref = wrap_pi(hold.yaw_rad + ref.yaw_offset_rad)
+    yaw_f, yaw_f_dot = st.yaw_f_rad, st.yaw_f_dot_rad_s
+    r_max = self._yaw_rate_max
+    yaw_step, yaw_f_ddot, r_cmd, r_cmd_dot, sat_r_cmd = yaw_rate_command(
+        yaw_ref, yaw_f, yaw_f_dot, psi, psi_d, self._yaw_wn2, self._yaw_c1, self._k_yaw, r_max
+    )
+    e_r = r_cmd - r
+
+    # ---- output stage
+    g_roll, g_pitch = self._groll, self._gpitch
+    i_roll, i_pitch, i_yaw_rate = st.i_roll, st.i_pitch, st.i_yaw_rate
+    z_roll, z_pitch, z_yaw = st.z_roll, st.z_pitch, st.z_yaw
+    if self._torque or self._inversion:
+        nu_roll, nu_pitch, nu_yaw = attitude_pseudo_commands(
+            roll_f_ddot, pitch_f_ddot, r_cmd_dot, e_roll, e_pitch, e_roll_dot, e_pitch_dot,
+            e_r, i_roll, i_pitch, i_yaw_rate,
+            g_roll, g_pitch, self._gr,
+        )
+        p_dot, q_dot, _ = euler_accel_of(
+            sphi, cphi, sth, cth, phi_d, th_d, psi_d, nu_roll, nu_pitch, nu_yaw
+        )
+    else:
+        p_dot = q_dot = 0.0
+    cmd: RatesCommand | TorqueCommand
+    if self._torque:
+        # (CB)^-1 (nu - CA x); the integrators' pushes on the torques
+        d_roll, d_pitch, d_yaw = torque_stage(
+            p_dot, q_dot, nu_yaw, u, v, p, q, r, self._rotational
+        )
+        raw_roll, raw_pitch, raw_yaw = d_roll + inj.roll, d_pitch + inj.pitch, d_yaw + inj.yaw
+        lim_roll = lim_pitch = lim_yaw = self._torque_max
+        push_roll = e_roll / self._L_d
+        push_pitch = e_pitch * cphi / self._M_d
+        push_yaw = e_r / self._N_d
+    else:
+        roll_rate_cmd, pitch_rate_cmd, slope_roll, slope_pitch = euler_rate_commands(
+            roll_f_dot, pitch_f_dot, e_roll, e_pitch, i_roll, i_pitch, z_roll, z_pitch,
+            g_roll, g_pitch,
+        )
+        if not self._inversion:
+            nu_roll, nu_pitch, nu_yaw = roll_rate_cmd, pitch_rate_cmd, r_cmd_dot
+        # yaw (both rates stages): the yaw-angle P's rate command is the psi' command, PX4's
+        # yaw-rate loop is the yaw-rate controller (see the module docstring)
+        p_sp, q_sp, r_sp = rate_setpoints(
+            sphi, cphi, sth, cth, roll_rate_cmd, pitch_rate_cmd, r_cmd, self._inversion,
+            p, q, p_dot, q_dot, r_cmd_dot,
+            self._alpha, self._tau_rl,
+        )
+        raw_roll, raw_pitch, raw_yaw = p_sp + inj.roll, q_sp + inj.pitch, r_sp + inj.yaw
+        lim_roll = lim_pitch = self._rate_max
+        lim_yaw = r_max
+        push_roll, push_pitch, push_yaw = slope_roll, slope_pitch * cphi, 0.0
+    out_roll, sat_roll, hold_roll = clip_output(raw_roll, lim_roll, push_roll)
+    out_pitch, sat_pitch, hold_pitch = clip_output(raw_pitch, lim_pitch, push_pitch)
+    out_yaw, sat_yaw, hold_yaw = clip_output(raw_yaw, lim_yaw, push_yaw)
+    if self._torque:
+        cmd = TorqueCommand(out_roll, out_pitch, out_yaw, thrust)
+        if not hold_roll:
+            i_roll += e_roll * dt
+        if not hold_pitch:
+            i_pitch += e_pitch * dt
+        if not hold_yaw:
+            i_yaw_rate += e_r * dt
+    else:
+        cmd = RatesCommand(out_roll, out_pitch, out_yaw, thrust)
+        if not hold_roll:
+            z_roll += slope_roll * dt
+            i_roll += e_roll * dt
+        if not hold_pitch:
+            z_pitch += slope_pitch * dt
+            i_pitch += e_pitch * dt
+
+    if not math.isfinite(
+        out_roll + out_pitch + out_yaw + thrust + nu_u + nu_v + nu_w
+        + i_roll + i_pitch + i_yaw_rate
+        + z_roll + z_pitch + z_yaw
+    ):
+        return st, self._fault(st, "non-finite controller output")
+
+    # ---- state update: integrators (conditional), filters
+    i_u = st.i_u if hold_u else st.i_u + e_u * dt
+    i_v = st.i_v if hold_v else st.i_v + e_v * dt
+    i_w = st.i_w if hold_w else st.i_w + e_w * dt
+    if n_att == 1:
+        u_ref_ddot = second_order_accel(u_ref, u_ref_dot, u_f, wn2_att, c1_att)
+        v_ref_ddot = second_order_accel(v_ref, v_ref_dot, v_f, wn2_att, c1_att)
+    else:
+        u_ref_ddot = v_ref_ddot = 0.0  # recomputed per sub-step
+    roll_f_next, roll_f_dot_next = advance_second_order(
+        roll_f, roll_f_dot, roll_f_ddot, roll_cmd, wn2_att, c1_att, dt, n_att
+    )
+    pitch_f_next, pitch_f_dot_next = advance_second_order(
+        pitch_f, pitch_f_dot, pitch_f_ddot, pitch_cmd, wn2_att, c1_att, dt, n_att
+    )
+    u_ref_next, u_ref_dot_next = advance_second_order(
+        u_ref, u_ref_dot, u_ref_ddot, u_f, wn2_att, c1_att, dt, n_att
+    )
+    v_ref_next, v_ref_dot_next = advance_second_order(
+        v_ref, v_ref_dot, v_ref_ddot, v_f, wn2_att, c1_att, dt, n_att
+    )
+    yaw_f_next, yaw_f_dot_next = advance_second_order(
+        yaw_f, yaw_f_dot, yaw_f_ddot, yaw_f + yaw_step, self._yaw_wn2, self._yaw_c1, dt, n_yaw
+    )
+
+    # the records positionally, in field order (the comments name the fields): keyword
+    # arguments cost ten times as much for ControllerStatus's 48 fields (bench_control)
+    new = ControllerState(
+        u_cmd + (u_f - u_cmd) * velocity_decay,  # u_f_m_s
+        v_cmd + (v_f - v_cmd) * velocity_decay,  # v_f_m_s
+        w_cmd + (w_f - w_cmd) * velocity_decay,  # w_f_m_s
+        u_ref_next,  # u_ref_m_s
+        u_ref_dot_next,  # u_ref_dot_m_s2
+        v_ref_next,  # v_ref_m_s
+        v_ref_dot_next,  # v_ref_dot_m_s2
+        i_u,
+        i_v,
+        i_w,
+        roll_f_next,  # roll_f_rad
+        roll_f_dot_next,  # roll_f_dot_rad_s
+        pitch_f_next,  # pitch_f_rad
+        pitch_f_dot_next,  # pitch_f_dot_rad_s
+        wrap_pi(yaw_f_next),  # yaw_f_rad
+        yaw_f_dot_next,  # yaw_f_dot_rad_s
+        i_roll,
+        i_pitch,
+        i_yaw_rate,
+        z_roll,
+        z_pitch,
+        z_yaw,
+        thrust,  # last_thrust
+        st.ticks + 1,  # ticks
+    )
+    status = ControllerStatus(
+        u_cmd,  # u_cmd_m_s
+        v_cmd,  # v_cmd_m_s
+        w_cmd,  # w_cmd_m_s
+        u_f,  # u_f_m_s
+        v_f,  # v_f_m_s
+        w_f,  # w_f_m_s
+        u_ref,  # u_ref_m_s
+        v_ref,  # v_ref_m_s
+        u_f_dot,  # u_f_dot_m_s2
+        v_f_dot,  # v_f_dot_m_s2
+        w_f_dot,  # w_f_dot_m_s2
+        u,  # u_m_s
+        v,  # v_m_s
+        w,  # w_m_s
+        nu_u,
+        nu_v,
+        nu_w,
+        roll_cmd,  # roll_cmd_rad
+        pitch_cmd,  # pitch_cmd_rad
+        roll_f,  # roll_f_rad
+        pitch_f,  # pitch_f_rad
+        yaw_ref,  # yaw_ref_rad
+        yaw_f,  # yaw_f_rad
+        r_cmd,  # yaw_rate_cmd_rad_s
+        nu_roll,
+        nu_pitch,
+        nu_yaw,
+        t_ctrl,  # thrust_ctrl
+        i_u,
+        i_v,
+        i_w,
+        i_roll,
+        i_pitch,
+        i_yaw_rate,
+        z_roll,
+        z_pitch,
+        sat_velocity,
+        sat_tilt_roll,
+        sat_tilt_pitch,
+        sat_r_cmd,  # sat_yaw_rate_cmd
+        sat_roll,
+        sat_pitch,
+        sat_yaw,
+        sat_thrust,
+        dt,  # dt_s
+        dt_clamped,
+        z_yaw,
+    )
+    return new, ControlOutput(cmd, status)
+
+
+def _reference_law_step(law, st, veh, ref, inj, dt, hold, excite):
+    try:
+        return reference_step(law, st, veh, ref, inj, dt, hold, excite)
+    except Exception as exc:  # noqa: BLE001 - ControlLaw.step's contract
+        return st, law._fault(st, f"controller exception: {type(exc).__name__}: {exc}")
+
+
+@pytest.mark.parametrize("case", [c for c in _golden_module().CASES if c != "antx-baseline"])
+def test_step_equals_the_tick_composed_of_the_stage_functions(case):
+    """On test_control_golden's inputs (every branch: clips, dt clamp and sub-steps, a non-finite
+    tick), state fed back from the reference so that each tick is compared from the same state."""
+    g = _golden_module()
+    with np.load(g.DATA) as z:
+        rec = {k: z[k] for k in z.files if k.startswith(case + "/")}
+    law = g._law(case)
+    h = rec[f"{case}/hold"]
+    hold, dt = HoldPoint(*(float(x) for x in h[:4])), float(h[4])
+    st = law.initial_state(_vehicle(rec[f"{case}/initial_vehicle"]), hold)
+    for k, row in enumerate(rec[f"{case}/vehicle"]):
+        vs = _vehicle(row)
+        args = (vs, g._ref(k), g._inj(k), g._dt(k, dt), hold, 100 <= k < 250)
+        st_now, out_now = law.step(st, *args)
+        st_ref, out_ref = _reference_law_step(law, st, *args)
+        assert digest(st_now, out_now) == digest(st_ref, out_ref), f"{case}: tick {k} differs"
+        st = st_ref
+
+
 def _write() -> None:
     g = _golden_module()
     out: dict[str, np.ndarray] = {}

@@ -1,8 +1,10 @@
 """The stages of the NDI law (ANT-X thesis, section 4, eqs. 5-8), as named pure functions.
 
 :meth:`antx_offboard.control.ndi.Controller.step` is these stages in this order, and nothing
-else; tests/test_control_stages.py checks each against numbers computed by hand from the thesis
-equations and the Table 5 gains. Plain floats in and out (they run in the control tick: no
+else, written out in place (the same expressions in the same order: a call per stage cost a
+tenth of the tick, bench/bench_control.py); tests/test_tick_perf_bits.py checks, bit for bit, that
+it equals the tick composed of these functions, and tests/test_control_stages.py checks each
+against numbers computed by hand from the thesis equations and the Table 5 gains. Plain floats in and out (they run in the control tick: no
 arrays, no objects built), SI units, NED world frame, FRD body frame, ZYX Euler angles.
 
 1. :func:`velocity_commands`: experiment reference + position hold, velocity limits.
