@@ -165,12 +165,12 @@ class Guard:
         ep = s.p_sp_rad_s - p
         eq = s.q_sp_rad_s - q
         # NaN (torque stage): 0
-        xs = (e_roll, e_pitch, p, q, ep if ep - ep == 0.0 else 0.0, eq if eq - eq == 0.0 else 0.0)
+        ep = ep if ep - ep == 0.0 else 0.0
+        eq = eq if eq - eq == 0.0 else 0.0
         if self._fresh:
             z1, z2 = self._z1, self._z2
             zi0, zi1 = self._zi
-            for k in range(6):
-                x = xs[k]
+            for k, x in enumerate((e_roll, e_pitch, p, q, ep, eq)):
                 z1[k], z2[k] = zi0 * x, zi1 * x
             self._fresh = False
         b0, b1, b2, _a0, a1, a2 = self._sos
@@ -184,9 +184,9 @@ class Guard:
         amp = self._amp
         horizon = s.t_s - self._swing_window_s
         t = s.t_s
-        y0, y1 = _band_pass_signals(xs, b0, b1, a1, b2, a2, self._z1, self._z2, i, self._sq_buf,
-                                    self._sq_sum, self._sign, self._peak, self._swings, amp, t,
-                                    horizon)
+        y0, y1 = _band_pass_signals(e_roll, e_pitch, p, q, ep, eq, b0, b1, a1, b2, a2, self._z1,
+                                    self._z2, i, self._sq_buf, self._sq_sum, self._sign,
+                                    self._peak, self._swings, amp, t, horizon)
         x = 1.0 if s.saturated else 0.0
         buf = self._sat_buf
         self._sat_sum += x - buf[i]
@@ -305,12 +305,11 @@ class Guard:
 # ends one (kept if its peak reached amp[k]), the peak so far, the half-cycles older than the
 # horizon dropped. Returns the band-passed roll and pitch errors.
 _SIGNAL_STEP = """\
-    x = xs[{k}]
+    x = x{k}
     y = b0 * x + z1[{k}]
     z1[{k}] = b1 * x - a1 * y + z2[{k}]
     z2[{k}] = b2 * x - a2 * y
-    y{k} = y
-    yy = y * y
+{keep}    yy = y * y
     buf = sq_buf[{k}]
     sq_sum[{k}] += yy - buf[i]
     buf[i] = yy
@@ -331,9 +330,11 @@ _SIGNAL_STEP = """\
 
 
 def _make_band_pass_signals():
-    src = ("def _band_pass_signals(xs, b0, b1, a1, b2, a2, z1, z2, i, sq_buf, sq_sum, signs, peaks,"
-           " swings, amp, t, horizon):\n"
-           + "".join(_SIGNAL_STEP.format(k=k) for k in range(6)) + "    return y0, y1\n")
+    src = ("def _band_pass_signals(x0, x1, x2, x3, x4, x5, b0, b1, a1, b2, a2, z1, z2, i, sq_buf,"
+           " sq_sum, signs, peaks, swings, amp, t, horizon):\n"
+           + "".join(_SIGNAL_STEP.format(k=k, keep=f"    y{k} = y\n" if k < 2 else "")
+                     for k in range(6))
+           + "    return y0, y1\n")
     env: dict = {}
     exec(src, env)  # noqa: S102
     return env["_band_pass_signals"]
