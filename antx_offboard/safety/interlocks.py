@@ -301,17 +301,16 @@ def _invalid(exc: Exception) -> Verdict:
     )
 
 
-#: id(limits) -> (limits, tilt_hard, tilt_soft, rate_hard, rate_soft) [rad, rad/s]
-_PREPARED: dict[int, tuple] = {}
+#: (limits, tilt_hard, tilt_soft, rate_hard, rate_soft) [rad, rad/s] of the last limits
+#: evaluated (a flight evaluates one set of limits per phase)
+_PREPARED: tuple = (None, 0.0, 0.0, 0.0, 0.0)
 
 
 def _prepare(lim: SafetyLimits) -> tuple:
-    if len(_PREPARED) > 64:      # a process builds a handful; never let it grow
-        _PREPARED.clear()
-    pre = (lim, lim.tilt_hard_deg * _RAD, lim.tilt_soft_deg * _RAD, lim.rate_hard_deg_s * _RAD,
-           lim.rate_soft_deg_s * _RAD)
-    _PREPARED[id(lim)] = pre
-    return pre
+    global _PREPARED
+    _PREPARED = (lim, lim.tilt_hard_deg * _RAD, lim.tilt_soft_deg * _RAD,
+                 lim.rate_hard_deg_s * _RAD, lim.rate_soft_deg_s * _RAD)
+    return _PREPARED
 
 
 def _evaluate(
@@ -351,8 +350,8 @@ def _evaluate(
     except ValueError:  # cos(inf)
         tilt = math.nan
     # the limits in SI, computed once per limits object (they are frozen)
-    pre = _PREPARED.get(id(lim))
-    if pre is None or pre[0] is not lim:
+    pre = _PREPARED
+    if pre[0] is not lim:
         pre = _prepare(lim)
     _, tilt_hard, tilt_soft, rate_hard, rate_soft = pre
     hard = tilt_hard
