@@ -142,7 +142,7 @@ class Sequencer:
     """Phase logic of one experiment for one output stage (``"rates"`` or ``"torque"``)."""
 
     __slots__ = ("experiment", "output_stage", "signal", "_t_excite", "_t_recover", "_t_done",
-                 "_make", "_is_reference", "_sweep")
+                 "_make", "_is_reference", "_sweep", "_value_of", "_frequency_of")
 
     def __init__(self, experiment: Experiment, output_stage: str) -> None:
         if output_stage not in OUTPUT_STAGES:
@@ -157,6 +157,10 @@ class Sequencer:
         self._make = _make_output(experiment.channel)
         self._is_reference = experiment.injection == "reference"
         self._sweep = self.signal if isinstance(self.signal, Sweep) else None
+        # the signal's value and a sweep's frequency as plain functions of (signal, t): calling
+        # the instance goes through its type's __call__ slot, dearer than the function itself
+        self._value_of = type(self.signal).__call__
+        self._frequency_of = type(self._sweep).frequency_hz if self._sweep is not None else None
 
     @property
     def total_s(self) -> float:
@@ -242,9 +246,9 @@ class Sequencer:
             pt = elapsed - self._t_excite
             if pt < 0.0:
                 pt = 0.0
-            value = self.signal(pt)
+            value = self._value_of(self.signal, pt)
             out = self._make(value)
-            freq = self._sweep.frequency_hz(pt) if self._sweep is not None else None
+            freq = self._frequency_of(self._sweep, pt) if self._sweep is not None else None
             progress = elapsed / self._t_done
             if self._is_reference:
                 return Tick(phase, pt, elapsed, progress, out, ZERO_INJECTION, new, changed, value, freq)  # type: ignore[arg-type]
