@@ -240,7 +240,11 @@ class Supervisor:
         armed = s.armed or (takeoff and phase is _ENGAGE)
         # what the policy knows of the flight goes into the evaluation (evaluate_in: no new
         # SafetyInput per tick); the input's own values stand when they already agree
-        if s.climbing != climbing or s.experiment_elapsed_s != elapsed or armed != s.armed:
+        # `e_in != elapsed` with e_in None (the daemon's input) is `elapsed is not None`,
+        # without the comparison's NotImplemented round between float and None
+        e_in = s.experiment_elapsed_s
+        if (s.climbing != climbing or (elapsed is not None if e_in is None else e_in != elapsed)
+                or armed != s.armed):
             total = self._total_s if elapsed is not None else None
         else:
             climbing, elapsed, armed, total = s.climbing, s.experiment_elapsed_s, s.armed, s.experiment_total_s
