@@ -4,8 +4,7 @@
 -> (state, ControlOutput)``; the state is explicit (:class:`ControllerState`) so a tick can be
 replayed. Output stages ``rates`` (body rates + thrust) and ``torque`` (normalized torques +
 thrust). The tick is the named pure stage functions of :mod:`.stages` in order (kinematics,
-velocity commands, outer-loop tilt, vertical thrust, attitude filters, rates or torque stage),
-written out in place in ``Controller._step`` (bit-identical to their composition);
+velocity commands, outer-loop tilt, vertical thrust, attitude filters, rates or torque stage);
 :mod:`.baseline` is the PX4-like cascade with the same interface.
 """
 

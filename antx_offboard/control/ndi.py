@@ -109,9 +109,7 @@ steps (sub-stepped when wn*dt > 0.25), integrators forward Euler; the output use
 values from before this tick's update (PX4 RateControl order).
 
 Code: :meth:`Controller._step` is the pure stage functions of control/stages.py in the order of
-the cascade above (each checked against hand-computed numbers in tests/test_control_stages.py),
-written out in place: the same expressions in the same order, so the same bits as the tick
-composed of the stage calls (tests/test_tick_perf_bits.py checks it), without a call per stage;
+the cascade above (each checked against hand-computed numbers in tests/test_control_stages.py);
 this class holds the constants they take (model coefficients, gains, limits, the rates-stage
 design) and the controller state between ticks. The tick's contract (never raises, flagged
 fallback, dt clamp) is control/law.py's, shared with the baseline law.
@@ -143,8 +141,23 @@ from .rates_design import (
 from .stages import (
     COS_MIN,
     advance_second_order,
+    attitude_errors,
+    attitude_pseudo_commands,
+    body_velocity_of,
+    clip_output,
     cos_floor,
+    euler_accel_of,
+    euler_rate_commands,
     euler_rates_of,
+    integrator_holds,
+    outer_loop_tilt,
+    rate_setpoints,
+    second_order_accel,
+    torque_stage,
+    velocity_commands,
+    velocity_pseudo_commands,
+    vertical_thrust,
+    yaw_rate_command,
 )
 from .types import (
     ControllerState,
@@ -473,14 +486,12 @@ class Controller(ControlLaw[ControllerState]):
         hold: HoldPoint,
         excite: bool,
     ) -> tuple[ControllerState, ControlOutput]:
-        """The stages of control/stages.py in order (the module docstring's cascade), each
-        written out where it is called (the comments name them): the same expressions in the
-        same order, so the same bits (tests/test_tick_perf_bits.py)."""
+        """The stages of control/stages.py in order (the module docstring's cascade)."""
         phi, th, psi = veh.roll_rad, veh.pitch_rad, veh.yaw_rad
         p, q, r = veh.p_rad_s, veh.q_rad_s, veh.r_rad_s
         if not inputs_finite(veh, ref, inj, hold, dt):
             return st, self._bad_input(st, veh, ref, inj, dt, hold)
-        # clamp_dt, expanded
+        # clamp_dt, written out (a call per tick for two comparisons)
         if dt < DT_MIN_S:
             dt, dt_clamped = DT_MIN_S, True
         elif dt > DT_MAX_S:
@@ -503,105 +514,53 @@ class Controller(ControlLaw[ControllerState]):
         sth, cth = math.sin(th), math.cos(th)
         spsi, cpsi = math.sin(psi), math.cos(psi)
         cth_floored = cth if (cth > COS_MIN or cth < -COS_MIN) else math.copysign(COS_MIN, cth)
-        # body_velocity_of
-        vn, ve, vd = veh.vx_m_s, veh.vy_m_s, veh.vz_m_s
-        sr_sp, cr_sp = sphi * sth, cphi * sth
-        u = cth * cpsi * vn + cth * spsi * ve + -sth * vd
-        v = (sr_sp * cpsi - cphi * spsi) * vn + (sr_sp * spsi + cphi * cpsi) * ve + sphi * cth * vd
-        w = (cr_sp * cpsi + sphi * spsi) * vn + (cr_sp * spsi - sphi * cpsi) * ve + cphi * cth * vd
-        # euler_rates_of
-        a = sphi * q + cphi * r
-        phi_d, th_d, psi_d = p + a * sth / cth_floored, cphi * q - sphi * r, a / cth_floored
+        u, v, w = body_velocity_of(sphi, cphi, sth, cth, spsi, cpsi, veh.vx_m_s, veh.vy_m_s, veh.vz_m_s)
+        phi_d, th_d, psi_d = euler_rates_of(sphi, cphi, sth, cth_floored, p, q, r)
 
-        # ---- velocity commands (velocity_commands, limit_velocity)
-        u_cmd, v_cmd, w_cmd = ref.u_m_s, ref.v_m_s, ref.w_m_s
-        if not excite:
-            k_pos = self._k_pos
-            ex, ey = hold.x_m - veh.x_m, hold.y_m - veh.y_m
-            u_cmd += k_pos * (cpsi * ex + spsi * ey)
-            v_cmd += k_pos * (-spsi * ex + cpsi * ey)
-            w_cmd += k_pos * (hold.z_m - veh.z_m)
-        sat_velocity = False
-        hn2 = u_cmd * u_cmd + v_cmd * v_cmd
-        vxy_max, vz_max = self._vxy_max, self._vz_max
-        if hn2 > vxy_max * vxy_max:
-            k = vxy_max / math.sqrt(hn2)
-            u_cmd *= k
-            v_cmd *= k
-            sat_velocity = True
-        if w_cmd > vz_max:
-            w_cmd, sat_velocity = vz_max, True
-        elif w_cmd < -vz_max:
-            w_cmd, sat_velocity = -vz_max, True
-        # ---- filters, PI -> pseudo-commands nu_u, nu_v, nu_w (velocity_pseudo_commands)
+        # ---- velocity commands, filters, PI -> pseudo-commands nu_u, nu_v, nu_w
+        u_cmd, v_cmd, w_cmd, sat_velocity = velocity_commands(
+            ref, hold, veh, excite, cpsi, spsi, self._k_pos, self._vxy_max, self._vz_max
+        )
         u_f, v_f, w_f = st.u_f_m_s, st.v_f_m_s, st.w_f_m_s
         u_ref, u_ref_dot = st.u_ref_m_s, st.u_ref_dot_m_s2
         v_ref, v_ref_dot = st.v_ref_m_s, st.v_ref_dot_m_s2
-        tau = self._tau
-        u_f_dot = (u_cmd - u_f) / tau
-        v_f_dot = (v_cmd - v_f) / tau
-        w_f_dot = (w_cmd - w_f) / tau
-        e_u, e_v, e_w = u_ref - u, v_ref - v, w_f - w
-        gu, gv, gw = self._gu, self._gv, self._gw
-        nu_u = u_f_dot + gu.kp * e_u + gu.ki * st.i_u
-        nu_v = v_f_dot + gv.kp * e_v + gv.ki * st.i_v
-        nu_w = w_f_dot + gw.kp * e_w + gw.ki * st.i_w
+        u_f_dot, v_f_dot, w_f_dot, e_u, e_v, e_w, nu_u, nu_v, nu_w = velocity_pseudo_commands(
+            u_f, v_f, w_f, u_ref, v_ref, st.i_u, st.i_v, st.i_w, u_cmd, v_cmd, w_cmd, u, v, w,
+            self._gu, self._gv, self._gw, self._tau,
+        )
 
-        # ---- outer loop u, v: inversion of the translational model -> tilt (outer_loop_tilt)
-        g = self.g
-        s_th = -(nu_u - self._X_u * u - self._X_q * q) / g
-        pitch_raw = math.asin(1.0 if s_th > 1.0 else (-1.0 if s_th < -1.0 else s_th))
-        s_ph = (nu_v - self._Y_v * v - self._Y_p * p) / (g * cth_floored)
-        roll_raw = math.asin(1.0 if s_ph > 1.0 else (-1.0 if s_ph < -1.0 else s_ph))
-        t = self._tilt_max
-        pitch_cmd = t if pitch_raw > t else (-t if pitch_raw < -t else pitch_raw)
-        roll_cmd = t if roll_raw > t else (-t if roll_raw < -t else roll_raw)
-        n2 = pitch_cmd * pitch_cmd + roll_cmd * roll_cmd
-        if n2 > t * t:
-            k = t / math.sqrt(n2)
-            pitch_cmd *= k
-            roll_cmd *= k
+        # ---- outer loop u, v: inversion of the translational model -> tilt commands
+        roll_cmd, pitch_cmd, roll_raw, pitch_raw = outer_loop_tilt(
+            nu_u, nu_v, u, v, p, q, cth_floored, self._X_u, self._X_q, self._Y_v, self._Y_p,
+            self.g, self._tilt_max,
+        )
         sat_tilt_roll, sat_tilt_pitch = roll_cmd != roll_raw, pitch_cmd != pitch_raw
-        # integrator_holds(raw, limited, push), expanded: theta decreases with nu_u (push -e_u)
-        hold_u = pitch_raw != pitch_cmd and (
-            (pitch_raw > pitch_cmd and -e_u > 0.0) or (pitch_raw < pitch_cmd and -e_u < 0.0))
-        hold_v = roll_raw != roll_cmd and (
-            (roll_raw > roll_cmd and e_v > 0.0) or (roll_raw < roll_cmd and e_v < 0.0))
+        hold_u = integrator_holds(pitch_raw, pitch_cmd, -e_u)  # theta decreases with nu_u
+        hold_v = integrator_holds(roll_raw, roll_cmd, e_v)
 
         # ---- vertical: inversion with gravity projection -> thrust (+ injection), clip
-        Z_d = self._Z_d
-        t_ctrl = self.hover_thrust * (cphi * cth) + (nu_w - self._Z_w * w) / Z_d  # vertical_thrust
+        t_ctrl = vertical_thrust(nu_w, w, cphi * cth, self.hover_thrust, self._Z_w, self._Z_d)
         t_raw = t_ctrl + inj.thrust
         t_min, t_max = self._t_min, self._t_max
         thrust = t_max if t_raw > t_max else (t_min if t_raw < t_min else t_raw)
         sat_thrust = thrust != t_raw
-        push_w = e_w / Z_d
-        hold_w = t_raw != thrust and (
-            (t_raw > thrust and push_w > 0.0) or (t_raw < thrust and push_w < 0.0))
+        hold_w = integrator_holds(t_raw, thrust, e_w / self._Z_d)
 
         # ---- attitude filters (2nd order) and errors; yaw filter and angle P -> r_cmd
         wn2_att, c1_att = self._att_wn2, self._att_c1
         roll_f, roll_f_dot = st.roll_f_rad, st.roll_f_dot_rad_s
         pitch_f, pitch_f_dot = st.pitch_f_rad, st.pitch_f_dot_rad_s
-        # second_order_accel and attitude_errors, expanded
-        roll_f_ddot = wn2_att * (roll_cmd - roll_f) - c1_att * roll_f_dot
-        pitch_f_ddot = wn2_att * (pitch_cmd - pitch_f) - c1_att * pitch_f_dot
-        e_roll, e_pitch = roll_f - phi, pitch_f - th
-        e_roll_dot, e_pitch_dot = roll_f_dot - phi_d, pitch_f_dot - th_d
+        roll_f_ddot = second_order_accel(roll_f, roll_f_dot, roll_cmd, wn2_att, c1_att)
+        pitch_f_ddot = second_order_accel(pitch_f, pitch_f_dot, pitch_cmd, wn2_att, c1_att)
+        e_roll, e_pitch, e_roll_dot, e_pitch_dot = attitude_errors(
+            roll_f, roll_f_dot, pitch_f, pitch_f_dot, phi, th, phi_d, th_d
+        )
         yaw_ref = (hold.yaw_rad + ref.yaw_offset_rad + _PI) % _TWO_PI - _PI  # wrap_pi
         yaw_f, yaw_f_dot = st.yaw_f_rad, st.yaw_f_dot_rad_s
         r_max = self._yaw_rate_max
-        # yaw_rate_command (wrap_pi twice)
-        yaw_step = (yaw_ref - yaw_f + _PI) % _TWO_PI - _PI
-        yaw_f_ddot = self._yaw_wn2 * yaw_step - self._yaw_c1 * yaw_f_dot
-        k_yaw = self._k_yaw
-        r_raw = yaw_f_dot + k_yaw * ((yaw_f - psi + _PI) % _TWO_PI - _PI)
-        if r_raw > r_max:
-            r_cmd, r_cmd_dot, sat_r_cmd = r_max, 0.0, True
-        elif r_raw < -r_max:
-            r_cmd, r_cmd_dot, sat_r_cmd = -r_max, 0.0, True
-        else:
-            r_cmd, r_cmd_dot, sat_r_cmd = r_raw, yaw_f_ddot + k_yaw * (yaw_f_dot - psi_d), False
+        yaw_step, yaw_f_ddot, r_cmd, r_cmd_dot, sat_r_cmd = yaw_rate_command(
+            yaw_ref, yaw_f, yaw_f_dot, psi, psi_d, self._yaw_wn2, self._yaw_c1, self._k_yaw, r_max
+        )
         e_r = r_cmd - r
 
         # ---- output stage
@@ -609,90 +568,48 @@ class Controller(ControlLaw[ControllerState]):
         i_roll, i_pitch, i_yaw_rate = st.i_roll, st.i_pitch, st.i_yaw_rate
         z_roll, z_pitch, z_yaw = st.z_roll, st.z_pitch, st.z_yaw
         if self._torque or self._inversion:
-            # attitude_pseudo_commands
-            nu_roll = (
-                roll_f_ddot + g_roll.kd * e_roll_dot + g_roll.kp * e_roll + g_roll.ki * i_roll
+            nu_roll, nu_pitch, nu_yaw = attitude_pseudo_commands(
+                roll_f_ddot, pitch_f_ddot, r_cmd_dot, e_roll, e_pitch, e_roll_dot, e_pitch_dot,
+                e_r, i_roll, i_pitch, i_yaw_rate,
+                g_roll, g_pitch, self._gr,
             )
-            nu_pitch = (
-                pitch_f_ddot + g_pitch.kd * e_pitch_dot + g_pitch.kp * e_pitch
-                + g_pitch.ki * i_pitch
-            )
-            gr = self._gr
-            nu_yaw = r_cmd_dot + gr.kp * e_r + gr.ki * i_yaw_rate
-            # euler_accel_of (p', q'; r' is nu_yaw)
-            c = cphi * cth
-            psi_ddot = (
-                nu_yaw
-                + cphi * phi_d * th_d
-                + sphi * nu_pitch
-                + sphi * cth * phi_d * psi_d
-                + cphi * sth * th_d * psi_d
-            ) / (c if (c > COS_MIN or c < -COS_MIN) else math.copysign(COS_MIN, c))
-            p_dot = nu_roll - cth * th_d * psi_d - sth * psi_ddot
-            q_dot = (
-                -sphi * phi_d * th_d
-                + cphi * nu_pitch
-                + cphi * cth * phi_d * psi_d
-                - sphi * sth * th_d * psi_d
-                + sphi * cth * psi_ddot
+            p_dot, q_dot, _ = euler_accel_of(
+                sphi, cphi, sth, cth, phi_d, th_d, psi_d, nu_roll, nu_pitch, nu_yaw
             )
         else:
             p_dot = q_dot = 0.0
         cmd: RatesCommand | TorqueCommand
         if self._torque:
-            # (CB)^-1 (nu - CA x) (torque_stage, invert_rates_dynamics); the integrators'
-            # pushes on the torques
-            d_roll = (p_dot - self._L_v * v - self._L_p * p) / self._L_d
-            d_pitch = (q_dot - self._M_u * u - self._M_q * q) / self._M_d
-            d_yaw = (nu_yaw - self._N_r * r) / self._N_d
+            # (CB)^-1 (nu - CA x); the integrators' pushes on the torques
+            d_roll, d_pitch, d_yaw = torque_stage(
+                p_dot, q_dot, nu_yaw, u, v, p, q, r, self._rotational
+            )
             raw_roll, raw_pitch, raw_yaw = d_roll + inj.roll, d_pitch + inj.pitch, d_yaw + inj.yaw
             lim_roll = lim_pitch = lim_yaw = self._torque_max
             push_roll = e_roll / self._L_d
             push_pitch = e_pitch * cphi / self._M_d
             push_yaw = e_r / self._N_d
         else:
-            # euler_rate_commands
-            slope_roll = g_roll.kp * e_roll + g_roll.ki * i_roll
-            slope_pitch = g_pitch.kp * e_pitch + g_pitch.ki * i_pitch
-            roll_rate_cmd = roll_f_dot + g_roll.kd * e_roll + z_roll
-            pitch_rate_cmd = pitch_f_dot + g_pitch.kd * e_pitch + z_pitch
+            roll_rate_cmd, pitch_rate_cmd, slope_roll, slope_pitch = euler_rate_commands(
+                roll_f_dot, pitch_f_dot, e_roll, e_pitch, i_roll, i_pitch, z_roll, z_pitch,
+                g_roll, g_pitch,
+            )
             if not self._inversion:
                 nu_roll, nu_pitch, nu_yaw = roll_rate_cmd, pitch_rate_cmd, r_cmd_dot
             # yaw (both rates stages): the yaw-angle P's rate command is the psi' command, PX4's
             # yaw-rate loop is the yaw-rate controller (see the module docstring)
-            # rate_setpoints (body_rates_of, then the inversion of the rate loop)
-            p_sp = roll_rate_cmd - sth * r_cmd
-            q_sp = cphi * pitch_rate_cmd + sphi * cth * r_cmd
-            r_sp = -sphi * pitch_rate_cmd + cphi * cth * r_cmd
-            if self._inversion:
-                a1, a2, _ = self._alpha
-                t1, t2, t3 = self._tau_rl
-                p_sp = p_sp + a1 * (p - p_sp) + t1 * p_dot
-                q_sp = q_sp + a2 * (q - q_sp) + t2 * q_dot
-                r_sp = r_sp + t3 * cphi * cth * r_cmd_dot
+            p_sp, q_sp, r_sp = rate_setpoints(
+                sphi, cphi, sth, cth, roll_rate_cmd, pitch_rate_cmd, r_cmd, self._inversion,
+                p, q, p_dot, q_dot, r_cmd_dot,
+                self._alpha, self._tau_rl,
+            )
             raw_roll, raw_pitch, raw_yaw = p_sp + inj.roll, q_sp + inj.pitch, r_sp + inj.yaw
             lim_roll = lim_pitch = self._rate_max
             lim_yaw = r_max
             push_roll, push_pitch, push_yaw = slope_roll, slope_pitch * cphi, 0.0
-        # clip_output, expanded
-        if raw_roll > lim_roll:
-            out_roll, sat_roll, hold_roll = lim_roll, True, push_roll > 0.0
-        elif raw_roll < -lim_roll:
-            out_roll, sat_roll, hold_roll = -lim_roll, True, push_roll < 0.0
-        else:
-            out_roll, sat_roll, hold_roll = raw_roll, False, False
-        if raw_pitch > lim_pitch:
-            out_pitch, sat_pitch, hold_pitch = lim_pitch, True, push_pitch > 0.0
-        elif raw_pitch < -lim_pitch:
-            out_pitch, sat_pitch, hold_pitch = -lim_pitch, True, push_pitch < 0.0
-        else:
-            out_pitch, sat_pitch, hold_pitch = raw_pitch, False, False
-        if raw_yaw > lim_yaw:
-            out_yaw, sat_yaw, hold_yaw = lim_yaw, True, push_yaw > 0.0
-        elif raw_yaw < -lim_yaw:
-            out_yaw, sat_yaw, hold_yaw = -lim_yaw, True, push_yaw < 0.0
-        else:
-            out_yaw, sat_yaw, hold_yaw = raw_yaw, False, False
+        out_roll, sat_roll, hold_roll = clip_output(raw_roll, lim_roll, push_roll)
+        out_pitch, sat_pitch, hold_pitch = clip_output(raw_pitch, lim_pitch, push_pitch)
+        out_yaw, sat_yaw, hold_yaw = clip_output(raw_yaw, lim_yaw, push_yaw)
         if self._torque:
             cmd = _new_torque(out_roll, out_pitch, out_yaw, thrust)
             if not hold_roll:
@@ -722,39 +639,25 @@ class Controller(ControlLaw[ControllerState]):
         i_v = st.i_v if hold_v else st.i_v + e_v * dt
         i_w = st.i_w if hold_w else st.i_w + e_w * dt
         if n_att == 1:
-            # advance_second_order's single step (and second_order_accel), expanded
-            u_ref_ddot = wn2_att * (u_f - u_ref) - c1_att * u_ref_dot
-            v_ref_ddot = wn2_att * (v_f - v_ref) - c1_att * v_ref_dot
-            h2 = 0.5 * dt * dt
-            roll_f_next = roll_f + dt * roll_f_dot + h2 * roll_f_ddot
-            roll_f_dot_next = roll_f_dot + dt * roll_f_ddot
-            pitch_f_next = pitch_f + dt * pitch_f_dot + h2 * pitch_f_ddot
-            pitch_f_dot_next = pitch_f_dot + dt * pitch_f_ddot
-            u_ref_next = u_ref + dt * u_ref_dot + h2 * u_ref_ddot
-            u_ref_dot_next = u_ref_dot + dt * u_ref_ddot
-            v_ref_next = v_ref + dt * v_ref_dot + h2 * v_ref_ddot
-            v_ref_dot_next = v_ref_dot + dt * v_ref_ddot
+            u_ref_ddot = second_order_accel(u_ref, u_ref_dot, u_f, wn2_att, c1_att)
+            v_ref_ddot = second_order_accel(v_ref, v_ref_dot, v_f, wn2_att, c1_att)
         else:
-            roll_f_next, roll_f_dot_next = advance_second_order(
-                roll_f, roll_f_dot, roll_f_ddot, roll_cmd, wn2_att, c1_att, dt, n_att
-            )
-            pitch_f_next, pitch_f_dot_next = advance_second_order(
-                pitch_f, pitch_f_dot, pitch_f_ddot, pitch_cmd, wn2_att, c1_att, dt, n_att
-            )
-            u_ref_next, u_ref_dot_next = advance_second_order(
-                u_ref, u_ref_dot, 0.0, u_f, wn2_att, c1_att, dt, n_att  # accel per sub-step
-            )
-            v_ref_next, v_ref_dot_next = advance_second_order(
-                v_ref, v_ref_dot, 0.0, v_f, wn2_att, c1_att, dt, n_att
-            )
-        if n_yaw == 1:
-            yaw_f_next = yaw_f + dt * yaw_f_dot + 0.5 * dt * dt * yaw_f_ddot
-            yaw_f_dot_next = yaw_f_dot + dt * yaw_f_ddot
-        else:
-            yaw_f_next, yaw_f_dot_next = advance_second_order(
-                yaw_f, yaw_f_dot, yaw_f_ddot, yaw_f + yaw_step, self._yaw_wn2, self._yaw_c1, dt,
-                n_yaw,
-            )
+            u_ref_ddot = v_ref_ddot = 0.0  # recomputed per sub-step
+        roll_f_next, roll_f_dot_next = advance_second_order(
+            roll_f, roll_f_dot, roll_f_ddot, roll_cmd, wn2_att, c1_att, dt, n_att
+        )
+        pitch_f_next, pitch_f_dot_next = advance_second_order(
+            pitch_f, pitch_f_dot, pitch_f_ddot, pitch_cmd, wn2_att, c1_att, dt, n_att
+        )
+        u_ref_next, u_ref_dot_next = advance_second_order(
+            u_ref, u_ref_dot, u_ref_ddot, u_f, wn2_att, c1_att, dt, n_att
+        )
+        v_ref_next, v_ref_dot_next = advance_second_order(
+            v_ref, v_ref_dot, v_ref_ddot, v_f, wn2_att, c1_att, dt, n_att
+        )
+        yaw_f_next, yaw_f_dot_next = advance_second_order(
+            yaw_f, yaw_f_dot, yaw_f_ddot, yaw_f + yaw_step, self._yaw_wn2, self._yaw_c1, dt, n_yaw
+        )
 
         # the records positionally, in field order (the comments name the fields): keyword
         # arguments cost ten times as much for ControllerStatus's 48 fields (bench_control)

@@ -1,10 +1,8 @@
 """The stages of the NDI law (ANT-X thesis, section 4, eqs. 5-8), as named pure functions.
 
 :meth:`antx_offboard.control.ndi.Controller.step` is these stages in this order, and nothing
-else, written out in place (the same expressions in the same order: a call per stage cost a
-tenth of the tick, bench/bench_control.py); tests/test_tick_perf_bits.py checks, bit for bit, that
-it equals the tick composed of these functions, and tests/test_control_stages.py checks each
-against numbers computed by hand from the thesis equations and the Table 5 gains. Plain floats in and out (they run in the control tick: no
+else; tests/test_control_stages.py checks each against numbers computed by hand from the thesis
+equations and the Table 5 gains. Plain floats in and out (they run in the control tick: no
 arrays, no objects built), SI units, NED world frame, FRD body frame, ZYX Euler angles.
 
 1. :func:`velocity_commands`: experiment reference + position hold, velocity limits.
@@ -38,7 +36,6 @@ from __future__ import annotations
 import math
 
 from ..config import Gains
-from ..geometry import wrap_pi
 from ..state import VehicleState
 from .types import HoldPoint, Reference
 
@@ -73,6 +70,8 @@ __all__ = [
 
 #: |cos| floor [-] for the kinematic divisions (theta = +-90 deg is outside any tilt limit).
 COS_MIN = 1e-3
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi  # geometry.wrap_pi's constants: (a + pi) % (2 pi) - pi
 
 
 def cos_floor(c: float) -> float:
@@ -133,13 +132,14 @@ def euler_accel_of(
 
     Time derivative of the rate relation (module docstring), yaw row solved for psi''.
     """
+    c = cphi * cth
     psi_ddot = (
         r_dot
         + cphi * phi_dot * theta_dot
         + sphi * theta_ddot
         + sphi * cth * phi_dot * psi_dot
         + cphi * sth * theta_dot * psi_dot
-    ) / cos_floor(cphi * cth)
+    ) / (c if (c > COS_MIN or c < -COS_MIN) else math.copysign(COS_MIN, c))  # cos_floor(c)
     p_dot = phi_ddot - cth * theta_dot * psi_dot - sth * psi_ddot
     q_dot = (
         -sphi * phi_dot * theta_dot
@@ -236,13 +236,25 @@ def velocity_commands(
     error to ``hold`` (horizontal part rotated into the heading frame of yaw psi, given as
     ``cpsi, spsi``), then :func:`limit_velocity`.
     """
-    u_c, v_c, w_c = ref.u_m_s, ref.v_m_s, ref.w_m_s
+    a, b, c = ref.u_m_s, ref.v_m_s, ref.w_m_s
     if not excite:
         ex, ey = hold.x_m - vehicle.x_m, hold.y_m - vehicle.y_m
-        u_c += k_pos * (cpsi * ex + spsi * ey)
-        v_c += k_pos * (-spsi * ex + cpsi * ey)
-        w_c += k_pos * (hold.z_m - vehicle.z_m)
-    return limit_velocity(u_c, v_c, w_c, horizontal_max, vertical_max)
+        a += k_pos * (cpsi * ex + spsi * ey)
+        b += k_pos * (-spsi * ex + cpsi * ey)
+        c += k_pos * (hold.z_m - vehicle.z_m)
+    # limit_velocity(a, b, c, horizontal_max, vertical_max), written out (a call per tick)
+    saturated = False
+    hn2 = a * a + b * b
+    if hn2 > horizontal_max * horizontal_max:
+        k = horizontal_max / math.sqrt(hn2)
+        a *= k
+        b *= k
+        saturated = True
+    if c > vertical_max:
+        c, saturated = vertical_max, True
+    elif c < -vertical_max:
+        c, saturated = -vertical_max, True
+    return a, b, c, saturated
 
 
 def velocity_pseudo_commands(
@@ -351,9 +363,9 @@ def yaw_rate_command(
     [rad]); r_cmd = psi_f' + k_psi wrap(psi_f - psi) [rad/s], limited to +-``yaw_rate_max``
     (its derivative r_cmd' = psi_f'' + k_psi (psi_f' - psi') [rad/s^2], zero when limited).
     """
-    ref_step = wrap_pi(yaw_ref - yaw_f)
+    ref_step = (yaw_ref - yaw_f + _PI) % _TWO_PI - _PI  # wrap_pi, written out (as below)
     yaw_f_ddot = wn2 * ref_step - c1 * yaw_f_dot
-    r_raw = yaw_f_dot + k_yaw * wrap_pi(yaw_f - yaw)
+    r_raw = yaw_f_dot + k_yaw * ((yaw_f - yaw + _PI) % _TWO_PI - _PI)
     if r_raw > yaw_rate_max:
         return ref_step, yaw_f_ddot, yaw_rate_max, 0.0, True
     if r_raw < -yaw_rate_max:
@@ -393,7 +405,8 @@ def torque_stage(
     """Eq. 6 on the rotational model: normalized torques (:func:`invert_rates_dynamics`) for
     the body accelerations (p', q', r') [rad/s^2]; ``rotational`` = (L_v, L_p, L_d, M_u, M_q,
     M_d, N_r, N_d)."""
-    return invert_rates_dynamics(rotational, p_dot, q_dot, r_dot, u, v, p, q, r)
+    Lv, Lp, Ld, Mu, Mq, Md, Nr, Nd = rotational  # invert_rates_dynamics, written out
+    return (p_dot - Lv * v - Lp * p) / Ld, (q_dot - Mu * u - Mq * q) / Md, (r_dot - Nr * r) / Nd
 
 
 def euler_rate_commands(
@@ -431,7 +444,10 @@ def rate_setpoints(
     p_hat = (1 - alpha) p_cmd + alpha p (rates_design) and (p', q') the body-acceleration
     pseudo-commands; yaw r_sp = r_cmd + tau_yaw r_cmd' (``alpha``, ``tau`` per roll, pitch, yaw).
     """
-    pc, qc, rc = body_rates_of(sphi, cphi, sth, cth, roll_rate_cmd, pitch_rate_cmd, yaw_rate_cmd)
+    # body_rates_of, written out
+    pc = roll_rate_cmd - sth * yaw_rate_cmd
+    qc = cphi * pitch_rate_cmd + sphi * cth * yaw_rate_cmd
+    rc = -sphi * pitch_rate_cmd + cphi * cth * yaw_rate_cmd
     if inversion:
         a1, a2, _ = alpha
         t1, t2, t3 = tau
