@@ -147,6 +147,7 @@ class Guard:
         self._swings: list[deque[float]] = [deque() for _ in range(6)]
         self._amp_scale = math.nan
         self._amp = (0.0,) * 6
+        self._scaled = (0.0, 0.0, 0.0)
         self.tripped: GuardTrip | None = None
 
     def update(self, s: GuardSample, scale: float = 1.0) -> GuardTrip | None:
@@ -181,6 +182,8 @@ class Guard:
             a, r, e = (x * scale * _HALF_SQRT2 for x in (self._att_lim, self._rate_lim, self._rerr_lim))
             self._amp = (a, a, r, r, e, e)
             self._amp_scale = scale
+            # the oscillation limits at this scale (_verdict, every tick)
+            self._scaled = (self._att_lim * scale, self._rate_lim * scale, self._rerr_lim * scale)
         amp = self._amp
         horizon = s.t_s - self._swing_window_s
         t = s.t_s
@@ -230,7 +233,6 @@ class Guard:
 
     def _verdict(self, t: float, scale: float) -> GuardTrip | None:
         n, cfg = self.n, self.cfg
-        window_s = n / self.rate_hz
         sq = self._sq_sum
         sq0, sq1 = sq[0], sq[1]
         sat_frac = self._sat_sum / n
@@ -256,14 +258,16 @@ class Guard:
             pk["rate_error_oscillation"] = rerr_rms
         if beyond > pk["tracking_error"]:
             pk["tracking_error"] = beyond
+        att_lim, rate_lim, rerr_lim = self._scaled   # update() set them for this scale
         if not (
             sat_frac > cfg.saturation_fraction
-            or att_rms > self._att_lim * scale
-            or rate_rms > self._rate_lim * scale
-            or rerr_rms > self._rerr_lim * scale
+            or att_rms > att_lim
+            or rate_rms > rate_lim
+            or rerr_rms > rerr_lim
             or beyond >= 1.0 - 1e-9
         ):
             return None      # no detector is beyond its limit (the every-tick case)
+        window_s = n / self.rate_hz
         # dominant frequency of the larger attitude error: rms(y')/rms(y) = omega for a sinusoid
         k = 0 if sq0 >= sq1 else 1
         y2 = sq[k]
