@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any
 
-from ..state import VehicleState, fast_init
+from ..state import VehicleState, fast_init, fast_new
 
 __all__ = [
     "ControlOutput",
@@ -27,6 +27,8 @@ __all__ = [
     "RatesCommand",
     "Reference",
     "TorqueCommand",
+    "new_injection",
+    "new_reference",
 ]
 
 
@@ -82,6 +84,11 @@ class HoldPoint:
     def at(cls, vehicle: VehicleState) -> HoldPoint:
         """Hold where the vehicle is now, at its current heading."""
         return cls(vehicle.x_m, vehicle.y_m, vehicle.z_m, vehicle.yaw_rad)
+
+
+#: Positional constructors (state.fast_new) for the sequencer's per-tick records.
+new_reference = fast_new(Reference)
+new_injection = fast_new(Injection)
 
 
 # --------------------------------------------------------------------------- commands

@@ -28,8 +28,7 @@ from typing import Callable
 from ..errors import ConfigError
 from ..excitation import Sweep
 from .experiment import OUTPUT_STAGES, Experiment
-from ..control.types import Injection, Reference
-from ..state import fast_new
+from ..control.types import Injection, Reference, new_injection, new_reference
 
 __all__ = ["BOUNDARY_TOL_S", "ZERO_INJECTION", "ZERO_REFERENCE", "Injection", "Phase", "Reference",
            "Sequencer", "SequencerState", "Tick"]
@@ -112,22 +111,18 @@ class Tick:
     frequency_hz: float | None = None
 
 
-_new_reference = fast_new(Reference)
-_new_injection = fast_new(Injection)
-
-
 def _make_output(channel: str) -> Callable[[float], Reference | Injection]:
     # positional (u, v, w, yaw_offset) and (roll, pitch, yaw, thrust): built every tick
     # (state.fast_new: a third of the cost of the records' __init__)
     return {
-        "u": lambda x: _new_reference(x, 0.0, 0.0, 0.0),
-        "v": lambda x: _new_reference(0.0, x, 0.0, 0.0),
-        "w": lambda x: _new_reference(0.0, 0.0, x, 0.0),
-        "yaw_angle": lambda x: _new_reference(0.0, 0.0, 0.0, x),
-        "roll": lambda x: _new_injection(x, 0.0, 0.0, 0.0),
-        "pitch": lambda x: _new_injection(0.0, x, 0.0, 0.0),
-        "yaw": lambda x: _new_injection(0.0, 0.0, x, 0.0),
-        "thrust": lambda x: _new_injection(0.0, 0.0, 0.0, x),
+        "u": lambda x: new_reference(x, 0.0, 0.0, 0.0),
+        "v": lambda x: new_reference(0.0, x, 0.0, 0.0),
+        "w": lambda x: new_reference(0.0, 0.0, x, 0.0),
+        "yaw_angle": lambda x: new_reference(0.0, 0.0, 0.0, x),
+        "roll": lambda x: new_injection(x, 0.0, 0.0, 0.0),
+        "pitch": lambda x: new_injection(0.0, x, 0.0, 0.0),
+        "yaw": lambda x: new_injection(0.0, 0.0, x, 0.0),
+        "thrust": lambda x: new_injection(0.0, 0.0, 0.0, x),
     }[channel]
 
 
