@@ -128,7 +128,7 @@ from ..config import ControllerConfig, Gains
 from ..geometry import ned_to_body, wrap_pi
 from ..model import Model
 from ..state import VehicleState, fast_new
-from .law import DT_MAX_S, DT_MIN_S, ControlLaw, inputs_finite
+from .law import DT_MAX_S, DT_MIN_S, ControlLaw
 from .rates_design import (
     GM_MIN_DB,
     HF_GAIN_MAX,
@@ -489,7 +489,17 @@ class Controller(ControlLaw[ControllerState]):
         """The stages of control/stages.py in order (the module docstring's cascade)."""
         phi, th, psi = veh.roll_rad, veh.pitch_rad, veh.yaw_rad
         p, q, r = veh.p_rad_s, veh.q_rad_s, veh.r_rad_s
-        if not inputs_finite(veh, ref, inj, hold, dt):
+        # law.inputs_finite, written out (the same sum in the same order)
+        total = (
+            phi + th + psi
+            + p + q + r
+            + veh.vx_m_s + veh.vy_m_s + veh.vz_m_s
+            + veh.x_m + veh.y_m + veh.z_m
+            + ref.u_m_s + ref.v_m_s + ref.w_m_s + ref.yaw_offset_rad
+            + inj.roll + inj.pitch + inj.yaw + inj.thrust
+            + hold.x_m + hold.y_m + hold.z_m + hold.yaw_rad + dt
+        )
+        if not (math.isfinite(total) and dt >= 0.0):
             return st, self._bad_input(st, veh, ref, inj, dt, hold)
         # clamp_dt, written out (a call per tick for two comparisons)
         if dt < DT_MIN_S:
