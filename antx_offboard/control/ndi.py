@@ -127,8 +127,8 @@ from dataclasses import replace
 from ..config import ControllerConfig, Gains
 from ..geometry import ned_to_body, wrap_pi
 from ..model import Model
-from ..state import VehicleState
-from .law import DT_MAX_S, DT_MIN_S, ControlLaw, clamp_dt, inputs_finite
+from ..state import VehicleState, fast_new
+from .law import DT_MAX_S, DT_MIN_S, ControlLaw
 from .rates_design import (
     GM_MIN_DB,
     HF_GAIN_MAX,
@@ -139,6 +139,7 @@ from .rates_design import (
     scaled_gains,
 )
 from .stages import (
+    COS_MIN,
     advance_second_order,
     attitude_errors,
     attitude_pseudo_commands,
@@ -170,6 +171,15 @@ from .types import (
 )
 
 __all__ = ["CONSERVATIVE_POLE_RAD_S", "DT_MAX_S", "DT_MIN_S", "Controller"]
+
+# The records every tick builds, through state.fast_new (a third of the cost of their __init__).
+_new_state = fast_new(ControllerState)
+_new_output = fast_new(ControlOutput)
+_new_rates = fast_new(RatesCommand)
+_new_torque = fast_new(TorqueCommand)
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi  # geometry.wrap_pi's constants: (a + pi) % (2 pi) - pi
 
 #: Without rate-loop data the rates stage's attitude error polynomial is (s + a)^3 with this a
 #: [rad/s] on an assumed ideal rate loop (see the module docstring).
@@ -479,9 +489,25 @@ class Controller(ControlLaw[ControllerState]):
         """The stages of control/stages.py in order (the module docstring's cascade)."""
         phi, th, psi = veh.roll_rad, veh.pitch_rad, veh.yaw_rad
         p, q, r = veh.p_rad_s, veh.q_rad_s, veh.r_rad_s
-        if not inputs_finite(veh, ref, inj, hold, dt):
+        # law.inputs_finite, written out (the same sum in the same order)
+        total = (
+            phi + th + psi
+            + p + q + r
+            + veh.vx_m_s + veh.vy_m_s + veh.vz_m_s
+            + veh.x_m + veh.y_m + veh.z_m
+            + ref.u_m_s + ref.v_m_s + ref.w_m_s + ref.yaw_offset_rad
+            + inj.roll + inj.pitch + inj.yaw + inj.thrust
+            + hold.x_m + hold.y_m + hold.z_m + hold.yaw_rad + dt
+        )
+        if not (math.isfinite(total) and dt >= 0.0):
             return st, self._bad_input(st, veh, ref, inj, dt, hold)
-        dt, dt_clamped = clamp_dt(dt)
+        # clamp_dt, written out (a call per tick for two comparisons)
+        if dt < DT_MIN_S:
+            dt, dt_clamped = DT_MIN_S, True
+        elif dt > DT_MAX_S:
+            dt, dt_clamped = DT_MAX_S, True
+        else:
+            dt_clamped = False
         cache = self._exp_cache
         if cache[0] != dt:
             cache = (
@@ -497,7 +523,7 @@ class Controller(ControlLaw[ControllerState]):
         sphi, cphi = math.sin(phi), math.cos(phi)
         sth, cth = math.sin(th), math.cos(th)
         spsi, cpsi = math.sin(psi), math.cos(psi)
-        cth_floored = cos_floor(cth)
+        cth_floored = cth if (cth > COS_MIN or cth < -COS_MIN) else math.copysign(COS_MIN, cth)
         u, v, w = body_velocity_of(sphi, cphi, sth, cth, spsi, cpsi, veh.vx_m_s, veh.vy_m_s, veh.vz_m_s)
         phi_d, th_d, psi_d = euler_rates_of(sphi, cphi, sth, cth_floored, p, q, r)
 
@@ -539,7 +565,7 @@ class Controller(ControlLaw[ControllerState]):
         e_roll, e_pitch, e_roll_dot, e_pitch_dot = attitude_errors(
             roll_f, roll_f_dot, pitch_f, pitch_f_dot, phi, th, phi_d, th_d
         )
-        yaw_ref = wrap_pi(hold.yaw_rad + ref.yaw_offset_rad)
+        yaw_ref = (hold.yaw_rad + ref.yaw_offset_rad + _PI) % _TWO_PI - _PI  # wrap_pi
         yaw_f, yaw_f_dot = st.yaw_f_rad, st.yaw_f_dot_rad_s
         r_max = self._yaw_rate_max
         yaw_step, yaw_f_ddot, r_cmd, r_cmd_dot, sat_r_cmd = yaw_rate_command(
@@ -595,7 +621,7 @@ class Controller(ControlLaw[ControllerState]):
         out_pitch, sat_pitch, hold_pitch = clip_output(raw_pitch, lim_pitch, push_pitch)
         out_yaw, sat_yaw, hold_yaw = clip_output(raw_yaw, lim_yaw, push_yaw)
         if self._torque:
-            cmd = TorqueCommand(out_roll, out_pitch, out_yaw, thrust)
+            cmd = _new_torque(out_roll, out_pitch, out_yaw, thrust)
             if not hold_roll:
                 i_roll += e_roll * dt
             if not hold_pitch:
@@ -603,7 +629,7 @@ class Controller(ControlLaw[ControllerState]):
             if not hold_yaw:
                 i_yaw_rate += e_r * dt
         else:
-            cmd = RatesCommand(out_roll, out_pitch, out_yaw, thrust)
+            cmd = _new_rates(out_roll, out_pitch, out_yaw, thrust)
             if not hold_roll:
                 z_roll += slope_roll * dt
                 i_roll += e_roll * dt
@@ -645,7 +671,7 @@ class Controller(ControlLaw[ControllerState]):
 
         # the records positionally, in field order (the comments name the fields): keyword
         # arguments cost ten times as much for ControllerStatus's 48 fields (bench_control)
-        new = ControllerState(
+        new = _new_state(
             u_cmd + (u_f - u_cmd) * velocity_decay,  # u_f_m_s
             v_cmd + (v_f - v_cmd) * velocity_decay,  # v_f_m_s
             w_cmd + (w_f - w_cmd) * velocity_decay,  # w_f_m_s
@@ -660,7 +686,7 @@ class Controller(ControlLaw[ControllerState]):
             roll_f_dot_next,  # roll_f_dot_rad_s
             pitch_f_next,  # pitch_f_rad
             pitch_f_dot_next,  # pitch_f_dot_rad_s
-            wrap_pi(yaw_f_next),  # yaw_f_rad
+            (yaw_f_next + _PI) % _TWO_PI - _PI,  # yaw_f_rad (wrap_pi)
             yaw_f_dot_next,  # yaw_f_dot_rad_s
             i_roll,
             i_pitch,
@@ -720,4 +746,4 @@ class Controller(ControlLaw[ControllerState]):
             dt_clamped,
             z_yaw,
         )
-        return new, ControlOutput(cmd, status)
+        return new, _new_output(cmd, status, True, "")

@@ -28,7 +28,7 @@ from typing import Callable
 from ..errors import ConfigError
 from ..excitation import Sweep
 from .experiment import OUTPUT_STAGES, Experiment
-from ..control.types import Injection, Reference
+from ..control.types import Injection, Reference, new_injection, new_reference
 
 __all__ = ["BOUNDARY_TOL_S", "ZERO_INJECTION", "ZERO_REFERENCE", "Injection", "Phase", "Reference",
            "Sequencer", "SequencerState", "Tick"]
@@ -113,15 +113,16 @@ class Tick:
 
 def _make_output(channel: str) -> Callable[[float], Reference | Injection]:
     # positional (u, v, w, yaw_offset) and (roll, pitch, yaw, thrust): built every tick
+    # (state.fast_new: a third of the cost of the records' __init__)
     return {
-        "u": lambda x: Reference(x, 0.0, 0.0, 0.0),
-        "v": lambda x: Reference(0.0, x, 0.0, 0.0),
-        "w": lambda x: Reference(0.0, 0.0, x, 0.0),
-        "yaw_angle": lambda x: Reference(0.0, 0.0, 0.0, x),
-        "roll": lambda x: Injection(x, 0.0, 0.0, 0.0),
-        "pitch": lambda x: Injection(0.0, x, 0.0, 0.0),
-        "yaw": lambda x: Injection(0.0, 0.0, x, 0.0),
-        "thrust": lambda x: Injection(0.0, 0.0, 0.0, x),
+        "u": lambda x: new_reference(x, 0.0, 0.0, 0.0),
+        "v": lambda x: new_reference(0.0, x, 0.0, 0.0),
+        "w": lambda x: new_reference(0.0, 0.0, x, 0.0),
+        "yaw_angle": lambda x: new_reference(0.0, 0.0, 0.0, x),
+        "roll": lambda x: new_injection(x, 0.0, 0.0, 0.0),
+        "pitch": lambda x: new_injection(0.0, x, 0.0, 0.0),
+        "yaw": lambda x: new_injection(0.0, 0.0, x, 0.0),
+        "thrust": lambda x: new_injection(0.0, 0.0, 0.0, x),
     }[channel]
 
 
@@ -136,7 +137,7 @@ class Sequencer:
     """Phase logic of one experiment for one output stage (``"rates"`` or ``"torque"``)."""
 
     __slots__ = ("experiment", "output_stage", "signal", "_t_excite", "_t_recover", "_t_done",
-                 "_make", "_is_reference", "_sweep")
+                 "_make", "_is_reference", "_sweep", "_value_of", "_frequency_of")
 
     def __init__(self, experiment: Experiment, output_stage: str) -> None:
         if output_stage not in OUTPUT_STAGES:
@@ -151,6 +152,10 @@ class Sequencer:
         self._make = _make_output(experiment.channel)
         self._is_reference = experiment.injection == "reference"
         self._sweep = self.signal if isinstance(self.signal, Sweep) else None
+        # the signal's value and a sweep's frequency as plain functions of (signal, t): calling
+        # the instance goes through its type's __call__ slot, dearer than the function itself
+        self._value_of = type(self.signal).__call__
+        self._frequency_of = type(self._sweep).frequency_hz if self._sweep is not None else None
 
     @property
     def total_s(self) -> float:
@@ -194,8 +199,8 @@ class Sequencer:
     # -- the tick ----------------------------------------------------------------------
     def step(self, state: SequencerState, t_s: float) -> Tick:
         """The reference and injection at time ``t_s`` [s], and the state for the next tick."""
-        t = float(t_s)
-        if not math.isfinite(t):
+        t = t_s if type(t_s) is float else float(t_s)
+        if t - t != 0.0:   # not math.isfinite(t): inf - inf and nan - nan are nan
             raise ValueError(f"sequencer time must be finite, got {t_s!r}")
         phase = state.phase
         start = state.start_s
@@ -212,7 +217,15 @@ class Sequencer:
             return Tick(phase, phase_time, elapsed, progress, ZERO_REFERENCE, ZERO_INJECTION, new,
                         state.reported is not phase)
 
-        scheduled = self.phase_at(elapsed)
+        e = elapsed + BOUNDARY_TOL_S   # phase_at(elapsed), expanded
+        if e < self._t_excite:
+            scheduled = _SETTLE
+        elif e < self._t_recover:
+            scheduled = _EXCITE
+        elif e < self._t_done:
+            scheduled = _RECOVER
+        else:
+            scheduled = _DONE
         if scheduled is not phase and _ORDER[scheduled] < _ORDER[phase]:
             scheduled = phase  # time went backwards: stay where we were
         phase = scheduled
@@ -228,9 +241,9 @@ class Sequencer:
             pt = elapsed - self._t_excite
             if pt < 0.0:
                 pt = 0.0
-            value = self.signal(pt)
+            value = self._value_of(self.signal, pt)
             out = self._make(value)
-            freq = self._sweep.frequency_hz(pt) if self._sweep is not None else None
+            freq = self._frequency_of(self._sweep, pt) if self._sweep is not None else None
             progress = elapsed / self._t_done
             if self._is_reference:
                 return Tick(phase, pt, elapsed, progress, out, ZERO_INJECTION, new, changed, value, freq)  # type: ignore[arg-type]

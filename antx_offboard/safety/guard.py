@@ -158,7 +158,8 @@ class Guard:
         self._dsq_buf = ([0.0] * n, [0.0] * n)
         self._dsq_sum = [0.0, 0.0]
         self._di = 0                          # ring index of the derivative rings (one behind)
-        self._prev: tuple[float, float] | None = None
+        self._has_prev = False                # the previous tick's band-passed errors:
+        self._prev0 = self._prev1 = 0.0       # valid once _has_prev
         # swings: per signal, the sign of the current half-cycle, its peak, and the end times
         # of the recent half-cycles whose peak was large (an oscillation, not a transient)
         self._sign = [0.0] * 6
@@ -166,6 +167,7 @@ class Guard:
         self._swings: list[deque[float]] = [deque() for _ in range(6)]
         self._amp_scale = math.nan
         self._amp = (0.0,) * 6
+        self._scaled = (0.0, 0.0, 0.0)
         self.tripped: GuardTrip | None = None
 
     def update(self, s: GuardSample, scale: float = 1.0) -> GuardTrip | None:
@@ -184,52 +186,30 @@ class Guard:
         ep = s.p_sp_rad_s - p
         eq = s.q_sp_rad_s - q
         # NaN (torque stage): 0
-        xs = (e_roll, e_pitch, p, q, ep if ep - ep == 0.0 else 0.0, eq if eq - eq == 0.0 else 0.0)
-        z1, z2 = self._z1, self._z2
+        ep = ep if ep - ep == 0.0 else 0.0
+        eq = eq if eq - eq == 0.0 else 0.0
         if self._fresh:
+            z1, z2 = self._z1, self._z2
             zi0, zi1 = self._zi
-            for k in range(6):
-                x = xs[k]
+            for k, x in enumerate((e_roll, e_pitch, p, q, ep, eq)):
                 z1[k], z2[k] = zi0 * x, zi1 * x
             self._fresh = False
         b0, b1, b2, _a0, a1, a2 = self._sos
         i = self._i
-        sq_buf, sq_sum = self._sq_buf, self._sq_sum
         # swings: a half-cycle counts when its peak reaches half the amplitude of a sinusoid
         # whose RMS is the limit (sqrt(2)/2 limit)
         if scale != self._amp_scale:
             a, r, e = (x * scale * _HALF_SQRT2 for x in (self._att_lim, self._rate_lim, self._rerr_lim))
             self._amp = (a, a, r, r, e, e)
             self._amp_scale = scale
+            # the oscillation limits at this scale (_verdict, every tick)
+            self._scaled = (self._att_lim * scale, self._rate_lim * scale, self._rerr_lim * scale)
         amp = self._amp
         horizon = s.t_s - self._swing_window_s
-        signs, peaks, swings = self._sign, self._peak, self._swings
-        ys = [0.0] * 6
-        for k in range(6):
-            # band-pass, its square into the window
-            x = xs[k]
-            y = b0 * x + z1[k]
-            z1[k] = b1 * x - a1 * y + z2[k]
-            z2[k] = b2 * x - a2 * y
-            ys[k] = y
-            yy = y * y
-            buf = sq_buf[k]
-            sq_sum[k] += yy - buf[i]
-            buf[i] = yy
-            # half-cycles: a sign change ends one (kept if its peak was large), peak so far
-            sign = 1.0 if y > 0.0 else -1.0
-            if sign != signs[k]:
-                if peaks[k] >= amp[k]:
-                    swings[k].append(s.t_s)
-                signs[k] = sign
-                peaks[k] = 0.0
-            if y < 0.0:
-                y = -y
-            if y > peaks[k]:
-                peaks[k] = y
-            q = swings[k]
-            while q and q[0] < horizon:
-                q.popleft()
+        t = s.t_s
+        y0, y1 = _band_pass_signals(e_roll, e_pitch, p, q, ep, eq, b0, b1, a1, b2, a2, self._z1,
+                                    self._z2, i, self._sq_buf, self._sq_sum, self._sign,
+                                    self._peak, self._swings, amp, t, horizon)
         x = 1.0 if s.saturated else 0.0
         buf = self._sat_buf
         self._sat_sum += x - buf[i]
@@ -247,11 +227,9 @@ class Guard:
         n = self.n
         self._i = i + 1 if i + 1 < n else 0
         # derivative of the band-passed attitude errors, for the dominant frequency
-        y0, y1 = ys[0], ys[1]
-        prev = self._prev
-        if prev is not None:
+        if self._has_prev:
             r = self.rate_hz
-            d0, d1 = (y0 - prev[0]) * r, (y1 - prev[1]) * r
+            d0, d1 = (y0 - self._prev0) * r, (y1 - self._prev1) * r
             j = self._di
             dsum = self._dsq_sum
             buf = self._dsq_buf[0]
@@ -263,7 +241,9 @@ class Guard:
             dsum[1] += x - buf[j]
             buf[j] = x
             self._di = j + 1 if j + 1 < n else 0
-        self._prev = (y0, y1)
+        self._prev0 = y0
+        self._prev1 = y1
+        self._has_prev = True
         if s.t_s - self.t0 < self._arm_delay_s:
             return None
         return self._verdict(s.t_s, scale)
@@ -273,13 +253,18 @@ class Guard:
 
     def _verdict(self, t: float, scale: float) -> GuardTrip | None:
         n, cfg = self.n, self.cfg
-        window_s = n / self.rate_hz
         sq = self._sq_sum
         sq0, sq1 = sq[0], sq[1]
         sat_frac = self._sat_sum / n
-        att_rms = math.sqrt(max(sq0, sq1, 0.0) / n)
-        rate_rms = math.sqrt(max(sq[2], sq[3], 0.0) / n)
-        rerr_rms = math.sqrt(max(sq[4], sq[5], 0.0) / n)
+        # max(a, b, 0.0) as the builtin does it (the first of the largest; NaN as it compares)
+        m = sq1 if sq1 > sq0 else sq0
+        att_rms = math.sqrt((0.0 if 0.0 > m else m) / n)
+        a, b = sq[2], sq[3]
+        m = b if b > a else a
+        rate_rms = math.sqrt((0.0 if 0.0 > m else m) / n)
+        a, b = sq[4], sq[5]
+        m = b if b > a else a
+        rerr_rms = math.sqrt((0.0 if 0.0 > m else m) / n)
         b0, b1 = self._beyond_sum
         beyond = (b0 if b0 >= b1 else b1) / n
         pk = self.peaks
@@ -293,14 +278,16 @@ class Guard:
             pk["rate_error_oscillation"] = rerr_rms
         if beyond > pk["tracking_error"]:
             pk["tracking_error"] = beyond
+        att_lim, rate_lim, rerr_lim = self._scaled   # update() set them for this scale
         if not (
             sat_frac > cfg.saturation_fraction
-            or att_rms > self._att_lim * scale
-            or rate_rms > self._rate_lim * scale
-            or rerr_rms > self._rerr_lim * scale
+            or att_rms > att_lim
+            or rate_rms > rate_lim
+            or rerr_rms > rerr_lim
             or beyond >= 1.0 - 1e-9
         ):
             return None      # no detector is beyond its limit (the every-tick case)
+        window_s = n / self.rate_hz
         # dominant frequency of the larger attitude error: rms(y')/rms(y) = omega for a sinusoid
         k = 0 if sq0 >= sq1 else 1
         y2 = sq[k]
@@ -333,3 +320,48 @@ class Guard:
         self.tripped = GuardTrip(kind, value, limit, "loss of control: " + ", ".join(parts or [kind]),
                                  sat_s, freq)
         return self.tripped
+
+
+# The per-signal step of Guard.update, written once and unrolled over the six signals (generated
+# below, like state.fast_init: a loop over the signals cost a third of the update in its
+# indexing and loop overhead, bench/bench_control.py). Per signal k: the band-pass biquad (direct
+# form II transposed), its square into the window ring, the half-cycle tracking: a sign change
+# ends one (kept if its peak reached amp[k]), the peak so far, the half-cycles older than the
+# horizon dropped. Returns the band-passed roll and pitch errors.
+_SIGNAL_STEP = """\
+    x = x{k}
+    y = b0 * x + z1[{k}]
+    z1[{k}] = b1 * x - a1 * y + z2[{k}]
+    z2[{k}] = b2 * x - a2 * y
+{keep}    yy = y * y
+    buf = sq_buf[{k}]
+    sq_sum[{k}] += yy - buf[i]
+    buf[i] = yy
+    sign = 1.0 if y > 0.0 else -1.0
+    if sign != signs[{k}]:
+        if peaks[{k}] >= amp[{k}]:
+            swings[{k}].append(t)
+        signs[{k}] = sign
+        peaks[{k}] = 0.0
+    if y < 0.0:
+        y = -y
+    if y > peaks[{k}]:
+        peaks[{k}] = y
+    q = swings[{k}]
+    while q and q[0] < horizon:
+        q.popleft()
+"""
+
+
+def _make_band_pass_signals():
+    src = ("def _band_pass_signals(x0, x1, x2, x3, x4, x5, b0, b1, a1, b2, a2, z1, z2, i, sq_buf,"
+           " sq_sum, signs, peaks, swings, amp, t, horizon):\n"
+           + "".join(_SIGNAL_STEP.format(k=k, keep=f"    y{k} = y\n" if k < 2 else "")
+                     for k in range(6))
+           + "    return y0, y1\n")
+    env: dict = {}
+    exec(src, env)  # noqa: S102
+    return env["_band_pass_signals"]
+
+
+_band_pass_signals = _make_band_pass_signals()
