@@ -2,7 +2,9 @@
 
 tests/data/tick_bits.npz was recorded by ``python -m tests.test_tick_perf_bits --write`` from
 main's code before any of the issue-15 work on control/, safety/, supervisor/, experiments/ (at
-1a3a929). It holds frozen inputs and, per tick, a SHA-256 of every output bit (floats through
+1a3a929), with one change of behaviour: the guard's band-pass coefficients from
+``safety.guard.bandpass_design`` (closed form, within 1-2 ulp of the scipy.signal design that
+1a3a929 used, tests/test_guard.py), so that the tick's other changes are pinned bit for bit. It holds frozen inputs and, per tick, a SHA-256 of every output bit (floats through
 ``struct.pack('<d')``, everything else through ``repr``). It is the code's own output on
 purpose: the performance work must not change one bit of what the tick computes, so this test
 pins behaviour across it, it does not say the numbers are right (the other control, safety and
