@@ -26,12 +26,17 @@ the intervals >= 1.5 periods (a missed period), those < 0.25 period (two samples
 the emulator's CPU % of one core.
 
     python -m bench.bench_emulator --stream-timing [--sim-s 10]
+
+``--in-process [SCENARIO]`` flies one of ``SCENARIOS`` in this process, no sockets
+(``fly_in_process``: the flights tests/test_emulator_perf_golden.py hashes) and prints the
+thread CPU time inside the core per physics step, best of ``--repeat``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import socket
 import struct
@@ -218,6 +223,224 @@ def stream_timing(rate_hz: float, wall_s: float = 10.0) -> dict:
             "emulator_cpu_pct": 100.0 * cpu_s / wall, "load_avg_1min": os.getloadavg()[0]}
 
 
+# --------------------------------------------------------------------------- in process
+
+#: The in-process lockstep flights (``fly_in_process``): every datagram of each is hashed by
+#: tests/test_emulator_perf_golden.py against the digests main gave before the emulator's
+#: per-frame work was cut; ``--in-process`` times the core alone on the first.
+SCENARIOS: dict[str, dict] = {
+    # PX4's default streams, ATTITUDE at the physics rate; mismatch, wind, turbulence, a gust,
+    # 3 % loss both ways; rate setpoints, then attitude, position, velocity and torque ones
+    "antx_default": {"vehicle": "antx", "seed": 3, "mismatch_sigmas": 1.0, "wind": "2@90,turb=0.3",
+                     "faults": ("gust:4.0:3:1.0:180", "loss:3:all", "battery_sag:7.5:40"),
+                     "sim_s": 16.0, "streams": "default"},
+    # the streams ``fly`` sets (ATTITUDE, LOCAL_POSITION_NED, ACTUATOR_OUTPUT_STATUS at 250 Hz)
+    "antx_daemon": {"vehicle": "antx", "seed": 5, "mismatch_sigmas": 0.5, "wind": "1@200",
+                    "faults": (), "sim_s": 10.0, "streams": "daemon"},
+    # SIH's quad: take-off and land by command (position control), then offboard rates
+    "sih_modes": {"vehicle": "sih_quadx", "seed": 7, "mismatch_sigmas": 1.0, "wind": "1.5@30,turb=0.2",
+                  "faults": ("mode_switch:9.0:POSCTL",), "sim_s": 14.0, "streams": "default", "modes": True},
+    # delay and byte corruption (the delayed and solo frames)
+    "antx_delay_corrupt": {"vehicle": "antx", "seed": 9, "mismatch_sigmas": 0.0, "wind": None,
+                           "faults": ("delay:12", "corrupt:2:all", "drop:5.0:0.3"), "sim_s": 8.0,
+                           "streams": "default"},
+    # MAVLink 2 signing on both links (pymavlink packs and signs every message)
+    "antx_signed": {"vehicle": "antx", "seed": 4, "mismatch_sigmas": 0.0, "wind": None, "faults": (),
+                    "sim_s": 6.0, "streams": "default", "signed": True},
+    # physics at 500 Hz, the daemon's streams (SIH caps ATTITUDE at 230 Hz: frames of 2-3 steps)
+    "sih_500_daemon": {"vehicle": "sih_quadx", "seed": 2, "mismatch_sigmas": 0.5, "wind": "3@120,turb=0.5",
+                       "faults": ("loss:1",), "sim_s": 5.0, "streams": "daemon", "rate_hz": 500.0},
+}
+
+_KEY = bytes(range(1, 33))
+_EPOCH_US = 1_766_534_400_000_000          # 2025-12-24 00:00 UTC: SYSTEM_TIME, signing stamps
+_OFF, _GCS = ("127.0.0.1", 14540), ("127.0.0.1", 14550)
+_CLIENT = ("127.0.0.1", 14580)
+_SPT = mavlink2.MAVLink_set_position_target_local_ned_message
+_SACT = mavlink2.MAVLink_set_actuator_control_target_message
+
+
+def fly_in_process(name: str, timed: bool = False) -> dict:
+    """One of ``SCENARIOS`` flown in lockstep in this process, no sockets: the core stepped up
+    to each offboard ATTITUDE as the server's lockstep clock steps it (``_ls_step_frame``), its
+    packets batched by ``server.datagrams``, and a scripted controller (sysid 1, compid 191)
+    answering every ATTITUDE with a setpoint at the physics rate. The wall clock the core is
+    given is synthetic (37 us per call), so everything is a function of the scenario.
+
+    Returns ``digest`` (SHA-256 of every datagram: link, address, bytes; then the core's stats
+    and the vehicle's snapshot as JSON), ``datagrams``, ``frames``, ``steps`` and, ``timed``,
+    ``core_cpu_s``: the thread CPU time inside the core's calls (step, drain + datagrams,
+    receive), the controller's own work excluded.
+    """
+    import hashlib
+    import tempfile
+
+    from antx_offboard.emulator.server import EmulatorConfig, build_core, datagrams
+
+    sc = SCENARIOS[name]
+    rate_hz = sc.get("rate_hz", 250.0)
+    key_path = None
+    if sc.get("signed"):
+        fd, key_path = tempfile.mkstemp(prefix="antx-golden-", suffix=".key")
+        os.write(fd, _KEY.hex().encode() + b"\n")
+        os.close(fd)
+        os.chmod(key_path, 0o600)
+    try:
+        cfg = EmulatorConfig(vehicle=sc["vehicle"], rate_hz=rate_hz, seed=sc["seed"],
+                             mismatch_sigmas=sc["mismatch_sigmas"], wind=sc["wind"], faults=sc["faults"],
+                             signing_key=key_path, require_signed=True)
+        core = build_core(cfg, _OFF, _GCS, epoch_us=_EPOCH_US)
+    finally:
+        if key_path:
+            os.unlink(key_path)
+    mav = mavlink2.MAVLink(None, 1, 191)
+    if sc.get("signed"):
+        mav.signing.secret_key = _KEY
+        mav.signing.link_id = 7
+        mav.signing.sign_outgoing = True
+        mav.signing.timestamp = (_EPOCH_US - 1_420_070_400_000_000) // 10 + 1000
+    h = hashlib.sha256()
+    wall = [0]
+    clock_ns = 0
+    cpu = 0
+    thread_ns = time.thread_time_ns
+    n_dgrams = frames = 0
+    hover = 0.49 if sc["vehicle"] == "sih_quadx" else 0.41
+    z = vz = 0.0
+    pending: list[bytes] = []
+
+    def clock() -> int:
+        wall[0] += 37_000
+        return wall[0]
+
+    def out(msg) -> None:
+        pending.append(msg.pack(mav))
+
+    def cmd(c: int, *p: float, target: tuple[int, int] = (1, 1)) -> None:
+        out(_CMD(*target, c, 0, *(list(p) + [0.0] * 7)[:7]))
+
+    def flush() -> list[bytes]:
+        nonlocal cpu, n_dgrams
+        c0 = thread_ns() if timed else 0
+        dg = datagrams(core.drain())
+        if timed:
+            cpu += thread_ns() - c0
+        offboard = []
+        for link, data, addr in dg:
+            h.update(f"{link} {addr[0]}:{addr[1]} {len(data)}\n".encode())
+            h.update(data)
+            if link == "offboard":
+                offboard.append(data)
+        n_dgrams += len(dg)
+        return offboard
+
+    # the script: (sim time [s], action), each done once, at the first ATTITUDE at or after it
+    script = [(0.0, lambda: cmd(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, _ATT, 1e6 / rate_hz))]
+    if sc["streams"] == "daemon":
+        for sname, on in DAEMON_STREAMS:
+            script.append((0.0, lambda sname=sname, on=on: cmd(
+                mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, getattr(mavlink2, f"MAVLINK_MSG_ID_{sname}"),
+                1e6 / rate_hz if on > 0 else -1.0)))
+    script += [
+        (0.3, lambda: cmd(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)),          # refused: no estimate
+        (0.5, lambda: out(mavlink2.MAVLink_param_request_read_message(1, 1, b"MPC_XY_P", -1))),
+        (0.6, lambda: out(mavlink2.MAVLink_ping_message(600000, 3, 0, 0))),
+        (0.7, lambda: out(mavlink2.MAVLink_timesync_message(0, 700000))),
+        (0.8, lambda: cmd(mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL, _LPN)),
+        (0.9, lambda: cmd(mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION)),
+        (1.0, lambda: cmd(mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAVLINK_MSG_ID_HOME_POSITION)),
+    ]
+    if sc.get("modes"):
+        script += [(1.3, lambda: cmd(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)),
+                   (1.4, lambda: cmd(mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, float("nan"))),
+                   (5.5, lambda: cmd(mavlink2.MAV_CMD_NAV_LAND)),
+                   (8.5, lambda: cmd(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)),
+                   (8.6, lambda: cmd(mavlink2.MAV_CMD_DO_SET_MODE, 1, 6)),
+                   (11.0, lambda: cmd(mavlink2.MAV_CMD_DO_SET_MODE, 1, 6)),
+                   (12.0, lambda: cmd(mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH))]
+    else:
+        script += [(1.2, lambda: cmd(mavlink2.MAV_CMD_DO_SET_MODE, 1, 6)),
+                   (1.3, lambda: cmd(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1))]
+    script += [(1.6, lambda: out(mavlink2.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", 0.16,
+                                                                     mavlink2.MAV_PARAM_TYPE_REAL32)))]
+    script.sort(key=lambda e: e[0])
+    step_i = 0
+    c0 = thread_ns() if timed else 0
+    core.start(clock())
+    if timed:
+        cpu += thread_ns() - c0
+    offboard = flush()
+    t_sim = 0.0
+    while t_sim < sc["sim_s"]:
+        # the lockstep clock: physics up to and including the next offboard ATTITUDE step
+        c0 = thread_ns() if timed else 0
+        while True:
+            core.step(clock())
+            if core.frame_boundary:
+                break
+        if timed:
+            cpu += thread_ns() - c0
+        frames += 1
+        offboard = flush()
+        att = None
+        for data in offboard:
+            for f in iter_frames(data):
+                if not f.ok:
+                    continue
+                if f.msgid == _ATT:
+                    att = _SEVEN.unpack(f.payload.ljust(28, b"\0"))
+                elif f.msgid == _LPN:
+                    lpn = _SEVEN.unpack(f.payload.ljust(28, b"\0"))
+                    z, vz = lpn[3], lpn[6]
+        if att is None:
+            continue
+        t_ms = att[0]
+        t_sim = t_ms / 1000.0
+        while step_i < len(script) and script[step_i][0] <= t_sim:
+            script[step_i][1]()
+            step_i += 1
+        if t_ms // 1000 != (t_ms - 4) // 1000:         # a HEARTBEAT each second: forwarded to the GCS
+            out(mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                   mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+        thrust = min(0.8, max(0.0, hover + 0.08 * (z + 2.0) + 0.1 * vz))
+        phase = t_sim % 16.0
+        if phase < 6.0 or sc.get("modes"):
+            roll_rate = 0.3 if 3.0 < phase < 3.4 else -0.5 * att[4]
+            out(_SAT(t_ms, 1, 1, 128 | 64 * (4.5 < phase < 4.6), [1.0, 0.0, 0.0, 0.0], roll_rate,
+                     -0.5 * att[5], -0.5 * att[6], thrust))
+        elif phase < 8.0:
+            q = (math.cos(0.04), math.sin(0.04) if phase < 7.0 else 0.0, 0.0, 0.0)
+            out(_SAT(t_ms, 1, 1, 7, list(q), 0.0, 0.0, 0.0, thrust))
+        elif phase < 10.0:
+            out(_SPT(t_ms, 1, 1, mavlink2.MAV_FRAME_LOCAL_NED, 0b110111111000, 0.5, -0.3, -2.0,
+                     0, 0, 0, 0, 0, 0, 0.2, 0))
+        elif phase < 12.0:
+            out(_SPT(t_ms, 1, 1, mavlink2.MAV_FRAME_BODY_NED, 0b010111000111, 0, 0, 0,
+                     0.4, 0.1, -0.1, 0, 0, 0, 0, 0.1))
+        elif phase < 13.0:
+            out(_SACT(t_ms * 1000, 0, 1, 1, [0.01, -0.01, 0.0, hover + 0.02] + [0.0] * 4))
+        else:
+            out(_SAT(t_ms, 1, 1, 128, [1.0, 0.0, 0.0, 0.0], -0.5 * att[4], -0.5 * att[5],
+                     -0.5 * att[6], thrust))
+        for data in pending:
+            c0 = thread_ns() if timed else 0
+            core.receive("offboard", data, _CLIENT, clock())
+            if timed:
+                cpu += thread_ns() - c0
+        pending.clear()
+    flush()
+    st = core.stats(wall_s=1.0)
+    h.update(json.dumps(st, sort_keys=True, default=str).encode())
+    res = {"scenario": name, "digest": h.hexdigest(), "datagrams": n_dgrams, "frames": frames,
+           "steps": core.vehicle.steps, "t_sim_s": core.vehicle.t_s,
+           "setpoints": st["links"]["offboard"]["setpoints"], "vehicle": st["vehicle"],
+           "modes": list(core.vehicle.mode_log)}
+    if timed:
+        res["core_cpu_s"] = cpu * 1e-9
+        res["core_us_per_step"] = cpu * 1e-3 / core.vehicle.steps
+    return res
+
+
 def run(sim_s: float = 20.0, cases: tuple[tuple[float, float], ...] = CASES, streams: str = "default",
         cpu: int | None = None) -> dict:
     """Run every case; returns {"cases": [...], "target_rtf_250hz": 40}."""
@@ -235,8 +458,23 @@ def main(argv: list[str] | None = None) -> int:
                     help="only this case (repeatable), e.g. 250,250")
     ap.add_argument("--stream-timing", action="store_true",
                     help="the real-time stream timing at 500 and 250 Hz instead (--sim-s = wall s each)")
+    ap.add_argument("--in-process", metavar="SCENARIO", nargs="?", const="antx_daemon", default=None,
+                    help="time the core alone on an in-process flight (SCENARIOS; default antx_daemon),"
+                         " best of --repeat")
+    ap.add_argument("--repeat", type=int, default=5, help="--in-process: flights (best of)")
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args(argv)
+    if args.in_process:
+        runs = [fly_in_process(args.in_process, timed=True) for _ in range(max(1, args.repeat))]
+        best = min(runs, key=lambda r: r["core_cpu_s"])
+        us = sorted(r["core_us_per_step"] for r in runs)
+        print(f"{args.in_process}: {best['steps']} steps, {best['frames']} frames, core CPU us/step best"
+              f" {us[0]:.1f} median {us[len(us) // 2]:.1f} (of {len(us)}), digest {best['digest'][:16]},"
+              f" load {os.getloadavg()[0]:.2f}")
+        if args.json:
+            with open(args.json, "w") as fh:
+                json.dump(runs, fh, indent=2)
+        return 0
     if args.stream_timing:
         rows = [stream_timing(r, args.sim_s) for r in (500.0, 250.0)]
         print(f"{'physics Hz':>10} {'intervals':>9} {'err p50 ms':>10} {'p99 ms':>7} {'max ms':>7}"
