@@ -229,6 +229,10 @@ def stream_timing(rate_hz: float, wall_s: float = 10.0) -> dict:
 #: tests/test_emulator_perf_golden.py against the digests main gave before the emulator's
 #: per-frame work was cut; ``--in-process`` times the core alone on the first.
 SCENARIOS: dict[str, dict] = {
+    # what ``run_case(250, 250)`` flies: calm, PX4's default streams, ATTITUDE at the physics
+    # rate, rate setpoints only
+    "bench": {"vehicle": "antx", "seed": 1, "mismatch_sigmas": 0.0, "wind": None, "faults": (),
+              "sim_s": 12.0, "streams": "default", "rates_only": True},
     # PX4's default streams, ATTITUDE at the physics rate; mismatch, wind, turbulence, a gust,
     # 3 % loss both ways; rate setpoints, then attitude, position, velocity and torque ones
     "antx_default": {"vehicle": "antx", "seed": 3, "mismatch_sigmas": 1.0, "wind": "2@90,turb=0.3",
@@ -404,7 +408,7 @@ def fly_in_process(name: str, timed: bool = False) -> dict:
                                                    mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
         thrust = min(0.8, max(0.0, hover + 0.08 * (z + 2.0) + 0.1 * vz))
         phase = t_sim % 16.0
-        if phase < 6.0 or sc.get("modes"):
+        if phase < 6.0 or sc.get("modes") or sc.get("rates_only"):
             roll_rate = 0.3 if 3.0 < phase < 3.4 else -0.5 * att[4]
             out(_SAT(t_ms, 1, 1, 128 | 64 * (4.5 < phase < 4.6), [1.0, 0.0, 0.0, 0.0], roll_rate,
                      -0.5 * att[5], -0.5 * att[6], thrust))
@@ -458,8 +462,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="only this case (repeatable), e.g. 250,250")
     ap.add_argument("--stream-timing", action="store_true",
                     help="the real-time stream timing at 500 and 250 Hz instead (--sim-s = wall s each)")
-    ap.add_argument("--in-process", metavar="SCENARIO", nargs="?", const="antx_daemon", default=None,
-                    help="time the core alone on an in-process flight (SCENARIOS; default antx_daemon),"
+    ap.add_argument("--in-process", metavar="SCENARIO", nargs="?", const="bench", default=None,
+                    help="time the core alone on an in-process flight (SCENARIOS; default: bench),"
                          " best of --repeat")
     ap.add_argument("--repeat", type=int, default=5, help="--in-process: flights (best of)")
     ap.add_argument("--json", help="also write the results here")

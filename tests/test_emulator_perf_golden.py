@@ -29,6 +29,7 @@ from antx_offboard.emulator import core as core_mod
 from bench.bench_emulator import SCENARIOS, fly_in_process
 
 GOLDEN = {
+    "bench": "aba011650b8bf4155b81f6f41fb71df7f04c5fd58c80d1363a6171256604854c",
     "antx_default": "c51d9a68dbdba0c94d4cc863b22be140f8ce76ba08b2ddc04bce51192ef0f96d",
     "antx_daemon": "293e7bdaf5e8b4a8b097cb2b93fedcb6ec9d3170c30b74b7e8d4e6a278ad0a3c",
     "sih_modes": "8f573d1d7e836eee87f365a3d2e8780f73ecfeab50e9a7d0bf17f5655b0e3dce",
