@@ -264,7 +264,7 @@ _SPT = mavlink2.MAVLink_set_position_target_local_ned_message
 _SACT = mavlink2.MAVLink_set_actuator_control_target_message
 
 
-def fly_in_process(name: str, timed: bool = False) -> dict:
+def fly_in_process(name: str, timed: bool = False, replay: list[list[bytes]] | None = None) -> dict:
     """One of ``SCENARIOS`` flown in lockstep in this process, no sockets: the core stepped up
     to each offboard ATTITUDE as the server's lockstep clock steps it (``_ls_step_frame``), its
     packets batched by ``server.datagrams``, and a scripted controller (sysid 1, compid 191)
@@ -274,7 +274,9 @@ def fly_in_process(name: str, timed: bool = False) -> dict:
     Returns ``digest`` (SHA-256 of every datagram: link, address, bytes; then the core's stats
     and the vehicle's snapshot as JSON), ``datagrams``, ``frames``, ``steps`` and, ``timed``,
     ``core_cpu_s``: the thread CPU time inside the core's calls (step, drain + datagrams,
-    receive), the controller's own work excluded.
+    receive), the controller's own work excluded; ``inputs``: the controller's datagrams, per
+    frame. ``replay``: such ``inputs`` are sent instead of the controller's (the same flight
+    without the controller's work, for instruction counts of the core alone).
     """
     import hashlib
     import tempfile
@@ -369,23 +371,11 @@ def fly_in_process(name: str, timed: bool = False) -> dict:
                                                                      mavlink2.MAV_PARAM_TYPE_REAL32)))]
     script.sort(key=lambda e: e[0])
     step_i = 0
-    c0 = thread_ns() if timed else 0
-    core.start(clock())
-    if timed:
-        cpu += thread_ns() - c0
-    offboard = flush()
     t_sim = 0.0
-    while t_sim < sc["sim_s"]:
-        # the lockstep clock: physics up to and including the next offboard ATTITUDE step
-        c0 = thread_ns() if timed else 0
-        while True:
-            core.step(clock())
-            if core.frame_boundary:
-                break
-        if timed:
-            cpu += thread_ns() - c0
-        frames += 1
-        offboard = flush()
+
+    def _answer(offboard: list[bytes]) -> list[bytes]:
+        """The controller: its datagrams for the frame's telemetry (none without an ATTITUDE)."""
+        nonlocal z, vz, t_sim, step_i
         att = None
         for data in offboard:
             for f in iter_frames(data):
@@ -396,8 +386,9 @@ def fly_in_process(name: str, timed: bool = False) -> dict:
                 elif f.msgid == _LPN:
                     lpn = _SEVEN.unpack(f.payload.ljust(28, b"\0"))
                     z, vz = lpn[3], lpn[6]
+        pending.clear()
         if att is None:
-            continue
+            return []
         t_ms = att[0]
         t_sim = t_ms / 1000.0
         while step_i < len(script) and script[step_i][0] <= t_sim:
@@ -426,19 +417,39 @@ def fly_in_process(name: str, timed: bool = False) -> dict:
         else:
             out(_SAT(t_ms, 1, 1, 128, [1.0, 0.0, 0.0, 0.0], -0.5 * att[4], -0.5 * att[5],
                      -0.5 * att[6], thrust))
-        for data in pending:
+        return list(pending)
+
+    c0 = thread_ns() if timed else 0
+    core.start(clock())
+    if timed:
+        cpu += thread_ns() - c0
+    flush()
+    inputs: list[list[bytes]] = []
+    while (t_sim < sc["sim_s"]) if replay is None else (frames < len(replay)):
+        # the lockstep clock: physics up to and including the next offboard ATTITUDE step
+        c0 = thread_ns() if timed else 0
+        while True:
+            core.step(clock())
+            if core.frame_boundary:
+                break
+        if timed:
+            cpu += thread_ns() - c0
+        offboard = flush()
+        sent = replay[frames] if replay is not None else _answer(offboard)
+        frames += 1
+        inputs.append(sent)
+        for data in sent:
             c0 = thread_ns() if timed else 0
             core.receive("offboard", data, _CLIENT, clock())
             if timed:
                 cpu += thread_ns() - c0
-        pending.clear()
     flush()
     st = core.stats(wall_s=1.0)
     h.update(json.dumps(st, sort_keys=True, default=str).encode())
     res = {"scenario": name, "digest": h.hexdigest(), "datagrams": n_dgrams, "frames": frames,
            "steps": core.vehicle.steps, "t_sim_s": core.vehicle.t_s,
            "setpoints": st["links"]["offboard"]["setpoints"], "vehicle": st["vehicle"],
-           "modes": list(core.vehicle.mode_log)}
+           "modes": list(core.vehicle.mode_log), "inputs": inputs}
     if timed:
         res["core_cpu_s"] = cpu * 1e-9
         res["core_us_per_step"] = cpu * 1e-3 / core.vehicle.steps
