@@ -150,6 +150,9 @@ class _FastRx:
 _FAST_RX: dict[int, _FastRx] = {cls.id: _FastRx(cls) for cls in (
     M.MAVLink_set_attitude_target_message, M.MAVLink_set_position_target_local_ned_message,
     M.MAVLink_set_actuator_control_target_message)}
+_SAT_ID = M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
+_SAT_UNPACK = M.MAVLink_set_attitude_target_message.unpacker.unpack
+_SAT_SIZE = M.MAVLink_set_attitude_target_message.unpacker.size
 
 
 @dataclass
@@ -472,9 +475,13 @@ class EmulatorCore:
         for off, size in spans:
             if fast is not None and data[off] == MAGIC_V2 and not data[off + 2]:
                 # an unsigned MAVLink 2 setpoint: decoded here, as pymavlink would (_FastRx)
-                dec = fast.get(data[off + 7] | data[off + 8] << 8 | data[off + 9] << 16)
+                mid = data[off + 7] | data[off + 8] << 8 | data[off + 9] << 16
+                dec = fast.get(mid)
                 if dec is not None:
-                    self._handle(link, dec.decode(data, off, size), addr, wall_ns)
+                    if mid == _SAT_ID:        # the frame's setpoint: no message object at all
+                        self._rx_attitude_target(link, data, off, size, addr, wall_ns)
+                    else:
+                        self._handle(link, dec.decode(data, off, size), addr, wall_ns)
                     continue
             try:
                 msgs = rx.parse_buffer(data[off:off + size]) or []
@@ -534,6 +541,58 @@ class EmulatorCore:
             st.rx_bad_value += 1
         if self.forwarding and mid != M.MAVLINK_MSG_ID_SETUP_SIGNING:
             self._forward(link, msg)
+
+    def _rx_attitude_target(self, link: Link, data: bytes, off: int, size: int, addr: tuple[str, int],
+                            wall_ns: int) -> None:
+        """``_handle`` of ``_FAST_RX``'s SET_ATTITUDE_TARGET (the lockstep frame's setpoint) at
+        ``data[off:off + size]``, an unsigned MAVLink 2 frame on a link without signing, from its
+        payload: the same steps and counters as ``_handle`` -> ``_dispatch`` -> ``_setpoint`` ->
+        ``_attitude_setpoint``, then ``_forward``, without the message object (hand-written for
+        the one message of every frame; tests/test_emulator_perf_golden.py)."""
+        src_system, src_component = data[off + 5], data[off + 6]
+        if src_system == SYSID and src_component == COMPID:
+            return       # our own packets echoed back
+        st = link.stats
+        src = (src_system, src_component)
+        seq = data[off + 4]
+        last = link.rx_seq.get(src)
+        if last is not None and seq != (last + 1) & 0xFF:
+            if seq == last:
+                st.rx_duplicate += 1
+            elif (seq - last - 1) & 0xFF >= 128:
+                st.rx_out_of_order += 1
+        if last is None or (seq - last - 1) & 0xFF < 128:
+            link.rx_seq[src] = seq
+        st.rx_messages += 1
+        st.rx_by_type["SET_ATTITUDE_TARGET"] += 1
+        link.peer = addr                       # no signing on this link
+        plen = data[off + 1]
+        payload = data[off + 10:off + 10 + plen]
+        if plen < _SAT_SIZE:
+            payload += bytes(_SAT_SIZE - plen)
+        elif plen > _SAT_SIZE:
+            payload = payload[:_SAT_SIZE]
+        (time_boot_ms, q0, q1, q2, q3, roll_rate, pitch_rate, yaw_rate, thrust, target_system,
+         target_component, type_mask) = _SAT_UNPACK(payload)
+        try:
+            if target_system in (0, SYSID) and target_component in (0, COMPID):      # _for_us
+                v = self.vehicle
+                sp = _attitude_target(type_mask, thrust, roll_rate, pitch_rate, yaw_rate, (q0, q1, q2, q3),
+                                      v.t_s, v.sp)
+                if sp is None:
+                    st.setpoints_rejected += 1
+                else:
+                    self._take_setpoint(link, sp, time_boot_ms, wall_ns)
+            else:
+                st.setpoints_rejected += 1
+        except Exception:   # noqa: BLE001 - as _handle: a malformed field must not crash the vehicle
+            st.rx_bad_value += 1
+        if self.forwarding and not (target_system == SYSID and target_component == COMPID):
+            raw = data[off:off + size]
+            for lk in self.links.values():
+                if lk is not link:
+                    lk.stats.forwarded += 1
+                    self._send_raw(lk, raw)
 
     def _forward(self, src: Link, msg: Any) -> None:
         ts = getattr(msg, "target_system", 0)
@@ -707,6 +766,12 @@ class EmulatorCore:
         if sp is None:
             st.setpoints_rejected += 1
             return
+        self._take_setpoint(link, sp, sample_ms, wall_ns)
+
+    def _take_setpoint(self, link: Link, sp: Setpoint, sample_ms: int, wall_ns: int) -> None:
+        """A valid setpoint for this vehicle: counted, its latency recorded, given to the vehicle."""
+        st = link.stats
+        v = self.vehicle
         st.setpoints += 1
         st.setpoint_kinds[sp.kind] += 1
         if link.name == "offboard" and not link.faults.delay_s:
@@ -881,22 +946,27 @@ _YAW_RATE_IGNORE = M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
 
 def _attitude_setpoint(msg: Any, t: float, prev: Setpoint | None) -> Setpoint | None:
     """SET_ATTITUDE_TARGET as PX4 mavlink_receiver reads it (multicopter: thrust_body z = -thrust)."""
-    tm = msg.type_mask
-    thrust = msg.thrust
+    return _attitude_target(msg.type_mask, msg.thrust, msg.body_roll_rate, msg.body_pitch_rate,
+                            msg.body_yaw_rate, msg.q, t, prev)
+
+
+def _attitude_target(tm: int, thrust: float, roll_rate: float, pitch_rate: float, yaw_rate: float,
+                     q_msg: Any, t: float, prev: Setpoint | None) -> Setpoint | None:
+    """``_attitude_setpoint`` of a message with these fields."""
     if tm & 64:                      # THROTTLE_IGNORE: keep the last thrust
         thrust = prev.thrust if prev is not None else 0.0
     if not math.isfinite(thrust):
         return None
     thrust = min(1.0, max(0.0, thrust))
-    rp = 0.0 if tm & _ROLL_RATE_IGNORE else float(msg.body_roll_rate)
-    rq = 0.0 if tm & _PITCH_RATE_IGNORE else float(msg.body_pitch_rate)
-    rr = 0.0 if tm & _YAW_RATE_IGNORE else float(msg.body_yaw_rate)
+    rp = 0.0 if tm & _ROLL_RATE_IGNORE else float(roll_rate)
+    rq = 0.0 if tm & _PITCH_RATE_IGNORE else float(pitch_rate)
+    rr = 0.0 if tm & _YAW_RATE_IGNORE else float(yaw_rate)
     isfinite = math.isfinite
     if not (isfinite(rp) and isfinite(rq) and isfinite(rr)):
         return None
     rates = (rp, rq, rr)
     if not tm & M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:     # attitude setpoint
-        q = tuple(float(x) for x in msg.q)
+        q = tuple(float(x) for x in q_msg)
         n = math.sqrt(sum(x * x for x in q))
         if not math.isfinite(n) or n < 1e-6:
             return None
