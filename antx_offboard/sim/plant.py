@@ -17,7 +17,8 @@ Attitude is a unit quaternion (Hamilton, body-to-NED), position NED. Actuators a
 lags (exact discretisation); the rigid body (``rigid_body``: gravity, Coriolis, R(q) [u v w],
 quaternion kinematics) is integrated with classic RK4 over one fixed step with the actuator
 outputs held (``rigid_body.rk4_step``, the plant supplying its body accelerations as a closure
-over the held inputs). Written in plain float arithmetic, not numpy: at this size (13 states)
+over the held inputs; ``Plant._integrate`` is that step with the antx accelerations written into
+its stages, bit for bit). Written in plain float arithmetic, not numpy: at this size (13 states)
 numpy's per-call overhead would dominate (the emulator runs it at >= 250 Hz).
 
 A PX4-like body-rate loop (src/lib/rate_control: P, I with anti-windup, D on the measured
@@ -35,7 +36,7 @@ from ..geometry import euler_to_quat, quat_rotate, quat_rotate_inv, quat_to_eule
 from ..model import Model
 from ..model.allocation import QUADX_10040, allocation_matrix, mix
 from ..state import VehicleState
-from .rigid_body import Accel, rk4_step
+from .rigid_body import Accel
 
 __all__ = ["NoiseParams", "Plant", "PlantParams", "PlantState", "RateGains", "RateLoop", "measure"]
 
@@ -124,10 +125,38 @@ class RateLoop:
         prev = self._prev_rate or rate
         self._prev_rate = rate
         integ = self.integral
-        kr, kp, ky = self._k
-        o0, integ[0] = _rate_axis(kr, sp[0] - rate[0], (rate[0] - prev[0]) / dt, integ[0], dt, landed)
-        o1, integ[1] = _rate_axis(kp, sp[1] - rate[1], (rate[1] - prev[1]) / dt, integ[1], dt, landed)
-        o2, integ[2] = _rate_axis(ky, sp[2] - rate[2], (rate[2] - prev[2]) / dt, integ[2], dt, landed)
+        if landed:          # no integration on the ground: only the outputs (_rate_axis)
+            kr, kp, ky = self._k
+            o0, integ[0] = _rate_axis(kr, sp[0] - rate[0], (rate[0] - prev[0]) / dt, integ[0], dt, landed)
+            o1, integ[1] = _rate_axis(kp, sp[1] - rate[1], (rate[1] - prev[1]) / dt, integ[1], dt, landed)
+            o2, integ[2] = _rate_axis(ky, sp[2] - rate[2], (rate[2] - prev[2]) / dt, integ[2], dt, landed)
+            return o0, o1, o2
+        # in the air: ``_rate_axis`` of each axis written out (the same expressions, min/max as
+        # the comparisons they make), the emulator runs it every physics step
+        (gp0, gi0, gd0, lim0), (gp1, gi1, gd1, lim1), (gp2, gi2, gd2, lim2) = self._k
+        r0, r1, r2 = rate
+        i0, i1, i2 = integ
+        err = sp[0] - r0
+        u = gp0 * err + i0 - gd0 * ((r0 - prev[0]) / dt)
+        m = u if u < 1.0 else 1.0
+        o0 = m if m > -1.0 else -1.0
+        if not ((u >= 1.0 and err > 0) or (u <= -1.0 and err < 0)):
+            i_factor = max(0.0, 1.0 - (err / _I_ERR_SCALE) ** 2)
+            integ[0] = max(-lim0, min(lim0, i0 + i_factor * gi0 * err * dt))
+        err = sp[1] - r1
+        u = gp1 * err + i1 - gd1 * ((r1 - prev[1]) / dt)
+        m = u if u < 1.0 else 1.0
+        o1 = m if m > -1.0 else -1.0
+        if not ((u >= 1.0 and err > 0) or (u <= -1.0 and err < 0)):
+            i_factor = max(0.0, 1.0 - (err / _I_ERR_SCALE) ** 2)
+            integ[1] = max(-lim1, min(lim1, i1 + i_factor * gi1 * err * dt))
+        err = sp[2] - r2
+        u = gp2 * err + i2 - gd2 * ((r2 - prev[2]) / dt)
+        m = u if u < 1.0 else 1.0
+        o2 = m if m > -1.0 else -1.0
+        if not ((u >= 1.0 and err > 0) or (u <= -1.0 and err < 0)):
+            i_factor = max(0.0, 1.0 - (err / _I_ERR_SCALE) ** 2)
+            integ[2] = max(-lim2, min(lim2, i2 + i_factor * gi2 * err * dt))
         return o0, o1, o2
 
 
@@ -237,6 +266,107 @@ class Plant:
 
         return acc
 
+    def _integrate(self, act: tuple[float, float, float, float], wb: tuple[float, float, float],
+                   dt: float) -> tuple[float, ...]:
+        """The state after one RK4 step of ``dt`` with ``act`` and ``wb`` held:
+        ``rigid_body.rk4_step(state, self._accel(act, wb), dt, self.g)`` bit for bit, with this
+        plant's accelerations written into the stages (the same expressions; no closure, no
+        calls: the emulator runs it every physics step; tests/test_emulator_perf_plant.py).
+        ``QuadXPlant`` integrates through ``rk4_step`` itself."""
+        s = self.state
+        (Xu, Xq, Xd, Mu, Mq, Md, Yv, Yp, Yd, Lv, Lp, Ld, Nr, Nd, Zw, Zd, _) = self._c
+        dr, dp, dy, T = act
+        xd, yd, zd, ld, md, nd = Xd * dp, Yd * dr, Zd * T, Ld * dr, Md * dp, Nd * dy
+        wu, wv, ww = wb
+        g = self.g
+        x0, y0, z0, u0, v0, w0, p0, q0, r0 = s.x, s.y, s.z, s.u, s.v, s.w, s.p, s.q, s.r
+        a0, b0, c0, d0 = s.qw, s.qx, s.qy, s.qz
+        h, d6 = 0.5 * dt, dt / 6.0
+        g2 = g * 2.0
+        ua, va, wa = u0 - wu, v0 - wv, w0 - ww
+        ax, ay, az = Xu * ua + Xq * q0 + xd, Yv * va + Yp * p0 + yd, Zw * wa + zd
+        p1, q1, r1 = Lv * va + Lp * p0 + ld, Mu * ua + Mq * q0 + md, Nr * r0 + nd
+        x2, y2, z2 = b0 + b0, c0 + c0, d0 + d0
+        xx, yy, zz = b0 * x2, c0 * y2, d0 * z2
+        xy, xz, yz = b0 * y2, b0 * z2, c0 * z2
+        wx, wy, wz = a0 * x2, a0 * y2, a0 * z2
+        X1 = (1.0 - (yy + zz)) * u0 + (xy - wz) * v0 + (xz + wy) * w0
+        Y1 = (xy + wz) * u0 + (1.0 - (xx + zz)) * v0 + (yz - wx) * w0
+        Z1 = (xz - wy) * u0 + (yz + wx) * v0 + (1.0 - (xx + yy)) * w0
+        u1 = ax + g2 * (b0 * d0 - a0 * c0) + r0 * v0 - q0 * w0
+        v1 = ay + g2 * (c0 * d0 + a0 * b0) + p0 * w0 - r0 * u0
+        w1 = az + g * (a0 * a0 - b0 * b0 - c0 * c0 + d0 * d0) + q0 * u0 - p0 * v0
+        a1 = 0.5 * (-b0 * p0 - c0 * q0 - d0 * r0)
+        b1 = 0.5 * (a0 * p0 + c0 * r0 - d0 * q0)
+        c1 = 0.5 * (a0 * q0 + d0 * p0 - b0 * r0)
+        d1 = 0.5 * (a0 * r0 + b0 * q0 - c0 * p0)
+        us, vs, ws, ps, qs, rs = u0 + h * u1, v0 + h * v1, w0 + h * w1, p0 + h * p1, q0 + h * q1, r0 + h * r1
+        ua, va, wa = us - wu, vs - wv, ws - ww
+        ax, ay, az = Xu * ua + Xq * qs + xd, Yv * va + Yp * ps + yd, Zw * wa + zd
+        p2, q2, r2 = Lv * va + Lp * ps + ld, Mu * ua + Mq * qs + md, Nr * rs + nd
+        qa, qb, qc, qd = a0 + h * a1, b0 + h * b1, c0 + h * c1, d0 + h * d1
+        x2, y2, z2 = qb + qb, qc + qc, qd + qd
+        xx, yy, zz = qb * x2, qc * y2, qd * z2
+        xy, xz, yz = qb * y2, qb * z2, qc * z2
+        wx, wy, wz = qa * x2, qa * y2, qa * z2
+        X2 = (1.0 - (yy + zz)) * us + (xy - wz) * vs + (xz + wy) * ws
+        Y2 = (xy + wz) * us + (1.0 - (xx + zz)) * vs + (yz - wx) * ws
+        Z2 = (xz - wy) * us + (yz + wx) * vs + (1.0 - (xx + yy)) * ws
+        u2 = ax + g2 * (qb * qd - qa * qc) + rs * vs - qs * ws
+        v2 = ay + g2 * (qc * qd + qa * qb) + ps * ws - rs * us
+        w2 = az + g * (qa * qa - qb * qb - qc * qc + qd * qd) + qs * us - ps * vs
+        a2 = 0.5 * (-qb * ps - qc * qs - qd * rs)
+        b2 = 0.5 * (qa * ps + qc * rs - qd * qs)
+        c2 = 0.5 * (qa * qs + qd * ps - qb * rs)
+        d2 = 0.5 * (qa * rs + qb * qs - qc * ps)
+        us, vs, ws, ps, qs, rs = u0 + h * u2, v0 + h * v2, w0 + h * w2, p0 + h * p2, q0 + h * q2, r0 + h * r2
+        ua, va, wa = us - wu, vs - wv, ws - ww
+        ax, ay, az = Xu * ua + Xq * qs + xd, Yv * va + Yp * ps + yd, Zw * wa + zd
+        p3, q3, r3 = Lv * va + Lp * ps + ld, Mu * ua + Mq * qs + md, Nr * rs + nd
+        qa, qb, qc, qd = a0 + h * a2, b0 + h * b2, c0 + h * c2, d0 + h * d2
+        x2, y2, z2 = qb + qb, qc + qc, qd + qd
+        xx, yy, zz = qb * x2, qc * y2, qd * z2
+        xy, xz, yz = qb * y2, qb * z2, qc * z2
+        wx, wy, wz = qa * x2, qa * y2, qa * z2
+        X3 = (1.0 - (yy + zz)) * us + (xy - wz) * vs + (xz + wy) * ws
+        Y3 = (xy + wz) * us + (1.0 - (xx + zz)) * vs + (yz - wx) * ws
+        Z3 = (xz - wy) * us + (yz + wx) * vs + (1.0 - (xx + yy)) * ws
+        u3 = ax + g2 * (qb * qd - qa * qc) + rs * vs - qs * ws
+        v3 = ay + g2 * (qc * qd + qa * qb) + ps * ws - rs * us
+        w3 = az + g * (qa * qa - qb * qb - qc * qc + qd * qd) + qs * us - ps * vs
+        a3 = 0.5 * (-qb * ps - qc * qs - qd * rs)
+        b3 = 0.5 * (qa * ps + qc * rs - qd * qs)
+        c3 = 0.5 * (qa * qs + qd * ps - qb * rs)
+        d3 = 0.5 * (qa * rs + qb * qs - qc * ps)
+        us, vs, ws = u0 + dt * u3, v0 + dt * v3, w0 + dt * w3
+        ps, qs, rs = p0 + dt * p3, q0 + dt * q3, r0 + dt * r3
+        ua, va, wa = us - wu, vs - wv, ws - ww
+        ax, ay, az = Xu * ua + Xq * qs + xd, Yv * va + Yp * ps + yd, Zw * wa + zd
+        p4, q4, r4 = Lv * va + Lp * ps + ld, Mu * ua + Mq * qs + md, Nr * rs + nd
+        qa, qb, qc, qd = a0 + dt * a3, b0 + dt * b3, c0 + dt * c3, d0 + dt * d3
+        x2, y2, z2 = qb + qb, qc + qc, qd + qd
+        xx, yy, zz = qb * x2, qc * y2, qd * z2
+        xy, xz, yz = qb * y2, qb * z2, qc * z2
+        wx, wy, wz = qa * x2, qa * y2, qa * z2
+        X4 = (1.0 - (yy + zz)) * us + (xy - wz) * vs + (xz + wy) * ws
+        Y4 = (xy + wz) * us + (1.0 - (xx + zz)) * vs + (yz - wx) * ws
+        Z4 = (xz - wy) * us + (yz + wx) * vs + (1.0 - (xx + yy)) * ws
+        u4 = ax + g2 * (qb * qd - qa * qc) + rs * vs - qs * ws
+        v4 = ay + g2 * (qc * qd + qa * qb) + ps * ws - rs * us
+        w4 = az + g * (qa * qa - qb * qb - qc * qc + qd * qd) + qs * us - ps * vs
+        a4 = 0.5 * (-qb * ps - qc * qs - qd * rs)
+        b4 = 0.5 * (qa * ps + qc * rs - qd * qs)
+        c4 = 0.5 * (qa * qs + qd * ps - qb * rs)
+        d4 = 0.5 * (qa * rs + qb * qs - qc * ps)
+    
+        return (x0 + d6 * (X1 + 2.0 * X2 + 2.0 * X3 + X4), y0 + d6 * (Y1 + 2.0 * Y2 + 2.0 * Y3 + Y4),
+                z0 + d6 * (Z1 + 2.0 * Z2 + 2.0 * Z3 + Z4), u0 + d6 * (u1 + 2.0 * u2 + 2.0 * u3 + u4),
+                v0 + d6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4), w0 + d6 * (w1 + 2.0 * w2 + 2.0 * w3 + w4),
+                p0 + d6 * (p1 + 2.0 * p2 + 2.0 * p3 + p4), q0 + d6 * (q1 + 2.0 * q2 + 2.0 * q3 + q4),
+                r0 + d6 * (r1 + 2.0 * r2 + 2.0 * r3 + r4), a0 + d6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
+                b0 + d6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4), c0 + d6 * (c1 + 2.0 * c2 + 2.0 * c3 + c4),
+                d0 + d6 * (d1 + 2.0 * d2 + 2.0 * d3 + d4))
+
     def _step(self, roll: float, pitch: float, yaw: float, thrust: float,
               wind_ned: tuple[float, float, float]) -> None:
         s, dt = self.state, self.params.dt_s
@@ -252,9 +382,7 @@ class Plant:
                 return
             s.landed = False
         wb = self._wind_body(wind_ned)
-        (s.x, s.y, s.z, s.u, s.v, s.w, p, q, r, qw, qx, qy, qz) = rk4_step(
-            (s.x, s.y, s.z, s.u, s.v, s.w, s.p, s.q, s.r, s.qw, s.qx, s.qy, s.qz),
-            self._accel(act, wb), dt, self.g)
+        (s.x, s.y, s.z, s.u, s.v, s.w, p, q, r, qw, qx, qy, qz) = self._integrate(act, wb, dt)
         n = math.sqrt(qw ** 2 + qx ** 2 + qy ** 2 + qz ** 2)
         lim = self._rate_limit
         if lim is None:

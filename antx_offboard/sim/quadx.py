@@ -33,7 +33,7 @@ import numpy as np
 from ..model.allocation import QUADX_10040, Rotor, allocation_matrix, mix
 from ..model.params import G
 from .plant import Plant, PlantState, RateGains, RateLoop
-from .rigid_body import Accel
+from .rigid_body import Accel, rk4_step
 
 __all__ = ["MISMATCH_SIGMA_PCT", "QuadXParams", "QuadXPlant", "QuadXState"]
 
@@ -175,6 +175,12 @@ class QuadXPlant(Plant):
                     (mz - kdw * r - jz * pr * q) / izz)
 
         return acc
+
+    def _integrate(self, act: tuple[float, float, float, float], wb: tuple[float, float, float],
+                   dt: float) -> tuple[float, ...]:
+        s = self.state
+        return rk4_step((s.x, s.y, s.z, s.u, s.v, s.w, s.p, s.q, s.r, s.qw, s.qx, s.qy, s.qz),
+                        self._accel(act, wb), dt, self.g)
 
     def set_hover(self, altitude_m: float, yaw: float = 0.0) -> None:
         """Trimmed hover ``altitude_m`` above the ground, motors at the hover command."""
