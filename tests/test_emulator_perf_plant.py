@@ -68,3 +68,33 @@ def test_rate_loop_update_is_rate_axis_per_axis(steps, integ0):
         want = _reference_update(ref, rate, sp, 0.004, landed)
         assert _bits(got) == _bits(want)
         assert _bits(fast.integral) == _bits(ref.integral)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.booleans(), st.lists(f, min_size=12, max_size=12))
+def test_measure_draws_what_twelve_gauss_calls_draw(seed, cached, xs):
+    # the stdlib is the reference: gauss(0, sigma) per value, yaw first (wrapped), as measure's
+    # docstring orders them; with a cached variate (an odd number of gauss calls before) too
+    import random
+
+    from antx_offboard.geometry import wrap_pi
+    from antx_offboard.sim import NoiseParams
+    from antx_offboard.sim.plant import measure
+    from antx_offboard.state import VehicleState
+
+    truth = VehicleState(1.0, *xs)
+    noise = NoiseParams()
+    a, b = random.Random(seed), random.Random(seed)
+    if cached:
+        a.gauss(0.0, 1.0)
+        b.gauss(0.0, 1.0)
+    got = measure(truth, a, noise)
+    sig = [noise.attitude_rad] * 3 + [noise.rate_rad_s] * 3 + [noise.position_m] * 3 + [noise.velocity_m_s] * 3
+    order = ["yaw_rad", "roll_rad", "pitch_rad", "p_rad_s", "q_rad_s", "r_rad_s", "x_m", "y_m", "z_m",
+             "vx_m_s", "vy_m_s", "vz_m_s"]
+    for name, sigma in zip(order, sig):
+        want = getattr(truth, name) + b.gauss(0.0, sigma)
+        if name == "yaw_rad":
+            want = wrap_pi(want)
+        assert repr(getattr(got, name)) == repr(want), name
+    assert a.getstate() == b.getstate()

@@ -10,7 +10,7 @@ Per link (PX4 SITL: "offboard" = the onboard-mode instance bound to 14580 sendin
 
 - MAVLink 2 out, sysid 1 compid 1, its own sequence numbers (framed by ``link.framing.encode``,
   byte-identical to pymavlink's pack and about 3x cheaper; the high-rate streams of
-  ``streams.PAYLOADS`` by ``link.framing.pack_v2`` straight from their payloads, no message
+  ``streams.PAYLOADS`` as ``link.framing.pack_v2`` frames them, straight from their payloads, no message
   object; a signed link packs everything with pymavlink); its own parser in.
 - The peer is learned from the last valid packet (PX4 udp: answer whoever talks to it); until
   then packets go to the link's default remote address.
@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 import random
+import struct
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -45,7 +46,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..link.codec import frame_datagram
-from ..link.framing import MAGIC_V2, encode, first_frame, pack_v2
+from ..link.framing import MAGIC_V2, crc16, encode, first_frame
 from ..link.signing import SignatureGate, SigningConfig
 from ..vocab import (
     ARM_DISARM_FORCE,
@@ -150,6 +151,14 @@ class _FastRx:
 _FAST_RX: dict[int, _FastRx] = {cls.id: _FastRx(cls) for cls in (
     M.MAVLink_set_attitude_target_message, M.MAVLink_set_position_target_local_ned_message,
     M.MAVLink_set_actuator_control_target_message)}
+_HDR_V2 = struct.Struct("<BBBBBBHB").pack       # link.framing's MAVLink 2 header after the magic
+_CRC = struct.Struct("<H").pack
+_MAGIC_V2_BYTE = bytes((MAGIC_V2,))
+_EXTRA_BYTES = tuple(bytes((i,)) for i in range(256))
+#: ``(data, 0xFFFF) -> link.framing.crc16(data)``: pymavlink's C CRC (fastcrc) called directly
+_crc16 = getattr(mavlink2, "mcrf4xx", None) or (lambda data, _seed: crc16(data))
+
+
 _SAT_ID = M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
 _SAT_UNPACK = M.MAVLink_set_attitude_target_message.unpacker.unpack
 _SAT_SIZE = M.MAVLink_set_attitude_target_message.unpacker.size
@@ -872,7 +881,13 @@ class EmulatorCore:
         msgid, extra, payload = pay
         tx = link.tx
         try:
-            buf = pack_v2(msgid, extra, payload(v, geo), tx.seq, tx.srcSystem, tx.srcComponent)
+            # link.framing.pack_v2 written out (trailing zeros trimmed, header, CRC with the
+            # extra byte): one call instead of three, for every stream message
+            body = payload(v, geo)
+            body = body.rstrip(b"\x00") or body[:1]
+            data = _HDR_V2(len(body), 0, 0, tx.seq & 0xFF, tx.srcSystem, tx.srcComponent, msgid & 0xFFFF,
+                           msgid >> 16) + body
+            buf = _MAGIC_V2_BYTE + data + _CRC(_crc16(data + _EXTRA_BYTES[extra], 0xFFFF))
         except Exception:     # noqa: BLE001 - a builder bug must not stop the vehicle
             link.stats.tx_errors += 1
             return False

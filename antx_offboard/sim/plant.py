@@ -451,7 +451,31 @@ def measure(truth: VehicleState, rng: random.Random, noise: NoiseParams) -> Vehi
     vx, vy, vz (``_normals`` draws them as ``gauss`` would, in one call).
     """
     ga, gr, gp, gv = noise.attitude_rad, noise.rate_rad_s, noise.position_m, noise.velocity_m_s
-    (n_yaw, n_roll, n_pitch, n_p, n_q, n_r, n_x, n_y, n_z, n_vx, n_vy, n_vz) = _normals(rng, 12)
+    if rng.gauss_next is None:
+        # no cached variate (the emulator's case: its RNG draws twelve at a time): six whole
+        # Box-Muller pairs, ``_normals``'s loop written out
+        rnd = rng.random
+        cos, sin, log, sqrt = math.cos, math.sin, math.log, math.sqrt
+        x2pi = rnd() * _TWOPI
+        g2rad = sqrt(-2.0 * log(1.0 - rnd()))
+        n_yaw, n_roll = cos(x2pi) * g2rad, sin(x2pi) * g2rad
+        x2pi = rnd() * _TWOPI
+        g2rad = sqrt(-2.0 * log(1.0 - rnd()))
+        n_pitch, n_p = cos(x2pi) * g2rad, sin(x2pi) * g2rad
+        x2pi = rnd() * _TWOPI
+        g2rad = sqrt(-2.0 * log(1.0 - rnd()))
+        n_q, n_r = cos(x2pi) * g2rad, sin(x2pi) * g2rad
+        x2pi = rnd() * _TWOPI
+        g2rad = sqrt(-2.0 * log(1.0 - rnd()))
+        n_x, n_y = cos(x2pi) * g2rad, sin(x2pi) * g2rad
+        x2pi = rnd() * _TWOPI
+        g2rad = sqrt(-2.0 * log(1.0 - rnd()))
+        n_z, n_vx = cos(x2pi) * g2rad, sin(x2pi) * g2rad
+        x2pi = rnd() * _TWOPI
+        g2rad = sqrt(-2.0 * log(1.0 - rnd()))
+        n_vy, n_vz = cos(x2pi) * g2rad, sin(x2pi) * g2rad
+    else:
+        (n_yaw, n_roll, n_pitch, n_p, n_q, n_r, n_x, n_y, n_z, n_vx, n_vy, n_vz) = _normals(rng, 12)
     # 0.0 + z * sigma: gauss's own mu + z * sigma
     yaw = wrap_pi(truth.yaw_rad + (0.0 + n_yaw * ga))
     return VehicleState(
