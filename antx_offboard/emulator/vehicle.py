@@ -165,6 +165,8 @@ class Vehicle:
         self.current_a = 0.0
         self.consumed_mah = 0.0
         self._bat_warned = 0
+        self._bat_levels_version = -1
+        self._bat_levels: tuple[tuple[float, int, int, str], ...] = ()
         # messages for the ground (severity, text)
         self.statustexts: list[tuple[int, str]] = []
         self._t_us_steps = -1
@@ -448,9 +450,12 @@ class Vehicle:
 
     def _battery_warnings(self) -> None:
         p = self.params
+        if self._bat_levels_version != p.version:      # the thresholds, read once per change
+            self._bat_levels_version = p.version
+            self._bat_levels = tuple((100.0 * p[name], lvl, sev, text) for lvl, name, sev, text in _BATTERY_LEVELS)
         pct = self.battery_pct
-        for lvl, name, sev, text in _BATTERY_LEVELS:
-            if pct <= 100.0 * p[name]:
+        for thr, lvl, sev, text in self._bat_levels:
+            if pct <= thr:
                 if self._bat_warned < lvl:
                     self._bat_warned = lvl
                     self._text(sev, text)

@@ -219,7 +219,10 @@ class Plant:
     def step_torque(self, roll: float, pitch: float, yaw: float, thrust: float,
                     wind_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
         """Normalized torques in [-1, 1] and thrust in [0, 1] (PX4 actuator controls)."""
-        self._step(_clip1(roll), _clip1(pitch), _clip1(yaw), min(1.0, max(0.0, thrust)), wind_ned)
+        # _clip1 written out (the same comparisons)
+        self._step(-1.0 if roll < -1.0 else (1.0 if roll > 1.0 else roll),
+                   -1.0 if pitch < -1.0 else (1.0 if pitch > 1.0 else pitch),
+                   -1.0 if yaw < -1.0 else (1.0 if yaw > 1.0 else yaw), min(1.0, max(0.0, thrust)), wind_ned)
 
     def step_rates(self, p_sp: float, q_sp: float, r_sp: float, thrust: float,
                    wind_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[float, float, float]:
@@ -439,9 +442,21 @@ class Plant:
 
     def vehicle_state(self) -> VehicleState:
         s = self.state
-        roll, pitch, yaw = self.euler()
-        vn, ve, vd = self.ned_velocity()
-        return VehicleState(s.t_s, roll, pitch, yaw, s.p, s.q, s.r, s.x, s.y, s.z, vn, ve, vd)
+        w, x, y, z = s.qw, s.qx, s.qy, s.qz
+        # euler() and ned_velocity() written out (geometry.quat_to_euler, quat_rotate: the same
+        # expressions), once per physics step
+        roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        u, v, wb = s.u, s.v, s.w
+        x2, y2, z2 = x + x, y + y, z + z
+        xx, yy, zz = x * x2, y * y2, z * z2
+        xy, xz, yz = x * y2, x * z2, y * z2
+        wx, wy, wz = w * x2, w * y2, w * z2
+        return VehicleState(s.t_s, roll, pitch, yaw, s.p, s.q, s.r, s.x, s.y, s.z,
+                            (1.0 - (yy + zz)) * u + (xy - wz) * v + (xz + wy) * wb,
+                            (xy + wz) * u + (1.0 - (xx + zz)) * v + (yz - wx) * wb,
+                            (xz - wy) * u + (yz + wx) * v + (1.0 - (xx + yy)) * wb)
 
 
 def measure(truth: VehicleState, rng: random.Random, noise: NoiseParams) -> VehicleState:
