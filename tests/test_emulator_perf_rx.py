@@ -145,3 +145,27 @@ def test_a_core_on_the_fast_path_ends_as_one_on_pymavlink(monkeypatch, vehicle):
     assert fast[2]["offboard"]["setpoints_rejected"] > 5
     assert fast[2]["offboard"]["rx_out_of_order"] > 0 or fast[2]["offboard"]["rx_duplicate"] > 0
     assert fast == slow
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.integers(0, 299), st.lists(st.tuples(st.integers(0, 80), st.integers(0, 255)), max_size=3),
+       st.integers(-3, 3), st.binary(max_size=4))
+def test_one_valid_frame_is_what_frame_datagram_finds(k, flips, cut, tail):
+    # core._one_valid_frame skips link.codec.frame_datagram for one whole valid frame: whenever
+    # it says so, frame_datagram (the reference walk) must find exactly that frame, nothing else
+    from antx_offboard.link.codec import frame_datagram
+
+    stream = _setpoint_stream(random.Random(k))
+    b = bytearray(stream[k % len(stream)])
+    for i, x in flips:
+        if i < len(b):
+            b[i] = x
+    if cut < 0:
+        del b[cut:]
+    elif cut > 0:
+        b += tail
+    data = bytes(b)
+    if core_mod._one_valid_frame(data):
+        assert frame_datagram(data) == ([(0, len(data))], 0, 0, 0)
+    elif not flips and cut == 0 and len(frame_datagram(data)[0]) == 1 and not any(frame_datagram(data)[1:]):
+        raise AssertionError("a whole valid frame missed the fast path")

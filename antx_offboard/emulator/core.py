@@ -46,7 +46,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..link.codec import frame_datagram
-from ..link.framing import MAGIC_V2, crc16, encode, first_frame
+from ..link.framing import CRC_EXTRA, MAGIC_V2, crc16, encode, first_frame
 from ..link.signing import SignatureGate, SigningConfig
 from ..vocab import (
     ARM_DISARM_FORCE,
@@ -159,6 +159,7 @@ _EXTRA_BYTES = tuple(bytes((i,)) for i in range(256))
 _crc16 = getattr(mavlink2, "mcrf4xx", None) or (lambda data, _seed: crc16(data))
 
 
+_RX_EXTRA: dict[int, bytes] = {mid: bytes((x,)) for mid, x in CRC_EXTRA.items()}   # as link.codec
 _SAT_ID = M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
 _SAT_UNPACK = M.MAVLink_set_attitude_target_message.unpacker.unpack
 _SAT_SIZE = M.MAVLink_set_attitude_target_message.unpacker.size
@@ -473,7 +474,10 @@ class EmulatorCore:
         """Parse one datagram: framed by ``link.codec.frame_datagram`` (a bad frame never hides
         the valid ones after it), each valid frame decoded by pymavlink; nothing raises."""
         st = link.stats
-        spans, bad_crc, bad_data, unknown_id = frame_datagram(data)
+        if _one_valid_frame(data):       # a lockstep setpoint: frame_datagram's answer, no walk
+            spans, bad_crc, bad_data, unknown_id = [(0, len(data))], 0, 0, 0
+        else:
+            spans, bad_crc, bad_data, unknown_id = frame_datagram(data)
         if bad_crc or bad_data or unknown_id:
             st.rx_bad_crc += bad_crc
             st.rx_bad_data += bad_data
@@ -940,6 +944,17 @@ class EmulatorCore:
             "faults": [f.spec for f in self.faults],
             "signing": self.signing,
         }
+
+
+def _one_valid_frame(data: bytes) -> bool:
+    """Whether ``data`` is exactly one unsigned MAVLink 2 frame of a known id whose CRC checks
+    out: then ``frame_datagram(data)`` is ``([(0, len(data))], 0, 0, 0)``
+    (tests/test_emulator_perf_rx.py)."""
+    n = len(data)
+    if n < 12 or data[0] != MAGIC_V2 or data[2] or n != 12 + data[1]:
+        return False
+    extra = _RX_EXTRA.get(data[7] | data[8] << 8 | data[9] << 16)
+    return extra is not None and data[n - 2] | data[n - 1] << 8 == _crc16(data[1:n - 2] + extra, 0xFFFF)
 
 
 def _for_us(msg: Any) -> bool:
