@@ -53,18 +53,32 @@ from .params import ParamServer, default_params
 __all__ = ["KINDS", "EmulatedVehicleConfig", "Setpoint", "Vehicle", "VehicleKind"]
 
 
+# The modes as module constants: ``Px4Mode.X`` is a class attribute lookup through the enum
+# metaclass (~0.1 us each in CPython 3.11), and the step compares modes several times.
+_ACRO = Px4Mode.ACRO
+_ALTCTL = Px4Mode.ALTCTL
+_AUTO_LAND = Px4Mode.AUTO_LAND
+_AUTO_LOITER = Px4Mode.AUTO_LOITER
+_AUTO_MISSION = Px4Mode.AUTO_MISSION
+_AUTO_RTL = Px4Mode.AUTO_RTL
+_AUTO_TAKEOFF = Px4Mode.AUTO_TAKEOFF
+_MANUAL = Px4Mode.MANUAL
+_OFFBOARD = Px4Mode.OFFBOARD
+_POSCTL = Px4Mode.POSCTL
+_STABILIZED = Px4Mode.STABILIZED
+
 # COM_OBL_RC_ACT -> fallback mode (failsafe.cpp fromOffboardLossActParam); 6 terminate, 7 disarm
-_OBL_ACTIONS = {0: Px4Mode.POSCTL, 1: Px4Mode.ALTCTL, 2: Px4Mode.STABILIZED, 3: Px4Mode.AUTO_RTL,
-                4: Px4Mode.AUTO_LAND, 5: Px4Mode.AUTO_LOITER}
+_OBL_ACTIONS = {0: _POSCTL, 1: _ALTCTL, 2: _STABILIZED, 3: _AUTO_RTL,
+                4: _AUTO_LAND, 5: _AUTO_LOITER}
 
 #: (warning level, threshold parameter, severity, STATUSTEXT), the most severe first
 _BATTERY_LEVELS = ((3, "BAT_EMERGEN_THR", MavSeverity.EMERGENCY, "Emergency battery level, land immediately"),
                    (2, "BAT_CRIT_THR", MavSeverity.CRITICAL, "Critical battery level, land now"),
                    (1, "BAT_LOW_THR", MavSeverity.WARNING, "Low battery level, return advised"))
 
-_POSITION_MODES = (Px4Mode.POSCTL, Px4Mode.AUTO_LOITER, Px4Mode.AUTO_TAKEOFF, Px4Mode.AUTO_LAND, Px4Mode.AUTO_RTL,
-                   Px4Mode.AUTO_MISSION)
-_PREVENT_ARMING = (Px4Mode.AUTO_LAND, Px4Mode.AUTO_RTL)
+_POSITION_MODES = (_POSCTL, _AUTO_LOITER, _AUTO_TAKEOFF, _AUTO_LAND, _AUTO_RTL,
+                   _AUTO_MISSION)
+_PREVENT_ARMING = (_AUTO_LAND, _AUTO_RTL)
 
 
 @dataclass(frozen=True)
@@ -139,8 +153,8 @@ class Vehicle:
         self._apply_params()
         # commander state
         self.armed = False
-        self.user_mode = Px4Mode.AUTO_LOITER       # PX4 boots in Hold
-        self.nav = Px4Mode.AUTO_LOITER
+        self.user_mode = _AUTO_LOITER       # PX4 boots in Hold
+        self.nav = _AUTO_LOITER
         self.failsafe = False
         self.mode_log: list[tuple[float, str]] = []     # (sim time, mode) of every mode change
         self.taken_off = False
@@ -260,9 +274,9 @@ class Vehicle:
             return "Arming denied: estimator not ready, no valid position estimate"
         if self.nav in _PREVENT_ARMING:
             return "Arming denied: Mode not suitable for arming"
-        if self.nav == Px4Mode.AUTO_MISSION:
+        if self.nav == _AUTO_MISSION:
             return "Arming denied: No valid mission available"
-        if self.nav == Px4Mode.OFFBOARD and not self.offboard_available():
+        if self.nav == _OFFBOARD and not self.offboard_available():
             return "Arming denied: No offboard signal"
         if self.battery_pct <= 100.0 * self.params["BAT_CRIT_THR"]:
             return "Arming denied: battery level critical"
@@ -305,11 +319,11 @@ class Vehicle:
     # ------------------------------------------------------------------ modes
 
     def _mode_refusal(self, mode: Px4Mode) -> str | None:
-        if mode == Px4Mode.OFFBOARD and not self.offboard_available():
+        if mode == _OFFBOARD and not self.offboard_available():
             return "No offboard signal"
         if mode in _POSITION_MODES and not self.position_valid:
             return "No valid position estimate"
-        if mode == Px4Mode.AUTO_MISSION:
+        if mode == _AUTO_MISSION:
             return "No valid mission available"
         return None
 
@@ -322,7 +336,7 @@ class Vehicle:
             self._text(MavSeverity.CRITICAL, f"Switching to {_label(mode)} is currently not possible: {why}")
             return MavResult.TEMPORARILY_REJECTED
         self.user_mode = mode
-        if mode == Px4Mode.AUTO_TAKEOFF:
+        if mode == _AUTO_TAKEOFF:
             self._takeoff_alt_override = None
         self._update_nav()
         return MavResult.ACCEPTED
@@ -332,7 +346,7 @@ class Vehicle:
         if not self.position_valid:
             self._text(MavSeverity.CRITICAL, "Takeoff denied: no valid position estimate")
             return MavResult.TEMPORARILY_REJECTED
-        self.user_mode = Px4Mode.AUTO_TAKEOFF
+        self.user_mode = _AUTO_TAKEOFF
         self._takeoff_alt_override = (altitude_amsl_m - home_alt_amsl_m) if math.isfinite(altitude_amsl_m) else None
         self._update_nav(force_enter=True)
         return MavResult.ACCEPTED
@@ -341,7 +355,7 @@ class Vehicle:
         if not self.position_valid:
             self._text(MavSeverity.CRITICAL, "Landing denied! Please land manually")
             return MavResult.TEMPORARILY_REJECTED
-        self.user_mode = Px4Mode.AUTO_LAND
+        self.user_mode = _AUTO_LAND
         self._update_nav()
         self._text(MavSeverity.INFO, "Landing at current position")
         return MavResult.ACCEPTED
@@ -350,7 +364,7 @@ class Vehicle:
         if not self.position_valid:
             self._text(MavSeverity.CRITICAL, "Return to launch denied")
             return MavResult.TEMPORARILY_REJECTED
-        self.user_mode = Px4Mode.AUTO_RTL
+        self.user_mode = _AUTO_RTL
         self._update_nav()
         self._text(MavSeverity.INFO, "Returning to launch")
         return MavResult.ACCEPTED
@@ -359,7 +373,7 @@ class Vehicle:
         """Failsafe mode fallback (failsafe.cpp checkModeFallback, framework.cpp: armed only)."""
         target = self.user_mode
         failsafe = False
-        if self.armed and self.user_mode == Px4Mode.OFFBOARD and not self.offboard_available():
+        if self.armed and self.user_mode == _OFFBOARD and not self.offboard_available():
             act = int(self.params["COM_OBL_RC_ACT"])
             failsafe = True
             if act in (6, 7):
@@ -367,10 +381,10 @@ class Vehicle:
                     self._text(MavSeverity.CRITICAL, "Failsafe activated")
                 self.disarm(forced=True, reason="failsafe")
                 return
-            target = _OBL_ACTIONS.get(act, Px4Mode.POSCTL)
+            target = _OBL_ACTIONS.get(act, _POSCTL)
         if failsafe and not self.failsafe:
             self._text(MavSeverity.CRITICAL, "Failsafe activated")
-        elif self.failsafe and not failsafe and self.user_mode == Px4Mode.OFFBOARD:
+        elif self.failsafe and not failsafe and self.user_mode == _OFFBOARD:
             self._text(MavSeverity.INFO, "Failsafe deactivated")
         self.failsafe = failsafe
         if target != self.nav or force_enter:
@@ -383,17 +397,17 @@ class Vehicle:
         s = self.truth
         self._hold = (s.x_m, s.y_m, s.z_m)
         self._hold_yaw = s.yaw_rad
-        if mode == Px4Mode.AUTO_TAKEOFF:
+        if mode == _AUTO_TAKEOFF:
             alt = self._takeoff_alt_override if self._takeoff_alt_override is not None else self.params["MIS_TAKEOFF_ALT"]
             self._takeoff_z = min(self.home[2] - alt, s.z_m)
-        elif mode == Px4Mode.AUTO_RTL:
+        elif mode == _AUTO_RTL:
             self._rtl_phase = 0
 
     # ------------------------------------------------------------------ setpoints
 
     def set_setpoint(self, sp: Setpoint) -> None:
         self.sp = sp
-        if self.user_mode == Px4Mode.OFFBOARD and self.nav != Px4Mode.OFFBOARD and self.armed:
+        if self.user_mode == _OFFBOARD and self.nav != _OFFBOARD and self.armed:
             self._update_nav()        # stream resumed after a failover: back to OFFBOARD at once
 
     @property
@@ -482,42 +496,42 @@ class Vehicle:
             pl.step_torque(0.0, 0.0, 0.0, 0.0, wind)
             return
         nav = self.nav
-        if nav == Px4Mode.OFFBOARD and self.sp is not None:
+        if nav == _OFFBOARD and self.sp is not None:
             self._offboard(self.sp, wind)
             return
-        if self.landed and nav != Px4Mode.AUTO_TAKEOFF:
+        if self.landed and nav != _AUTO_TAKEOFF:
             self.posctl.reset()
             self.rate_sp = (0.0, 0.0, 0.0)
             self.thrust_sp = 0.0
             self.torque_out = pl.step_rates(0.0, 0.0, 0.0, 0.0, wind)
             return
         s = self.truth
-        if nav in (Px4Mode.MANUAL, Px4Mode.STABILIZED):
+        if nav in (_MANUAL, _STABILIZED):
             self._attitude(euler_to_quat(0.0, 0.0, self._hold_yaw), self.gains.hover_thrust, wind)
             return
-        if nav == Px4Mode.ACRO:
+        if nav == _ACRO:
             self._rates((0.0, 0.0, 0.0), self.gains.hover_thrust, wind)
             return
         hx, hy, hz = self._hold
         up = dn = None
         pos_sp: tuple[float | None, float | None, float | None] = (hx, hy, hz)
         vel_sp: tuple[float | None, float | None, float | None] = (None, None, None)
-        if nav == Px4Mode.ALTCTL:
+        if nav == _ALTCTL:
             pos_sp, vel_sp = (None, None, hz), (0.0, 0.0, None)
-        elif nav == Px4Mode.AUTO_TAKEOFF:
+        elif nav == _AUTO_TAKEOFF:
             pos_sp = (hx, hy, self._takeoff_z)
             up = self.params["MPC_TKO_SPEED"]
             if abs(s.z_m - self._takeoff_z) < self.params["NAV_MC_ALT_RAD"] and not self.landed:
                 # navigator: takeoff complete -> AUTO.LOITER at the takeoff point
-                if self.user_mode == Px4Mode.AUTO_TAKEOFF:
-                    self.user_mode = Px4Mode.AUTO_LOITER
-                self.nav = Px4Mode.AUTO_LOITER
+                if self.user_mode == _AUTO_TAKEOFF:
+                    self.user_mode = _AUTO_LOITER
+                self.nav = _AUTO_LOITER
                 self._log_mode()
                 self._hold = (hx, hy, self._takeoff_z)
                 pos_sp = self._hold
-        elif nav == Px4Mode.AUTO_LAND:
+        elif nav == _AUTO_LAND:
             pos_sp, vel_sp = (hx, hy, None), (None, None, self.params["MPC_LAND_SPEED"])
-        elif nav == Px4Mode.AUTO_RTL:
+        elif nav == _AUTO_RTL:
             pos_sp, vel_sp = self._rtl_setpoint(s)
         q_sp, thrust, _ = self.posctl.update((s.x_m, s.y_m, s.z_m), (s.vx_m_s, s.vy_m_s, s.vz_m_s), self.dt,
                                              pos_sp, vel_sp, self._hold_yaw, up, dn)
@@ -576,9 +590,9 @@ class Vehicle:
     def landed_state(self) -> int:
         if self.landed:
             return MavLandedState.ON_GROUND
-        if self.nav == Px4Mode.AUTO_TAKEOFF:
+        if self.nav == _AUTO_TAKEOFF:
             return MavLandedState.TAKEOFF
-        if self.nav == Px4Mode.AUTO_LAND or (self.nav == Px4Mode.AUTO_RTL and self._rtl_phase == 2):
+        if self.nav == _AUTO_LAND or (self.nav == _AUTO_RTL and self._rtl_phase == 2):
             return MavLandedState.LANDING
         return MavLandedState.IN_AIR
 
@@ -593,8 +607,8 @@ class Vehicle:
 
 
 def _label(mode: Px4Mode) -> str:
-    return {Px4Mode.OFFBOARD: "Offboard", Px4Mode.POSCTL: "Position", Px4Mode.ALTCTL: "Altitude",
-            Px4Mode.AUTO_LOITER: "Hold", Px4Mode.AUTO_LAND: "Land", Px4Mode.AUTO_TAKEOFF: "Takeoff",
-            Px4Mode.AUTO_RTL: "Return", Px4Mode.AUTO_MISSION: "Mission", Px4Mode.STABILIZED: "Stabilized",
-            Px4Mode.MANUAL: "Manual", Px4Mode.ACRO: "Acro"}[mode]
+    return {_OFFBOARD: "Offboard", _POSCTL: "Position", _ALTCTL: "Altitude",
+            _AUTO_LOITER: "Hold", _AUTO_LAND: "Land", _AUTO_TAKEOFF: "Takeoff",
+            _AUTO_RTL: "Return", _AUTO_MISSION: "Mission", _STABILIZED: "Stabilized",
+            _MANUAL: "Manual", _ACRO: "Acro"}[mode]
 
