@@ -437,8 +437,8 @@ class EmulatorCore:
         st.rx_datagrams += 1
         st.rx_bytes += len(data)
         lf = link.faults
-        t = self.vehicle.t_s
         if lf.active:
+            t = self.vehicle.t_s
             # an injected fault that eats or garbles a setpoint still counts as the controller's
             # answer for the lockstep clock: the controller did answer, the "link" lost it
             if lf.silent(t) or (lf.loss_pct and self.fault_rng.random() * 100.0 < lf.loss_pct):

@@ -299,15 +299,19 @@ _ACTUATOR_OUTPUT_STATUS = M.MAVLink_actuator_output_status_message
 _AOS_ZEROS = (0.0,) * 32
 
 
+_ATTITUDE_PACK = _ATTITUDE.unpacker.pack
+_LOCAL_POSITION_NED_PACK = _LOCAL_POSITION_NED.unpacker.pack
+
+
 def attitude_payload(v: Vehicle, geo: GeoRef) -> bytes:
     s = v.measured
-    return _ATTITUDE.unpacker.pack(_ms(v), s.roll_rad, s.pitch_rad, s.yaw_rad, s.p_rad_s, s.q_rad_s,
-                                   s.r_rad_s)
+    return _ATTITUDE_PACK(int(v.t_us // 1000), s.roll_rad, s.pitch_rad, s.yaw_rad, s.p_rad_s, s.q_rad_s,
+                          s.r_rad_s)                              # int(...): _ms(v)
 
 
 def local_position_ned_payload(v: Vehicle, geo: GeoRef) -> bytes:
     s = v.measured
-    return _LOCAL_POSITION_NED.unpacker.pack(_ms(v), s.x_m, s.y_m, s.z_m, s.vx_m_s, s.vy_m_s, s.vz_m_s)
+    return _LOCAL_POSITION_NED_PACK(int(v.t_us // 1000), s.x_m, s.y_m, s.z_m, s.vx_m_s, s.vy_m_s, s.vz_m_s)
 
 
 def actuator_output_status_payload(v: Vehicle, geo: GeoRef) -> bytes:

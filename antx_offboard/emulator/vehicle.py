@@ -418,7 +418,8 @@ class Vehicle:
 
     def step(self) -> None:
         """Advance one physics step of 1/rate_hz simulated seconds."""
-        self._apply_params()
+        if self.params.version != self._params_version:
+            self._apply_params()
         self._update_nav()
         wind = self.wind.at(self.t_s) if not self.wind.calm else (0.0, 0.0, 0.0)
         self._control(wind)
@@ -496,8 +497,12 @@ class Vehicle:
             pl.step_torque(0.0, 0.0, 0.0, 0.0, wind)
             return
         nav = self.nav
-        if nav == _OFFBOARD and self.sp is not None:
-            self._offboard(self.sp, wind)
+        sp = self.sp
+        if nav == _OFFBOARD and sp is not None:
+            if sp.kind == "rates":          # _offboard's first case, without the call
+                self._rates(sp.rates, sp.thrust, wind)
+            else:
+                self._offboard(sp, wind)
             return
         if self.landed and nav != _AUTO_TAKEOFF:
             self.posctl.reset()
