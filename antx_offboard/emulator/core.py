@@ -248,6 +248,14 @@ class Link:
     def reset_streams(self) -> None:
         self.streams = {name: [1.0 / hz, 0.0] for name, hz in DEFAULT_RATES[self.mode].items()}
         self.next_due = 0.0           # earliest due time of any stream (skip idle steps fast)
+        self.streams_changed()
+
+    def streams_changed(self) -> None:
+        """Forget the partition of ``streams`` the scheduler keeps (call after any change)."""
+        #: (name, entry) of the streams due (about) every step, in ``streams`` order; the
+        #: earliest due time of all the others (-inf: unknown)
+        self.every_step: list[tuple[str, list[float]]] | None = None
+        self.next_due_rest = -math.inf
 
     @property
     def remote(self) -> tuple[str, int]:
@@ -258,6 +266,7 @@ class Link:
         return 1.0 / hz if hz else -1.0
 
     def set_interval(self, name: str, interval_s: float, t_s: float) -> None:
+        self.streams_changed()
         if interval_s < 0:
             self.streams.pop(name, None)
             return
@@ -814,16 +823,35 @@ class EmulatorCore:
             payloads = PAYLOADS if not link.tx.signing.sign_outgoing else _NO_PAYLOADS
             offboard = link.name == "offboard"
             next_due = math.inf
-            for name, entry in link.streams.items():
+            # the streams due about every step (the frame's ATTITUDE) apart: while none of the
+            # others is due, only those are walked (the same entries, in the same order, as
+            # the walk of all would handle; the others would all be skipped)
+            every = link.every_step
+            full = every is None or te >= link.next_due_rest
+            if full:
+                slow = 1.5 * link.dt            # intervals from here on count as the others
+                if every is None:
+                    link.every_step = [(n, e) for n, e in link.streams.items() if e[0] < slow]
+                items: Any = link.streams.items()
+                rest = math.inf
+            else:
+                slow = math.inf
+                items = every
+                rest = link.next_due_rest
+            for name, entry in items:
                 interval, due = entry
                 if te < due:
                     if due < next_due:
                         next_due = due
+                    if interval >= slow and due < rest:
+                        rest = due
                     continue
                 nxt = due + interval
                 entry[1] = nxt = nxt if nxt > t else t + interval
                 if nxt < next_due:
                     next_due = nxt
+                if interval >= slow and nxt < rest:
+                    rest = nxt
                 pay = payloads.get(name)
                 msg = None
                 if pay is None:
@@ -849,7 +877,8 @@ class EmulatorCore:
                     self._send(link, msg)
                 else:
                     self._send_payload(link, pay, v, geo)
-            link.next_due = next_due
+            link.next_due = next_due if full else min(next_due, rest)
+            link.next_due_rest = rest
         if "ATTITUDE" not in self.links["offboard"].streams:
             self.frame_boundary = True
 
