@@ -484,6 +484,12 @@ class EmulatorCore:
         the valid ones after it), each valid frame decoded by pymavlink; nothing raises."""
         st = link.stats
         if _one_valid_frame(data):       # a lockstep setpoint: frame_datagram's answer, no walk
+            if (link.gate is None and data[7] == _SAT_ID and not data[8] and not data[9]
+                    and _SAT_ID in _FAST_RX):
+                # ... and a SET_ATTITUDE_TARGET: the loop below for its one span, written out
+                self._rx_attitude_target(link, data, 0, len(data), addr, wall_ns)
+                self._flush_texts()
+                return
             spans, bad_crc, bad_data, unknown_id = [(0, len(data))], 0, 0, 0
         else:
             spans, bad_crc, bad_data, unknown_id = frame_datagram(data)
@@ -1032,7 +1038,7 @@ def _attitude_target(tm: int, thrust: float, roll_rate: float, pitch_rate: float
         return Setpoint("attitude", t, rates=rates, thrust=thrust, q=(q[0] / n, q[1] / n, q[2] / n, q[3] / n))
     if (tm & 7) == 7:
         return None                  # neither attitude nor rates: nothing to fly
-    return Setpoint("rates", t, rates=rates, thrust=thrust)
+    return Setpoint("rates", t, rates, thrust)           # kind, t_s, rates, thrust
 
 
 def _position_setpoint(msg: Any, t: float, v: Vehicle) -> Setpoint | None:
