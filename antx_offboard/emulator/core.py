@@ -931,7 +931,14 @@ class EmulatorCore:
             link.stats.tx_errors += 1
             return False
         tx.seq = (tx.seq + 1) % 256
-        return self._send_raw(link, buf)
+        lf = link.faults
+        if lf.loss_pct or lf.delay_s or lf.corrupt_pct or lf.drops:     # lf.active
+            return self._send_raw(link, buf)
+        st = link.stats                 # _send_raw without faults
+        st.tx_messages += 1
+        st.tx_bytes += len(buf)
+        self.outbox.append((link.name, buf, link.peer or link.default_remote, self._solo))
+        return True
 
     def _send_raw(self, link: Link, buf: bytes) -> bool:
         lf = link.faults

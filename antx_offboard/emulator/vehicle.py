@@ -421,9 +421,11 @@ class Vehicle:
         if self.params.version != self._params_version:
             self._apply_params()
         self._update_nav()
-        wind = self.wind.at(self.t_s) if not self.wind.calm else (0.0, 0.0, 0.0)
+        calm = self.wind.calm
+        wind = self.wind.at(self.t_s) if not calm else (0.0, 0.0, 0.0)
         self._control(wind)
-        self.wind.step(self.dt)
+        if not calm:            # calm: no turbulence, Wind.step would return at once
+            self.wind.step(self.dt)
         truth = self.plant.vehicle_state()
         pv = self._prev_vel
         dt = self.dt

@@ -384,7 +384,7 @@ class Plant:
                 s.t_s = s.steps * dt
                 return
             s.landed = False
-        wb = self._wind_body(wind_ned)
+        wb = (0.0, 0.0, 0.0) if wind_ned == (0.0, 0.0, 0.0) else self._wind_body(wind_ned)
         (s.x, s.y, s.z, s.u, s.v, s.w, p, q, r, qw, qx, qy, qz) = self._integrate(act, wb, dt)
         n = math.sqrt(qw ** 2 + qx ** 2 + qy ** 2 + qz ** 2)
         lim = self._rate_limit
