@@ -398,7 +398,8 @@ class EmulatorCore:
                         if frame:       # a delayed frame ATTITUDE reaches the wire only now
                             self.frame_boundary = True
                             self.frame_answerable = frame == 1
-        self._flush_texts()
+        if v.statustexts:
+            self._flush_texts()
         self._emit_streams()
 
     def drain(self) -> list[tuple[str, bytes, tuple[str, int], bool]]:
@@ -488,7 +489,8 @@ class EmulatorCore:
                     and _SAT_ID in _FAST_RX):
                 # ... and a SET_ATTITUDE_TARGET: the loop below for its one span, written out
                 self._rx_attitude_target(link, data, 0, len(data), addr, wall_ns)
-                self._flush_texts()
+                if self.vehicle.statustexts:
+                    self._flush_texts()
                 return
             spans, bad_crc, bad_data, unknown_id = [(0, len(data))], 0, 0, 0
         else:
