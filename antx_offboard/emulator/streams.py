@@ -97,7 +97,7 @@ def heartbeat(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
         base_mode_flags(v.nav, v.armed, v.offboard_attitude_controlled), int(v.nav), status, 3)
 
 
-def sys_status(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+def _sys_status_fields(v: Vehicle, geo: GeoRef) -> tuple:
     health = SENSORS_PRESENT
     if not v.position_valid:
         health &= ~(GPS | XY_CTRL)
@@ -106,13 +106,20 @@ def sys_status(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
     if v.battery_warning >= 2:
         health &= ~BATTERY
     volt = int(v.cell_voltage * v.cfg.cells * 1000)
-    return M.MAVLink_sys_status_message(SENSORS_PRESENT, SENSORS_PRESENT, health, 250, volt,
-                                        int(v.current_a * 100), int(round(v.battery_pct)),
-                                        0, 0, 0, 0, 0, 0, 0, 0, 0)
+    return (SENSORS_PRESENT, SENSORS_PRESENT, health, 250, volt, int(v.current_a * 100),
+            int(round(v.battery_pct)), 0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def sys_status(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    return M.MAVLink_sys_status_message(*_sys_status_fields(v, geo))
+
+
+def _extended_sys_state_fields(v: Vehicle, geo: GeoRef) -> tuple:
+    return (M.MAV_VTOL_STATE_UNDEFINED, v.landed_state)
 
 
 def extended_sys_state(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
-    return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, v.landed_state)
+    return M.MAVLink_extended_sys_state_message(*_extended_sys_state_fields(v, geo))
 
 
 def attitude(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
@@ -183,17 +190,24 @@ def odometry(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
     return M.MAVLink_odometry_message(*_odometry_fields(v, geo))
 
 
-def altitude(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+def _altitude_fields(v: Vehicle, geo: GeoRef) -> tuple:
     z = v.measured.z_m
     amsl = geo.amsl(z)
-    return M.MAVLink_altitude_message(v.t_us, amsl, amsl, -z, v.home[2] - z, float("nan"),
-                                      v.plant.params.ground_z_m - z)
+    return (v.t_us, amsl, amsl, -z, v.home[2] - z, float("nan"), v.plant.params.ground_z_m - z)
+
+
+def altitude(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    return M.MAVLink_altitude_message(*_altitude_fields(v, geo))
+
+
+def _attitude_target_fields(v: Vehicle, geo: GeoRef) -> tuple:
+    q = v.att_sp
+    r = v.rate_sp
+    return (_ms(v), 0, list(q), r[0], r[1], r[2], v.thrust_sp)
 
 
 def attitude_target(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
-    q = v.att_sp
-    r = v.rate_sp
-    return M.MAVLink_attitude_target_message(_ms(v), 0, list(q), r[0], r[1], r[2], v.thrust_sp)
+    return M.MAVLink_attitude_target_message(*_attitude_target_fields(v, geo))
 
 
 def battery_status(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
@@ -215,26 +229,33 @@ def home_position(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message | None:
                                            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, v.t_us)
 
 
-def gps_raw_int(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+def _gps_raw_int_fields(v: Vehicle, geo: GeoRef) -> tuple:
     s = v.measured
     lat, lon = geo.latlon_e7(s.x_m, s.y_m)
     vel = math.hypot(s.vx_m_s, s.vy_m_s)
     cog = int(round(math.degrees(math.atan2(s.vy_m_s, s.vx_m_s)) * 100)) % 36000 if vel > 0.1 else 65535
     alt_mm = int(round(geo.amsl(s.z_m) * 1000))
-    return M.MAVLink_gps_raw_int_message(v.t_us, M.GPS_FIX_TYPE_3D_FIX, lat, lon, alt_mm, 70, 100,
-                                         int(round(vel * 100)), cog, 12, alt_mm, 500, 800, 200, 0, 0)
+    return (v.t_us, M.GPS_FIX_TYPE_3D_FIX, lat, lon, alt_mm, 70, 100, int(round(vel * 100)), cog, 12,
+            alt_mm, 500, 800, 200, 0, 0)
+
+
+def gps_raw_int(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    return M.MAVLink_gps_raw_int_message(*_gps_raw_int_fields(v, geo))
 
 
 def servo_output_raw(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
     """The motor commands of ACTUATOR_OUTPUT_STATUS as PWM: 1000 + 1000 u [us], 900 disarmed."""
+    return M.MAVLink_servo_output_raw_message(*_servo_output_raw_fields(v, geo))
+
+
+def _servo_output_raw_fields(v: Vehicle, geo: GeoRef) -> tuple:
     if v.armed:
         out = [int(1000 + 1000 * u) for u in v.plant.motor_outputs()]
     else:
         out = [900] * 4
     out = (out + [0] * 4)[:4]
     t32 = v.t_us & 0xFFFFFFFF
-    return M.MAVLink_servo_output_raw_message(t32, 0, out[0], out[1], out[2], out[3], 0, 0, 0, 0,
-                                              0, 0, 0, 0, 0, 0, 0, 0)
+    return (t32, 0, out[0], out[1], out[2], out[3], 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
 def actuator_output_status(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
@@ -248,13 +269,17 @@ def actuator_output_status(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
     return M.MAVLink_actuator_output_status_message(v.t_us, n, u + [0.0] * (32 - n))
 
 
-def vfr_hud(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+def _vfr_hud_fields(v: Vehicle, geo: GeoRef) -> tuple:
     s = v.measured
     gs = math.hypot(s.vx_m_s, s.vy_m_s)
     air = math.sqrt(s.vx_m_s ** 2 + s.vy_m_s ** 2 + s.vz_m_s ** 2)
     hdg = int(round(math.degrees(s.yaw_rad))) % 360
     thr = int(round(100 * v.plant.state.a_thrust)) if v.armed else 0
-    return M.MAVLink_vfr_hud_message(air, gs, hdg, thr, geo.amsl(s.z_m), -s.vz_m_s)
+    return (air, gs, hdg, thr, geo.amsl(s.z_m), -s.vz_m_s)
+
+
+def vfr_hud(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
+    return M.MAVLink_vfr_hud_message(*_vfr_hud_fields(v, geo))
 
 
 def system_time(v: Vehicle, geo: GeoRef) -> mavlink2.MAVLink_message:
@@ -362,5 +387,13 @@ for _name, _cls, _fields in (
         ("ATTITUDE_QUATERNION", M.MAVLink_attitude_quaternion_message, _attitude_quaternion_fields),
         ("HIGHRES_IMU", M.MAVLink_highres_imu_message, _highres_imu_fields),
         ("GLOBAL_POSITION_INT", M.MAVLink_global_position_int_message, _global_position_int_fields),
-        ("ODOMETRY", M.MAVLink_odometry_message, _odometry_fields)):
+        ("ODOMETRY", M.MAVLink_odometry_message, _odometry_fields),
+        # and the 5-10 Hz ones (ALTITUDE ... VFR_HUD: every 25th step at 250 Hz, both links)
+        ("SYS_STATUS", M.MAVLink_sys_status_message, _sys_status_fields),
+        ("EXTENDED_SYS_STATE", M.MAVLink_extended_sys_state_message, _extended_sys_state_fields),
+        ("ALTITUDE", M.MAVLink_altitude_message, _altitude_fields),
+        ("ATTITUDE_TARGET", M.MAVLink_attitude_target_message, _attitude_target_fields),
+        ("GPS_RAW_INT", M.MAVLink_gps_raw_int_message, _gps_raw_int_fields),
+        ("SERVO_OUTPUT_RAW", M.MAVLink_servo_output_raw_message, _servo_output_raw_fields),
+        ("VFR_HUD", M.MAVLink_vfr_hud_message, _vfr_hud_fields)):
     PAYLOADS[_name] = (_cls.id, _cls.crc_extra, _wire_payload(_cls, _fields))
