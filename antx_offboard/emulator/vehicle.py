@@ -432,7 +432,11 @@ class Vehicle:
         self.accel_ned = ((truth.vx_m_s - pv[0]) / dt, (truth.vy_m_s - pv[1]) / dt, (truth.vz_m_s - pv[2]) / dt)
         self._prev_vel = (truth.vx_m_s, truth.vy_m_s, truth.vz_m_s)
         self.truth = truth
-        self._commander(dt)
+        if self.armed and not self.plant.state.landed:      # _commander's in-flight case
+            self.taken_off = True
+            self._landed_time = 0.0
+        else:
+            self._commander(dt)
         self._battery(dt)
 
     def _commander(self, dt: float) -> None:

@@ -229,7 +229,10 @@ class Plant:
         """Body-rate setpoints [rad/s] through the PX4-like rate loop; returns its torques."""
         s = self.state
         tr, tp, ty = self.rate_loop.update((s.p, s.q, s.r), (p_sp, q_sp, r_sp), self.params.dt_s, s.landed)
-        self.step_torque(tr, tp, ty, thrust, wind_ned)
+        # step_torque(tr, tp, ty, thrust, wind_ned) written out
+        self._step(-1.0 if tr < -1.0 else (1.0 if tr > 1.0 else tr),
+                   -1.0 if tp < -1.0 else (1.0 if tp > 1.0 else tp),
+                   -1.0 if ty < -1.0 else (1.0 if ty > 1.0 else ty), min(1.0, max(0.0, thrust)), wind_ned)
         return tr, tp, ty
 
     # ------------------------------------------------------------------ dynamics
