@@ -9,9 +9,9 @@ Per link (PX4 SITL: "offboard" = the onboard-mode instance bound to 14580 sendin
 "gcs" = the normal-mode instance bound to 18570 sending to 14550):
 
 - MAVLink 2 out, sysid 1 compid 1, its own sequence numbers (framed by ``link.framing.encode``,
-  byte-identical to pymavlink's pack and about 3x cheaper; the high-rate streams of
-  ``streams.PAYLOADS`` as ``link.framing.pack_v2`` frames them, straight from their payloads, no message
-  object; a signed link packs everything with pymavlink); its own parser in.
+  byte-identical to pymavlink's pack and about 3x cheaper; the streams of ``streams.PAYLOADS``
+  as ``link.framing.pack_v2`` frames them, straight from their payloads, no message object; a
+  signed link packs everything with pymavlink); its own parser in.
 - The peer is learned from the last valid packet (PX4 udp: answer whoever talks to it); until
   then packets go to the link's default remote address.
 - Streams at PX4's default rates for the link's mode; SET_MESSAGE_INTERVAL per link, up to the
