@@ -10,8 +10,8 @@ Per link (PX4 SITL: "offboard" = the onboard-mode instance bound to 14580 sendin
 
 - MAVLink 2 out, sysid 1 compid 1, its own sequence numbers (framed by ``link.framing.encode``,
   byte-identical to pymavlink's pack and about 3x cheaper; the streams of ``streams.PAYLOADS``
-  as ``link.framing.pack_v2`` frames them, straight from their payloads, no message object; a
-  signed link packs everything with pymavlink); its own parser in.
+  by ``pack_v2`` (``link.framing.pack_v2`` written out) straight from their payloads, no message
+  object; a signed link packs everything with pymavlink); its own parser in.
 - The peer is learned from the last valid packet (PX4 udp: answer whoever talks to it); until
   then packets go to the link's default remote address.
 - Streams at PX4's default rates for the link's mode; SET_MESSAGE_INTERVAL per link, up to the
@@ -922,13 +922,7 @@ class EmulatorCore:
         msgid, extra, payload = pay
         tx = link.tx
         try:
-            # link.framing.pack_v2 written out (trailing zeros trimmed, header, CRC with the
-            # extra byte): one call instead of three, for every stream message
-            body = payload(v, geo)
-            body = body.rstrip(b"\x00") or body[:1]
-            data = _HDR_V2(len(body), 0, 0, tx.seq & 0xFF, tx.srcSystem, tx.srcComponent, msgid & 0xFFFF,
-                           msgid >> 16) + body
-            buf = _MAGIC_V2_BYTE + data + _CRC(_crc16(data + _EXTRA_BYTES[extra], 0xFFFF))
+            buf = pack_v2(msgid, extra, payload(v, geo), tx.seq, tx.srcSystem, tx.srcComponent)
         except Exception:     # noqa: BLE001 - a builder bug must not stop the vehicle
             link.stats.tx_errors += 1
             return False
@@ -988,6 +982,15 @@ class EmulatorCore:
             "faults": [f.spec for f in self.faults],
             "signing": self.signing,
         }
+
+
+def pack_v2(msgid: int, crc_extra: int, payload: bytes, seq: int, sysid: int, compid: int) -> bytes:
+    """``link.framing.pack_v2`` written out: trailing zeros trimmed, the header, the CRC with the
+    extra byte, in one call instead of its three (for every stream message; the same bytes:
+    tests/test_link_framing.py, tests/test_emulator_perf_golden.py)."""
+    body = payload.rstrip(b"\x00") or payload[:1]
+    data = _HDR_V2(len(body), 0, 0, seq & 0xFF, sysid, compid, msgid & 0xFFFF, msgid >> 16) + body
+    return _MAGIC_V2_BYTE + data + _CRC(_crc16(data + _EXTRA_BYTES[crc_extra], 0xFFFF))
 
 
 def _one_valid_frame(data: bytes) -> bool:
