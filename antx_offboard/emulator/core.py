@@ -9,8 +9,8 @@ Per link (PX4 SITL: "offboard" = the onboard-mode instance bound to 14580 sendin
 "gcs" = the normal-mode instance bound to 18570 sending to 14550):
 
 - MAVLink 2 out, sysid 1 compid 1, its own sequence numbers (framed by ``link.framing.encode``,
-  byte-identical to pymavlink's pack and about 3x cheaper; the high-rate streams of
-  ``streams.PAYLOADS`` by ``link.framing.pack_v2`` straight from their payloads, no message
+  byte-identical to pymavlink's pack and about 3x cheaper; the streams of ``streams.PAYLOADS``
+  by ``pack_v2`` (``link.framing.pack_v2`` written out) straight from their payloads, no message
   object; a signed link packs everything with pymavlink); its own parser in.
 - The peer is learned from the last valid packet (PX4 udp: answer whoever talks to it); until
   then packets go to the link's default remote address.
@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 import random
+import struct
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -45,7 +46,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..link.codec import frame_datagram
-from ..link.framing import MAGIC_V2, encode, first_frame, pack_v2
+from ..link.framing import CRC_EXTRA, MAGIC_V2, crc16, encode, first_frame
 from ..link.signing import SignatureGate, SigningConfig
 from ..vocab import (
     ARM_DISARM_FORCE,
@@ -150,6 +151,18 @@ class _FastRx:
 _FAST_RX: dict[int, _FastRx] = {cls.id: _FastRx(cls) for cls in (
     M.MAVLink_set_attitude_target_message, M.MAVLink_set_position_target_local_ned_message,
     M.MAVLink_set_actuator_control_target_message)}
+_HDR_V2 = struct.Struct("<BBBBBBHB").pack       # link.framing's MAVLink 2 header after the magic
+_CRC = struct.Struct("<H").pack
+_MAGIC_V2_BYTE = bytes((MAGIC_V2,))
+_EXTRA_BYTES = tuple(bytes((i,)) for i in range(256))
+#: ``(data, 0xFFFF) -> link.framing.crc16(data)``: pymavlink's C CRC (fastcrc) called directly
+_crc16 = getattr(mavlink2, "mcrf4xx", None) or (lambda data, _seed: crc16(data))
+
+
+_RX_EXTRA: dict[int, bytes] = {mid: bytes((x,)) for mid, x in CRC_EXTRA.items()}   # as link.codec
+_SAT_ID = M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
+_SAT_UNPACK = M.MAVLink_set_attitude_target_message.unpacker.unpack
+_SAT_SIZE = M.MAVLink_set_attitude_target_message.unpacker.size
 
 
 @dataclass
@@ -235,6 +248,14 @@ class Link:
     def reset_streams(self) -> None:
         self.streams = {name: [1.0 / hz, 0.0] for name, hz in DEFAULT_RATES[self.mode].items()}
         self.next_due = 0.0           # earliest due time of any stream (skip idle steps fast)
+        self.streams_changed()
+
+    def streams_changed(self) -> None:
+        """Forget the partition of ``streams`` the scheduler keeps (call after any change)."""
+        #: (name, entry) of the streams due (about) every step, in ``streams`` order; the
+        #: earliest due time of all the others (-inf: unknown)
+        self.every_step: list[tuple[str, list[float]]] | None = None
+        self.next_due_rest = -math.inf
 
     @property
     def remote(self) -> tuple[str, int]:
@@ -245,6 +266,7 @@ class Link:
         return 1.0 / hz if hz else -1.0
 
     def set_interval(self, name: str, interval_s: float, t_s: float) -> None:
+        self.streams_changed()
         if interval_s < 0:
             self.streams.pop(name, None)
             return
@@ -376,7 +398,8 @@ class EmulatorCore:
                         if frame:       # a delayed frame ATTITUDE reaches the wire only now
                             self.frame_boundary = True
                             self.frame_answerable = frame == 1
-        self._flush_texts()
+        if v.statustexts:
+            self._flush_texts()
         self._emit_streams()
 
     def drain(self) -> list[tuple[str, bytes, tuple[str, int], bool]]:
@@ -424,8 +447,8 @@ class EmulatorCore:
         st.rx_datagrams += 1
         st.rx_bytes += len(data)
         lf = link.faults
-        t = self.vehicle.t_s
         if lf.active:
+            t = self.vehicle.t_s
             # an injected fault that eats or garbles a setpoint still counts as the controller's
             # answer for the lockstep clock: the controller did answer, the "link" lost it
             if lf.silent(t) or (lf.loss_pct and self.fault_rng.random() * 100.0 < lf.loss_pct):
@@ -461,7 +484,17 @@ class EmulatorCore:
         """Parse one datagram: framed by ``link.codec.frame_datagram`` (a bad frame never hides
         the valid ones after it), each valid frame decoded by pymavlink; nothing raises."""
         st = link.stats
-        spans, bad_crc, bad_data, unknown_id = frame_datagram(data)
+        if _one_valid_frame(data):       # a lockstep setpoint: frame_datagram's answer, no walk
+            if (link.gate is None and data[7] == _SAT_ID and not data[8] and not data[9]
+                    and _SAT_ID in _FAST_RX):
+                # ... and a SET_ATTITUDE_TARGET: the loop below for its one span, written out
+                self._rx_attitude_target(link, data, 0, len(data), addr, wall_ns)
+                if self.vehicle.statustexts:
+                    self._flush_texts()
+                return
+            spans, bad_crc, bad_data, unknown_id = [(0, len(data))], 0, 0, 0
+        else:
+            spans, bad_crc, bad_data, unknown_id = frame_datagram(data)
         if bad_crc or bad_data or unknown_id:
             st.rx_bad_crc += bad_crc
             st.rx_bad_data += bad_data
@@ -472,9 +505,13 @@ class EmulatorCore:
         for off, size in spans:
             if fast is not None and data[off] == MAGIC_V2 and not data[off + 2]:
                 # an unsigned MAVLink 2 setpoint: decoded here, as pymavlink would (_FastRx)
-                dec = fast.get(data[off + 7] | data[off + 8] << 8 | data[off + 9] << 16)
+                mid = data[off + 7] | data[off + 8] << 8 | data[off + 9] << 16
+                dec = fast.get(mid)
                 if dec is not None:
-                    self._handle(link, dec.decode(data, off, size), addr, wall_ns)
+                    if mid == _SAT_ID:        # the frame's setpoint: no message object at all
+                        self._rx_attitude_target(link, data, off, size, addr, wall_ns)
+                    else:
+                        self._handle(link, dec.decode(data, off, size), addr, wall_ns)
                     continue
             try:
                 msgs = rx.parse_buffer(data[off:off + size]) or []
@@ -534,6 +571,58 @@ class EmulatorCore:
             st.rx_bad_value += 1
         if self.forwarding and mid != M.MAVLINK_MSG_ID_SETUP_SIGNING:
             self._forward(link, msg)
+
+    def _rx_attitude_target(self, link: Link, data: bytes, off: int, size: int, addr: tuple[str, int],
+                            wall_ns: int) -> None:
+        """``_handle`` of ``_FAST_RX``'s SET_ATTITUDE_TARGET (the lockstep frame's setpoint) at
+        ``data[off:off + size]``, an unsigned MAVLink 2 frame on a link without signing, from its
+        payload: the same steps and counters as ``_handle`` -> ``_dispatch`` -> ``_setpoint`` ->
+        ``_attitude_setpoint``, then ``_forward``, without the message object (hand-written for
+        the one message of every frame; tests/test_emulator_perf_golden.py)."""
+        src_system, src_component = data[off + 5], data[off + 6]
+        if src_system == SYSID and src_component == COMPID:
+            return       # our own packets echoed back
+        st = link.stats
+        src = (src_system, src_component)
+        seq = data[off + 4]
+        last = link.rx_seq.get(src)
+        if last is not None and seq != (last + 1) & 0xFF:
+            if seq == last:
+                st.rx_duplicate += 1
+            elif (seq - last - 1) & 0xFF >= 128:
+                st.rx_out_of_order += 1
+        if last is None or (seq - last - 1) & 0xFF < 128:
+            link.rx_seq[src] = seq
+        st.rx_messages += 1
+        st.rx_by_type["SET_ATTITUDE_TARGET"] += 1
+        link.peer = addr                       # no signing on this link
+        plen = data[off + 1]
+        payload = data[off + 10:off + 10 + plen]
+        if plen < _SAT_SIZE:
+            payload += bytes(_SAT_SIZE - plen)
+        elif plen > _SAT_SIZE:
+            payload = payload[:_SAT_SIZE]
+        (time_boot_ms, q0, q1, q2, q3, roll_rate, pitch_rate, yaw_rate, thrust, target_system,
+         target_component, type_mask) = _SAT_UNPACK(payload)
+        try:
+            if target_system in (0, SYSID) and target_component in (0, COMPID):      # _for_us
+                v = self.vehicle
+                sp = _attitude_target(type_mask, thrust, roll_rate, pitch_rate, yaw_rate, (q0, q1, q2, q3),
+                                      v.t_s, v.sp)
+                if sp is None:
+                    st.setpoints_rejected += 1
+                else:
+                    self._take_setpoint(link, sp, time_boot_ms, wall_ns)
+            else:
+                st.setpoints_rejected += 1
+        except Exception:   # noqa: BLE001 - as _handle: a malformed field must not crash the vehicle
+            st.rx_bad_value += 1
+        if self.forwarding and not (target_system == SYSID and target_component == COMPID):
+            raw = data[off:off + size]
+            for lk in self.links.values():
+                if lk is not link:
+                    lk.stats.forwarded += 1
+                    self._send_raw(lk, raw)
 
     def _forward(self, src: Link, msg: Any) -> None:
         ts = getattr(msg, "target_system", 0)
@@ -707,6 +796,12 @@ class EmulatorCore:
         if sp is None:
             st.setpoints_rejected += 1
             return
+        self._take_setpoint(link, sp, sample_ms, wall_ns)
+
+    def _take_setpoint(self, link: Link, sp: Setpoint, sample_ms: int, wall_ns: int) -> None:
+        """A valid setpoint for this vehicle: counted, its latency recorded, given to the vehicle."""
+        st = link.stats
+        v = self.vehicle
         st.setpoints += 1
         st.setpoint_kinds[sp.kind] += 1
         if link.name == "offboard" and not link.faults.delay_s:
@@ -736,16 +831,35 @@ class EmulatorCore:
             payloads = PAYLOADS if not link.tx.signing.sign_outgoing else _NO_PAYLOADS
             offboard = link.name == "offboard"
             next_due = math.inf
-            for name, entry in link.streams.items():
+            # the streams due about every step (the frame's ATTITUDE) apart: while none of the
+            # others is due, only those are walked (the same entries, in the same order, as
+            # the walk of all would handle; the others would all be skipped)
+            every = link.every_step
+            full = every is None or te >= link.next_due_rest
+            if full:
+                slow = 1.5 * link.dt            # intervals from here on count as the others
+                if every is None:
+                    link.every_step = [(n, e) for n, e in link.streams.items() if e[0] < slow]
+                items: Any = link.streams.items()
+                rest = math.inf
+            else:
+                slow = math.inf
+                items = every
+                rest = link.next_due_rest
+            for name, entry in items:
                 interval, due = entry
                 if te < due:
                     if due < next_due:
                         next_due = due
+                    if interval >= slow and due < rest:
+                        rest = due
                     continue
                 nxt = due + interval
                 entry[1] = nxt = nxt if nxt > t else t + interval
                 if nxt < next_due:
                     next_due = nxt
+                if interval >= slow and nxt < rest:
+                    rest = nxt
                 pay = payloads.get(name)
                 msg = None
                 if pay is None:
@@ -771,7 +885,8 @@ class EmulatorCore:
                     self._send(link, msg)
                 else:
                     self._send_payload(link, pay, v, geo)
-            link.next_due = next_due
+            link.next_due = next_due if full else min(next_due, rest)
+            link.next_due_rest = rest
         if "ATTITUDE" not in self.links["offboard"].streams:
             self.frame_boundary = True
 
@@ -812,7 +927,14 @@ class EmulatorCore:
             link.stats.tx_errors += 1
             return False
         tx.seq = (tx.seq + 1) % 256
-        return self._send_raw(link, buf)
+        lf = link.faults
+        if lf.loss_pct or lf.delay_s or lf.corrupt_pct or lf.drops:     # lf.active
+            return self._send_raw(link, buf)
+        st = link.stats                 # _send_raw without faults
+        st.tx_messages += 1
+        st.tx_bytes += len(buf)
+        self.outbox.append((link.name, buf, link.peer or link.default_remote, self._solo))
+        return True
 
     def _send_raw(self, link: Link, buf: bytes) -> bool:
         lf = link.faults
@@ -862,6 +984,26 @@ class EmulatorCore:
         }
 
 
+def pack_v2(msgid: int, crc_extra: int, payload: bytes, seq: int, sysid: int, compid: int) -> bytes:
+    """``link.framing.pack_v2`` written out: trailing zeros trimmed, the header, the CRC with the
+    extra byte, in one call instead of its three (for every stream message; the same bytes:
+    tests/test_link_framing.py, tests/test_emulator_perf_golden.py)."""
+    body = payload.rstrip(b"\x00") or payload[:1]
+    data = _HDR_V2(len(body), 0, 0, seq & 0xFF, sysid, compid, msgid & 0xFFFF, msgid >> 16) + body
+    return _MAGIC_V2_BYTE + data + _CRC(_crc16(data + _EXTRA_BYTES[crc_extra], 0xFFFF))
+
+
+def _one_valid_frame(data: bytes) -> bool:
+    """Whether ``data`` is exactly one unsigned MAVLink 2 frame of a known id whose CRC checks
+    out: then ``frame_datagram(data)`` is ``([(0, len(data))], 0, 0, 0)``
+    (tests/test_emulator_perf_rx.py)."""
+    n = len(data)
+    if n < 12 or data[0] != MAGIC_V2 or data[2] or n != 12 + data[1]:
+        return False
+    extra = _RX_EXTRA.get(data[7] | data[8] << 8 | data[9] << 16)
+    return extra is not None and data[n - 2] | data[n - 1] << 8 == _crc16(data[1:n - 2] + extra, 0xFFFF)
+
+
 def _for_us(msg: Any) -> bool:
     ts = getattr(msg, "target_system", 0)
     tc = getattr(msg, "target_component", 0)
@@ -881,29 +1023,34 @@ _YAW_RATE_IGNORE = M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
 
 def _attitude_setpoint(msg: Any, t: float, prev: Setpoint | None) -> Setpoint | None:
     """SET_ATTITUDE_TARGET as PX4 mavlink_receiver reads it (multicopter: thrust_body z = -thrust)."""
-    tm = msg.type_mask
-    thrust = msg.thrust
+    return _attitude_target(msg.type_mask, msg.thrust, msg.body_roll_rate, msg.body_pitch_rate,
+                            msg.body_yaw_rate, msg.q, t, prev)
+
+
+def _attitude_target(tm: int, thrust: float, roll_rate: float, pitch_rate: float, yaw_rate: float,
+                     q_msg: Any, t: float, prev: Setpoint | None) -> Setpoint | None:
+    """``_attitude_setpoint`` of a message with these fields."""
     if tm & 64:                      # THROTTLE_IGNORE: keep the last thrust
         thrust = prev.thrust if prev is not None else 0.0
     if not math.isfinite(thrust):
         return None
     thrust = min(1.0, max(0.0, thrust))
-    rp = 0.0 if tm & _ROLL_RATE_IGNORE else float(msg.body_roll_rate)
-    rq = 0.0 if tm & _PITCH_RATE_IGNORE else float(msg.body_pitch_rate)
-    rr = 0.0 if tm & _YAW_RATE_IGNORE else float(msg.body_yaw_rate)
+    rp = 0.0 if tm & _ROLL_RATE_IGNORE else float(roll_rate)
+    rq = 0.0 if tm & _PITCH_RATE_IGNORE else float(pitch_rate)
+    rr = 0.0 if tm & _YAW_RATE_IGNORE else float(yaw_rate)
     isfinite = math.isfinite
     if not (isfinite(rp) and isfinite(rq) and isfinite(rr)):
         return None
     rates = (rp, rq, rr)
     if not tm & M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:     # attitude setpoint
-        q = tuple(float(x) for x in msg.q)
+        q = tuple(float(x) for x in q_msg)
         n = math.sqrt(sum(x * x for x in q))
         if not math.isfinite(n) or n < 1e-6:
             return None
         return Setpoint("attitude", t, rates=rates, thrust=thrust, q=(q[0] / n, q[1] / n, q[2] / n, q[3] / n))
     if (tm & 7) == 7:
         return None                  # neither attitude nor rates: nothing to fly
-    return Setpoint("rates", t, rates=rates, thrust=thrust)
+    return Setpoint("rates", t, rates, thrust)           # kind, t_s, rates, thrust
 
 
 def _position_setpoint(msg: Any, t: float, v: Vehicle) -> Setpoint | None:
