@@ -8,8 +8,9 @@ a battery sag, gusts and turbulence, model mismatch, signing) with a synthetic w
 hashes every datagram the core sends (link, address, bytes), then its stats and the vehicle's
 snapshot as JSON.
 
-GOLDEN was computed on main at 1a3a929 (before any change of this round) with the project's
-venv (CPython 3.11.7, pymavlink and numpy as installed, x86_64 Linux):
+GOLDEN was computed on main at 1a3a929 (before any change of this round) with one change of
+behaviour in: the parameter server's CA_ROTORn_PZ (PX4's default 0, which the daemon reads; the
+PARAM_VALUE counts and indices change), with the project's venv (CPython 3.11.7, pymavlink and numpy as installed, x86_64 Linux):
 ``PYTHONPATH=$PWD python -c "from bench.bench_emulator import fly_in_process as f, SCENARIOS as S;
 [print(n, f(n)['digest']) for n in S]"``. The floats of the plant, the noise and the telemetry
 come from CPython and libm on this platform; on another one the digests may differ without a
@@ -29,13 +30,13 @@ from antx_offboard.emulator import core as core_mod
 from bench.bench_emulator import SCENARIOS, fly_in_process
 
 GOLDEN = {
-    "bench": "aba011650b8bf4155b81f6f41fb71df7f04c5fd58c80d1363a6171256604854c",
-    "antx_default": "c51d9a68dbdba0c94d4cc863b22be140f8ce76ba08b2ddc04bce51192ef0f96d",
-    "antx_daemon": "293e7bdaf5e8b4a8b097cb2b93fedcb6ec9d3170c30b74b7e8d4e6a278ad0a3c",
-    "sih_modes": "8f573d1d7e836eee87f365a3d2e8780f73ecfeab50e9a7d0bf17f5655b0e3dce",
-    "antx_delay_corrupt": "551876afe2ddd0972dad7e26362149cd7a955ebd0fe428fc2e4d95d98255511e",
-    "antx_signed": "d1711962fb9fd7e8e1ee19de1e76bd90d01695aed34e39452cacde291a35568c",
-    "sih_500_daemon": "d8c3db8cf0f4e6aa02f08f8b0ccc9b797fb3337ecd168cba93243a423d63ac46",
+    "bench": "69f181bd2383d6efd8170a466bdf8a1e3f6fc45692949630c82569bcfe8b0032",
+    "antx_default": "9cfcb0b5eb8e7ed2631da23a9439807f7c95433a5d1feb524857091be6b975a5",
+    "antx_daemon": "bb6e487dadc809f6576e39cfaf365b183277d7093e5c2bc582f0023addb2ff67",
+    "sih_modes": "b0d22e0f28090315dfdd42c9ab862d3c96ed8326be525d3d1e946814ca15c5a1",
+    "antx_delay_corrupt": "32664e20ecfff75589df6be5c05a43fe4433c8fbf7a2ce1f3fe426331cd3351a",
+    "antx_signed": "b5b524fa71a12bbe26518a9583d1cef4113fd64370a5a548f9e77b6ad4880fdd",
+    "sih_500_daemon": "e4c8e74d89c158ff3456a09fea47516c3a809b0c2f3a7a83946409f3548c4847",
 }
 
 
