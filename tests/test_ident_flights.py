@@ -53,7 +53,9 @@ def _start(experiment: str, seed: int, truth: Path, log_dir: Path):
     # the validation flights (seed 2) at a 100 Hz control rate: VAF compares the model's
     # response to the logged input with the logged output, whatever flew it (2.5x fewer ticks)
     rate = ("--rate", "100") if seed == 2 else ()
-    emu = EmulatorProcess(ours, gcs, ("--lockstep", "--seed", str(seed), "--model", str(truth))).start()
+    # t = 0 held for the daemon's set-up (as fly's bundled emulator): the same flights every run
+    emu = EmulatorProcess(ours, gcs, ("--lockstep", "--start-hold", "10", "--seed", str(seed),
+                                      "--model", str(truth))).start()
     proc = subprocess.Popen(
         fly_cmd("--experiment", experiment, "--connect", f"udpin://127.0.0.1:{ours}",
                 "--takeoff", "--lockstep", "--no-land", "--output", "torque", *rate,
@@ -141,12 +143,20 @@ def identified(flights, tmp_path_factory) -> tuple[dict, Path]:
     return json.loads(p.stdout), out
 
 
+#: The reported sigmas are Cramer-Rao bounds: lower bounds, optimistic when the residuals are
+#: not white (turbulence, the rate loop's unmodelled lag). Measured on the long_sweep flight of
+#: this truth, t = 0 held, seeds 1, 3, 4, 5: X_d off by 4.2, 2.6, 1.0 and 1.4 of its bounds
+#: (-9.6, +5.8, +2.3, -3.0 %), about 2.5x the spread the bound claims; X_q 1.5, 1.7, 0.4, 0.2.
+#: Maine & Iliff put real errors at 2-5 CR bounds. So: 3 sigma of twice the bound.
+CR_FACTOR = 2.0
+
+
 def test_every_excited_parameter_within_3_sigma_of_the_truth(identified, truth):
     res, _ = identified
     t = load_model(truth)
     off = {}
     for k, e in res["parameters"].items():
-        sigma = abs(e["value"]) * e["sigma_pct"] / 100.0
+        sigma = CR_FACTOR * abs(e["value"]) * e["sigma_pct"] / 100.0
         n = abs(e["value"] - t.value(k)) / sigma
         off[k] = round(n, 2)
     assert all(n <= 3.0 for n in off.values()), off
