@@ -551,16 +551,7 @@ class EmulatorCore:
         if src == (SYSID, COMPID):
             return       # our own packets echoed back
         # PX4 counts lost frames but handles every frame it gets: count, then handle
-        seq = msg.get_seq()
-        last = link.rx_seq.get(src)
-        if last is not None and seq != (last + 1) & 0xFF:
-            if seq == last:
-                st.rx_duplicate += 1
-            elif (seq - last - 1) & 0xFF >= 128:
-                st.rx_out_of_order += 1
-        if last is None or (seq - last - 1) & 0xFF < 128:
-            link.rx_seq[src] = seq
-        st.rx_messages += 1
+        _count_seq(link, src, msg.get_seq())
         st.rx_by_type[msg.get_type()] += 1
         gate = link.gate
         if gate is None or msg.get_signed() or not gate.mav.signing.secret_key:
@@ -584,16 +575,7 @@ class EmulatorCore:
             return       # our own packets echoed back
         st = link.stats
         src = (src_system, src_component)
-        seq = data[off + 4]
-        last = link.rx_seq.get(src)
-        if last is not None and seq != (last + 1) & 0xFF:
-            if seq == last:
-                st.rx_duplicate += 1
-            elif (seq - last - 1) & 0xFF >= 128:
-                st.rx_out_of_order += 1
-        if last is None or (seq - last - 1) & 0xFF < 128:
-            link.rx_seq[src] = seq
-        st.rx_messages += 1
+        _count_seq(link, src, data[off + 4])
         st.rx_by_type["SET_ATTITUDE_TARGET"] += 1
         link.peer = addr                       # no signing on this link
         plen = data[off + 1]
@@ -1002,6 +984,21 @@ def _one_valid_frame(data: bytes) -> bool:
         return False
     extra = _RX_EXTRA.get(data[7] | data[8] << 8 | data[9] << 16)
     return extra is not None and data[n - 2] | data[n - 1] << 8 == _crc16(data[1:n - 2] + extra, 0xFFFF)
+
+
+def _count_seq(link: Link, src: tuple[int, int], seq: int) -> None:
+    """One received message of ``src`` with sequence number ``seq`` on ``link``: duplicates and
+    out-of-order frames counted as PX4 counts them, the sequence followed forward only."""
+    st = link.stats
+    last = link.rx_seq.get(src)
+    if last is not None and seq != (last + 1) & 0xFF:
+        if seq == last:
+            st.rx_duplicate += 1
+        elif (seq - last - 1) & 0xFF >= 128:
+            st.rx_out_of_order += 1
+    if last is None or (seq - last - 1) & 0xFF < 128:
+        link.rx_seq[src] = seq
+    st.rx_messages += 1
 
 
 def _for_us(msg: Any) -> bool:
