@@ -545,3 +545,22 @@ def test_kill_9_mid_write_keeps_everything_handed_over_and_never_more_than_was_w
         got = list(r.iter_messages())
     assert len(got) >= flushed
     _assert_prefix(got, events)
+
+
+def test_the_log_is_ready_at_the_writers_first_report(tmp_path):
+    # GIVEN a writer that reports once at start (header and metadata written) and then once per
+    # flush interval (1 s here)
+    from antx_offboard.flightlog.writer import FlightLog
+
+    log = FlightLog(tmp_path / "ready.mcap", metadata={"m": {"k": "v"}},
+                    config=LogConfig(flush_interval_s=1.0))
+    try:
+        # THEN the constructor returned on the first report: nothing else is waiting on the
+        # status pipe. Before, it read the first, waited again, and returned when the second
+        # (the flush tick's) had arrived unread: one flush interval of every flight's start-up
+        import select
+
+        readable, _, _ = select.select([log._sfd], [], [], 0)
+        assert readable == [] and log._reports == 1
+    finally:
+        log.close()

@@ -339,9 +339,9 @@ class FlightLog:
         self._push(deadline)
         if self._pending:
             raise LogError("the writer process does not read")
-        while not self._reports:  # the first report: header and metadata are written
-            if self._poll() or self._failed:
-                break
+        # the first report: header and metadata are written (re-checked after every read:
+        # waiting again after it was read cost each flight one flush interval, 0.5 s)
+        while not (self._poll() or self._failed or self._reports):
             left = deadline - time.monotonic()
             if left <= 0:
                 raise LogError(f"the writer process did not start within {_START_TIMEOUT_S} s")
