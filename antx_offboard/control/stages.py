@@ -242,19 +242,7 @@ def velocity_commands(
         a += k_pos * (cpsi * ex + spsi * ey)
         b += k_pos * (-spsi * ex + cpsi * ey)
         c += k_pos * (hold.z_m - vehicle.z_m)
-    # limit_velocity(a, b, c, horizontal_max, vertical_max), written out (a call per tick)
-    saturated = False
-    hn2 = a * a + b * b
-    if hn2 > horizontal_max * horizontal_max:
-        k = horizontal_max / math.sqrt(hn2)
-        a *= k
-        b *= k
-        saturated = True
-    if c > vertical_max:
-        c, saturated = vertical_max, True
-    elif c < -vertical_max:
-        c, saturated = -vertical_max, True
-    return a, b, c, saturated
+    return limit_velocity(a, b, c, horizontal_max, vertical_max)
 
 
 def velocity_pseudo_commands(
