@@ -354,8 +354,10 @@ def test_before_any_controller_streamed_the_clock_runs_in_real_time():
     # controller still setting up: its wall-clock command time-outs must keep their meaning)
     with emulator_rig(seed=3, free_run_speed=50.0, streaming=False) as (ctl, gcs, emu):
         ctl.wait_sim(0.5, timeout=10)            # the t = 0 frame waited out its 1 s time-out
-        # THEN real time: 1 s of vehicle time took at least ~1 s (a lower bound on the pacing)
-        assert _sim_over_wall(ctl, 1.0) < 1.1
+        # THEN real time, not x50: a lower bound on the pacing. It is absolute (the n-th frame
+        # of the free run at n steps after its start), so a stall before the window is caught
+        # up within it: 1.1 failed once under the whole suite's load; x50 is what it rules out
+        assert _sim_over_wall(ctl, 1.0) < 1.5
         assert emu.stats()["lockstep"]["timeouts"] == 1
 
 

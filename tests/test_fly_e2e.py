@@ -24,6 +24,7 @@ from e2e import (
     free_udp_port,
     read_log,
     run_fly,
+    short_doublet,
 )
 
 from antx_offboard.cli import main
@@ -52,6 +53,30 @@ def test_catalogue_doublet_completes_in_lockstep(request, tmp_path: Path, experi
         r = run_fly("--experiment", experiment, "--lockstep", "--output", output, log_dir=tmp_path)
     assert r.returncode == 0, (r.summary, r.stderr[-2000:])
     check_catalogue_flight(r.summary, experiment, output, landed=True)
+
+
+def test_lockstep_answers_the_held_frame_when_the_stream_starts(tmp_path: Path):
+    # GIVEN a lockstep emulator that holds t = 0 up to 60 s for the controller's set-up, and a
+    # daemon whose watchdog (runtime.lockstep_timeout_s) is 60 s too
+    ours, gcs_port = free_udp_port(), free_udp_port()
+    emu = EmulatorProcess(ours, gcs_port, ("--lockstep", "--start-hold", "60", "--seed", "3")).start()
+    cfg = tmp_path / "slow_watchdog.yaml"
+    cfg.write_text("runtime:\n  lockstep_timeout_s: 60.0\n")
+    try:
+        # WHEN it flies a short doublet: the t = 0 frame went out before the daemon listened
+        # (it asks for the samples it needs), the clock waits at the frame the daemon last
+        # ticked (its set-up's), and no fresh sample comes before the daemon answers it
+        p = subprocess.run(fly_cmd("--experiment", short_doublet(tmp_path), "--connect", f"udpin://127.0.0.1:{ours}",
+                                   "--takeoff", "--lockstep", "--no-land", "--config", str(cfg),
+                                   "--log-dir", str(tmp_path), "--json"),
+                           capture_output=True, text=True, timeout=45, env=ENV, stdin=subprocess.DEVNULL)
+    finally:
+        emu.close()
+    # THEN the stream's first setpoint answered it at once: the flight is over well before
+    # either 60 s wait could have ended (before: the set-up waited out the hold for its
+    # telemetry, the first setpoint was the watchdog's tick, 60 s after the set-up's)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert json.loads(p.stdout)["outcome"] == "completed"
 
 
 @pytest.fixture(scope="module")

@@ -571,13 +571,20 @@ class Daemon:
         if self.done.is_set() or self._wd_s is None:
             return
         if self._last_tick_wall + self._wd_s - time.monotonic() <= 0:
-            try:
-                self._tick(False)
-                self._commit_log()
-            except BaseException as exc:  # noqa: BLE001 - surfaces in control_loop's task
-                if not self._wd_error.done():
-                    self._wd_error.set_exception(exc)
-                return
+            self._watchdog_tick()
+            return
+        self._arm_watchdog()
+
+    def _watchdog_tick(self) -> None:
+        """A tick with no fresh sample (the watchdog's), then the watchdog re-armed from it; an
+        error ends control_loop's task with it."""
+        try:
+            self._tick(False)
+            self._commit_log()
+        except BaseException as exc:  # noqa: BLE001 - surfaces in control_loop's task
+            if self._wd_error is not None and not self._wd_error.done():
+                self._wd_error.set_exception(exc)
+            return
         self._arm_watchdog()
 
     def _tick(self, fresh: bool) -> None:
@@ -932,6 +939,16 @@ class Daemon:
                 self._intervals_set.append(msg)
             except AntxError as exc:
                 self.terminal.event(f"message interval {msg}: {exc}")
+        if self._state() is None:
+            # one sample of each now (MAV_CMD_REQUEST_MESSAGE, which PX4 answers from the
+            # stream): a vehicle in lockstep whose clock waits for a controller streams nothing
+            # meanwhile, and the frame it sent before we listened is lost (an emulator started
+            # first waited out its start hold: 10 s of every such flight)
+            for msg in ("ATTITUDE", "LOCAL_POSITION_NED"):
+                try:
+                    await link.request_message(msg, timeout_s=0.5, retries=1)
+                except AntxError:
+                    pass       # best effort: the streams come at their interval anyway
         await self._wait(lambda: self._state() is not None, 5.0, "attitude and local position telemetry")
         # hover thrust trim
         ht = cfg.vehicle.hover_thrust
@@ -991,6 +1008,11 @@ class Daemon:
             await self._preflight_analysis()
         # stream (idle on the ground, the baseline holding in the air), then OFFBOARD
         self.streaming = True
+        if self.opts.lockstep and not self._tick_pending:
+            # the vehicle's clock waits at the frame we last ticked for a setpoint: answer it now.
+            # A fresh sample is what ticks, and none comes before that answer, so this tick
+            # was the watchdog's, lockstep_timeout_s (5 s) of idle wall in every lockstep flight
+            self._watchdog_tick()
         t0 = self.now()
         await self._wait(lambda: self.now() - t0 >= cfg.runtime.engage_stream_s, cfg.runtime.engage_stream_s + 5, "setpoint stream")
         self.pending_mode = Px4Mode.OFFBOARD
