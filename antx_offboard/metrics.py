@@ -8,7 +8,7 @@ from typing import Any, Mapping, Sequence
 
 from .geometry import wrap_pi
 
-__all__ = ["TrackingMetrics", "axis_samples", "percentile", "tracking_metrics"]
+__all__ = ["TrackingMetrics", "axis_samples", "filtfilt2", "lowpass2_design", "percentile", "smooth", "tracking_metrics"]
 
 
 def percentile(values: Sequence[float], pct: float) -> float:
@@ -31,8 +31,63 @@ class TrackingMetrics:
         return {"rms_error": self.rms_error, "overshoot_pct": self.overshoot_pct, "rise_time_s": self.rise_time_s}
 
 
+def lowpass2_design(cutoff_hz: float, fs_hz: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """``(b, a)`` of the second-order Butterworth low-pass: what ``scipy.signal.butter(2,
+    cutoff_hz, fs=fs_hz)`` gives (within a few ulp; tests/test_metrics.py checks it).
+
+    Written out by hand on purpose, like ``safety.guard.bandpass_design``: importing
+    scipy.signal for a biquad was 1.0-1.5 s of CPU at the end of every doublet flight here
+    (several seconds on a companion computer). The same steps as scipy: the cut-off pre-warped,
+    ``K = tan(pi fc / fs)``, and ``1 / (s^2 + sqrt(2) s + 1)`` through the bilinear transform.
+    """
+    k = math.tan(math.pi * cutoff_hz / fs_hz)
+    k2, sk = k * k, math.sqrt(2.0) * k
+    d = 1.0 + sk + k2
+    g = k2 / d
+    return (g, 2.0 * g, g), (1.0, 2.0 * (k2 - 1.0) / d, (1.0 - sk + k2) / d)
+
+
+def _biquad(b: tuple[float, float, float], a: tuple[float, float, float], x: list[float],
+            z0: float, z1: float) -> list[float]:
+    """``scipy.signal.lfilter(b, a, x, zi=(z0, z1))[0]`` for a biquad (direct form II
+    transposed, ``a[0] = 1``)."""
+    b0, b1, b2 = b
+    _, a1, a2 = a
+    out = []
+    for v in x:
+        y = b0 * v + z0
+        z0 = b1 * v - a1 * y + z1
+        z1 = b2 * v - a2 * y
+        out.append(y)
+    return out
+
+
+def filtfilt2(b: tuple[float, float, float], a: tuple[float, float, float], x: Sequence[float],
+              padlen: int) -> list[float]:
+    """``scipy.signal.filtfilt(b, a, x, padlen=padlen)`` for a biquad (``padtype="odd"``,
+    ``method="pad"``): odd extension by ``padlen`` samples at each end, forward and backward
+    passes each started at the step steady state of their first sample (``lfilter_zi``).
+    Hand-written for the reason of ``lowpass2_design``; checked against scipy in the tests."""
+    xs = [float(v) for v in x]
+    n = len(xs)
+    if not 0 <= padlen < n:
+        raise ValueError(f"padlen must be in [0, {n - 1}], got {padlen}")
+    x0, xn = xs[0], xs[-1]
+    ext = [2.0 * x0 - xs[i] for i in range(padlen, 0, -1)] + xs + \
+          [2.0 * xn - xs[n - 2 - i] for i in range(padlen)]
+    # lfilter_zi: the state a constant unit input leaves unchanged (output: the DC gain)
+    gain = (b[0] + b[1] + b[2]) / (1.0 + a[1] + a[2])
+    zi1 = b[2] - a[2] * gain
+    zi0 = b[1] - a[1] * gain + zi1
+    fwd = _biquad(b, a, ext, zi0 * ext[0], zi1 * ext[0])
+    fwd.reverse()
+    back = _biquad(b, a, fwd, zi0 * fwd[0], zi1 * fwd[0])
+    back.reverse()
+    return back[padlen:len(back) - padlen] if padlen else back
+
+
 def smooth(t: Sequence[float], y: Sequence[float], cutoff_hz: float = 2.0) -> list[float]:
-    """Zero-phase low-pass of a sampled response (2nd-order Butterworth, scipy filtfilt).
+    """Zero-phase low-pass of a sampled response (2nd-order Butterworth, filtfilt).
 
     Sensor noise is not overshoot: a 1-sigma 0.01 m/s velocity noise alone puts 3-sigma peaks
     at 6 % of a 0.5 m/s doublet. The default 2 Hz cut-off is four times the velocity loop's
@@ -40,7 +95,6 @@ def smooth(t: Sequence[float], y: Sequence[float], cutoff_hz: float = 2.0) -> li
     Samples are taken as uniform at their median interval (the control ticks are).
     """
     import numpy as np
-    from scipy import signal
 
     n = len(y)
     if n < 16:
@@ -48,8 +102,8 @@ def smooth(t: Sequence[float], y: Sequence[float], cutoff_hz: float = 2.0) -> li
     dt = float(np.median(np.diff(np.asarray(t, dtype=float))))
     if not dt > 0 or cutoff_hz >= 0.5 / dt:
         return list(y)
-    b, a = signal.butter(2, cutoff_hz, fs=1.0 / dt)
-    return list(signal.filtfilt(b, a, np.asarray(y, dtype=float), padlen=min(3 * max(len(a), len(b)), n - 1)))
+    b, a = lowpass2_design(cutoff_hz, 1.0 / dt)
+    return filtfilt2(b, a, y, padlen=min(3 * max(len(a), len(b)), n - 1))
 
 
 def tracking_metrics(t: Sequence[float], command: Sequence[float], filtered: Sequence[float],

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from antx_offboard.metrics import percentile, tracking_metrics
+from antx_offboard.metrics import filtfilt2, lowpass2_design, percentile, smooth, tracking_metrics
 
 
 def test_percentile_matches_numpy():
@@ -51,3 +51,35 @@ def test_smoothing_removes_noise_peaks_but_keeps_the_response():
     assert raw.overshoot_pct > 3.0
     assert smoothed.overshoot_pct < 1.0
     assert smoothed.rise_time_s == pytest.approx(0.4 * math.log(9), abs=0.03)
+
+
+@pytest.mark.parametrize(("fc", "fs"), [(2.0, 250.0), (2.0, 100.0), (2.0, 1000.0), (10.0, 250.0), (45.0, 100.0)])
+def test_the_hand_written_butterworth_is_scipys(fc, fs):
+    # the smoothing's low-pass and zero-phase filter are written out (no scipy.signal import in
+    # a flight): the same coefficients as scipy.signal.butter, the same output as filtfilt
+    from scipy import signal
+
+    b, a = signal.butter(2, fc, fs=fs)
+    bh, ah = lowpass2_design(fc, fs)
+    np.testing.assert_allclose(bh, b, rtol=1e-14)
+    np.testing.assert_allclose(ah, a, rtol=1e-14, atol=1e-15)
+    rng = np.random.default_rng(7)
+    for n in (3000, 200, 17, 10):             # 10: padlen n - 1, as smooth() cuts it
+        x = 3.0 + np.cumsum(rng.normal(size=n))   # a random walk off zero: the edges matter
+        pad = min(9, n - 1)
+        ref = signal.filtfilt(b, a, x, padlen=pad)
+        got = filtfilt2(bh, ah, list(x), pad)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-11 * np.max(np.abs(ref)))
+    assert filtfilt2(bh, ah, [1.0, 2.0, 4.0], 0) == pytest.approx(signal.filtfilt(b, a, [1.0, 2.0, 4.0], padlen=0))
+    with pytest.raises(ValueError, match="padlen"):
+        filtfilt2(bh, ah, [1.0, 2.0], 2)
+
+
+def test_smooth_is_scipys_butterworth_filtfilt_at_the_median_interval():
+    from scipy import signal
+
+    rng = np.random.default_rng(11)
+    t = np.cumsum(np.full(1500, 0.004) + rng.normal(0, 1e-5, 1500))   # tick jitter
+    y = np.sin(2 * np.pi * 0.3 * t) + rng.normal(0, 0.05, t.size)
+    b, a = signal.butter(2, 2.0, fs=1.0 / float(np.median(np.diff(t))))
+    np.testing.assert_allclose(smooth(t, y, 2.0), signal.filtfilt(b, a, y, padlen=9), rtol=0, atol=1e-12)
