@@ -43,8 +43,6 @@ def multistep_spectrum(f_hz: np.ndarray, signs: tuple[int, ...], widths: tuple[f
 @lru_cache(maxsize=16)
 def _normalized_band(signs: tuple[int, ...], widths: tuple[float, ...]) -> tuple[float, float]:
     """Half-power band around the energy peak for ``pulse_s = 1`` (so in units of 1/T)."""
-    from scipy.optimize import brentq   # here: scipy.optimize is ~0.3 s of every fly's start-up
-
     total = float(sum(widths))
     f = np.linspace(1e-4, 4.0 / min(widths), 40001)
     e = multistep_spectrum(f, signs, widths) ** 2
@@ -62,9 +60,27 @@ def _normalized_band(signs: tuple[int, ...], widths: tuple[float, ...]) -> tuple
     hi_i = i
     while hi_i < len(f) - 1 and e[hi_i] >= half:
         hi_i += 1
-    lo = 0.0 if e[lo_i] >= half else brentq(g, f[lo_i], f[lo_i + 1], xtol=1e-12 / total)
-    hi = brentq(g, f[hi_i - 1], f[hi_i], xtol=1e-12 / total)
+    lo = 0.0 if e[lo_i] >= half else _bisect(g, float(f[lo_i]), float(f[lo_i + 1]), 1e-12 / total)
+    hi = _bisect(g, float(f[hi_i - 1]), float(f[hi_i]), 1e-12 / total)
     return (float(lo), float(hi))
+
+
+def _bisect(g: Any, a: float, b: float, xtol: float) -> float:
+    """The root of ``g`` in ``[a, b]`` (signs differ at the ends) to ``xtol``: what
+    ``scipy.optimize.brentq`` gives here, by bisection on purpose. The bracket is one grid step
+    (1e-4 of the band), so ~30 halvings; importing scipy.optimize for it was 0.3-0.9 s of CPU in
+    every doublet flight's start-up (the log's metadata carries the band)."""
+    ga = g(a)
+    while b - a > xtol:
+        m = 0.5 * (a + b)
+        gm = g(m)
+        if gm == 0.0:
+            return m
+        if (gm < 0.0) == (ga < 0.0):
+            a, ga = m, gm
+        else:
+            b = m
+    return 0.5 * (a + b)
 
 
 @dataclass(frozen=True)
