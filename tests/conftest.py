@@ -38,6 +38,12 @@ _OWN_CACHE = "ANTX_OFFBOARD_CACHE" not in os.environ
 if _OWN_CACHE:
     os.environ["ANTX_OFFBOARD_CACHE"] = tempfile.mkdtemp(prefix="antx-test-cache-")
 
+# Bytecode for the processes the tests start (fly's daemon, emulator and log writer, the CLI).
+# Where PYTHONDONTWRITEBYTECODE is set (this machine's environment sets it), each of them
+# compiled the package from source: 0.2-0.35 s of CPU per flight process. Python's own
+# __pycache__ (gitignored), timestamp-checked as always.
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+
 from e2e import PX4_PORTS, FlyResult, free_udp_port, run_fly
 
 _GUARD_KEY = pytest.StashKey["_UdpGuard"]()
