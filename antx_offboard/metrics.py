@@ -83,7 +83,7 @@ def filtfilt2(b: tuple[float, float, float], a: tuple[float, float, float], x: S
     fwd.reverse()
     back = _biquad(b, a, fwd, zi0 * fwd[0], zi1 * fwd[0])
     back.reverse()
-    return back[padlen:len(back) - padlen] if padlen else back
+    return back[padlen:len(back) - padlen]
 
 
 def smooth(t: Sequence[float], y: Sequence[float], cutoff_hz: float = 2.0) -> list[float]:
