@@ -205,18 +205,57 @@ LogValidator = jsonschema.validators.extend(jsonschema.Draft202012Validator, typ
 _VALIDATORS: dict[str, Any] = {}
 
 
+#: the keywords the logged schemas use. With these, whether a message is valid depends only on
+#: its shape (``_shape``: keys, JSON types, integral floats, string values), so messages of one
+#: shape are validated once. A schema with another keyword (``minimum``...) fails this check:
+#: then the shape must carry what that keyword reads.
+SHAPE_KEYWORDS = frozenset({"$schema", "$id", "title", "description", "type", "properties",
+                            "additionalProperties", "required", "items", "enum", "contentEncoding"})
+_PROBLEMS: dict[tuple[str, Any], list[str]] = {}
+
+
+def _keywords(schema: Any) -> set[str]:
+    if isinstance(schema, list):
+        return set().union(*map(_keywords, schema)) if schema else set()
+    if not isinstance(schema, dict):
+        return set()
+    out = set(schema) - {"properties"}
+    for k, v in schema.items():
+        out |= set().union(*map(_keywords, v.values())) if k == "properties" else _keywords(v)
+    return out
+
+
+def _shape(v: Any) -> Any:
+    if isinstance(v, dict):
+        return ("object", tuple((k, _shape(x)) for k, x in v.items()))
+    if isinstance(v, (list, tuple)):
+        return ("array", tuple(map(_shape, v)))
+    if isinstance(v, str):
+        return ("string", v)
+    if isinstance(v, float):          # 2.0 is a JSON integer, 2.5 is not
+        return ("float", v.is_integer())
+    return (type(v).__name__,)        # bool, int, None
+
+
 def schema_problems(topic: str, msg: Any) -> list[str]:
     """``msg`` checked against the topic's logged JSON schema with jsonschema (Draft 2020-12,
-    as the schemas declare): one ``<path>: <problem>`` line per error; empty: valid."""
+    as the schemas declare): one ``<path>: <problem>`` line per error; empty: valid. Once per
+    message shape (SHAPE_KEYWORDS): a flight's ~36,000 messages have a few dozen, and
+    jsonschema takes ~100 us a message."""
     if topic not in SCHEMAS:
         return [f"unknown topic {topic!r}"]
     v = _VALIDATORS.get(topic)
     if v is None:
         schema = SCHEMAS[topic].schema
         LogValidator.check_schema(schema)
+        assert _keywords(schema) <= SHAPE_KEYWORDS, (topic, _keywords(schema) - SHAPE_KEYWORDS)
         v = _VALIDATORS[topic] = LogValidator(schema)
-    return [f"{e.json_path}: {e.message}" for e in
-            sorted(v.iter_errors(msg), key=lambda e: list(map(str, e.absolute_path)))]
+    key = (topic, _shape(msg))
+    found = _PROBLEMS.get(key)
+    if found is None:
+        found = _PROBLEMS[key] = [f"{e.json_path}: {e.message}" for e in
+                                  sorted(v.iter_errors(msg), key=lambda e: list(map(str, e.absolute_path)))]
+    return list(found)
 
 
 @dataclass
