@@ -29,14 +29,19 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The whole CLI; with ``argv`` naming a command (its first word: the top level has no
+    option that takes a value), that command's parser alone. Each command module imports what
+    its command needs (analyze: numpy and python-control...), and a flight starts several CLI
+    processes: importing all of them was ~0.25 s of CPU each."""
     parser = _Parser(
         prog="antx-offboard",
         description="NDI offboard controller, identification experiments and analysis for PX4 quadrotors.",
     )
     parser.add_argument("--version", action="version", version=f"antx-offboard {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name in COMMANDS:
+    first = next((a for a in argv if not a.startswith("-")), None) if argv is not None else None
+    for name in (first,) if first in COMMANDS else COMMANDS:
         modname = f"{__package__}.commands.{name}"
         if importlib.util.find_spec(modname) is None:
             continue
@@ -63,7 +68,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    parser = build_parser()
+    parser = build_parser(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
