@@ -25,6 +25,7 @@ from antx_offboard.excitation import (
     SignalParameterError,
     make_signal,
 )
+from antx_offboard.excitation.prbs import max_len_seq
 
 F0, F1, T = 0.5, 15.0, 80.0
 FS = 1000.0  # sampling for the sampled-signal checks [Hz]
@@ -165,6 +166,17 @@ def test_sweep_parameter_checks_name_the_field():
 
 
 # --------------------------------------------------------------------------- PRBS
+
+
+@pytest.mark.parametrize("order", range(2, 17))
+def test_max_len_seq_is_scipys_bit_for_bit(order):
+    assert max_len_seq(order) == ss.max_len_seq(order)[0].tolist()
+    # and a maximum-length sequence: 2^n - 1 bits, 2^(n-1) ones, every nonzero n-bit window once
+    bits = max_len_seq(order)
+    n = len(bits)
+    assert n == 2**order - 1 and sum(bits) == 2 ** (order - 1)
+    windows = {tuple((bits * 2)[i:i + order]) for i in range(n)}
+    assert len(windows) == n and (0,) * order not in windows
 
 
 def test_prbs_is_the_max_len_seq_with_bit_time_and_period():

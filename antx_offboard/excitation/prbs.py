@@ -1,4 +1,4 @@
-"""Pseudo-random binary sequence: a maximum-length sequence (scipy.signal.max_len_seq).
+"""Pseudo-random binary sequence: a maximum-length sequence (scipy.signal.max_len_seq's).
 
 Order ``n`` gives ``N = 2^n - 1`` bits, each held for ``bit_s``; the value is ``+amplitude`` for a
 1 bit and ``-amplitude`` for a 0 bit, repeated ``periods`` times. Period ``N * bit_s``.
@@ -19,7 +19,33 @@ import numpy as np
 
 from .base import SignalParameterError, check_finite
 
-__all__ = ["Prbs"]
+__all__ = ["Prbs", "max_len_seq"]
+
+#: scipy.signal.max_len_seq's default feedback taps (scipy/signal/_max_len_seq.py ``_mls_taps``,
+#: the first option per length of the New Wave Instruments table), for the orders Prbs accepts
+_MLS_TAPS: dict[int, tuple[int, ...]] = {
+    2: (1,), 3: (2,), 4: (3,), 5: (3,), 6: (5,), 7: (6,), 8: (7, 6, 1), 9: (5,), 10: (7,),
+    11: (9,), 12: (11, 10, 4), 13: (12, 11, 8), 14: (13, 12, 2), 15: (14,), 16: (15, 13, 4)}
+
+
+def max_len_seq(order: int) -> list[int]:
+    """The 0/1 bits of ``scipy.signal.max_len_seq(order)[0]``: its taps, its all-ones start
+    state, its shift register (``_max_len_seq_inner``), bit for bit (tests/test_excitation.py
+    compares every order). Written out because importing scipy.signal was ~1 s of CPU and
+    0.7 s of wall at the start of every PRBS flight, for a 20-line loop (3-6x that on a
+    companion computer)."""
+    taps = _MLS_TAPS[order]
+    state = [1] * order
+    seq = []
+    idx = 0
+    for _ in range(2**order - 1):
+        feedback = state[idx]
+        seq.append(feedback)
+        for tap in taps:
+            feedback ^= state[(tap + idx) % order]
+        state[idx] = feedback
+        idx = (idx + 1) % order
+    return seq
 
 #: Bit boundaries are computed with this tolerance [bits], so that ``t = k * bit_s`` computed in
 #: floating point lands in bit ``k`` and not in bit ``k - 1``.
@@ -56,12 +82,7 @@ class Prbs:
             raise SignalParameterError("periods", f"must be >= 1, got {self.periods}")
         if self.bit_s <= 0.0:
             raise SignalParameterError("bit_s", f"must be > 0 s, got {self.bit_s}")
-        # imported here: scipy.signal costs ~0.7 s of every fly's start-up, and only a PRBS
-        # experiment needs it
-        from scipy.signal import max_len_seq
-
-        bits, _ = max_len_seq(self.order)
-        unit = 2.0 * bits.astype(float) - 1.0
+        unit = 2.0 * np.array(max_len_seq(self.order), dtype=float) - 1.0
         object.__setattr__(self, "_levels", tuple(float(self.amplitude * u) for u in unit))
         object.__setattr__(self, "_array", self.amplitude * unit)
         object.__setattr__(self, "_inv_bit", 1.0 / self.bit_s)
