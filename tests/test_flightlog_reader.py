@@ -73,6 +73,12 @@ def test_complete_file_walker_and_mcap_reader_give_identical_messages(flight):
         assert len(att) == len(by_mcap.messages("/vehicle/attitude"))
         assert by_mcap.last_message("/vehicle/attitude") == walked.last_message(
             "/vehicle/attitude")
+        # walk_messages (identify's motor outputs): messages() by the walker, on both
+        for topic in ("/vehicle/attitude", "/command", "/vehicle/status"):
+            expected = by_mcap.messages(topic)
+            assert len(expected) == sum(1 for m in ref if m[0] == topic) > 0
+            assert by_mcap.walk_messages(topic) == walked.walk_messages(topic) == expected
+        assert by_mcap.bad_messages == walked.bad_messages == 0
 
 
 @pytest.mark.parametrize("fraction", [0.3, 0.55, 0.9])
@@ -109,3 +115,31 @@ def test_a_chunk_mcap_rejects_is_skipped_and_counted_and_the_rest_read(tmp_path)
     # THEN every message of the other chunks, in order
     assert 0 < len(got) < len(ref) and all(m in ref for m in got)
     assert got == [m for m in ref if m in set(got)]
+
+
+def test_walk_messages_reads_what_json_reads_and_counts_what_it_cannot(tmp_path):
+    # GIVEN a log written by mcap's own writer: valid JSON, a NaN literal (Python's json reads
+    # it, orjson refuses it) and a payload that is not JSON at all
+    import math
+
+    from mcap.writer import Writer
+
+    path = tmp_path / "odd.mcap"
+    payloads = [b'{"x": 1.5, "n": [1, 2]}', b'{"x": NaN}', b"{not json", b'{"x": -0.0}']
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        cid = w.register_channel("/odd", "json", sid)
+        for i, p in enumerate(payloads):
+            w.add_message(cid, log_time=i, data=p, publish_time=i, sequence=i)
+        w.finish()
+    with open_log(path) as log:
+        # WHEN one topic is read by the walker and by mcap's reader
+        walked, ref = log.walk_messages("/odd"), log.messages("/odd")
+        # THEN the same three messages (the NaN read as json reads it), the fourth counted
+        assert [m.sequence for m in walked] == [m.sequence for m in ref] == [0, 1, 3]
+        assert walked[0] == ref[0] and walked[0].data == {"x": 1.5, "n": [1, 2]}
+        assert math.isnan(walked[1].data["x"]) and math.isnan(ref[1].data["x"])
+        assert math.copysign(1.0, walked[2].data["x"]) == -1.0
+        assert log.bad_messages == 2          # once by each reading

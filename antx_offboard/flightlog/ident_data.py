@@ -138,7 +138,7 @@ def _band_hint(metadata: Mapping[str, Mapping[str, str]], log: object
 def _actuator_torques(log: Any, path: Path, metadata: Mapping[str, Mapping[str, str]],
                       times_ns: np.ndarray) -> np.ndarray:
     """(k, 4) roll, pitch, yaw, thrust reconstructed from the motor commands at ``times_ns``."""
-    msgs = log.messages(ACTUATOR_OUTPUTS) if ACTUATOR_OUTPUTS in log.topics else []
+    msgs = log.walk_messages(ACTUATOR_OUTPUTS) if ACTUATOR_OUTPUTS in log.topics else []
     if not msgs:
         raise LogError(f"{path}: rates-stage log without {ACTUATOR_OUTPUTS} "
                        "(ACTUATOR_OUTPUT_STATUS)"
