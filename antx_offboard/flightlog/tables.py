@@ -17,6 +17,7 @@ from operator import itemgetter
 from typing import Any
 
 import numpy as np
+import orjson
 
 from .reader import FlightLogReader
 from .schemas import SCHEMAS, channel_name
@@ -281,8 +282,15 @@ class _Accumulator:
 
 
 def _decode_batch(payloads: list[bytes]) -> list[Any]:
+    # orjson first (~3x the stdlib's; strict RFC 8259, which is what the writer writes: NaN
+    # and Infinity as null): where it refuses, the stdlib's reading as before
+    joined = b"[" + b",".join(payloads) + b"]"
     try:
-        return json.loads(b"[" + b",".join(payloads) + b"]")
+        return orjson.loads(joined)
+    except ValueError:
+        pass
+    try:
+        return json.loads(joined)
     except ValueError:
         out: list[Any] = []
         for p in payloads:
