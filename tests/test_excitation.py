@@ -175,7 +175,8 @@ def test_max_len_seq_is_scipys_bit_for_bit(order):
     bits = max_len_seq(order)
     n = len(bits)
     assert n == 2**order - 1 and sum(bits) == 2 ** (order - 1)
-    windows = {tuple((bits * 2)[i:i + order]) for i in range(n)}
+    twice = bits * 2                  # the windows wrap around the period
+    windows = {tuple(twice[i:i + order]) for i in range(n)}
     assert len(windows) == n and (0,) * order not in windows
 
 
