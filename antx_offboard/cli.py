@@ -30,8 +30,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
-    """The whole CLI; with ``argv`` naming a command (its first word: the top level has no
-    option that takes a value), that command's parser alone. Each command module imports what
+    """The whole CLI; with ``argv`` naming a command module (its first word: the top level has
+    no option that takes a value), that module's commands alone (a command another module
+    registers, serve's ``status`` and ``select``: all of them). Each command module imports what
     its command needs (analyze: numpy and python-control...), and a flight starts several CLI
     processes: importing all of them was ~0.25 s of CPU each."""
     parser = _Parser(

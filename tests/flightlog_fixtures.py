@@ -216,7 +216,7 @@ _PROBLEMS: dict[tuple[str, Any], list[str]] = {}
 
 def _keywords(schema: Any) -> set[str]:
     if isinstance(schema, list):
-        return set().union(*map(_keywords, schema)) if schema else set()
+        return set().union(*map(_keywords, schema))
     if not isinstance(schema, dict):
         return set()
     out = set(schema) - {"properties"}

@@ -552,7 +552,7 @@ class FlightLogReader:
     def walk_messages(self, topic: str) -> list[LogMessage]:
         """``messages(topic)`` of a JSON topic read by the walker (``iter_batches``, what
         ``read_tables`` reads) instead of mcap's reader. The same messages in the same order
-        (tests/test_flightlog_reader.py), ~4x faster: mcap's reader builds every record of
+        (tests/test_flightlog_reader.py), ~3x faster: mcap's reader builds every record of
         every chunk in Python to hand over one channel (1.4 s of a 100 s 250 Hz flight for its
         motor outputs, in ``identify``). A message that is not valid JSON is skipped and
         counted in ``bad_messages``, a corrupt chunk in ``corrupt_chunks``."""
