@@ -41,7 +41,10 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"antx-offboard {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    first = next((a for a in argv if not a.startswith("-")), None) if argv is not None else None
+    words = list(argv or ())
+    first = next((a for a in words if not a.startswith("-")), None)
+    if first is not None and {"-h", "--help"} & set(words[:words.index(first)]):
+        first = None                     # `antx-offboard -h fly`: the top level's help, in full
     for name in (first,) if first in COMMANDS else COMMANDS:
         modname = f"{__package__}.commands.{name}"
         if importlib.util.find_spec(modname) is None:

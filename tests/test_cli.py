@@ -18,10 +18,15 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=60)
 
 
+def _listed(help_text: str) -> list[str]:
+    return [line.split()[0] for line in help_text.splitlines() if line.startswith("    ") and line[4] != " "]
+
+
 def test_help_and_a_wrong_command_list_every_command():
     out = _cli("--help").stdout
-    listed = [line.split()[0] for line in out.splitlines() if line.startswith("    ") and line[4] != " "]
-    assert listed == list(OFFERED), out
+    assert _listed(out) == list(OFFERED), out
+    # the top level's help asked for before a command word is the whole list too
+    assert _listed(_cli("-h", "fly").stdout) == list(OFFERED)
     p = _cli("flyy")
     assert p.returncode == 2 and p.stderr.count("\n") == 1, p.stderr
     assert all(f"'{name}'" in p.stderr for name in OFFERED), p.stderr
