@@ -137,7 +137,7 @@ def test_walk_messages_reads_what_json_reads_and_counts_what_it_cannot(tmp_path)
     with open_log(path) as log:
         # WHEN one topic is read by the walker and by mcap's reader
         walked, ref = log.walk_messages("/odd"), log.messages("/odd")
-        # THEN the same three messages (the NaN read as json reads it), the fourth counted
+        # THEN the same three messages (the NaN read as json reads it), the one not JSON counted
         assert [m.sequence for m in walked] == [m.sequence for m in ref] == [0, 1, 3]
         assert walked[0] == ref[0] and walked[0].data == {"x": 1.5, "n": [1, 2]}
         assert math.isnan(walked[1].data["x"]) and math.isnan(ref[1].data["x"])
